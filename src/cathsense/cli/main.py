@@ -1,0 +1,75 @@
+"""The ``cathsense`` command: a lazy click group so each subcommand imports only what it needs."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+from typing import Any
+
+import click
+
+# name -> "module:attribute"; each subcommand lives in its own module under cathsense.cli.
+COMMANDS: dict[str, str] = {
+    "robot": "cathsense.cli.robot_cmd:robot",
+    "fk": "cathsense.cli.kin_cmd:fk",
+    "ik": "cathsense.cli.kin_cmd:ik",
+    "cables": "cathsense.cli.kin_cmd:cables",
+    "plot": "cathsense.cli.plot_cmd:plot",
+    "run": "cathsense.cli.run_cmd:run",
+    "estimate": "cathsense.cli.estimate_cmd:estimate",
+    "simulate": "cathsense.cli.simulate_cmd:simulate",
+    "reproduce": "cathsense.cli.reproduce_cmd:reproduce",
+    "glove": "cathsense.cli.glove_cmd:glove",
+    "demo": "cathsense.cli.demo_cmd:demo",
+    "log": "cathsense.cli.log_cmd:log",
+    "study": "cathsense.cli.study_cmd:study",
+    "calibrate": "cathsense.cli.calibrate_cmd:calibrate",
+    "sweep": "cathsense.cli.sweep_cmd:sweep",
+}
+
+
+class LazyGroup(click.Group):
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(name for name in COMMANDS if self._available(name))
+
+    @staticmethod
+    def _available(name: str) -> bool:
+        module = COMMANDS[name].split(":")[0]
+        return importlib.util.find_spec(module) is not None
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        target = COMMANDS.get(cmd_name)
+        if target is None or not self._available(cmd_name):
+            return None
+        module, attr = target.split(":")
+        cmd: click.Command = getattr(importlib.import_module(module), attr)
+        return cmd
+
+
+@click.group(cls=LazyGroup)
+@click.version_option(package_name="cathsense")
+def cli() -> None:
+    """cathsense: sensorless contact estimation for tendon-driven catheter robots."""
+
+
+def main(argv: list[str] | None = None) -> Any:
+    """Entry point: click errors print one line; unexpected errors never show a traceback."""
+    from cathsense.cli.common import CLIError
+
+    try:
+        return cli.main(args=argv, standalone_mode=False)
+    except click.exceptions.Abort:
+        click.echo("Aborted.", err=True)
+        sys.exit(130)
+    except click.ClickException as exc:
+        click.echo(f"error: {exc.format_message()}", err=True)
+        sys.exit(exc.exit_code)
+    except CLIError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    except (ValueError, OSError) as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        sys.exit(130)
