@@ -61,7 +61,7 @@ class Unit:
     @property
     def hole_angles(self) -> FloatArray:
         """φ_ij of the three cables, shape (3,)."""
-        return self.hole_offset + np.arange(3) * (2.0 * math.pi / 3.0)
+        return np.asarray(self.hole_offset + np.arange(3) * (2.0 * math.pi / 3.0), dtype=np.float64)
 
 
 @dataclass(frozen=True)
