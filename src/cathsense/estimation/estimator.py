@@ -1,0 +1,302 @@
+"""The sensorless contact estimator: streaming (one sample, stateful) and batch APIs.
+
+Per sample: ΔM_k = M_k(measured) − M_k(baseline) for every unit, its χ²
+significance against the configured tension noise, the contacted unit (the most
+distal significant one, with hysteresis and debounce), the article's contact
+torque (pure-moment solve), and for c ≥ 2 the force, point and true torque
+about o_(c−1) (point-force solve). For c = 1 those are flagged not observable.
+
+Invalid samples (non-finite, negative tension, β beyond its limit) are marked
+invalid and the last valid estimate is held; no NaN is ever returned.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from cathsense.estimation.cc_model import ConstantCurvatureObservation
+from cathsense.estimation.observation import LoadSensitivity, ObservationModel
+from cathsense.estimation.solve import solve_point_force, solve_pure_moment
+from cathsense.kinematics import forward, uv_from_q
+from cathsense.robot import Robot
+from cathsense.statics import QuasiStaticModel, driving_moments
+
+FloatArray = NDArray[np.float64]
+BaselineMode = Literal["model", "tare", "calibrated"]
+BaselineFn = Callable[[FloatArray], FloatArray]  # q (N, 2) -> baseline M (N, 2)
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Settings of the estimator.
+
+    tension_noise_N: std of one cable's tension reading (N); sets ΔM's noise.
+    false_alarm: probability per unit and sample that noise alone is called
+    significant; the χ² (2 dof) entry threshold is −2·ln(false_alarm).
+    release_ratio: a significant unit stays so while χ² > release_ratio × entry.
+    debounce: samples a new contacted unit must persist before it is reported.
+    solve_point: run the force-and-point solve for c ≥ 2.
+    """
+
+    tension_noise_N: float = 0.05
+    false_alarm: float = 1e-7
+    release_ratio: float = 0.25
+    debounce: int = 2
+    solve_point: bool = True
+
+    def __post_init__(self) -> None:
+        if not (self.tension_noise_N > 0 and math.isfinite(self.tension_noise_N)):
+            raise ValueError(f"tension_noise_N must be > 0, got {self.tension_noise_N}")
+        if not 0 < self.false_alarm < 1:
+            raise ValueError(f"false_alarm must lie in (0, 1), got {self.false_alarm}")
+        if not 0 < self.release_ratio <= 1:
+            raise ValueError(f"release_ratio must lie in (0, 1], got {self.release_ratio}")
+        if self.debounce < 1:
+            raise ValueError(f"debounce must be >= 1, got {self.debounce}")
+
+    @property
+    def chi2_on(self) -> float:
+        return -2.0 * math.log(self.false_alarm)
+
+
+@dataclass(frozen=True)
+class ContactEstimate:
+    """One sample's estimate. Arrays: dM (N, 2), chi2 (N,), significant (N,).
+
+    contact_unit is 1-based (0 = none). torque_local (2,) is the article's contact
+    torque in frame {c−1}; torque_base (3,) the same in frame {0}. The force
+    (3,, frame {0}), contact_s (fraction of unit c) and torque_origin_base (3,,
+    about o_(c−1), frame {0}) are None where not observable.
+    """
+
+    t_s: float
+    valid: bool
+    dM: FloatArray
+    chi2: FloatArray
+    significant: NDArray[np.bool_]
+    contact_unit: int = 0
+    torque_local: FloatArray = field(default_factory=lambda: np.zeros(2))
+    torque_base: FloatArray = field(default_factory=lambda: np.zeros(3))
+    observable: bool = False
+    force_base: FloatArray | None = None
+    contact_s: float | None = None
+    contact_s_std: float | None = None
+    torque_origin_base: FloatArray | None = None
+
+
+def dM_noise_std(robot: Robot, tension_noise_N: float) -> FloatArray:
+    """Per-component std of ΔM_k for i.i.d. cable noise: r_k·σ_T·√(3/2); shape (N,)."""
+    return robot.hole_radii * tension_noise_N * math.sqrt(1.5)
+
+
+def check_sample(robot: Robot, q: FloatArray, tensions: FloatArray) -> str | None:
+    """Why a sample is invalid, or None. q (N, 2), tensions (N, 3)."""
+    if q.shape != (robot.n_units, 2) or tensions.shape != (robot.n_units, 3):
+        return "wrong shape"
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(tensions))):
+        return "non-finite value"
+    if np.any(tensions < 0):
+        return "negative tension"
+    if np.any(q[:, 1] < -1e-9) or np.any(q[:, 1] > robot.beta_max + 1e-9):
+        return "bending angle beyond its limit"
+    return None
+
+
+class ContactEstimator:
+    """Streaming estimator: call :meth:`update` once per sample.
+
+    baseline: "model" (free-space quasi-static tensions at the current q),
+    "tare" (moments recorded by :meth:`tare` at the same joint variables), or
+    "calibrated" (a fitted function q → M given as ``calibration``).
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        config: EstimatorConfig | None = None,
+        observation: ObservationModel | None = None,
+        baseline: BaselineMode = "model",
+        calibration: BaselineFn | None = None,
+    ) -> None:
+        self.robot = robot
+        self.config = config or EstimatorConfig()
+        self.observation = observation or ConstantCurvatureObservation(robot)
+        if baseline not in ("model", "tare", "calibrated"):
+            raise ValueError(f"baseline must be model, tare or calibrated, got {baseline!r}")
+        if baseline == "calibrated" and calibration is None:
+            raise ValueError("baseline 'calibrated' needs a calibration")
+        self.baseline = baseline
+        self._calibration = calibration
+        self._model = QuasiStaticModel(robot)
+        self._tare_M: FloatArray | None = None
+        self._std = dM_noise_std(robot, self.config.tension_noise_N)
+        self._on = np.zeros(robot.n_units, dtype=bool)
+        self._reported = 0
+        self._candidate = 0
+        self._candidate_count = 0
+        self._last: ContactEstimate | None = None
+
+    # -- baselines ---------------------------------------------------------------------
+    def tare(self, tensions: ArrayLike) -> None:
+        """Record the contact-free baseline: tensions (N, 3) or (K, N, 3) averaged."""
+        T = np.asarray(tensions, dtype=float)
+        if T.ndim == 2:
+            T = T[None]
+        if T.shape[1:] != (self.robot.n_units, 3) or not np.all(np.isfinite(T)):
+            raise ValueError(
+                f"tare tensions must be finite with shape (K, {self.robot.n_units}, 3)"
+            )
+        self._tare_M = driving_moments(self.robot, T.mean(axis=0))
+
+    def baseline_moments(self, q: FloatArray) -> FloatArray:
+        """Baseline driving moments (N, 2) at joint variables q (N, 2)."""
+        if self.baseline == "tare":
+            if self._tare_M is None:
+                raise ValueError("baseline 'tare' needs tare() before the first update")
+            return self._tare_M
+        if self.baseline == "calibrated":
+            assert self._calibration is not None
+            return self._calibration(q)
+        return self._model.moments(q)
+
+    def reset(self) -> None:
+        self._on[:] = False
+        self._reported = self._candidate = self._candidate_count = 0
+        self._last = None
+
+    # -- per sample --------------------------------------------------------------------
+    def update(self, q: ArrayLike, tensions: ArrayLike, t_s: float = 0.0) -> ContactEstimate:
+        """One sample: joint variables q (N, 2) rad and cable tensions (N, 3) N."""
+        qa = np.asarray(q, dtype=float)
+        T = np.asarray(tensions, dtype=float)
+        if check_sample(self.robot, qa, T) is not None:
+            return self._hold(t_s)
+        dM = driving_moments(self.robot, T) - self.baseline_moments(qa)
+        chi2 = np.sum(dM * dM, axis=1) / self._std**2
+        cfg = self.config
+        self._on = np.where(self._on, chi2 > cfg.chi2_on * cfg.release_ratio, chi2 > cfg.chi2_on)
+        raw = int(np.flatnonzero(self._on)[-1]) + 1 if self._on.any() else 0
+        self._debounce(raw)
+        est = ContactEstimate(t_s, True, dM, chi2, self._on.copy(), self._reported)
+        if self._reported:
+            est = self._solve(est, qa)
+        self._last = est
+        return est
+
+    def _debounce(self, raw: int) -> None:
+        if raw == self._reported:
+            self._candidate_count = 0
+            return
+        if raw == self._candidate:
+            self._candidate_count += 1
+        else:
+            self._candidate, self._candidate_count = raw, 1
+        if self._candidate_count >= self.config.debounce:
+            self._reported, self._candidate_count = raw, 0
+
+    def _hold(self, t_s: float) -> ContactEstimate:
+        n = self.robot.n_units
+        if self._last is None:
+            return ContactEstimate(
+                t_s, False, np.zeros((n, 2)), np.zeros(n), np.zeros(n, dtype=bool)
+            )
+        return replace(self._last, t_s=t_s, valid=False)
+
+    def _solve(self, est: ContactEstimate, q: FloatArray) -> ContactEstimate:
+        c = est.contact_unit - 1
+        frames = forward(self.robot, q)
+        uv = uv_from_q(q)
+        sens = _sens_fn(self.observation, q, frames, uv)
+        try:
+            moment = solve_pure_moment(sens, frames, est.dM, c)
+        except np.linalg.LinAlgError:
+            return est
+        est = replace(est, torque_local=moment.torque_local, torque_base=moment.torque_base)
+        if c >= 1 and self.config.solve_point:
+            sol = solve_point_force(sens, frames, uv, self.robot.lengths, est.dM, c, self._std)
+            finite = np.all(np.isfinite(sol.force_base)) and math.isfinite(sol.sigma)
+            if finite:
+                est = replace(
+                    est,
+                    observable=True,
+                    force_base=sol.force_base,
+                    contact_s=sol.sigma,
+                    contact_s_std=sol.sigma_std if math.isfinite(sol.sigma_std) else 1.0,
+                    torque_origin_base=sol.torque_origin_base,
+                )
+        return est
+
+
+def _sens_fn(
+    model: ObservationModel, q: FloatArray, frames: FloatArray, uv: FloatArray
+) -> Callable[[int, float], LoadSensitivity]:
+    if isinstance(model, ConstantCurvatureObservation):
+        return lambda unit, sigma: model.sensitivity_frames(frames, uv, unit, sigma)
+    return lambda unit, sigma: model.sensitivity(q, unit, sigma)
+
+
+@dataclass(frozen=True)
+class BatchEstimate:
+    """Estimates over T samples, as arrays: see :class:`ContactEstimate` for meanings.
+
+    Shapes: t_s, valid, contact_unit, observable, contact_s, contact_s_std (T,);
+    dM (T, N, 2); torque_local (T, 2); torque_base, force_base,
+    torque_origin_base (T, 3). Not-observable entries are NaN here only, so a
+    writer can leave them empty; ``observable`` says which.
+    """
+
+    t_s: FloatArray
+    valid: NDArray[np.bool_]
+    contact_unit: NDArray[np.int64]
+    dM: FloatArray
+    torque_local: FloatArray
+    torque_base: FloatArray
+    observable: NDArray[np.bool_]
+    force_base: FloatArray
+    contact_s: FloatArray
+    contact_s_std: FloatArray
+    torque_origin_base: FloatArray
+
+
+def estimate_batch(
+    estimator: ContactEstimator, t_s: ArrayLike, q: ArrayLike, tensions: ArrayLike
+) -> BatchEstimate:
+    """Run ``estimator`` over a log: t_s (T,), q (T, N, 2), tensions (T, N, 3)."""
+    t = np.asarray(t_s, dtype=float)
+    qa = np.asarray(q, dtype=float)
+    T = np.asarray(tensions, dtype=float)
+    n_t, n = t.shape[0], estimator.robot.n_units
+    out = BatchEstimate(
+        t_s=t.copy(),
+        valid=np.zeros(n_t, dtype=bool),
+        contact_unit=np.zeros(n_t, dtype=np.int64),
+        dM=np.zeros((n_t, n, 2)),
+        torque_local=np.zeros((n_t, 2)),
+        torque_base=np.zeros((n_t, 3)),
+        observable=np.zeros(n_t, dtype=bool),
+        force_base=np.full((n_t, 3), np.nan),
+        contact_s=np.full(n_t, np.nan),
+        contact_s_std=np.full(n_t, np.nan),
+        torque_origin_base=np.full((n_t, 3), np.nan),
+    )
+    for k in range(n_t):
+        e = estimator.update(qa[k], T[k], float(t[k]))
+        out.valid[k] = e.valid
+        out.contact_unit[k] = e.contact_unit
+        out.dM[k] = e.dM
+        out.torque_local[k] = e.torque_local
+        out.torque_base[k] = e.torque_base
+        out.observable[k] = e.observable
+        if e.observable:
+            assert e.force_base is not None and e.torque_origin_base is not None
+            out.force_base[k] = e.force_base
+            out.contact_s[k] = e.contact_s
+            out.contact_s_std[k] = e.contact_s_std
+            out.torque_origin_base[k] = e.torque_origin_base
+    return out
