@@ -126,7 +126,9 @@ class ContactEstimator:
     ) -> None:
         self.robot = robot
         self.config = config or EstimatorConfig()
-        self.observation = observation or ConstantCurvatureObservation(robot)
+        if observation is None:
+            observation = ConstantCurvatureObservation(robot)
+        self.observation: ObservationModel = observation
         if baseline not in ("model", "tare", "calibrated"):
             raise ValueError(f"baseline must be model, tare or calibrated, got {baseline!r}")
         if baseline == "calibrated" and calibration is None:

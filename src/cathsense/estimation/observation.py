@@ -45,7 +45,10 @@ class LoadSensitivity:
 class ObservationModel(Protocol):
     """Anything that can linearise the cable moments about a held configuration."""
 
-    name: str
+    @property
+    def name(self) -> str:
+        """A short label of the model, e.g. "cc-mean"."""
+        ...
 
     def sensitivity(self, q: FloatArray, unit: int, sigma: float) -> LoadSensitivity:
         """Sensitivity of ΔM (N, 2) to a load at arc fraction ``sigma`` of ``unit``.

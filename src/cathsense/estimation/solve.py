@@ -100,29 +100,29 @@ def solve_point_force(
         E, _ = _normal_basis(frames, uv, lengths, unit, sigma)
         return ((s.dM_dF[rows] @ E) * w[:, None, None]).reshape(-1, 2)
 
-    best = (np.inf, 0.5, np.zeros(2))
-    for sigma in np.linspace(0.0, 1.0, grid)[1:]:
-        A = design(float(sigma))
-        f, *_ = np.linalg.lstsq(A, y, rcond=None)
-        cost = float(np.sum((A @ f - y) ** 2))
-        if cost < best[0]:
-            best = (cost, float(sigma), f)
-    cost, sigma, f = best
+    cost, sigma = np.inf, 0.5
+    f: FloatArray = np.zeros(2)
+    for s_try in np.linspace(0.0, 1.0, grid)[1:]:
+        A = design(float(s_try))
+        f_try = np.asarray(np.linalg.lstsq(A, y, rcond=None)[0], dtype=float)
+        c_try = float(np.sum((A @ f_try - y) ** 2))
+        if c_try < cost:
+            cost, sigma, f = c_try, float(s_try), f_try
     h = 1e-6
     it = 0
     J = np.zeros((y.size, 3))
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 - `it` is reported
         A = design(sigma)
         r = A @ f - y
         sp, sm = min(sigma + h, 1.0), max(sigma - h, 0.0)
         J[:, :2] = A
         J[:, 2] = ((design(sp) - design(sm)) @ f) / (sp - sm)
-        step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+        step = np.linalg.lstsq(J, -r, rcond=None)[0]
         new_sigma = float(np.clip(sigma + step[2], 1e-6, 1.0))
         f = f + step[:2]
         moved = abs(new_sigma - sigma)
         sigma = new_sigma
-        if moved < 1e-12 and np.linalg.norm(step[:2]) <= 1e-12 * max(np.linalg.norm(f), tol):
+        if moved < 1e-12 and np.linalg.norm(step[:2]) <= 1e-12 * max(float(np.linalg.norm(f)), tol):
             break
     A = design(sigma)
     r = A @ f - y
