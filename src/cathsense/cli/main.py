@@ -24,7 +24,7 @@ COMMANDS: dict[str, str] = {
     "demo": "cathsense.cli.demo_cmd:demo",
     "log": "cathsense.cli.log_cmd:log",
     "study": "cathsense.cli.study_cmd:study",
-    "calibrate": "cathsense.cli.calibrate_cmd:calibrate",
+    "calibrate": "cathsense.cli.estimate_cmd:calibrate",
     "sweep": "cathsense.cli.sweep_cmd:sweep",
 }
 
@@ -73,3 +73,7 @@ def main(argv: list[str] | None = None) -> Any:
         sys.exit(2)
     except KeyboardInterrupt:
         sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

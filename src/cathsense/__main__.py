@@ -1,0 +1,5 @@
+"""python -m cathsense."""
+
+from cathsense.cli.main import main
+
+main()

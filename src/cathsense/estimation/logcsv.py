@@ -1,0 +1,149 @@
+"""The estimator's CSV contract: input log columns and output estimate columns.
+
+This module parses and formats text only; it lives beside the estimator because
+the column names are part of the estimator's contract (issue 3). File access is
+left to the caller (the CLI).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import re
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cathsense.estimation.estimator import BatchEstimate
+from cathsense.kinematics import joints_from_motor_angles
+from cathsense.robot import Robot
+from cathsense.statics import tensions_from_motor_torques
+
+FloatArray = NDArray[np.float64]
+
+
+class LogFormatError(ValueError):
+    """A malformed log; the message names the file, the row and the column."""
+
+
+@dataclass(frozen=True)
+class EstimatorInput:
+    """t_s (T,), q (T, N, 2) rad, tensions (T, N, 3) N."""
+
+    t_s: FloatArray
+    q: FloatArray
+    tensions: FloatArray
+
+
+_UNIT_COL = re.compile(r"^(?:alpha|beta|motor_angle|tension|motor_torque)_u(\d+)_")
+
+
+def input_columns(n_units: int, joints: bool = True, tensions: bool = True) -> list[str]:
+    cols = ["t_s"]
+    for i in range(1, n_units + 1):
+        if joints:
+            cols += [f"alpha_u{i}_rad", f"beta_u{i}_rad"]
+        else:
+            cols += [f"motor_angle_u{i}_c{j}_rad" for j in (1, 2, 3)]
+    for i in range(1, n_units + 1):
+        if tensions:
+            cols += [f"tension_u{i}_c{j}_N" for j in (1, 2, 3)]
+        else:
+            cols += [f"motor_torque_u{i}_c{j}_Nm" for j in (1, 2, 3)]
+    return cols
+
+
+def parse_input(text: str, robot: Robot, source: str = "<log>") -> EstimatorInput:
+    """Parse an estimator input CSV. Empty or 'nan' cells become NaN (invalid samples)."""
+    reader = csv.reader(io.StringIO(text))
+    try:
+        header = [h.strip() for h in next(reader)]
+    except StopIteration:
+        raise LogFormatError(f"{source}: empty file, expected a header row") from None
+    units_in_file = {int(m.group(1)) for h in header if (m := _UNIT_COL.match(h))}
+    n = robot.n_units
+    if units_in_file and units_in_file != set(range(1, n + 1)):
+        raise LogFormatError(
+            f"{source}: line 1: wrong unit count: columns name units "
+            f"{sorted(units_in_file)}, robot '{robot.name}' has units 1…{n}"
+        )
+    names = set(header)
+    joints = "alpha_u1_rad" in names or "beta_u1_rad" in names
+    has_tension = "tension_u1_c1_N" in names
+    need = input_columns(n, joints, has_tension)
+    for col in need:
+        if col not in names:
+            raise LogFormatError(f"{source}: line 1: missing column '{col}'")
+    idx = [header.index(c) for c in need]
+    rows: list[list[float]] = []
+    for line_no, row in enumerate(reader, start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        vals = []
+        for col, k in zip(need, idx, strict=True):
+            cell = row[k].strip() if k < len(row) else ""
+            if cell == "" or cell.lower() == "nan":
+                vals.append(math.nan)
+                continue
+            try:
+                vals.append(float(cell))
+            except ValueError:
+                raise LogFormatError(
+                    f"{source}: line {line_no} (row {line_no - 1}), column '{col}': "
+                    f"not a number: {cell!r}"
+                ) from None
+        rows.append(vals)
+    if not rows:
+        raise LogFormatError(f"{source}: no data rows")
+    data = np.array(rows)
+    t = data[:, 0]
+    a = data[:, 1 : 1 + (2 * n if joints else 3 * n)]
+    b = data[:, 1 + a.shape[1] :].reshape(-1, n, 3)
+    tensions = b if has_tension else tensions_from_motor_torques(robot, b)
+    if joints:
+        q = a.reshape(-1, n, 2)
+    else:
+        with np.errstate(invalid="ignore"):
+            q = joints_from_motor_angles(robot, a.reshape(-1, n, 3), tensions)
+    return EstimatorInput(t, q, tensions)
+
+
+def output_columns(n_units: int) -> list[str]:
+    cols = ["t_s", "valid", "contact_unit"]
+    cols += [f"torque_base_{a}_Nm" for a in "xyz"]
+    cols += ["torque_local_x_Nm", "torque_local_y_Nm", "observable"]
+    cols += [f"force_base_{a}_N" for a in "xyz"]
+    cols += ["contact_s", "contact_s_std"]
+    cols += [f"torque_origin_base_{a}_Nm" for a in "xyz"]
+    for i in range(1, n_units + 1):
+        cols += [f"dM_u{i}_x_Nm", f"dM_u{i}_y_Nm"]
+    return cols
+
+
+def _fmt(x: float) -> str:
+    return "" if not math.isfinite(x) else repr(float(x))
+
+
+def format_output(est: BatchEstimate) -> str:
+    n = est.dM.shape[1]
+    out = io.StringIO()
+    w = csv.writer(out, lineterminator="\n")
+    w.writerow(output_columns(n))
+    for k in range(est.t_s.shape[0]):
+        obs = bool(est.observable[k])
+        row: list[str] = [_fmt(est.t_s[k]), str(int(est.valid[k])), str(int(est.contact_unit[k]))]
+        row += [_fmt(v) for v in est.torque_base[k]]
+        row += [_fmt(v) for v in est.torque_local[k]]
+        row.append(str(int(obs)))
+        cells: Iterable[float] = (
+            [*est.force_base[k], est.contact_s[k], est.contact_s_std[k], *est.torque_origin_base[k]]
+            if obs
+            else [math.nan] * 8
+        )
+        row += [_fmt(v) for v in cells]
+        row += [_fmt(v) for v in est.dM[k].reshape(-1)]
+        w.writerow(row)
+    return out.getvalue()
