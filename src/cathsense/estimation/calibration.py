@@ -97,7 +97,7 @@ def fit_calibration(robot: Robot, q: ArrayLike, tensions: ArrayLike) -> Calibrat
     coef, *_ = np.linalg.lstsq(Phi, Y, rcond=None)  # (F, 2N)
     fit = Phi @ coef - Y
     rms = np.sqrt(np.mean(fit.reshape(qa.shape[0], robot.n_units, 2) ** 2, axis=(0, 2)))
-    B = coef.T.reshape(robot.n_units, 2, n_f)
+    B = np.asarray(coef.T.reshape(robot.n_units, 2, n_f), dtype=np.float64)
     return Calibration(robot.name, B, rms, int(qa.shape[0]))
 
 
