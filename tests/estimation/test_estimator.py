@@ -162,3 +162,34 @@ def test_config_rejects_bad_values():
         EstimatorConfig(tension_noise_N=0.0)
     with pytest.raises(ValueError, match="false_alarm"):
         EstimatorConfig(false_alarm=2.0)
+
+
+class _Wrapped:
+    """An observation model that is not the CC class, to drive the generic solve path."""
+
+    def __init__(self, robot):
+        from cathsense.estimation import ConstantCurvatureObservation
+
+        self._inner = ConstantCurvatureObservation(robot)
+        self.name = "wrapped"
+
+    def sensitivity(self, q, unit, sigma):
+        return self._inner.sensitivity(q, unit, sigma)
+
+
+def test_generic_interface_path_matches_compiled_path(robot3):
+    q = np.array([[0.3, 0.5], [1.0, 0.7], [-2.0, 0.6]])
+    frames = forward(robot3, q)
+    uv = np.stack([q[:, 1] * np.cos(q[:, 0]), q[:, 1] * np.sin(q[:, 0])], -1)
+    pose = np.empty((4, 4))
+    point_pose(frames, uv, robot3.lengths, 2, 0.45, pose)
+    F = pose[:3, :2] @ np.array([0.7, -0.4])
+    T = _measure(robot3, q, [PointLoad(2, 0.45, force=F)])
+    cfg = EstimatorConfig(debounce=1, tension_noise_N=1e-9)
+    fast = ContactEstimator(robot3, cfg).update(q, T)
+    slow = ContactEstimator(robot3, cfg, observation=_Wrapped(robot3)).update(q, T)
+    assert fast.contact_unit == slow.contact_unit == 3
+    np.testing.assert_allclose(slow.torque_base, fast.torque_base, rtol=1e-9)
+    np.testing.assert_allclose(slow.force_base, F, rtol=1e-8)
+    np.testing.assert_allclose(fast.force_base, F, rtol=1e-9)
+    assert abs(slow.contact_s - 0.45) < 1e-8

@@ -15,21 +15,24 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from cathsense.estimation import _cc_kernels as ck
 from cathsense.estimation.cc_model import ConstantCurvatureObservation
 from cathsense.estimation.observation import LoadSensitivity, ObservationModel
 from cathsense.estimation.solve import solve_point_force, solve_pure_moment
-from cathsense.kinematics import forward, uv_from_q
+from cathsense.kinematics import _kernels as kk
 from cathsense.robot import Robot
 from cathsense.statics import QuasiStaticModel, driving_moments
+from cathsense.statics.quasistatic import GL_NODES, GL_WEIGHTS, form_code
 
 FloatArray = NDArray[np.float64]
 BaselineMode = Literal["model", "tare", "calibrated"]
 BaselineFn = Callable[[FloatArray], FloatArray]  # q (N, 2) -> baseline M (N, 2)
+_EYE4 = np.eye(4)
 
 
 @dataclass(frozen=True)
@@ -139,6 +142,22 @@ class ContactEstimator:
         self._tare_M: FloatArray | None = None
         self._std = dM_noise_std(robot, self.config.tension_noise_N)
         self._on = np.zeros(robot.n_units, dtype=bool)
+        # constants of the compiled fast path
+        self._beta_max = robot.beta_max
+        self._r = robot.hole_radii
+        self._phi = np.ascontiguousarray(robot.hole_angles)
+        self._L = robot.lengths
+        self._K_over_L = robot.bending_stiffness / robot.lengths
+        self._inv_var = 1.0 / self._std**2
+        self._w = 1.0 / self._std
+        self._chi2_on = self.config.chi2_on
+        self._chi2_off = self.config.chi2_on * self.config.release_ratio
+        no_gravity = robot.gravity is None or robot.gravity.linear_density_kg_m == 0.0
+        self._free_model = baseline == "model" and no_gravity
+        self._no_baseline = np.zeros((robot.n_units, 2))
+        obs = self.observation
+        self._cc = obs if isinstance(obs, ConstantCurvatureObservation) else None
+        self._form = form_code(obs.form) if isinstance(obs, ConstantCurvatureObservation) else 0
         self._reported = 0
         self._candidate = 0
         self._candidate_count = 0
@@ -175,19 +194,41 @@ class ContactEstimator:
     # -- per sample --------------------------------------------------------------------
     def update(self, q: ArrayLike, tensions: ArrayLike, t_s: float = 0.0) -> ContactEstimate:
         """One sample: joint variables q (N, 2) rad and cable tensions (N, 3) N."""
-        qa = np.asarray(q, dtype=float)
-        T = np.asarray(tensions, dtype=float)
-        if check_sample(self.robot, qa, T) is not None:
+        qa = np.ascontiguousarray(q, dtype=float)
+        T = np.ascontiguousarray(tensions, dtype=float)
+        n = self.robot.n_units
+        if qa.shape != (n, 2) or T.shape != (n, 3):
             return self._hold(t_s)
-        dM = driving_moments(self.robot, T) - self.baseline_moments(qa)
-        chi2 = np.sum(dM * dM, axis=1) / self._std**2
-        cfg = self.config
-        self._on = np.where(self._on, chi2 > cfg.chi2_on * cfg.release_ratio, chi2 > cfg.chi2_on)
-        raw = int(np.flatnonzero(self._on)[-1]) + 1 if self._on.any() else 0
+        use_model = self._free_model
+        if use_model:
+            base = self._no_baseline
+        else:
+            if ck.sample_status(qa, T, self._beta_max) != ck.STATUS_OK:
+                return self._hold(t_s)
+            base = np.ascontiguousarray(self.baseline_moments(qa), dtype=float)
+        status, dM, chi2, uv = ck.step(
+            qa,
+            T,
+            self._beta_max,
+            self._r,
+            self._phi,
+            self._K_over_L,
+            base,
+            use_model,
+            self._inv_var,
+        )
+        if status != ck.STATUS_OK:
+            return self._hold(t_s)
+        on = self._on
+        raw = 0
+        for i in range(n):
+            x = chi2[i]
+            on[i] = x > (self._chi2_off if on[i] else self._chi2_on)
+            if on[i]:
+                raw = i + 1
         self._debounce(raw)
-        est = ContactEstimate(t_s, True, dM, chi2, self._on.copy(), self._reported)
-        if self._reported:
-            est = self._solve(est, qa)
+        extra = self._solve(self._reported - 1, dM, qa, uv) if self._reported else {}
+        est = ContactEstimate(t_s, True, dM, chi2, on.copy(), self._reported, **extra)
         self._last = est
         return est
 
@@ -210,29 +251,66 @@ class ContactEstimator:
             )
         return replace(self._last, t_s=t_s, valid=False)
 
-    def _solve(self, est: ContactEstimate, q: FloatArray) -> ContactEstimate:
-        c = est.contact_unit - 1
-        frames = forward(self.robot, q)
-        uv = uv_from_q(q)
-        sens = _sens_fn(self.observation, q, frames, uv)
-        try:
-            moment = solve_pure_moment(sens, frames, est.dM, c)
-        except np.linalg.LinAlgError:
-            return est
-        est = replace(est, torque_local=moment.torque_local, torque_base=moment.torque_base)
-        if c >= 1 and self.config.solve_point:
-            sol = solve_point_force(sens, frames, uv, self.robot.lengths, est.dM, c, self._std)
-            finite = np.all(np.isfinite(sol.force_base)) and math.isfinite(sol.sigma)
-            if finite:
-                est = replace(
-                    est,
-                    observable=True,
-                    force_base=sol.force_base,
-                    contact_s=sol.sigma,
-                    contact_s_std=sol.sigma_std if math.isfinite(sol.sigma_std) else 1.0,
-                    torque_origin_base=sol.torque_origin_base,
-                )
-        return est
+    def _batch_compiled(self, t: FloatArray, q: FloatArray, T: FloatArray) -> BatchEstimate:
+        n_t, n = q.shape[0], self.robot.n_units
+        if self._free_model:
+            base = np.zeros((n_t, n, 2))
+        else:
+            base = np.zeros((n_t, n, 2))
+            for k in range(n_t):
+                if ck.sample_status(q[k], T[k], self._beta_max) == ck.STATUS_OK:
+                    base[k] = self.baseline_moments(q[k])
+        valid, unit, dM, t_loc, t_base, obs, force, sig, sig_std, t_orig = ck.batch(
+            q, T, self._beta_max, self._r, self._phi, self._L, self._K_over_L, base,
+            self._free_model, self._inv_var, self._chi2_on, self._chi2_off,
+            self.config.debounce, self._form, GL_NODES, GL_WEIGHTS, self.config.solve_point,
+            _EYE4,
+        )  # fmt: skip
+        return BatchEstimate(
+            t.copy(), valid, unit, dM, t_loc, t_base, obs, force, sig, sig_std, t_orig
+        )
+
+    def _solve(self, c: int, dM: FloatArray, q: FloatArray, uv: FloatArray) -> dict[str, Any]:
+        """Fields of the estimate for contact on unit c (0-based); {} when unsolvable."""
+        frames = kk.forward_q(q[None], self._L, _EYE4)[0]
+        point = c >= 1 and self.config.solve_point
+        if self._cc is not None:
+            n_loc, n_base, ok = ck.moment_solve(
+                frames, uv, self._L, c, dM[c], self._form, GL_NODES, GL_WEIGHTS
+            )
+            if not ok:
+                return {}
+            out: dict[str, Any] = {"torque_local": n_loc, "torque_base": n_base}
+            if not point:
+                return out
+            force, sigma, sigma_std, torque, _, _ = ck.point_solve(
+                frames, uv, self._L, c, dM, self._w, self._form, GL_NODES, GL_WEIGHTS, 10, 30
+            )
+        else:
+            sens = _sens_fn(self.observation, q, frames, uv)
+            try:
+                moment = solve_pure_moment(sens, frames, dM, c)
+            except np.linalg.LinAlgError:
+                return {}
+            out = {"torque_local": moment.torque_local, "torque_base": moment.torque_base}
+            if not point:
+                return out
+            sol = solve_point_force(sens, frames, uv, self._L, dM, c, self._std)
+            force, sigma, sigma_std, torque = (
+                sol.force_base,
+                sol.sigma,
+                sol.sigma_std,
+                sol.torque_origin_base,
+            )
+        if np.all(np.isfinite(force)) and np.all(np.isfinite(torque)) and math.isfinite(sigma):
+            out.update(
+                observable=True,
+                force_base=force,
+                contact_s=sigma,
+                contact_s_std=sigma_std if math.isfinite(sigma_std) else 1.0,
+                torque_origin_base=torque,
+            )
+        return out
 
 
 def _sens_fn(
@@ -269,10 +347,30 @@ class BatchEstimate:
 def estimate_batch(
     estimator: ContactEstimator, t_s: ArrayLike, q: ArrayLike, tensions: ArrayLike
 ) -> BatchEstimate:
-    """Run ``estimator`` over a log: t_s (T,), q (T, N, 2), tensions (T, N, 3)."""
+    """Run ``estimator`` over a log: t_s (T,), q (T, N, 2), tensions (T, N, 3).
+
+    With the constant-curvature observation model the whole log runs in one
+    compiled loop (same state machine as :meth:`ContactEstimator.update`);
+    other models, and an estimator that has already seen samples, go sample by
+    sample through the streaming API (which then keeps its state).
+    """
     t = np.asarray(t_s, dtype=float)
-    qa = np.asarray(q, dtype=float)
-    T = np.asarray(tensions, dtype=float)
+    qa = np.ascontiguousarray(q, dtype=float)
+    T = np.ascontiguousarray(tensions, dtype=float)
+    n_t, n = t.shape[0], estimator.robot.n_units
+    if qa.shape != (n_t, n, 2) or T.shape != (n_t, n, 3):
+        raise ValueError(
+            f"estimate_batch: expected q ({n_t}, {n}, 2) and tensions ({n_t}, {n}, 3), "
+            f"got {qa.shape} and {T.shape}"
+        )
+    if estimator._cc is not None and estimator._reported == 0 and estimator._last is None:
+        return estimator._batch_compiled(t, qa, T)
+    return _batch_streaming(estimator, t, qa, T)
+
+
+def _batch_streaming(
+    estimator: ContactEstimator, t: FloatArray, qa: FloatArray, T: FloatArray
+) -> BatchEstimate:
     n_t, n = t.shape[0], estimator.robot.n_units
     out = BatchEstimate(
         t_s=t.copy(),

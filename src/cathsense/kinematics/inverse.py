@@ -88,7 +88,12 @@ def _solve_lm(
         iters += active
         J = _task_jacobian(robot, uv, T, direction is not None, w)
         m = J.shape[1]
-        A = np.einsum("bij,bkj->bik", J, J) + ((lam * L) ** 2)[:, None, None] * np.eye(m)
+        JJt = np.einsum("bij,bkj->bik", J, J)
+        # The task Jacobian is rank-deficient by construction when a direction is asked
+        # (ż ⊥ z: 3 rows, 2 DOF) or when there are fewer joints than rows; a damping floor
+        # relative to J's scale keeps A invertible once λ has shrunk (else LinAlgError).
+        mu = (lam * L) ** 2 + 1e-12 * np.trace(JJt, axis1=1, axis2=2) / m
+        A = JJt + mu[:, None, None] * np.eye(m)
         step = np.einsum("bji,bj->bi", J, np.linalg.solve(A, e[..., None])[..., 0])
         cand = _project(uv + step.reshape(uv.shape), beta_max)
         e_new, T_new = _error(robot, cand, target, direction, w)

@@ -124,7 +124,15 @@ class _Ctx:
         self.source = source
         self.lines = _line_index(text)
 
-    def fail(self, path: tuple[Any, ...], message: str) -> RobotFileError:
+    def fail(
+        self, path: tuple[Any, ...], message: str, origins: Mapping[str, Any] | None = None
+    ) -> RobotFileError:
+        """Error at ``path``; a unit value inherited from [unit_defaults] (per ``origins``,
+        key -> path where it was set) is reported at the line that set it."""
+        origin = origins.get(path[-1]) if origins is not None and path else None
+        if origin is not None and tuple(origin) != tuple(path):
+            message = f"{message} (inherited by {_field_name(path[:-1])})"
+            path = tuple(origin)
         line = None
         for cut in range(len(path), 0, -1):
             line = self.lines.get(path[:cut])
@@ -202,7 +210,10 @@ def parse_robot(text: str, source: str = "<string>") -> Robot:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise RobotFileError(f"{source}: invalid TOML: {exc}") from None
+        # tomllib (3.11) has no lineno attribute; its message ends "(at line L, column C)"
+        at = re.search(r"at line (\d+)", str(exc))
+        where = f"{source}:{at.group(1)}" if at else source
+        raise RobotFileError(f"{where}: invalid TOML: {exc}") from None
     for key in data:
         if key not in TOP_KEYS:
             raise ctx.fail((key,), f"unknown key (allowed: {', '.join(sorted(TOP_KEYS))})")
@@ -215,11 +226,14 @@ def parse_robot(text: str, source: str = "<string>") -> Robot:
         raise ctx.fail(("units",), "missing field 'units': at least one [[units]] table")
     n = len(raw_units)
     units = []
+    origins: list[dict[str, tuple[Any, ...]]] = []  # key -> path where the value was set
     for i, raw in enumerate(raw_units, start=1):
         path = ("units", i)
-        values = {**defaults, **_table(ctx, path, raw, UNIT_FIELDS)}
+        own = _table(ctx, path, raw, UNIT_FIELDS)
+        values = {**defaults, **own}
+        origins.append({k: ((*path, k) if k in own else ("unit_defaults", k)) for k in values})
         _require(ctx, path, values, UNIT_FIELDS)
-        units.append(_build_unit(ctx, path, values, i, n))
+        units.append(_build_unit(ctx, path, values, i, n, origins[-1]))
     cab = _table(ctx, ("cables",), data.get("cables", {}), CABLE_FIELDS)
     _require(ctx, ("cables",), cab, CABLE_FIELDS)
     act = _table(ctx, ("actuation",), data.get("actuation", {}), ACTUATION_FIELDS)
@@ -242,6 +256,7 @@ def parse_robot(text: str, source: str = "<string>") -> Robot:
                 f"hole at radius {u.hole_radius * 1e3:g} mm with a "
                 f"{cables.diameter * 1e3:g} mm cable lies outside the "
                 f"{u.disk_diameter * 1e3:g} mm disk",
+                origins[i - 1],
             )
     actuation = Actuation(
         drum_radius=act["drum_radius_mm"] * 1e-3,
@@ -252,16 +267,25 @@ def parse_robot(text: str, source: str = "<string>") -> Robot:
     return Robot(name, tuple(units), cables, actuation, gravity, source=source)
 
 
-def _build_unit(ctx: _Ctx, path: tuple[Any, ...], v: dict[str, Any], i: int, n: int) -> Unit:
+def _build_unit(
+    ctx: _Ctx,
+    path: tuple[Any, ...],
+    v: dict[str, Any],
+    i: int,
+    n: int,
+    origins: Mapping[str, Any],
+) -> Unit:
     if v["backbone_inner_diameter_mm"] >= v["backbone_diameter_mm"]:
         raise ctx.fail(
             (*path, "backbone_inner_diameter_mm"),
             f"must be smaller than backbone_diameter_mm ({v['backbone_diameter_mm']})",
+            origins,
         )
     if v["hole_radius_mm"] <= v["backbone_diameter_mm"] / 2:
         raise ctx.fail(
             (*path, "hole_radius_mm"),
             f"hole radius {v['hole_radius_mm']} mm lies inside the backbone",
+            origins,
         )
     offset_deg = v.get("hole_offset_deg", (i - 1) * 360.0 / (3 * n))
     return Unit(

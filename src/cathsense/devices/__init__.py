@@ -1,0 +1,1 @@
+"""Hardware devices (glove, master, robot) behind small interfaces with named backends."""

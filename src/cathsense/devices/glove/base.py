@@ -1,0 +1,62 @@
+"""The glove device interface every backend implements."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from types import TracebackType
+from typing import Any
+
+from cathsense.devices.glove.protocol import Telemetry
+from cathsense.render.vibrotactile import ALL_OFF, GloveCommand
+
+
+class GloveError(RuntimeError):
+    """A glove device could not be opened, or failed in a way the caller must know about."""
+
+
+class GloveDevice(ABC):
+    """Six vibrotactile channels in MOTOR_NAMES order.
+
+    ``send`` returns True when the command went out and False when the link is down
+    (a backend that reconnects keeps trying in the background; the caller keeps
+    sending). ``close`` switches every motor off first. Use as a context manager.
+    """
+
+    interface: str = "?"
+
+    @abstractmethod
+    def send(self, command: GloveCommand) -> bool:
+        """Command all six motors at once."""
+
+    def all_off(self) -> bool:
+        return self.send(ALL_OFF)
+
+    @abstractmethod
+    def close(self) -> None:
+        """All motors off, then release the device. Idempotent."""
+
+    def telemetry(self) -> Telemetry | None:
+        """The device's latest acknowledgement/state, if it reports one."""
+        return None
+
+    def wait_ack(self, timeout_s: float = 0.5) -> Telemetry | None:
+        """Block until the device acknowledges the last frame sent (None on timeout)."""
+        return self.telemetry()
+
+    @property
+    def connected(self) -> bool:
+        return True
+
+    def info(self) -> dict[str, Any]:
+        return {"interface": self.interface}
+
+    def __enter__(self) -> GloveDevice:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

@@ -1,0 +1,461 @@
+"""Vibrotactile rendering (PHYSICS.md §5): contact torques → six motor commands.
+
+Pure code. The input per sample is a list of :class:`UnitTorque` (one per unit the
+estimator reports); the output is a :class:`GloveCommand` of six (frequency Hz,
+amplitude 0–1) pairs on the layout of :mod:`cathsense.render.layout`.
+
+Mapping of one torque M (base frame {0}, shown in N·mm), per axis a:
+  * the sign of M_a picks the motor of the pair, the other one is off;
+  * |M_a| ≤ threshold of that motor (per-subject calibration) → off (dead zone);
+  * x = min(|M_a|, saturation_Nmm) (saturation);
+  * coding "frequency": f = clamp(k·x, band), amplitude = gain (article eq. 20);
+    coding "amplitude": amplitude = clamp(gain·(a_min + (1 − a_min)·r), a_min, 1) with
+    r = (x − threshold)/(saturation − threshold); frequency = the actuator's nominal one
+    (an ERM's scales with amplitude); coding "both": frequency as in "frequency",
+    amplitude as in "amplitude";
+  * the amplitude is quantised to the actuator's resolution, never to zero while on.
+
+Smoothing: each contacted unit's torque goes through a one-pole low-pass
+y[n] = y[n−1] + α (x[n] − y[n−1]), α = 1 − exp(−Δt/τ), before the mapping. Its group
+delay at low frequency is (1 − α)/α · Δt ≤ τ (→ τ as Δt → 0), and τ ≤ 5 ms is enforced
+(:func:`smoothing_group_delay_s`). The first sample a unit appears with passes through.
+
+Several units in contact are rendered one at a time, in slots. A slot starts with
+the unit-identity cue (i pulses of that unit's own motor pattern, at full calibrated
+amplitude, for unit i), then renders the unit's torque for ``dwell_s``. The next slot
+goes to the next unit of the policy's order not yet shown in this cycle: "largest"
+(largest |M| first), "distal" (highest unit number first), or "selected" (only
+``selected_unit``). A unit that stays the only one continues without a new cue.
+
+Safety: any non-finite torque in a sample renders all-off and resets the state
+(it is treated as no contact); GloveCommand refuses non-finite values outright.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cathsense.render.actuators import CODINGS, PROFILES, ActuatorProfile, Coding
+from cathsense.render.layout import MOTOR_NAMES, N_MOTORS
+
+FloatArray = NDArray[np.float64]
+Policy = Literal["largest", "distal", "selected"]
+POLICIES: tuple[str, ...] = ("largest", "distal", "selected")
+MAX_SMOOTHING_DELAY_S = 0.005
+
+
+@dataclass(frozen=True)
+class UnitTorque:
+    """The renderer's input for one unit in one sample.
+
+    unit: 1-based unit number (1 = base, N = tip, as PHYSICS.md); torque_base_Nm: (3,)
+    contact torque in the base frame {0}, N·m; significant: whether the estimator
+    judged the unit in contact. Non-finite torques are accepted here and rendered off.
+    """
+
+    unit: int
+    torque_base_Nm: FloatArray
+    significant: bool = True
+
+    def __post_init__(self) -> None:
+        if isinstance(self.unit, bool) or not isinstance(self.unit, int | np.integer):
+            raise ValueError(f"unit: must be an integer unit number (got {self.unit!r})")
+        if self.unit < 1:
+            raise ValueError(f"unit: unit numbers start at 1 (got {self.unit})")
+        arr = np.asarray(self.torque_base_Nm, dtype=np.float64)
+        if arr.shape != (3,):
+            raise ValueError(f"torque_base_Nm: must have shape (3,) (got {arr.shape})")
+        object.__setattr__(self, "unit", int(self.unit))
+        object.__setattr__(self, "torque_base_Nm", arr)
+
+
+@dataclass(frozen=True)
+class MotorCommand:
+    name: str
+    frequency_Hz: float
+    amplitude: float
+
+
+@dataclass(frozen=True)
+class GloveCommand:
+    """Six motor commands in channel order (MOTOR_NAMES). Always finite, f ≥ 0, 0 ≤ a ≤ 1."""
+
+    frequency_Hz: tuple[float, ...]
+    amplitude: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.frequency_Hz) != N_MOTORS or len(self.amplitude) != N_MOTORS:
+            raise ValueError(f"GloveCommand: needs {N_MOTORS} frequencies and amplitudes")
+        for ch in range(N_MOTORS):
+            f = self.frequency_Hz[ch]
+            a = self.amplitude[ch]
+            if not (math.isfinite(f) and f >= 0.0):
+                raise ValueError(f"frequency_Hz[{ch}] ({MOTOR_NAMES[ch]}): must be finite >= 0")
+            if not (math.isfinite(a) and 0.0 <= a <= 1.0):
+                raise ValueError(f"amplitude[{ch}] ({MOTOR_NAMES[ch]}): must lie in [0, 1]")
+
+    @property
+    def motors(self) -> tuple[MotorCommand, ...]:
+        return tuple(
+            MotorCommand(n, f, a)
+            for n, f, a in zip(MOTOR_NAMES, self.frequency_Hz, self.amplitude, strict=True)
+        )
+
+    @property
+    def active(self) -> tuple[bool, ...]:
+        return tuple(a > 0.0 for a in self.amplitude)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "motors": [
+                {"name": m.name, "frequency_Hz": m.frequency_Hz, "amplitude": m.amplitude}
+                for m in self.motors
+            ]
+        }
+
+
+ALL_OFF = GloveCommand((0.0,) * N_MOTORS, (0.0,) * N_MOTORS)
+
+
+@dataclass(frozen=True)
+class MotorCalibration:
+    """Per-subject, per-motor: detection threshold (N·mm) and amplitude gain (> 0)."""
+
+    threshold_Nmm: float = 5.0
+    gain: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.threshold_Nmm) and self.threshold_Nmm >= 0):
+            raise ValueError(f"threshold_Nmm: must be finite and >= 0 (got {self.threshold_Nmm})")
+        if not (math.isfinite(self.gain) and 0 < self.gain <= 10):
+            raise ValueError(f"gain: must lie in (0, 10] (got {self.gain})")
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A subject's calibration: one MotorCalibration per channel (MOTOR_NAMES order)."""
+
+    motors: tuple[MotorCalibration, ...] = (MotorCalibration(),) * N_MOTORS
+    subject: str = "default"
+
+    def __post_init__(self) -> None:
+        if len(self.motors) != N_MOTORS:
+            raise ValueError(f"motors: needs {N_MOTORS} entries (got {len(self.motors)})")
+
+    def motor(self, name: str) -> MotorCalibration:
+        return self.motors[MOTOR_NAMES.index(name)]
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """Everything the renderer needs besides the samples. Validated on construction.
+
+    k_Hz_per_Nmm: the article's k in f = k·|M|; saturation_Nmm: |M| above which the drive
+    is at full scale; coding: None = the profile's default; smoothing_tau_s: low-pass
+    time constant (≤ 5 ms); dwell_s: how long one unit is rendered before the next;
+    cue_on_s / cue_off_s / cue_gap_s: unit-cue pulse, pause and pause before the torque.
+    """
+
+    profile: ActuatorProfile = field(default_factory=lambda: PROFILES["voice-coil"])
+    calibration: Calibration = field(default_factory=Calibration)
+    k_Hz_per_Nmm: float = 4.0
+    saturation_Nmm: float = 100.0
+    coding: Coding | None = None
+    policy: Policy = "largest"
+    selected_unit: int | None = None
+    smoothing_tau_s: float = 0.004
+    unit_cue: bool = True
+    dwell_s: float = 0.5
+    cue_on_s: float = 0.06
+    cue_off_s: float = 0.06
+    cue_gap_s: float = 0.10
+
+    def __post_init__(self) -> None:
+        def finite_pos(name: str, v: float, allow_zero: bool = False) -> None:
+            ok = math.isfinite(v) and (v >= 0 if allow_zero else v > 0)
+            if not ok:
+                raise ValueError(f"{name}: must be finite and {'>=' if allow_zero else '>'} 0")
+
+        finite_pos("k_Hz_per_Nmm", self.k_Hz_per_Nmm)
+        finite_pos("saturation_Nmm", self.saturation_Nmm)
+        finite_pos("smoothing_tau_s", self.smoothing_tau_s, allow_zero=True)
+        finite_pos("dwell_s", self.dwell_s)
+        finite_pos("cue_gap_s", self.cue_gap_s, allow_zero=True)
+        if self.smoothing_tau_s > MAX_SMOOTHING_DELAY_S:
+            raise ValueError(
+                f"smoothing_tau_s: {self.smoothing_tau_s} s exceeds the "
+                f"{MAX_SMOOTHING_DELAY_S * 1e3:g} ms delay budget"
+            )
+        for name in ("cue_on_s", "cue_off_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= self.profile.latency_s and v > 0):
+                raise ValueError(
+                    f"{name}: must be >= the {self.profile.name} latency "
+                    f"({self.profile.latency_s} s) so pulses stay distinct (got {v})"
+                )
+        coding = self.effective_coding
+        if coding not in CODINGS:
+            raise ValueError(f"coding: must be one of {CODINGS} (got {coding!r})")
+        if coding != "amplitude" and not self.profile.frequency_settable:
+            raise ValueError(
+                f"coding: {coding!r} needs a settable frequency; {self.profile.name} has none"
+            )
+        if self.policy not in POLICIES:
+            raise ValueError(f"policy: must be one of {POLICIES} (got {self.policy!r})")
+        if self.policy == "selected" and (self.selected_unit is None or self.selected_unit < 1):
+            raise ValueError("selected_unit: policy 'selected' needs a unit number >= 1")
+        for ch, mc in enumerate(self.calibration.motors):
+            if mc.threshold_Nmm >= self.saturation_Nmm:
+                raise ValueError(
+                    f"calibration.{MOTOR_NAMES[ch]}.threshold_Nmm: {mc.threshold_Nmm} must be "
+                    f"below saturation_Nmm ({self.saturation_Nmm})"
+                )
+
+    @property
+    def effective_coding(self) -> str:
+        return self.profile.coding if self.coding is None else self.coding
+
+    def cue_duration_s(self, pulses: int) -> float:
+        return pulses * (self.cue_on_s + self.cue_off_s) + self.cue_gap_s if pulses > 0 else 0.0
+
+
+# --- static mapping -----------------------------------------------------------------------
+
+
+def _quantise(a: float, levels: int) -> float:
+    q = round(a * (levels - 1))
+    return max(q, 1) / (levels - 1)
+
+
+def _code_motor(mag_Nmm: float, ch: int, s: RenderSettings, cue: bool) -> tuple[float, float]:
+    cal = s.calibration.motors[ch]
+    if not mag_Nmm > cal.threshold_Nmm:
+        return 0.0, 0.0
+    p = s.profile
+    lo, hi = p.band_Hz
+    x = min(mag_Nmm, s.saturation_Nmm)
+    coding = s.effective_coding
+    if coding == "frequency" or cue:
+        amp = min(1.0, cal.gain)
+    else:
+        ramp = (x - cal.threshold_Nmm) / (s.saturation_Nmm - cal.threshold_Nmm)
+        amp = cal.gain * (p.amplitude_min + (1.0 - p.amplitude_min) * ramp)
+    amp = _quantise(min(1.0, max(p.amplitude_min, amp)), p.amplitude_levels)
+    if coding == "amplitude":
+        f = p.nominal_frequency_Hz * amp if p.frequency_tracks_amplitude else p.nominal_frequency_Hz
+    else:
+        f = s.k_Hz_per_Nmm * x
+    return min(hi, max(lo, f)), amp
+
+
+def render_torque(
+    torque_base_Nm: Sequence[float] | FloatArray, settings: RenderSettings, cue: bool = False
+) -> GloveCommand:
+    """Steady-state map of one torque (3,) N·m in frame {0} → GloveCommand (no smoothing).
+
+    ``cue=True`` renders the same motors at full calibrated amplitude (unit-cue pulse).
+    A non-finite component renders all-off.
+    """
+    if len(torque_base_Nm) != 3:
+        raise ValueError(f"torque_base_Nm: must have 3 components (got {len(torque_base_Nm)})")
+    m = [float(torque_base_Nm[0]) * 1e3, float(torque_base_Nm[1]) * 1e3]
+    m.append(float(torque_base_Nm[2]) * 1e3)
+    if not (math.isfinite(m[0]) and math.isfinite(m[1]) and math.isfinite(m[2])):
+        return ALL_OFF
+    freq = [0.0] * N_MOTORS
+    amp = [0.0] * N_MOTORS
+    for axis in range(3):
+        v = m[axis]
+        if v == 0.0:
+            continue
+        ch = 2 * axis if v > 0.0 else 2 * axis + 1
+        freq[ch], amp[ch] = _code_motor(abs(v), ch, settings, cue)
+        if amp[ch] == 0.0:
+            freq[ch] = 0.0
+    return GloveCommand(tuple(freq), tuple(amp))
+
+
+# --- smoothing ----------------------------------------------------------------------------
+
+
+def smoothing_alpha(tau_s: float, dt_s: float) -> float:
+    """Gain α of the one-pole low-pass for time constant ``tau_s`` and step ``dt_s``."""
+    if tau_s <= 0.0:
+        return 1.0
+    return 1.0 - math.exp(-dt_s / tau_s)
+
+
+def smoothing_group_delay_s(tau_s: float, dt_s: float) -> float:
+    """Low-frequency group delay (1 − α)/α · Δt of the smoothing filter, in s (≤ τ)."""
+    a = smoothing_alpha(tau_s, dt_s)
+    return (1.0 - a) / a * dt_s if a > 0 else math.inf
+
+
+# --- time-multiplexed renderer ------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RenderState:
+    """Renderer state between samples (start with ``RenderState()``).
+
+    filtered: (unit, smoothed torque N·m) per contacted unit; unit: the unit being
+    rendered; slot_start_s / cue_pulses: its slot; visited: units shown this cycle.
+    """
+
+    t_s: float | None = None
+    filtered: tuple[tuple[int, tuple[float, float, float]], ...] = ()
+    unit: int | None = None
+    slot_start_s: float = 0.0
+    cue_pulses: int = 0
+    visited: tuple[int, ...] = ()
+
+
+def _order(
+    eligible: list[int], filtered: dict[int, tuple[float, float, float]], policy: str
+) -> list[int]:
+    if policy == "largest":
+        # Ties go to the more distal unit, which is the more likely contact (PHYSICS.md §4b).
+        return sorted(eligible, key=lambda u: (-math.hypot(*filtered[u]), -u))
+    return sorted(eligible, reverse=True)
+
+
+def step(
+    settings: RenderSettings, state: RenderState, units: Sequence[UnitTorque], t_s: float
+) -> tuple[RenderState, GloveCommand]:
+    """Advance the renderer to time ``t_s`` (s, non-decreasing) with this sample's units."""
+    if not math.isfinite(t_s):
+        raise ValueError(f"t_s: must be finite (got {t_s})")
+    if state.t_s is not None and t_s < state.t_s:
+        raise ValueError(f"t_s: time went backwards ({t_s} < {state.t_s})")
+    seen: set[int] = set()
+    contacted: dict[int, tuple[float, float, float]] = {}
+    for u in units:
+        if u.unit in seen:
+            raise ValueError(f"units: unit {u.unit} appears twice in one sample")
+        seen.add(u.unit)
+        tq = u.torque_base_Nm
+        x, y, z = float(tq[0]), float(tq[1]), float(tq[2])
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            return RenderState(t_s=t_s), ALL_OFF  # no contact, and forget the filters
+        if u.significant:
+            contacted[u.unit] = (x, y, z)
+
+    previous = dict(state.filtered)
+    alpha = 1.0 if state.t_s is None else smoothing_alpha(settings.smoothing_tau_s, t_s - state.t_s)
+    filtered: dict[int, tuple[float, float, float]] = {}
+    for unit, x3 in contacted.items():
+        y3 = previous.get(unit)
+        if y3 is None:
+            filtered[unit] = x3
+        else:
+            filtered[unit] = (
+                y3[0] + alpha * (x3[0] - y3[0]),
+                y3[1] + alpha * (x3[1] - y3[1]),
+                y3[2] + alpha * (x3[2] - y3[2]),
+            )
+    ftuple = tuple(filtered.items())
+
+    if settings.policy == "selected":
+        eligible = [settings.selected_unit] if settings.selected_unit in filtered else []
+    else:
+        eligible = list(filtered)
+    if not eligible:
+        return RenderState(t_s=t_s, filtered=ftuple), ALL_OFF
+
+    new = replace(state, t_s=t_s, filtered=ftuple)
+    current = state.unit if state.unit in filtered and state.unit in eligible else None
+    slot_over = (
+        t_s - state.slot_start_s >= settings.cue_duration_s(state.cue_pulses) + settings.dwell_s
+    )
+    if current is None or slot_over:
+        order = _order([u for u in eligible if u is not None], filtered, settings.policy)
+        visited = state.visited
+        remaining = [u for u in order if u not in visited]
+        if not remaining:
+            visited, remaining = (), order
+        pick = remaining[0]
+        cue = pick if settings.unit_cue and pick != current else 0
+        new = replace(new, unit=pick, slot_start_s=t_s, cue_pulses=cue, visited=(*visited, pick))
+
+    assert new.unit is not None
+    torque = filtered[new.unit]
+    elapsed = t_s - new.slot_start_s
+    if elapsed < settings.cue_duration_s(new.cue_pulses):
+        period = settings.cue_on_s + settings.cue_off_s
+        k = int(elapsed // period)
+        if k < new.cue_pulses and elapsed - k * period < settings.cue_on_s:
+            return new, render_torque(torque, settings, cue=True)
+        return new, ALL_OFF
+    return new, render_torque(torque, settings)
+
+
+def render_sequence(
+    settings: RenderSettings,
+    samples: Sequence[Sequence[UnitTorque]],
+    times_s: Sequence[float] | FloatArray,
+) -> list[GloveCommand]:
+    """Run :func:`step` over ``samples`` at ``times_s`` (same length) from a fresh state."""
+    if len(samples) != len(times_s):
+        raise ValueError(f"times_s: {len(times_s)} times for {len(samples)} samples")
+    state = RenderState()
+    out: list[GloveCommand] = []
+    for units, t in zip(samples, times_s, strict=True):
+        state, cmd = step(settings, state, units, float(t))
+        out.append(cmd)
+    return out
+
+
+# --- calibration routine ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Pulse:
+    """One step of the calibration routine: at ``start_s`` send ``command`` (then off)."""
+
+    start_s: float
+    duration_s: float
+    channel: int
+    level: float
+    command: GloveCommand
+
+
+def calibration_sequence(
+    profile: ActuatorProfile,
+    pulse_s: float = 0.3,
+    gap_s: float = 0.2,
+    levels: Sequence[float] = (1.0,),
+    channels: Sequence[int] = tuple(range(N_MOTORS)),
+) -> tuple[Pulse, ...]:
+    """Pulse each motor in turn at each amplitude of ``levels`` (a staircase for thresholds).
+
+    Pulses run at the profile's nominal frequency; all other motors are off. Between
+    pulses the glove is all-off for ``gap_s``.
+    """
+    if not (math.isfinite(pulse_s) and pulse_s >= max(profile.latency_s, 1e-3)):
+        raise ValueError(f"pulse_s: must be >= the actuator latency {profile.latency_s} s")
+    if not (math.isfinite(gap_s) and gap_s >= 0):
+        raise ValueError("gap_s: must be finite and >= 0")
+    out: list[Pulse] = []
+    t = 0.0
+    for ch in channels:
+        if not 0 <= ch < N_MOTORS:
+            raise ValueError(f"channels: {ch} is not a channel 0..{N_MOTORS - 1}")
+        for level in levels:
+            if not (math.isfinite(level) and 0 < level <= 1):
+                raise ValueError(f"levels: {level} must lie in (0, 1]")
+            a = _quantise(max(profile.amplitude_min, level), profile.amplitude_levels)
+            f = profile.nominal_frequency_Hz * a if profile.frequency_tracks_amplitude else None
+            freq = [0.0] * N_MOTORS
+            amp = [0.0] * N_MOTORS
+            lo, hi = profile.band_Hz
+            freq[ch] = min(hi, max(lo, f if f is not None else profile.nominal_frequency_Hz))
+            amp[ch] = a
+            out.append(Pulse(t, pulse_s, ch, a, GloveCommand(tuple(freq), tuple(amp))))
+            t += pulse_s + gap_s
+    return tuple(out)

@@ -1,0 +1,116 @@
+"""Turn shot states into a :class:`SimResult`: samples, wrenches, poses, load ground truth."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from cathsense.sim.model import moments_from_tensions
+from cathsense.sim.results import ContactReport, LoadReport, SimResult
+from cathsense.sim.rod import contact_force, solve_uv
+from cathsense.sim.shoot import tensions_from_x
+
+if TYPE_CHECKING:
+    from cathsense.sim.solve import Problem, Simulator
+
+FloatArray = NDArray[np.float64]
+
+
+@njit(cache=True)
+def node_strains(Y, step_unit, kbt, kse, rm, T):  # type: ignore[no-untyped-def]
+    """(u, v) at every node (K+1, 6), with the unit of the step leaving the node."""
+    K = step_unit.shape[0]
+    out = np.zeros((K + 1, 6))
+    uv = np.zeros(6)
+    uv[5] = 1.0
+    mh = np.empty(3)
+    nh = np.empty(3)
+    for k in range(K + 1):
+        un = step_unit[min(k, K - 1)]
+        R = Y[k, 3:12]
+        for a in range(3):
+            mh[a] = R[a] * Y[k, 15] + R[3 + a] * Y[k, 16] + R[6 + a] * Y[k, 17]
+            nh[a] = R[a] * Y[k, 12] + R[3 + a] * Y[k, 13] + R[6 + a] * Y[k, 14]
+        solve_uv(mh[0], mh[1], mh[2], nh[0], nh[1], nh[2], kbt[un], kse[un], rm, T, un, uv)
+        out[k] = uv
+    return out
+
+
+@njit(cache=True)
+def node_contacts(Y, obs):  # type: ignore[no-untyped-def]
+    """Force per length (n_obs, K+1, 3) of each obstacle at the nodes."""
+    out = np.zeros((obs.shape[0], Y.shape[0], 3))
+    f = np.empty(3)
+    for o in range(obs.shape[0]):
+        for k in range(Y.shape[0]):
+            contact_force(Y[k, 0], Y[k, 1], Y[k, 2], obs[o : o + 1], f)
+            out[o, k] = f
+    return out
+
+
+def joint_variables(R_prev: FloatArray, R_next: FloatArray) -> tuple[float, float]:
+    """(α, β) from the end-disk z-axis seen in the base-disk frame (PHYSICS.md §2)."""
+    z = R_prev.T @ R_next[:, 2]
+    z = z / np.linalg.norm(z)
+    beta = math.atan2(math.hypot(z[0], z[1]), z[2])
+    alpha = math.atan2(z[1], z[0]) if beta > 1e-14 else 0.0
+    return alpha, beta
+
+
+def build_result(
+    sim: Simulator, prob: Problem, x: FloatArray, Y: FloatArray, out: Any
+) -> SimResult:
+    robot, kp, g = sim.robot, sim.kp, prob.grid
+    N = robot.n_units
+    T = tensions_from_x(x, prob.mode, prob.up, kp.phi, prob.Tg, kp.sc)
+    R = Y[:, 3:12].reshape(-1, 3, 3)
+    uv = node_strains(Y, g.step_unit, prob.up[:, 0:3], prob.up[:, 3:6], kp.rm, T)
+    un = g.step_unit[np.minimum(np.arange(Y.shape[0]), g.step_unit.size - 1)]
+    m_loc = prob.up[un, 0:3] * uv[:, 0:3]
+    n_loc = prob.up[un, 3:6] * (uv[:, 3:6] - np.array([0.0, 0.0, 1.0]))
+    T_0_i = np.repeat(np.eye(4)[None], N + 1, axis=0)
+    for i, b in enumerate(g.bnode):
+        T_0_i[i, :3, :3] = R[b]
+        T_0_i[i, :3, 3] = Y[b, 0:3]
+    q = np.array([joint_variables(R[g.bnode[i]], R[g.bnode[i + 1]]) for i in range(N)])
+    reports = []
+    for n, ld in enumerate(prob.loads):
+        k = g.load_node[n]
+        F = R[k] @ ld.force if ld.frame == "local" else ld.force.copy()
+        Mo = R[k] @ ld.moment if ld.frame == "local" else ld.moment.copy()
+        tau0 = np.array([np.cross(Y[k, 0:3] - T_0_i[i, :3, 3], F) + Mo for i in range(N)])
+        tau_loc = np.einsum("iba,ib->ia", T_0_i[:N, :3, :3], tau0)
+        reports.append(LoadReport(ld.unit, ld.sigma, Y[k, 0:3].copy(), F, Mo, tau0, tau_loc))
+    contacts = []
+    if prob.obs.shape[0]:
+        dens = node_contacts(Y, prob.obs)
+        w = np.diff(g.s, prepend=g.s[0]) * 0.5 + np.diff(g.s, append=g.s[-1]) * 0.5
+        for o in range(prob.obs.shape[0]):
+            fo = dens[o]
+            total = (fo * w[:, None]).sum(0)
+            mag = np.linalg.norm(fo, axis=1) * w
+            touching = bool(mag.sum() > 0)
+            cen = (Y[:, 0:3] * mag[:, None]).sum(0) / mag.sum() if touching else np.full(3, np.nan)
+            contacts.append(ContactReport(fo, total, cen, touching))
+    return SimResult(
+        hold=("tensions", "joints", "motors")[prob.mode],
+        s_m=g.s.copy(),
+        positions_m=Y[:, 0:3].copy(),
+        rotations=R.copy(),
+        force_N=np.einsum("kab,kb->ka", R, n_loc),
+        moment_Nm=np.einsum("kab,kb->ka", R, m_loc),
+        tensions_N=T,
+        T_0_i=T_0_i,
+        q=q,
+        M_Nm=moments_from_tensions(robot, T),
+        cable_path_m=Y[-1, 18:].reshape(N, 3).copy(),
+        loads=tuple(reports),
+        contacts=tuple(contacts),
+        residual=float(np.max(np.abs(out.r))),
+        iterations=int(out.iterations),
+        evaluations=int(out.evaluations),
+    )

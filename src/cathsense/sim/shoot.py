@@ -1,0 +1,137 @@
+"""Numba shooting residuals of the three holds and their finite-difference Jacobian.
+
+Unknowns x (scaled, dimensionless): base composite force n(0)/fs (3), moment m(0)/(fs·Lt) (3),
+then per hold:
+
+- mode 0 ``tensions``: nothing more (tensions given);
+- mode 1 ``joints``: each unit's driving moment M_i/(fs·Lt) (2 per unit); tensions follow
+  from PHYSICS.md §3's inverse with the pretension policy (slackest cable at t_min) or, where
+  ``cm[i]`` is finite, a given common mode Σ_j T_ij = cm[i];
+- mode 2 ``motors``: every tension T_ij/fs (3 per unit).
+
+Residual (scaled): tip composite force/fs and moment/(fs·Lt) (must vanish: free end), then
+mode 1: the extracted (u_i, v_i) minus the target (rad); mode 2: T_ij minus the elastic cable
+law EA·(ℓ_routed + ℓ_ij − ℓ_free)/ℓ_free, divided by fs.
+
+Packed parameters: ``up`` (N, 10) per unit [kbt(3), kse(3), r, cm, L, 0]; ``phi`` (N, 3);
+``mot`` (N, 3, 2) [free length at zero motor angle minus drum pull, unused]; ``sc`` (6,)
+[fs, Lt, t_min, EA, routed length, 0].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from cathsense.sim.rod import NB, integrate
+
+
+@njit(cache=True)
+def tensions_from_x(x, mode, up, phi, Tg, sc):  # type: ignore[no-untyped-def]
+    """Cable tensions (N, 3) implied by the unknowns x of the given hold."""
+    N = up.shape[0]
+    fs, Lt, tmin = sc[0], sc[1], sc[2]
+    if mode == 0:
+        return Tg.copy()
+    T = np.empty((N, 3))
+    if mode == 2:
+        for i in range(N):
+            for j in range(3):
+                T[i, j] = x[6 + 3 * i + j] * fs
+        return T
+    for i in range(N):
+        mx = x[6 + 2 * i] * fs * Lt
+        my = x[7 + 2 * i] * fs * Lt
+        r = up[i, 6]
+        bmin = 1e300
+        for j in range(3):
+            b = 2.0 / (3.0 * r) * (-mx * math.sin(phi[i, j]) + my * math.cos(phi[i, j]))
+            T[i, j] = b
+            bmin = min(bmin, b)
+        pre = tmin - bmin if math.isnan(up[i, 7]) else up[i, 7] / 3.0
+        for j in range(3):
+            T[i, j] += pre
+    return T
+
+
+@njit(cache=True)
+def joint_uv(Ra, Rb, out, o):  # type: ignore[no-untyped-def]
+    """(u, v) of the end-disk z-axis of Rb seen in frame Ra (row-major 9-vectors) → out[o:o+2]."""
+    zx = Ra[0] * Rb[2] + Ra[3] * Rb[5] + Ra[6] * Rb[8]
+    zy = Ra[1] * Rb[2] + Ra[4] * Rb[5] + Ra[7] * Rb[8]
+    zz = Ra[2] * Rb[2] + Ra[5] * Rb[5] + Ra[8] * Rb[8]
+    sb = math.sqrt(zx * zx + zy * zy)
+    beta = math.atan2(sb, zz)
+    # β / sin β, smooth through β = 0 (the pair (u, v) is the singularity-free joint variable)
+    f = 1.0 + beta * beta / 6.0 if sb < 1e-8 else beta / (sb / math.sqrt(sb * sb + zz * zz))
+    nz = math.sqrt(sb * sb + zz * zz)
+    out[o] = f * zx / nz
+    out[o + 1] = f * zy / nz
+
+
+@njit(cache=True)
+def residual(  # type: ignore[no-untyped-def]
+    x, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, fd, obs, lnode, lloc,
+    lflt, Y, res,
+):  # fmt: skip
+    """Scaled shooting residual into res; Y (K+1, ns) receives the shot states."""
+    N = up.shape[0]
+    fs, Lt = sc[0], sc[1]
+    T = tensions_from_x(x, mode, up, phi, Tg, sc)
+    ns = Y.shape[1]
+    y0 = np.zeros(ns)
+    y0[3] = y0[7] = y0[11] = 1.0
+    for a in range(3):
+        y0[12 + a] = x[a] * fs
+        y0[15 + a] = x[3 + a] * fs * Lt
+    integrate(y0, s_nodes, step_unit, up[:, 0:3], up[:, 3:6], rm, T, fd, obs, lnode, lloc, lflt, Y)
+    tip = Y[Y.shape[0] - 1]
+    for a in range(3):
+        res[a] = tip[12 + a] / fs
+        res[3 + a] = tip[15 + a] / (fs * Lt)
+    if mode == 1:
+        uvb = np.empty(2 * N)
+        for i in range(N):
+            joint_uv(Y[bnode[i], 3:12], Y[bnode[i + 1], 3:12], uvb, 2 * i)
+            res[6 + 2 * i] = uvb[2 * i] - target[i, 0]
+            res[7 + 2 * i] = uvb[2 * i + 1] - target[i, 1]
+    elif mode == 2:
+        EA, routed = sc[3], sc[4]
+        for i in range(N):
+            for j in range(3):
+                free = mot[i, j, 0]
+                tel = EA * (routed + tip[NB + 3 * i + j] - free) / free
+                res[6 + 3 * i + j] = (T[i, j] - tel) / fs
+
+
+@njit(cache=True)
+def jacobian(  # type: ignore[no-untyped-def]
+    x, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, fd, obs, lnode, lloc,
+    lflt, Y, central, h,
+):  # fmt: skip
+    """Finite-difference Jacobian of ``residual`` in x (scaled, so one step size h fits all)."""
+    n = x.shape[0]
+    J = np.empty((n, n))
+    r0 = np.empty(n)
+    r1 = np.empty(n)
+    if not central:
+        residual(x, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, fd, obs,
+                 lnode, lloc, lflt, Y, r0)  # fmt: skip
+    xp = x.copy()
+    for c in range(n):
+        xp[c] = x[c] + h
+        residual(xp, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, fd, obs,
+                 lnode, lloc, lflt, Y, r1)  # fmt: skip
+        if central:
+            xp[c] = x[c] - h
+            residual(xp, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, fd,
+                     obs, lnode, lloc, lflt, Y, r0)  # fmt: skip
+            for a in range(n):
+                J[a, c] = (r1[a] - r0[a]) / (2.0 * h)
+        else:
+            for a in range(n):
+                J[a, c] = (r1[a] - r0[a]) / h
+        xp[c] = x[c]
+    return J

@@ -1,0 +1,294 @@
+"""Shooting solves of the three holds (tensions, joints, motors), warm-startable.
+
+Usage::
+
+    sim = Simulator(load_robot("article-3unit"))
+    res = sim.solve_joints(q, loads=(PointLoad(2, 0.5, force=(0, 0.2, 0)),))
+    res.tensions_N, res.q, res.loads[0].torque_about_unit_base_Nm
+
+A Simulator remembers, per hold, the last solution and its Newton Jacobian: the next solve
+of a slowly moving robot starts from both (Broyden-updated), which is what makes it fast.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cathsense.robot import Robot
+from cathsense.sim import model as mdl
+from cathsense.sim.loads import Grid, Obstacle, PointLoad, build_grid, obstacle_rows, pack_loads
+from cathsense.sim.newton import NewtonOutcome, newton_broyden
+from cathsense.sim.post import build_result
+from cathsense.sim.results import ConvergenceError, ImpossibleRequestError, SimResult
+from cathsense.sim.rod import NB
+from cathsense.sim.shoot import jacobian, residual
+
+FloatArray = NDArray[np.float64]
+MODES = {"tensions": 0, "joints": 1, "motors": 2}
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Everything one shooting residual needs (kernel arrays)."""
+
+    mode: int
+    up: FloatArray
+    Tg: FloatArray
+    target: FloatArray
+    mot: FloatArray
+    grid: Grid
+    obs: FloatArray
+    lloc: NDArray[np.int64]
+    lflt: FloatArray
+    loads: tuple[PointLoad, ...]
+    obstacles: tuple[Obstacle, ...]
+
+
+class Simulator:
+    """Cosserat-rod reference model of one robot (see :mod:`cathsense.sim.rod`)."""
+
+    def __init__(self, robot: Robot, options: mdl.SimOptions | None = None) -> None:
+        self.robot = robot
+        self.options = options or mdl.SimOptions()
+        self.kp = mdl.kernel_params(robot, self.options)
+        self._warm: dict[int, tuple[FloatArray, FloatArray]] = {}
+        self.last_problem: Problem | None = None
+
+    # --- public holds ---------------------------------------------------------------------
+
+    def solve_tensions(
+        self,
+        tensions_N: FloatArray,
+        loads: tuple[PointLoad, ...] = (),
+        obstacles: tuple[Obstacle, ...] = (),
+        warm: bool = True,
+    ) -> SimResult:
+        """Shape under given cable tensions (N, 3) in N."""
+        T = self._check_tensions(tensions_N)
+        prob = self._problem(0, loads, obstacles, Tg=T)
+        q_guess = mdl.cc_q_from_moments(self.robot, mdl.moments_from_tensions(self.robot, T))
+        return self._run(prob, lambda: self._guess(prob, q_guess, None), warm)
+
+    def solve_joints(
+        self,
+        q: FloatArray,
+        loads: tuple[PointLoad, ...] = (),
+        obstacles: tuple[Obstacle, ...] = (),
+        warm: bool = True,
+        common_mode_N: FloatArray | None = None,
+    ) -> SimResult:
+        """Tensions holding each unit's end disk at q (N, 2) = (α_i, β_i) rad.
+
+        The common mode follows the pretension policy (each unit's slackest cable at
+        robot.cables.min_tension) unless ``common_mode_N`` (N,) gives Σ_j T_ij per unit.
+        """
+        q = self._check_q(q)
+        up = self.kp.up.copy()
+        if common_mode_N is not None:
+            cm = np.asarray(common_mode_N, float).reshape(-1)
+            if cm.shape != (self.robot.n_units,) or not np.all(np.isfinite(cm)):
+                raise ValueError(f"common_mode_N: expected {self.robot.n_units} finite values")
+            up[:, 7] = cm
+        uv = q[:, 1:2] * np.stack([np.cos(q[:, 0]), np.sin(q[:, 0])], axis=1)
+        prob = self._problem(1, loads, obstacles, target=uv, up=up)
+        res = self._run(
+            prob, lambda: self._guess(prob, q, mdl.cc_free_moments(self.robot, q)), warm
+        )
+        neg = np.argwhere(res.tensions_N < 0.0)
+        if neg.size:
+            i, j = neg[0]
+            raise ImpossibleRequestError(
+                f"joints hold: cable {j + 1} of unit {i + 1} would need a negative tension "
+                f"({res.tensions_N[i, j]:.4g} N); raise common_mode_N"
+            )
+        return res
+
+    def solve_motors(
+        self,
+        motor_rad: FloatArray,
+        loads: tuple[PointLoad, ...] = (),
+        obstacles: tuple[Obstacle, ...] = (),
+        warm: bool = True,
+    ) -> SimResult:
+        """Elastic cables, motor angles (N, 3) rad held (0 = straight robot, slack cables)."""
+        th = np.asarray(motor_rad, float)
+        N = self.robot.n_units
+        if th.shape != (N, 3) or not np.all(np.isfinite(th)):
+            raise ValueError(f"motor_rad: expected ({N}, 3) finite values, got {th.shape}")
+        pulls = th * self.robot.actuation.pull_per_rad
+        mot = np.zeros((N, 3, 2))
+        mot[:, :, 0] = self.kp.free_length - pulls
+        if np.any(mot[:, :, 0] <= 0):
+            raise ImpossibleRequestError("motor_rad: a motor reels in more than the cable's length")
+        prob = self._problem(2, loads, obstacles, mot=mot)
+
+        def guess() -> FloatArray:
+            q_guess = mdl.pulls_to_q(self.robot, pulls)
+            stretch = pulls - mdl.cc_pulls(self.robot, q_guess)
+            T0 = np.maximum(self.kp.sc[3] * stretch / mot[:, :, 0], 0.0)
+            x0 = self._guess(prob, q_guess, None)
+            x0[6:] = T0.reshape(-1) / self.kp.sc[0]
+            return x0
+
+        res = self._run(prob, guess, warm)
+        neg = np.argwhere(res.tensions_N < 0.0)
+        if neg.size:
+            i, j = neg[0]
+            raise ImpossibleRequestError(
+                f"motors hold: cable {j + 1} of unit {i + 1} is slack (would need "
+                f"{res.tensions_N[i, j]:.4g} N, a push); increase its motor angle"
+            )
+        return res
+
+    def forget(self) -> None:
+        """Drop the warm-start memory (the next solve is cold)."""
+        self._warm.clear()
+
+    # --- internals ------------------------------------------------------------------------
+
+    def _check_tensions(self, tensions_N: FloatArray) -> FloatArray:
+        T = np.asarray(tensions_N, float)
+        N = self.robot.n_units
+        if T.shape != (N, 3):
+            raise ValueError(f"tensions_N: expected shape ({N}, 3), got {T.shape}")
+        if not np.all(np.isfinite(T)):
+            raise ValueError("tensions_N: contains a non-finite value")
+        if np.any(T < 0):
+            i, j = np.argwhere(T < 0)[0]
+            raise ImpossibleRequestError(
+                f"tensions_N[{i}][{j}] = {T[i, j]:.4g} N: cables can only pull (T >= 0)"
+            )
+        return T
+
+    def _check_q(self, q: FloatArray) -> FloatArray:
+        q = np.asarray(q, float)
+        N = self.robot.n_units
+        if q.shape != (N, 2) or not np.all(np.isfinite(q)):
+            raise ValueError(f"q: expected ({N}, 2) finite joint variables, got {q.shape}")
+        for i, (beta, bmax) in enumerate(zip(q[:, 1], self.robot.beta_max, strict=True)):
+            if beta < 0 or beta > bmax + 1e-12:
+                raise ImpossibleRequestError(
+                    f"q: unit {i + 1} beta = {math.degrees(beta):.3f} deg outside the joint "
+                    f"limit [0, {math.degrees(bmax):.3f}] deg"
+                )
+        return q
+
+    def _problem(
+        self,
+        mode: int,
+        loads: tuple[PointLoad, ...],
+        obstacles: tuple[Obstacle, ...],
+        Tg: FloatArray | None = None,
+        target: FloatArray | None = None,
+        mot: FloatArray | None = None,
+        up: FloatArray | None = None,
+    ) -> Problem:
+        N = self.robot.n_units
+        loads = tuple(loads)
+        for n, ld in enumerate(loads):
+            if not 0 <= ld.unit < N:
+                raise ValueError(f"loads[{n}].unit: {ld.unit} outside 0..{N - 1}")
+        grid = build_grid(self.robot.lengths, self.options.steps_per_unit, loads)
+        lloc, lflt = pack_loads(loads)
+        rod_radius = 0.5 * max(u.backbone_diameter for u in self.robot.units)
+        return Problem(
+            mode,
+            self.kp.up if up is None else up,
+            np.zeros((N, 3)) if Tg is None else Tg,
+            np.zeros((N, 2)) if target is None else target,
+            np.ones((N, 3, 2)) if mot is None else mot,
+            grid,
+            obstacle_rows(tuple(obstacles), rod_radius),
+            lloc,
+            lflt,
+            loads,
+            tuple(obstacles),
+        )
+
+    def n_unknowns(self, mode: int) -> int:
+        return 6 + {0: 0, 1: 2, 2: 3}[mode] * self.robot.n_units
+
+    def _guess(self, prob: Problem, q: FloatArray, M: FloatArray | None) -> FloatArray:
+        """Base wrench balancing the loads on the CC shape q (and M_i for the joints hold)."""
+        fs, Lt = self.kp.sc[0], self.kp.sc[1]
+        n0 = np.zeros(3)
+        m0 = np.zeros(3)
+        for ld in prob.loads:
+            T = mdl.cc_point(q, self.robot.lengths, ld.unit, ld.sigma)
+            F = T[:3, :3] @ ld.force if ld.frame == "local" else ld.force
+            Mo = T[:3, :3] @ ld.moment if ld.frame == "local" else ld.moment
+            n0 += F
+            m0 += np.cross(T[:3, 3], F) + Mo
+        if np.any(self.kp.fd):
+            tip = mdl.cc_point(q, self.robot.lengths, self.robot.n_units - 1, 1.0)[:3, 3]
+            W = self.kp.fd * Lt
+            n0 += W
+            m0 += np.cross(0.5 * tip, W)
+        x = np.zeros(self.n_unknowns(prob.mode))
+        x[:3] = n0 / fs
+        x[3:6] = m0 / (fs * Lt)
+        if prob.mode == 1 and M is not None:
+            x[6:] = M.reshape(-1) / (fs * Lt)
+        return x
+
+    def _funcs(self, prob: Problem, Y: FloatArray):  # type: ignore[no-untyped-def]
+        kp, g = self.kp, prob.grid
+        # fmt: off
+        args = (prob.mode, prob.up, kp.phi, kp.rm, prob.Tg, prob.target, prob.mot, kp.sc, g.s,
+                g.step_unit, g.bnode, kp.fd, prob.obs, g.load_node, prob.lloc, prob.lflt, Y)
+        # fmt: on
+
+        def f(x: FloatArray) -> FloatArray:
+            r = np.empty(x.size)
+            residual(x, *args, r)
+            return r
+
+        def jac(x: FloatArray, central: bool = False, h: float = 1e-7) -> FloatArray:
+            J: FloatArray = jacobian(x, *args, central, h)
+            return J
+
+        return f, jac
+
+    def states(self, prob: Problem) -> FloatArray:
+        return np.empty((prob.grid.s.size, NB + 3 * self.robot.n_units))
+
+    def _run(self, prob: Problem, guess: Callable[[], FloatArray], warm: bool) -> SimResult:
+        Y = self.states(prob)
+        f, jac = self._funcs(prob, Y)
+        opt = self.options
+        if warm and prob.mode in self._warm:
+            x0, J0 = self._warm[prob.mode]
+            out = newton_broyden(f, jac, x0, J0, opt.tol, opt.max_iter)
+            if not out.converged:  # stale memory: retry cold
+                out = newton_broyden(f, jac, guess(), None, opt.tol, opt.max_iter)
+        else:
+            out = newton_broyden(f, jac, guess(), None, opt.tol, opt.max_iter)
+        if not out.converged and prob.mode != 2:
+            out = self._continuation(prob, guess(), Y) or out
+        if not out.converged:
+            self._warm.pop(prob.mode, None)
+            raise ConvergenceError(
+                list(MODES)[prob.mode], float(np.max(np.abs(out.r))), out.iterations
+            )
+        self._warm[prob.mode] = (out.x.copy(), out.J.copy())
+        self.last_problem = prob
+        f(out.x)  # leave Y at the solution
+        return build_result(self, prob, out.x, Y, out)
+
+    def _continuation(self, prob: Problem, x0: FloatArray, Y: FloatArray) -> NewtonOutcome | None:
+        """Ramp loads and actuation from a tenth to full, each step warm from the last."""
+        x, J = x0.copy(), None
+        out = None
+        for t in np.linspace(0.1, 1.0, 10):
+            step = replace(prob, lflt=prob.lflt * t, Tg=prob.Tg * t, target=prob.target * t)
+            f, jac = self._funcs(step, Y)
+            out = newton_broyden(f, jac, x, J, self.options.tol, self.options.max_iter)
+            if not out.converged:
+                return None
+            x, J = out.x, out.J
+        return out

@@ -1,0 +1,433 @@
+"""The study definition: a TOML file validated like robot files (PHYSICS.md §6, check F).
+
+Errors name the file, the line and the field (``study.toml:12: scenes[2].depth_mm: must
+be > 0 (got -1.0)``); unknown keys are rejected. The line lookup is the robot loader's
+(``cathsense.robot.loader._line_index``), imported rather than copied.
+
+Layout (every table except [[scenes]] is optional; defaults shown in ``docs/study.md``)::
+
+    name = "disengage"               # study name
+    robot = "article-3unit"          # built-in name or path (relative to this file)
+    seed = 1                         # trial-order randomisation
+    [subjects]
+    ids = ["S01", "S02"]             # pseudonymous IDs only (pattern ^[A-Z]{1,3}[0-9]{1,4}$)
+    # or: count = 24                 # S01 … S24
+    [protocol]
+    conditions = ["torque", "vibrotactile"]   # balanced Latin square over these
+    rest_min = 60.0                  # rest between stages (the article: at least 1 h)
+    training_trials = 1              # per stage, before the recorded trials
+    masking = "white noise over headphones"   # checklist item confirmed before each stage
+    tlx = true                       # raw NASA-TLX after each condition
+    trial_timeout_s = 180.0
+    dt_ms = 20.0                     # virtual-environment step
+    [feedback]                       # rendering of the estimated torque
+    torque_gain = 1.0                # k of −k·N_c on the master
+    master_max_torque_Nmm = 300.0
+    glove_k_Hz_per_Nmm = 4.0
+    glove_saturation_Nmm = 100.0
+    glove_threshold_Nmm = 5.0
+    glove_actuator = "voice-coil"
+    [estimator]
+    tension_noise_N = 0.05
+    [[scenes]]                       # one table per trial scene
+    name = "unit3-lateral"
+    contact_unit = 3                 # 1-based; the unit in contact and driven by the master
+    q_deg = [[0, 20], [0, 20], [90, 30]]   # start joint variables (α, β) per unit
+    contact_sigma = 0.8              # arc fraction of the contact point at the start
+    normal_deg = 0.0                 # contact normal in that cross-section, from its x axis
+    depth_mm = 3.0                   # initial penetration
+    stiffness_N_per_mm = 0.5         # tissue penalty stiffness
+    obstacle_radius_mm = 8.0         # spherical obstacle
+    count = 1                        # recorded trials of this scene per stage
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import re
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from cathsense.robot.loader import _field_name, _line_index
+
+CONDITIONS = ("torque", "vibrotactile")
+SUBJECT_ID = re.compile(r"^[A-Z]{1,3}[0-9]{1,4}$")
+ACTUATORS = ("ERM", "LRA", "voice-coil")
+
+
+class StudyFileError(ValueError):
+    """A study definition is malformed; the message names file, line and field."""
+
+
+def check_subject_id(sid: str) -> str | None:
+    """Why ``sid`` is not a pseudonymous ID (e.g. ``S01``), or None."""
+    if not isinstance(sid, str):
+        return f"expected a string ID such as 'S01', got {sid!r}"
+    if "@" in sid:
+        return f"{sid!r} looks like an e-mail address; use pseudonymous IDs such as 'S01'"
+    if not SUBJECT_ID.match(sid):
+        return (
+            f"{sid!r} is not a pseudonymous ID (1–3 capital letters then 1–4 digits, "
+            "e.g. 'S01'); never put names in study files"
+        )
+    return None
+
+
+@dataclass(frozen=True)
+class Scene:
+    """One trial scene. q_deg: ((α, β) deg per unit); contact_unit 1-based."""
+
+    name: str
+    contact_unit: int
+    q_deg: tuple[tuple[float, float], ...]
+    contact_sigma: float
+    normal_deg: float
+    depth_mm: float
+    stiffness_N_per_mm: float
+    obstacle_radius_mm: float
+    count: int
+
+
+@dataclass(frozen=True)
+class Feedback:
+    torque_gain: float = 1.0
+    master_max_torque_Nmm: float = 300.0
+    glove_k_Hz_per_Nmm: float = 4.0
+    glove_saturation_Nmm: float = 100.0
+    glove_threshold_Nmm: float = 5.0
+    glove_actuator: str = "voice-coil"
+
+
+@dataclass(frozen=True)
+class StudyDefinition:
+    name: str
+    robot: str
+    seed: int
+    subjects: tuple[str, ...]
+    conditions: tuple[str, ...]
+    rest_min: float
+    training_trials: int
+    masking: str
+    tlx: bool
+    trial_timeout_s: float
+    dt_ms: float
+    feedback: Feedback
+    tension_noise_N: float
+    scenes: tuple[Scene, ...]
+    source: str = "<string>"
+    sha256: str = ""
+
+    def order(self, subject: str) -> tuple[str, ...]:
+        """This subject's condition order: row (index mod rows) of the balanced Latin square."""
+        if subject not in self.subjects:
+            raise ValueError(f"subject {subject!r} is not listed in {self.source}")
+        rows = balanced_latin_square(len(self.conditions))
+        row = rows[self.subjects.index(subject) % len(rows)]
+        return tuple(self.conditions[k] for k in row)
+
+    @property
+    def balanced(self) -> bool:
+        """Whether every order row is used equally often."""
+        return len(self.subjects) % len(balanced_latin_square(len(self.conditions))) == 0
+
+    @property
+    def recorded_trials(self) -> int:
+        return sum(s.count for s in self.scenes)
+
+
+def balanced_latin_square(n: int) -> list[list[int]]:
+    """Williams design: n rows (2n for odd n) in which every condition appears once per
+    position and precedes every other condition equally often (first-order carryover)."""
+    if n < 1:
+        raise ValueError(f"need at least one condition, got {n}")
+    first = [0]
+    lo, hi = 1, n - 1
+    for k in range(1, n):
+        if k % 2:
+            first.append(lo)
+            lo += 1
+        else:
+            first.append(hi)
+            hi -= 1
+    rows = [[(c + r) % n for c in first] for r in range(n)]
+    if n % 2:
+        rows += [row[::-1] for row in rows]
+    return rows
+
+
+# --- parsing ------------------------------------------------------------------------------
+
+
+class _Ctx:
+    def __init__(self, source: str, text: str) -> None:
+        self.source = source
+        self.lines = _line_index(text)
+
+    def fail(self, path: tuple[Any, ...], message: str) -> StudyFileError:
+        line = None
+        for cut in range(len(path), 0, -1):
+            line = self.lines.get(path[:cut])
+            if line is not None:
+                break
+        where = f"{self.source}:{line}" if line is not None else self.source
+        return StudyFileError(f"{where}: {_field_name(path)}: {message}")
+
+
+Check = Callable[[Any], str | None]
+
+
+def _pos(v: float) -> str | None:
+    return None if v > 0 else f"must be > 0 (got {v})"
+
+
+def _nonneg(v: float) -> str | None:
+    return None if v >= 0 else f"must be >= 0 (got {v})"
+
+
+def _fraction(v: float) -> str | None:
+    return None if 0 < v <= 1 else f"must lie in (0, 1] (got {v})"
+
+
+def _num(ctx: _Ctx, path: tuple[Any, ...], v: Any, check: Check | None = None) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise ctx.fail(path, f"expected a number, got {type(v).__name__} {v!r}")
+    x = float(v)
+    if not math.isfinite(x):
+        raise ctx.fail(path, f"must be finite (got {x})")
+    if check is not None and (problem := check(x)):
+        raise ctx.fail(path, problem)
+    return x
+
+
+def _int(ctx: _Ctx, path: tuple[Any, ...], v: Any, minimum: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise ctx.fail(path, f"expected an integer, got {type(v).__name__} {v!r}")
+    if v < minimum:
+        raise ctx.fail(path, f"must be >= {minimum} (got {v})")
+    return v
+
+
+def _str(ctx: _Ctx, path: tuple[Any, ...], v: Any) -> str:
+    if not isinstance(v, str) or not v.strip():
+        raise ctx.fail(path, f"expected a non-empty string, got {v!r}")
+    return v
+
+
+def _bool(ctx: _Ctx, path: tuple[Any, ...], v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise ctx.fail(path, f"expected true or false, got {v!r}")
+    return v
+
+
+def _table(ctx: _Ctx, path: tuple[Any, ...], v: Any, allowed: set[str]) -> dict[str, Any]:
+    if not isinstance(v, dict):
+        raise ctx.fail(path, f"expected a table, got {type(v).__name__}")
+    for key in v:
+        if key not in allowed:
+            raise ctx.fail((*path, key), f"unknown key (allowed: {', '.join(sorted(allowed))})")
+    return v
+
+
+TOP = {"name", "robot", "seed", "subjects", "protocol", "feedback", "estimator", "scenes"}
+PROTOCOL = {
+    "conditions",
+    "rest_min",
+    "training_trials",
+    "masking",
+    "tlx",
+    "trial_timeout_s",
+    "dt_ms",
+}
+SCENE = {
+    "name",
+    "contact_unit",
+    "q_deg",
+    "contact_sigma",
+    "normal_deg",
+    "depth_mm",
+    "stiffness_N_per_mm",
+    "obstacle_radius_mm",
+    "count",
+}
+FEEDBACK = set(Feedback.__dataclass_fields__)
+
+
+def _subjects(ctx: _Ctx, raw: Any) -> tuple[str, ...]:
+    tab = _table(ctx, ("subjects",), raw, {"ids", "count"})
+    if ("ids" in tab) == ("count" in tab):
+        raise ctx.fail(("subjects",), "give exactly one of 'ids' or 'count'")
+    if "count" in tab:
+        n = _int(ctx, ("subjects", "count"), tab["count"], 1)
+        width = max(2, len(str(n)))
+        return tuple(f"S{k:0{width}d}" for k in range(1, n + 1))
+    ids = tab["ids"]
+    if not isinstance(ids, list) or not ids:
+        raise ctx.fail(("subjects", "ids"), "expected a non-empty list of IDs")
+    for k, sid in enumerate(ids):
+        if problem := check_subject_id(sid):
+            raise ctx.fail(("subjects", "ids"), f"entry {k + 1}: {problem}")
+    if len(set(ids)) != len(ids):
+        dup = next(s for s in ids if ids.count(s) > 1)
+        raise ctx.fail(("subjects", "ids"), f"duplicate ID {dup!r}")
+    return tuple(ids)
+
+
+def _scene(ctx: _Ctx, k: int, raw: Any, n_units: int | None) -> Scene:
+    path: tuple[Any, ...] = ("scenes", k)
+    tab = _table(ctx, path, raw, SCENE)
+    for key in ("name", "contact_unit", "q_deg", "depth_mm"):
+        if key not in tab:
+            raise ctx.fail(path, f"missing field '{key}'")
+    q = tab["q_deg"]
+    ok = isinstance(q, list) and q and all(isinstance(r, list) and len(r) == 2 for r in q)
+    if not ok:
+        raise ctx.fail((*path, "q_deg"), "expected a list of [alpha, beta] pairs (deg), one per unit")
+    qq = tuple((_num(ctx, (*path, "q_deg"), a), _num(ctx, (*path, "q_deg"), b)) for a, b in q)
+    if n_units is not None and len(qq) != n_units:
+        raise ctx.fail((*path, "q_deg"), f"{len(qq)} units given, the robot has {n_units}")
+    for i, (_, b) in enumerate(qq, start=1):
+        if b < 0:
+            raise ctx.fail((*path, "q_deg"), f"unit {i}: beta must be >= 0 (got {b})")
+    unit = _int(ctx, (*path, "contact_unit"), tab["contact_unit"], 1)
+    if unit > len(qq):
+        raise ctx.fail((*path, "contact_unit"), f"unit {unit} beyond the {len(qq)} units of q_deg")
+    scene = Scene(
+        name=_str(ctx, (*path, "name"), tab["name"]),
+        contact_unit=unit,
+        q_deg=qq,
+        contact_sigma=_num(ctx, (*path, "contact_sigma"), tab.get("contact_sigma", 0.8), _fraction),
+        normal_deg=_num(ctx, (*path, "normal_deg"), tab.get("normal_deg", 0.0)),
+        depth_mm=_num(ctx, (*path, "depth_mm"), tab["depth_mm"], _pos),
+        stiffness_N_per_mm=_num(
+            ctx, (*path, "stiffness_N_per_mm"), tab.get("stiffness_N_per_mm", 0.5), _pos
+        ),
+        obstacle_radius_mm=_num(
+            ctx, (*path, "obstacle_radius_mm"), tab.get("obstacle_radius_mm", 8.0), _pos
+        ),
+        count=_int(ctx, (*path, "count"), tab.get("count", 1), 1),
+    )
+    if scene.depth_mm >= scene.obstacle_radius_mm:
+        raise ctx.fail((*path, "depth_mm"), "must be smaller than obstacle_radius_mm")
+    return scene
+
+
+def parse_study(
+    text: str, source: str = "<string>", n_units: Callable[[str], int] | None = None
+) -> StudyDefinition:
+    """Parse and validate study TOML ``text``. ``n_units(robot)`` (optional) returns the
+    robot's unit count so scene joint variables are checked against it."""
+    ctx = _Ctx(source, text)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        at = re.search(r"at line (\d+)", str(exc))
+        where = f"{source}:{at.group(1)}" if at else source
+        raise StudyFileError(f"{where}: invalid TOML: {exc}") from None
+    _table(ctx, (), data, TOP)
+    name = _str(ctx, ("name",), data.get("name", Path(source).stem))
+    robot = _str(ctx, ("robot",), data.get("robot", "article-3unit"))
+    seed = _int(ctx, ("seed",), data.get("seed", 1), 0)
+    if "subjects" not in data:
+        raise ctx.fail(("subjects",), "missing table [subjects] (ids = [...] or count = N)")
+    subjects = _subjects(ctx, data["subjects"])
+    pro = _table(ctx, ("protocol",), data.get("protocol", {}), PROTOCOL)
+    conds = pro.get("conditions", list(CONDITIONS))
+    if not isinstance(conds, list) or not conds:
+        raise ctx.fail(("protocol", "conditions"), "expected a non-empty list")
+    for c in conds:
+        if c not in CONDITIONS:
+            raise ctx.fail(
+                ("protocol", "conditions"), f"unknown condition {c!r} (known: {', '.join(CONDITIONS)})"
+            )
+    if len(set(conds)) != len(conds):
+        raise ctx.fail(("protocol", "conditions"), "a condition is listed twice")
+    fb_raw = _table(ctx, ("feedback",), data.get("feedback", {}), FEEDBACK)
+    fb_vals: dict[str, Any] = {}
+    for key, val in fb_raw.items():
+        p = ("feedback", key)
+        if key == "glove_actuator":
+            if val not in ACTUATORS:
+                raise ctx.fail(p, f"unknown actuator {val!r} (known: {', '.join(ACTUATORS)})")
+            fb_vals[key] = val
+        elif key in ("torque_gain", "glove_threshold_Nmm"):
+            fb_vals[key] = _num(ctx, p, val, _nonneg)
+        else:
+            fb_vals[key] = _num(ctx, p, val, _pos)
+    feedback = Feedback(**fb_vals)
+    if feedback.glove_threshold_Nmm >= feedback.glove_saturation_Nmm:
+        raise ctx.fail(("feedback", "glove_threshold_Nmm"), "must be below glove_saturation_Nmm")
+    est = _table(ctx, ("estimator",), data.get("estimator", {}), {"tension_noise_N"})
+    noise = _num(ctx, ("estimator", "tension_noise_N"), est.get("tension_noise_N", 0.05), _pos)
+    raw_scenes = data.get("scenes")
+    if not isinstance(raw_scenes, list) or not raw_scenes:
+        raise ctx.fail(("scenes",), "missing field 'scenes': at least one [[scenes]] table")
+    units = None
+    if n_units is not None:
+        try:
+            units = n_units(robot)
+        except ValueError as exc:
+            raise ctx.fail(("robot",), str(exc)) from None
+    scenes = tuple(_scene(ctx, k, raw, units) for k, raw in enumerate(raw_scenes, start=1))
+    names = [s.name for s in scenes]
+    for k, nm in enumerate(names, start=1):
+        if names.index(nm) != k - 1:
+            raise ctx.fail(("scenes", k, "name"), f"duplicate scene name {nm!r}")
+    return StudyDefinition(
+        name=name,
+        robot=robot,
+        seed=seed,
+        subjects=subjects,
+        conditions=tuple(conds),
+        rest_min=_num(ctx, ("protocol", "rest_min"), pro.get("rest_min", 60.0), _nonneg),
+        training_trials=_int(
+            ctx, ("protocol", "training_trials"), pro.get("training_trials", 1), 0
+        ),
+        masking=_str(ctx, ("protocol", "masking"), pro.get("masking", "white noise over headphones")),
+        tlx=_bool(ctx, ("protocol", "tlx"), pro.get("tlx", True)),
+        trial_timeout_s=_num(
+            ctx, ("protocol", "trial_timeout_s"), pro.get("trial_timeout_s", 180.0), _pos
+        ),
+        dt_ms=_num(ctx, ("protocol", "dt_ms"), pro.get("dt_ms", 20.0), _pos),
+        feedback=feedback,
+        tension_noise_N=noise,
+        scenes=scenes,
+        source=source,
+        sha256=hashlib.sha256(text.encode("utf-8")).hexdigest(),
+    )
+
+
+def _robot_units(base: Path | None) -> Callable[[str], int]:
+    def n_units(name: str) -> int:
+        from cathsense.robot import BUILTIN_NAMES, load_robot
+
+        key = name
+        if name not in BUILTIN_NAMES and base is not None and not Path(name).is_absolute():
+            key = str(base / name)
+        return load_robot(key).n_units
+
+    return n_units
+
+
+def load_study(path: str | Path) -> StudyDefinition:
+    """Load and validate a study TOML file (the robot is loaded to check scene sizes)."""
+    p = Path(path)
+    if not p.is_file():
+        raise StudyFileError(f"{p}: no such study file")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise StudyFileError(f"{p}: cannot read: {exc}") from None
+    return parse_study(text, source=str(p), n_units=_robot_units(p.parent))
+
+
+def resolve_robot_path(study: StudyDefinition) -> str:
+    """The robot name, or its path resolved relative to the study file."""
+    from cathsense.robot import BUILTIN_NAMES
+
+    if study.robot in BUILTIN_NAMES or Path(study.robot).is_absolute():
+        return study.robot
+    return str(Path(study.source).parent / study.robot)

@@ -1,0 +1,306 @@
+"""The sweep report: error distributions per factor, identification rate vs torque,
+sensitivity ranking, figures (matplotlib, Agg) and report.md / report.json.
+
+Sensitivity of an error to a factor is Spearman's rank correlation between the factor's
+magnitude and the error over the cases where the error is defined: monotone, scale-free,
+robust to the heavy tails relative errors have. Per-unit model errors enter as their RMS
+over the units (one number per case); |·| because a +5 % and a −5 % error should count
+alike. Binned medians (quantile bins) show the shape behind each correlation.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cathsense.sweep.store import read_results
+
+FloatArray = NDArray[np.float64]
+ERRORS = {
+    "torque_err_rel": "torque error (relative)",
+    "article_torque_err_rel": "article's torque vs true torque (relative)",
+    "force_err_rel": "force error (relative)",
+    "point_err_mm": "contact point error (mm)",
+}
+N_BINS = 5
+
+
+def factors(res: dict[str, np.ndarray]) -> dict[str, FloatArray]:
+    """Per-case magnitude of every sampled factor (name → (n_cases,))."""
+    n = sum(1 for c in res if c.startswith("dE_rel_"))
+
+    def rms(prefix: str) -> FloatArray:
+        stack = np.stack([res[f"{prefix}_{i}"] for i in range(1, n + 1)])
+        return np.sqrt(np.mean(stack**2, axis=0))  # type: ignore[no-any-return]
+
+    return {
+        "tension noise (N)": res["noise_N"],
+        "|modulus error| rms": rms("dE_rel"),
+        "|hole-radius error| rms": rms("dr_rel"),
+        "|length error| rms": rms("dL_rel"),
+        "friction mu (not applied)": res["mu"],
+        "contact torque (N·mm)": res["torque_true_Nmm"],
+        "contact position sigma": res["sigma_true"],
+        "contact unit": res["unit_true"],
+        "mean bending beta (deg)": np.mean(
+            np.stack([res[f"beta_deg_{i}"] for i in range(1, n + 1)]), axis=0
+        ),
+    }
+
+
+def spearman(x: FloatArray, y: FloatArray) -> float:
+    """Spearman's ρ over the finite pairs; NaN when either side is constant or < 3 pairs."""
+    m = np.isfinite(x) & np.isfinite(y)
+    if m.sum() < 3 or np.ptp(x[m]) == 0 or np.ptp(y[m]) == 0:
+        return math.nan
+    from scipy.stats import spearmanr
+
+    return float(spearmanr(x[m], y[m]).statistic)
+
+
+def binned(x: FloatArray, y: FloatArray, bins: int = N_BINS) -> list[dict[str, float]]:
+    """Quantile bins of x: centre, count, median, p25, p75, mean of y (finite pairs only)."""
+    m = np.isfinite(x) & np.isfinite(y)
+    x, y = x[m], y[m]
+    if x.size == 0:
+        return []
+    edges = np.unique(np.quantile(x, np.linspace(0, 1, bins + 1)))
+    if edges.size < 2:
+        edges = np.array([x.min(), x.max()])
+    idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, edges.size - 2)
+    out = []
+    for b in range(edges.size - 1):
+        sel = y[idx == b]
+        if sel.size == 0:
+            continue
+        out.append(
+            {
+                "x_lo": float(edges[b]),
+                "x_hi": float(edges[b + 1]),
+                "x_mid": float(np.median(x[idx == b])),
+                "count": int(sel.size),
+                "median": float(np.median(sel)),
+                "p25": float(np.percentile(sel, 25)),
+                "p75": float(np.percentile(sel, 75)),
+                "mean": float(np.mean(sel)),
+            }
+        )
+    return out
+
+
+def _quantiles(v: FloatArray) -> dict[str, float]:
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"count": 0}
+    q = np.percentile(v, [50, 90, 99])
+    return {"count": int(v.size), "median": float(q[0]), "p90": float(q[1]), "p99": float(q[2])}
+
+
+@dataclass(frozen=True)
+class Report:
+    summary: dict[str, Any]
+    sensitivity: list[dict[str, Any]]  # ranked, most harmful first
+    identification_vs_torque: list[dict[str, float]]
+    figures: list[str]
+
+
+def analyse(res: dict[str, np.ndarray]) -> Report:
+    """Numbers of the report from the results columns (see :func:`read_results`)."""
+    ok = res["status"] == "ok"
+    n = int(ok.size)
+    unit_ok = np.where(ok, res["unit_ok"], np.nan)
+    summary: dict[str, Any] = {
+        "cases": n,
+        "ok": int(ok.sum()),
+        "sim_failed": int((~ok).sum()),
+        "identification_rate": float(np.nanmean(unit_ok)) if ok.any() else math.nan,
+        "observable_rate": float(np.mean(res["observable"][ok] > 0)) if ok.any() else math.nan,
+        "friction_applied": bool(np.any(res["mu_applied"] > 0)),
+        "errors": {k: _quantiles(res[k][ok]) for k in ERRORS},
+        "identification_by_unit": {},
+    }
+    for u in np.unique(res["unit_true"][ok]).astype(int):
+        sel = ok & (res["unit_true"] == u)
+        summary["identification_by_unit"][str(u)] = float(np.mean(res["unit_ok"][sel]))
+    fac = factors(res)
+    sens = []
+    for name, x in fac.items():
+        entry: dict[str, Any] = {"factor": name}
+        for err in ("torque_err_rel", "point_err_mm"):
+            entry[f"rho_{err}"] = spearman(x[ok], res[err][ok])
+        # misidentification as 0/1: a positive ρ means the factor makes it more likely
+        entry["rho_misidentified"] = spearman(x[ok], 1.0 - res["unit_ok"][ok])
+        sens.append(entry)
+
+    def key(e: dict[str, Any]) -> float:
+        vals = [abs(e["rho_torque_err_rel"]), abs(e["rho_misidentified"])]
+        vals = [v for v in vals if math.isfinite(v)]
+        return -max(vals) if vals else math.inf
+
+    sens.sort(key=key)
+    ident = binned(res["torque_true_Nmm"][ok], res["unit_ok"][ok])
+    return Report(summary, sens, ident, [])
+
+
+def _figures(res: dict[str, np.ndarray], rep: Report, out: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ok = res["status"] == "ok"
+    names = []
+    # 1. error distributions
+    fig, axes = plt.subplots(1, len(ERRORS), figsize=(4 * len(ERRORS), 3.2))
+    for ax, (col, label) in zip(axes, ERRORS.items(), strict=True):
+        v = res[col][ok]
+        v = v[np.isfinite(v) & (v > 0)]
+        if v.size:
+            ax.hist(v, bins=np.geomspace(v.min(), v.max() * 1.0001, 40))
+            ax.set_xscale("log")
+        ax.set_xlabel(label)
+        ax.set_ylabel("cases")
+    fig.tight_layout()
+    fig.savefig(out / "errors.png", dpi=110)
+    plt.close(fig)
+    names.append("errors.png")
+    # 2. identification rate vs torque, per contact unit
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for u in np.unique(res["unit_true"][ok]).astype(int):
+        sel = ok & (res["unit_true"] == u)
+        b = binned(res["torque_true_Nmm"][sel], res["unit_ok"][sel])
+        ax.plot([e["x_mid"] for e in b], [e["mean"] for e in b], "o-", label=f"unit {u}")
+    b = rep.identification_vs_torque
+    ax.plot([e["x_mid"] for e in b], [e["mean"] for e in b], "k--", label="all")
+    ax.set_xlabel("contact torque (N·mm)")
+    ax.set_ylabel("unit identification rate")
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "identification_vs_torque.png", dpi=110)
+    plt.close(fig)
+    names.append("identification_vs_torque.png")
+    # 3. torque error per factor (binned median and IQR)
+    fac = factors(res)
+    cols = 3
+    rows = -(-len(fac) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 2.8 * rows), squeeze=False)
+    for ax, (name, x) in zip(axes.flat, fac.items(), strict=False):
+        b = binned(x[ok], res["torque_err_rel"][ok])
+        if b:
+            xm = [e["x_mid"] for e in b]
+            ax.fill_between(xm, [e["p25"] for e in b], [e["p75"] for e in b], alpha=0.3)
+            ax.plot(xm, [e["median"] for e in b], "o-")
+        ax.set_xlabel(name)
+        ax.set_ylabel("torque error (rel.)")
+    for ax in list(axes.flat)[len(fac) :]:
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(out / "error_by_factor.png", dpi=110)
+    plt.close(fig)
+    names.append("error_by_factor.png")
+    # 4. sensitivity ranking
+    fig, ax = plt.subplots(figsize=(6, 0.45 * len(rep.sensitivity) + 1))
+    labels = [e["factor"] for e in rep.sensitivity][::-1]
+    y = np.arange(len(labels))
+    for off, col, lab in ((-0.2, "rho_torque_err_rel", "torque error"),
+                          (0.2, "rho_misidentified", "misidentified unit")):  # fmt: skip
+        vals = [np.nan_to_num(e[col]) for e in rep.sensitivity][::-1]
+        ax.barh(y + off, vals, height=0.4, label=lab)
+    ax.set_yticks(y, labels)
+    ax.axvline(0, color="k", lw=0.5)
+    ax.set_xlabel("Spearman ρ with the factor's magnitude")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "sensitivity.png", dpi=110)
+    plt.close(fig)
+    names.append("sensitivity.png")
+    return names
+
+
+def _fmt(v: Any, digits: int = 3) -> str:
+    if isinstance(v, float):
+        return "—" if not math.isfinite(v) else f"{v:.{digits}g}"
+    return str(v)
+
+
+def _markdown(rep: Report, title: str, run_info: str) -> str:
+    s = rep.summary
+    lines = [f"# Robustness sweep: {title}", "", run_info, ""]
+    lines += [
+        f"- cases: {s['cases']}, simulated: {s['ok']}, simulator failed: {s['sim_failed']}",
+        f"- contacted unit identified: {_fmt(s['identification_rate'])} of simulated cases "
+        + "("
+        + ", ".join(f"unit {u}: {_fmt(v)}" for u, v in s["identification_by_unit"].items())
+        + ")",
+        f"- force and point observable: {_fmt(s['observable_rate'])} of simulated cases "
+        "(never for unit 1: PHYSICS.md §4b)",
+    ]
+    if not s["friction_applied"]:
+        lines.append(
+            "- friction μ was sampled and recorded but **not applied**: the reference "
+            "simulator has no friction yet, so μ cannot affect these results."
+        )
+    lines += ["", "## Error distributions", "", "| error | cases | median | p90 | p99 |"]
+    lines.append("|---|---|---|---|---|")
+    for col, label in ERRORS.items():
+        q = s["errors"][col]
+        lines.append(
+            f"| {label} | {q['count']} | {_fmt(q.get('median', math.nan))} | "
+            f"{_fmt(q.get('p90', math.nan))} | {_fmt(q.get('p99', math.nan))} |"
+        )
+    lines += [
+        "",
+        "Errors are defined only where the unit was identified; the torque error only where "
+        "the true torque is estimated (force contacts on units ≥ 2, or moment contacts).",
+        "",
+        "![errors](errors.png)",
+        "",
+        "## Sensitivity ranking (most harmful first)",
+        "",
+        "Spearman ρ between each factor's magnitude and the error (positive: larger factor, "
+        "larger error; misidentified is 0/1).",
+        "",
+        "| rank | factor | ρ torque error | ρ misidentified | ρ point error |",
+        "|---|---|---|---|---|",
+    ]
+    for r, e in enumerate(rep.sensitivity, start=1):
+        lines.append(
+            f"| {r} | {e['factor']} | {_fmt(e['rho_torque_err_rel'], 2)} | "
+            f"{_fmt(e['rho_misidentified'], 2)} | {_fmt(e['rho_point_err_mm'], 2)} |"
+        )
+    lines += ["", "![sensitivity](sensitivity.png)", "", "![by factor](error_by_factor.png)"]
+    lines += ["", "## Unit identification vs contact torque", ""]
+    lines += ["| torque (N·mm) | cases | identified |", "|---|---|---|"]
+    for b in rep.identification_vs_torque:
+        lines.append(f"| {b['x_lo']:.3g}–{b['x_hi']:.3g} | {b['count']} | {b['mean']:.3f} |")
+    lines += ["", "![identification](identification_vs_torque.png)", ""]
+    return "\n".join(lines)
+
+
+def write_report(
+    results: str | Path, out_dir: str | Path, title: str = "", run_info: str = ""
+) -> Report:
+    """Analyse results.csv and write report.md, report.json and the figures to out_dir."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    res = read_results(results)
+    rep = analyse(res)
+    figs = _figures(res, rep, out)
+    rep = Report(rep.summary, rep.sensitivity, rep.identification_vs_torque, figs)
+    (out / "report.md").write_text(_markdown(rep, title, run_info), encoding="utf-8")
+    blob = {
+        "summary": rep.summary,
+        "sensitivity": rep.sensitivity,
+        "identification_vs_torque": rep.identification_vs_torque,
+        "figures": figs,
+    }
+    text = json.dumps(blob, indent=2, default=float).replace("NaN", "null")
+    (out / "report.json").write_text(text + "\n", encoding="utf-8")
+    return rep

@@ -1,0 +1,324 @@
+"""The sweep file: a TOML description of a Monte Carlo robustness sweep, validated.
+
+Only ``robot`` and ``cases`` are required; every other key has the default listed in
+:data:`DEFAULTS` (documented in docs/sweep.md). A distribution is either a bare number
+(a constant) or an inline table::
+
+    {dist = "uniform", low = a, high = b}
+    {dist = "normal", mean = m, std = s}        # clipped to the field's valid range
+    {dist = "loguniform", low = a, high = b}    # a, b > 0
+    {dist = "choice", values = [v1, v2, ...]}
+
+Errors name the file, line and dotted field, like the robot loader.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from cathsense.robot import Robot, load_robot
+from cathsense.robot.loader import _line_index
+
+DistKind = Literal["constant", "uniform", "normal", "loguniform", "choice"]
+
+
+class SweepFileError(ValueError):
+    """A sweep file that cannot be used; the message names file:line: field."""
+
+
+@dataclass(frozen=True)
+class Dist:
+    """One sampled quantity. ``lo``/``hi`` is the field's valid range (clipping bounds)."""
+
+    kind: DistKind
+    a: float = 0.0  # constant value, low, or mean
+    b: float = 0.0  # high or std
+    values: tuple[float, ...] = ()
+    lo: float = -math.inf
+    hi: float = math.inf
+
+    def sample(self, rng: np.random.Generator, size: int | None = None) -> Any:
+        """Draw ``size`` values (or a scalar when size is None)."""
+        if self.kind == "constant":
+            out = np.full(size or 1, self.a)
+        elif self.kind == "uniform":
+            out = rng.uniform(self.a, self.b, size or 1)
+        elif self.kind == "loguniform":
+            out = np.exp(rng.uniform(math.log(self.a), math.log(self.b), size or 1))
+        elif self.kind == "normal":
+            out = rng.normal(self.a, self.b, size or 1)
+        else:
+            out = np.asarray(self.values)[rng.integers(len(self.values), size=size or 1)]
+        out = np.clip(np.asarray(out, dtype=float), self.lo, self.hi)
+        return float(out[0]) if size is None else out
+
+    def describe(self) -> str:
+        if self.kind == "constant":
+            return f"{self.a:g}"
+        if self.kind == "choice":
+            return "choice " + ", ".join(f"{v:g}" for v in self.values)
+        if self.kind == "normal":
+            return f"normal(mean {self.a:g}, std {self.b:g})"
+        return f"{self.kind}({self.a:g}, {self.b:g})"
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A validated sweep (SI inside; the file's units are in its key names)."""
+
+    robot: Robot
+    robot_ref: str
+    cases: int
+    seed: int
+    tension_noise_N: Dist
+    youngs_modulus_rel: Dist
+    hole_radius_rel: Dist
+    length_rel: Dist
+    friction_mu: Dist
+    contact_kind: Literal["force", "moment"]
+    contact_unit: Dist  # 1-based
+    contact_sigma: Dist
+    contact_torque_Nmm: Dist
+    contact_angle_deg: Dist
+    alpha_deg: Dist
+    beta_deg: Dist
+    estimator_noise_N: float
+    estimator_false_alarm: float
+    estimator_baseline: Literal["model", "tare"]
+    estimator_observation: Literal["cc", "cosserat"]
+    chunk: int
+    source: str = field(default="<string>", compare=False)
+    text: str = field(default="", compare=False, repr=False)
+
+
+# Defaults of every optional key: (table, key) -> value as written in a file.
+DEFAULTS: dict[tuple[str, str], Any] = {
+    ("", "seed"): 0,
+    ("noise", "tension_N"): {"dist": "uniform", "low": 0.0, "high": 0.1},
+    ("model_error", "youngs_modulus_rel"): {"dist": "uniform", "low": -0.1, "high": 0.1},
+    ("model_error", "hole_radius_rel"): {"dist": "uniform", "low": -0.02, "high": 0.02},
+    ("model_error", "length_rel"): {"dist": "uniform", "low": -0.02, "high": 0.02},
+    ("friction", "mu"): 0.0,
+    ("contact", "kind"): "force",
+    ("contact", "unit"): None,  # choice over all units
+    ("contact", "sigma"): {"dist": "uniform", "low": 0.3, "high": 1.0},
+    ("contact", "torque_Nmm"): {"dist": "uniform", "low": 5.0, "high": 60.0},
+    ("contact", "angle_deg"): {"dist": "uniform", "low": -180.0, "high": 180.0},
+    ("joints", "alpha_deg"): {"dist": "uniform", "low": -180.0, "high": 180.0},
+    ("joints", "beta_deg"): {"dist": "uniform", "low": 0.0, "high": 50.0},
+    ("estimator", "tension_noise_N"): 0.05,
+    ("estimator", "false_alarm"): 1e-7,
+    ("estimator", "baseline"): "model",
+    ("estimator", "observation"): "cc",
+    ("run", "chunk"): 100,
+}
+# Valid ranges of sampled fields (a distribution is clipped to them; uniform/choice bounds
+# outside them are errors).
+RANGES: dict[tuple[str, str], tuple[float, float]] = {
+    ("noise", "tension_N"): (0.0, math.inf),
+    ("model_error", "youngs_modulus_rel"): (-0.9, 10.0),
+    ("model_error", "hole_radius_rel"): (-0.5, 0.5),
+    ("model_error", "length_rel"): (-0.5, 0.5),
+    ("friction", "mu"): (0.0, 2.0),
+    ("contact", "sigma"): (0.05, 1.0),
+    ("contact", "torque_Nmm"): (0.0, math.inf),
+    ("contact", "angle_deg"): (-math.inf, math.inf),
+    ("joints", "alpha_deg"): (-math.inf, math.inf),
+    ("joints", "beta_deg"): (0.0, math.inf),  # the upper bound is the robot's beta_max
+}
+TABLES = {"noise", "model_error", "friction", "contact", "joints", "estimator", "run"}
+TOP_KEYS = {"robot", "cases", "seed", *TABLES}
+MAX_CASES = 100_000_000
+
+
+class _Ctx:
+    def __init__(self, source: str, text: str) -> None:
+        self.source = source
+        self.lines = _line_index(text)
+
+    def fail(self, path: tuple[str, ...], message: str) -> SweepFileError:
+        line = None
+        for cut in range(len(path), 0, -1):
+            line = self.lines.get(path[:cut])
+            if line is not None:
+                break
+        where = f"{self.source}:{line}" if line is not None else self.source
+        name = ".".join(p for p in path if p) or "<file>"
+        return SweepFileError(f"{where}: {name}: {message}")
+
+
+def _number(ctx: _Ctx, path: tuple[str, ...], value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ctx.fail(path, f"expected a number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ctx.fail(path, f"must be finite (got {v})")
+    return v
+
+
+def _dist(ctx: _Ctx, path: tuple[str, ...], value: Any, lo: float, hi: float) -> Dist:
+    """Validate one distribution; bounds of uniform/choice/constant must lie in [lo, hi]."""
+
+    def inside(v: float, what: tuple[str, ...]) -> float:
+        if not lo <= v <= hi:
+            raise ctx.fail(what, f"{v:g} outside the valid range [{lo:g}, {hi:g}]")
+        return v
+
+    if not isinstance(value, dict):
+        return Dist("constant", inside(_number(ctx, path, value), path), lo=lo, hi=hi)
+    kind = value.get("dist")
+    keys = {
+        "uniform": {"low", "high"},
+        "loguniform": {"low", "high"},
+        "normal": {"mean", "std"},
+        "choice": {"values"},
+    }
+    if kind not in keys:
+        raise ctx.fail((*path, "dist"), f"expected one of {', '.join(keys)}, got {kind!r}")
+    for k in value:
+        if k != "dist" and k not in keys[kind]:
+            raise ctx.fail((*path, k), f"unknown key for {kind} (allowed: {sorted(keys[kind])})")
+    for k in keys[kind]:
+        if k not in value:
+            raise ctx.fail(path, f"{kind} needs '{k}'")
+    if kind == "choice":
+        vals = value["values"]
+        if not isinstance(vals, list) or not vals:
+            raise ctx.fail((*path, "values"), "expected a non-empty list of numbers")
+        nums = tuple(inside(_number(ctx, (*path, "values"), v), (*path, "values")) for v in vals)
+        return Dist("choice", values=nums, lo=lo, hi=hi)
+    if kind == "normal":
+        mean = _number(ctx, (*path, "mean"), value["mean"])
+        std = _number(ctx, (*path, "std"), value["std"])
+        if std < 0:
+            raise ctx.fail((*path, "std"), f"must be >= 0 (got {std:g})")
+        return Dist("normal", mean, std, lo=lo, hi=hi)
+    low = inside(_number(ctx, (*path, "low"), value["low"]), (*path, "low"))
+    high = inside(_number(ctx, (*path, "high"), value["high"]), (*path, "high"))
+    if high < low:
+        raise ctx.fail((*path, "high"), f"must be >= low ({low:g}), got {high:g}")
+    if kind == "loguniform" and low <= 0:
+        raise ctx.fail((*path, "low"), f"loguniform needs low > 0 (got {low:g})")
+    return Dist(kind, low, high, lo=lo, hi=hi)
+
+
+def _choice_str(ctx: _Ctx, path: tuple[str, ...], value: Any, allowed: tuple[str, ...]) -> Any:
+    if value not in allowed:
+        raise ctx.fail(path, f"expected one of {', '.join(allowed)}, got {value!r}")
+    return value
+
+
+def parse_sweep(text: str, source: str = "<string>", base_dir: Path | None = None) -> SweepSpec:
+    """Parse and validate sweep TOML ``text``. A relative robot path is taken from base_dir."""
+    ctx = _Ctx(source, text)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        at = re.search(r"at line (\d+)", str(exc))
+        where = f"{source}:{at.group(1)}" if at else source
+        raise SweepFileError(f"{where}: invalid TOML: {exc}") from None
+    for key, val in data.items():
+        if key not in TOP_KEYS:
+            raise ctx.fail((key,), f"unknown key (allowed: {', '.join(sorted(TOP_KEYS))})")
+        if key in TABLES and not isinstance(val, dict):
+            raise ctx.fail((key,), f"expected a table, got {type(val).__name__}")
+    for key in ("robot", "cases"):
+        if key not in data:
+            raise SweepFileError(f"{source}: {key}: missing field '{key}'")
+    robot_ref = data["robot"]
+    if not isinstance(robot_ref, str) or not robot_ref:
+        raise ctx.fail(("robot",), f"expected a robot name or path, got {robot_ref!r}")
+    ref = robot_ref
+    if base_dir is not None and (base_dir / robot_ref).is_file():
+        ref = str(base_dir / robot_ref)
+    try:
+        robot = load_robot(ref)
+    except ValueError as exc:
+        raise ctx.fail(("robot",), str(exc)) from None
+    cases = data["cases"]
+    if isinstance(cases, bool) or not isinstance(cases, int) or not 1 <= cases <= MAX_CASES:
+        raise ctx.fail(("cases",), f"expected an integer in [1, {MAX_CASES}], got {cases!r}")
+    for table in TABLES:
+        for key in data.get(table, {}):
+            if (table, key) not in DEFAULTS:
+                allowed = sorted(k for t, k in DEFAULTS if t == table)
+                raise ctx.fail((table, key), f"unknown key (allowed: {', '.join(allowed)})")
+
+    def get(table: str, key: str) -> Any:
+        src = data if table == "" else data.get(table, {})
+        return src.get(key, DEFAULTS[(table, key)])
+
+    def dist(table: str, key: str, hi: float | None = None) -> Dist:
+        lo, hi0 = RANGES[(table, key)]
+        return _dist(ctx, (table, key), get(table, key), lo, hi0 if hi is None else hi)
+
+    seed = get("", "seed")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ctx.fail(("seed",), f"expected a non-negative integer, got {seed!r}")
+    n = robot.n_units
+    unit_raw = get("contact", "unit")
+    if unit_raw is None:
+        unit = Dist("choice", values=tuple(float(i) for i in range(1, n + 1)), lo=1, hi=n)
+    else:
+        unit = _dist(ctx, ("contact", "unit"), unit_raw, 1, n)
+        if unit.kind not in ("constant", "choice") or any(
+            v != int(v) for v in (unit.values or (unit.a,))
+        ):
+            raise ctx.fail(("contact", "unit"), "expected a unit number (1-based) or a choice")
+    beta_hi = math.degrees(float(robot.beta_max.min()))
+    noise = get("estimator", "tension_noise_N")
+    est_noise = _number(ctx, ("estimator", "tension_noise_N"), noise)
+    if est_noise <= 0:
+        raise ctx.fail(("estimator", "tension_noise_N"), f"must be > 0 (got {est_noise:g})")
+    fa = _number(ctx, ("estimator", "false_alarm"), get("estimator", "false_alarm"))
+    if not 0 < fa < 1:
+        raise ctx.fail(("estimator", "false_alarm"), f"must lie in (0, 1) (got {fa:g})")
+    chunk = get("run", "chunk")
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or not 1 <= chunk <= 100_000:
+        raise ctx.fail(("run", "chunk"), f"expected an integer in [1, 100000], got {chunk!r}")
+    return SweepSpec(
+        robot=robot,
+        robot_ref=robot_ref,
+        cases=cases,
+        seed=seed,
+        tension_noise_N=dist("noise", "tension_N"),
+        youngs_modulus_rel=dist("model_error", "youngs_modulus_rel"),
+        hole_radius_rel=dist("model_error", "hole_radius_rel"),
+        length_rel=dist("model_error", "length_rel"),
+        friction_mu=dist("friction", "mu"),
+        contact_kind=_choice_str(ctx, ("contact", "kind"), get("contact", "kind"), ("force", "moment")),
+        contact_unit=unit,
+        contact_sigma=dist("contact", "sigma"),
+        contact_torque_Nmm=dist("contact", "torque_Nmm"),
+        contact_angle_deg=dist("contact", "angle_deg"),
+        alpha_deg=dist("joints", "alpha_deg"),
+        beta_deg=dist("joints", "beta_deg", hi=beta_hi),
+        estimator_noise_N=est_noise,
+        estimator_false_alarm=fa,
+        estimator_baseline=_choice_str(
+            ctx, ("estimator", "baseline"), get("estimator", "baseline"), ("model", "tare")
+        ),
+        estimator_observation=_choice_str(
+            ctx, ("estimator", "observation"), get("estimator", "observation"), ("cc", "cosserat")
+        ),
+        chunk=chunk,
+        source=source,
+        text=text,
+    )
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    """Read and validate a sweep file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SweepFileError(f"{p}: cannot read: {exc}") from None
+    return parse_sweep(text, source=str(p), base_dir=p.parent)

@@ -1,0 +1,1 @@
+"""Plotting (matplotlib, Agg): pictures of robots and results. Depends on the core only."""

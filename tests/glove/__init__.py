@@ -1,0 +1,1 @@
+"""Tests of the vibrotactile renderer, glove devices, protocol and firmware codec."""

@@ -1,0 +1,72 @@
+"""`cathsense glove render` and `cathsense glove test`."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from cathsense.render import MOTOR_NAMES, RenderSettings, get_profile, render_torque
+
+EXPECTED_NAMES = [
+    "palm_centre",
+    "index_fingertip",
+    "little_finger_root",
+    "thumb_root",
+    "middle_finger_root",
+    "thenar_eminence",
+]
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-c", "from cathsense.cli.main import main; main()", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
+@pytest.mark.parametrize("profile", ["ERM", "LRA", "voice-coil"])
+def test_render_prints_six_named_motors(profile: str) -> None:
+    r = _cli("glove", "render", "--torque-nmm", "30,-12,0.5", "--profile", profile)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert [m["name"] for m in out["motors"]] == EXPECTED_NAMES == list(MOTOR_NAMES)
+    ref = render_torque([0.030, -0.012, 0.0005], RenderSettings(profile=get_profile(profile)))
+    assert [m["amplitude"] for m in out["motors"]] == list(ref.amplitude)
+    assert [m["frequency_Hz"] for m in out["motors"]] == list(ref.frequency_Hz)
+    on = [m["name"] for m in out["motors"] if m["amplitude"] > 0]
+    assert on == ["palm_centre", "thumb_root"]
+
+
+@pytest.mark.parametrize(
+    ("args", "msg"),
+    [
+        (["--torque-nmm", "1,2"], "--torque-nmm"),
+        (["--torque-nmm", "1,nan,2"], "non-finite"),
+        (["--torque-nmm", "1,2,3", "--calibration", "/nonexistent.toml"], "nonexistent.toml"),
+    ],
+)
+def test_render_bad_input_one_line_error(args: list[str], msg: str) -> None:
+    r = _cli("glove", "render", *args)
+    assert r.returncode != 0
+    assert msg in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("mode", ["--sim", "--emulator"])
+def test_glove_test_pulses_each_motor(mode: str) -> None:
+    r = _cli("glove", "test", mode, "--pulse-ms", "30", "--gap-ms", "10")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["ok"] is True
+    assert [m["name"] for m in out["motors"]] == EXPECTED_NAMES
+    assert all(m["acknowledged"] and m["others_off"] for m in out["motors"])
+
+
+def test_glove_test_needs_one_device() -> None:
+    r = _cli("glove", "test")
+    assert r.returncode == 2 and "--port" in r.stderr
