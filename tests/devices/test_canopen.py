@@ -104,7 +104,9 @@ def test_current_read_out_uses_the_torque_constant(channel: str) -> None:
     kt = 0.05
     ids = [n for row in NODES for n in row]
     with (
-        SimDriveBus(ids, channel=channel, torque_constant_Nm_per_A=kt, rated_current_mA=2000) as bus,
+        SimDriveBus(
+            ids, channel=channel, torque_constant_Nm_per_A=kt, rated_current_mA=2000
+        ) as bus,
         CanopenRobot(
             config=_config(channel, torque_source="current", torque_constant_Nm_per_A=kt)
         ) as r,
@@ -142,9 +144,7 @@ def test_heartbeat_loss_holds_the_robot(robot: CanopenRobot, drives: SimDriveBus
     assert _wait(lambda: drives.drives[11]._halt and drives.drives[13]._halt)
 
 
-def test_feedback_loss_without_heartbeat_holds_the_robot(
-    drives: SimDriveBus, channel: str
-) -> None:
+def test_feedback_loss_without_heartbeat_holds_the_robot(drives: SimDriveBus, channel: str) -> None:
     with CanopenRobot(config=_config(channel, heartbeat_ms=0, feedback_timeout_s=0.05)) as r:
         r.enable()
         drives.drives[11].go_silent()
@@ -180,9 +180,7 @@ def test_missing_node_is_named(drives: SimDriveBus, channel: str) -> None:
         CanopenRobot(config=cfg).open()
 
 
-def test_non_finite_command_never_reaches_a_drive(
-    robot: CanopenRobot, drives: SimDriveBus
-) -> None:
+def test_non_finite_command_never_reaches_a_drive(robot: CanopenRobot, drives: SimDriveBus) -> None:
     with pytest.raises(ValueError, match="unit 1, cable 2"):
         robot.command(np.array([[0.0, math.nan, 0.0]]))
     with pytest.raises(ValueError, match=r"shape \(1, 3\)"):

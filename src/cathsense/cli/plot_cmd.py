@@ -26,7 +26,13 @@ def check_out_path(out: str) -> Path:
 
 @plot.command("shape")
 @robot_option
-@click.option("--q", "q_text", required=True, metavar='"a1,b1;a2,b2;..."', help="Joints.")
+@click.option(
+    "--q",
+    "q_text",
+    required=True,
+    metavar='"a1,b1;a2,b2;..."',
+    help="Joint variables (alpha_i, beta_i) per unit, base first; rad unless --deg.",
+)
 @click.option("--deg", is_flag=True, help="Angles in degrees instead of radians.")
 @click.option("--out", "out", required=True, metavar="FILE.png", help="Picture to write.")
 @click.option("--cables/--no-cables", default=True, show_default=True, help="Draw the cables.")

@@ -6,6 +6,7 @@ from cathsense.estimation.estimator import (
     ContactEstimate,
     ContactEstimator,
     EstimatorConfig,
+    bind_observation,
     check_sample,
     dM_noise_std,
     estimate_batch,
@@ -14,6 +15,7 @@ from cathsense.estimation.observation import LoadSensitivity, ObservationModel
 from cathsense.estimation.solve import (
     MomentSolution,
     PointSolution,
+    solve_force_at_point,
     solve_point_force,
     solve_pure_moment,
 )
@@ -28,9 +30,11 @@ __all__ = [
     "MomentSolution",
     "ObservationModel",
     "PointSolution",
+    "bind_observation",
     "check_sample",
     "dM_noise_std",
     "estimate_batch",
+    "solve_force_at_point",
     "solve_point_force",
     "solve_pure_moment",
 ]

@@ -313,6 +313,16 @@ class ContactEstimator:
         return out
 
 
+def bind_observation(
+    robot: Robot, model: ObservationModel, q: FloatArray
+) -> tuple[FloatArray, FloatArray, Callable[[int, float], LoadSensitivity]]:
+    """Frames (N + 1, 4, 4), uv (N, 2) and sens(unit, sigma) of ``model`` at q (N, 2)."""
+    qa = np.ascontiguousarray(q, dtype=float)
+    frames = kk.forward_q(qa[None], robot.lengths, _EYE4)[0]
+    uv = np.stack([qa[:, 1] * np.cos(qa[:, 0]), qa[:, 1] * np.sin(qa[:, 0])], axis=-1)
+    return frames, uv, _sens_fn(model, qa, frames, uv)
+
+
 def _sens_fn(
     model: ObservationModel, q: FloatArray, frames: FloatArray, uv: FloatArray
 ) -> Callable[[int, float], LoadSensitivity]:

@@ -144,6 +144,36 @@ def solve_point_force(
 __all__ = [
     "MomentSolution",
     "PointSolution",
+    "solve_force_at_point",
     "solve_point_force",
     "solve_pure_moment",
 ]
+
+
+def solve_force_at_point(
+    sens: SensFn,
+    frames: FloatArray,
+    uv: FloatArray,
+    lengths: FloatArray,
+    dM: FloatArray,
+    unit: int,
+    sigma: float,
+    dM_std: FloatArray,
+) -> PointSolution:
+    """Force normal to the backbone at a *known* point σ of unit c (any c, unit 1 included).
+
+    With the point given (from imaging, a scene model, or a bench fixture), the
+    2(c+1) equations of units 1…c fix the two normal force components by linear
+    least squares, so the torque about o_(c−1) is observable even for c = 1.
+    """
+    rows = slice(0, unit + 1)
+    w = 1.0 / dM_std[rows]
+    y = (dM[rows] * w[:, None]).reshape(-1)
+    s = sens(unit, sigma)
+    E, p_c = _normal_basis(frames, uv, lengths, unit, sigma)
+    A = ((s.dM_dF[rows] @ E) * w[:, None, None]).reshape(-1, 2)
+    f = np.linalg.lstsq(A, y, rcond=None)[0]
+    r = A @ f - y
+    force = E @ f
+    torque = np.cross(p_c - frames[unit, :3, 3], force)
+    return PointSolution(force, float(sigma), 0.0, torque, float(r @ r), 1)

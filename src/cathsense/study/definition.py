@@ -285,7 +285,9 @@ def _scene(ctx: _Ctx, k: int, raw: Any, n_units: int | None) -> Scene:
     q = tab["q_deg"]
     ok = isinstance(q, list) and q and all(isinstance(r, list) and len(r) == 2 for r in q)
     if not ok:
-        raise ctx.fail((*path, "q_deg"), "expected a list of [alpha, beta] pairs (deg), one per unit")
+        raise ctx.fail(
+            (*path, "q_deg"), "expected a list of [alpha, beta] pairs (deg), one per unit"
+        )
     qq = tuple((_num(ctx, (*path, "q_deg"), a), _num(ctx, (*path, "q_deg"), b)) for a, b in q)
     if n_units is not None and len(qq) != n_units:
         raise ctx.fail((*path, "q_deg"), f"{len(qq)} units given, the robot has {n_units}")
@@ -341,7 +343,8 @@ def parse_study(
     for c in conds:
         if c not in CONDITIONS:
             raise ctx.fail(
-                ("protocol", "conditions"), f"unknown condition {c!r} (known: {', '.join(CONDITIONS)})"
+                ("protocol", "conditions"),
+                f"unknown condition {c!r} (known: {', '.join(CONDITIONS)})",
             )
     if len(set(conds)) != len(conds):
         raise ctx.fail(("protocol", "conditions"), "a condition is listed twice")
@@ -386,7 +389,9 @@ def parse_study(
         training_trials=_int(
             ctx, ("protocol", "training_trials"), pro.get("training_trials", 1), 0
         ),
-        masking=_str(ctx, ("protocol", "masking"), pro.get("masking", "white noise over headphones")),
+        masking=_str(
+            ctx, ("protocol", "masking"), pro.get("masking", "white noise over headphones")
+        ),
         tlx=_bool(ctx, ("protocol", "tlx"), pro.get("tlx", True)),
         trial_timeout_s=_num(
             ctx, ("protocol", "trial_timeout_s"), pro.get("trial_timeout_s", 180.0), _pos

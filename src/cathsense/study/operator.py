@@ -52,8 +52,8 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from cathsense.render.vibrotactile import GloveCommand
 from cathsense.render.layout import motor_axis
+from cathsense.render.vibrotactile import GloveCommand
 
 FloatArray = NDArray[np.float64]
 
@@ -137,9 +137,7 @@ POPULATION: dict[str, tuple[float, float, float, float]] = {
 
 def sample_params(rng: np.random.Generator) -> OperatorParams:
     """One subject drawn from :data:`POPULATION`."""
-    vals = {
-        k: float(np.clip(rng.normal(m, s), lo, hi)) for k, (m, s, lo, hi) in POPULATION.items()
-    }
+    vals = {k: float(np.clip(rng.normal(m, s), lo, hi)) for k, (m, s, lo, hi) in POPULATION.items()}
     return OperatorParams(**vals)
 
 

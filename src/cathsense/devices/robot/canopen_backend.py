@@ -517,7 +517,7 @@ class CanopenRobot(RobotBackend):
                     if self.config.mode == "pp":
                         new = cw | c.CW_NEW_SET_POINT | c.CW_CHANGE_IMMEDIATELY
                         net.send_message(d.cob_rpdo, _RPDO.pack(new, counts))
-            except Exception:  # noqa: S112 - keep holding the other drives
+            except Exception:
                 continue
 
     def _hold(self, reason: str | None) -> None:

@@ -1,0 +1,1 @@
+"""File formats and recordings: MCAP logs of runs (:mod:`cathsense.io.recording`)."""

@@ -1,0 +1,1 @@
+"""`cathsense reproduce`: the article's checks A–E rerun against the reference simulator."""

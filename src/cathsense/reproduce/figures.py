@@ -1,0 +1,152 @@
+"""Figures matching the article's (PNG, matplotlib Agg). Plotting only; no computation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+
+def _save(fig: Any, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def fig_A(r: dict[str, Any], out: Path) -> Path:
+    b = [c["beta_deg"] for c in r["cases"]]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(b, [c["reference_N"][0] for c in r["cases"]], "o", label="reference (Cosserat)")
+    ax.plot(b, [c["model_N"][0] for c in r["cases"]], "-", label="fast model")
+    ax.set(xlabel="bending angle β (deg)", ylabel="driving force (N)", title="A: α = 0")
+    ax.legend()
+    return _save(fig, out / "A_force_vs_beta.png")
+
+
+def fig_B(r: dict[str, Any], out: Path) -> Path:
+    a = [c["alpha_deg"] for c in r["cases"]]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for j in range(3):
+        ax.plot(a, [c["reference_N"][j] for c in r["cases"]], "o", ms=4, label=f"cable {j + 1} ref")
+        ax.plot(a, [c["model_N"][j] for c in r["cases"]], "-", label=f"cable {j + 1} model")
+    ax.set(xlabel="bending-plane angle α (deg)", ylabel="driving force (N)", title="B: β = 30°")
+    ax.legend(fontsize=7, ncol=2)
+    return _save(fig, out / "B_force_vs_alpha.png")
+
+
+def _est_vs_ref(ax: Any, cases: list[dict[str, Any]], truth: str, keys: dict[str, str]) -> None:
+    ref = [float(np.linalg.norm(c[truth])) for c in cases]
+    for label, k in keys.items():
+        est = [float(np.linalg.norm(c[k])) for c in cases if k in c]
+        if est:
+            ax.plot(ref[: len(est)], est, "o", ms=4, label=label)
+    lim = max(ref) * 1.1 if ref else 1.0
+    ax.plot([0, lim], [0, lim], "k--", lw=0.8)
+    ax.set(xlabel="reference torque (N·mm)", ylabel="estimated torque (N·mm)")
+    ax.legend(fontsize=7)
+
+
+def fig_C(moment: dict[str, Any] | None, force: dict[str, Any] | None, out: Path) -> Path:
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    if moment:
+        c0 = [c for c in moment["cases"] if c["direction"] == "bending-axis"]
+        axes[0].bar(range(len(c0)), [abs(c["dM_Nmm"][0][1]) for c in c0])
+        axes[0].set(title="C: |ΔM| per case (bending axis)", xlabel="case", ylabel="N·mm")
+        _est_vs_ref(
+            axes[1],
+            moment["cases"],
+            "applied_Nmm",
+            {"cc-mean": "cc-mean_Nmm", "cosserat": "cosserat_Nmm", "eq. 19": "eq19_Nmm"},
+        )
+        axes[1].set_title("C-moment")
+    if force:
+        _est_vs_ref(
+            axes[2],
+            force["cases"],
+            "truth_torque_origin_Nmm",
+            {"article's torque (cc-mean)": "cc-mean_article_Nmm"},
+        )
+        axes[2].set_title("C-force: torque about o_0 not observable")
+    return _save(fig, out / "C_contact.png")
+
+
+def fig_D(moment: dict[str, Any] | None, force: dict[str, Any] | None, out: Path) -> Path:
+    fig, axes = plt.subplots(2, 3, figsize=(14, 8))
+    src = moment or force
+    if src:
+        for p, unit in enumerate((3, 2, 1)):
+            cases = [c for c in src["cases"] if c["unit"] == unit]
+            ax = axes[0, p]
+            for u in range(3):
+                ax.plot(
+                    [np.linalg.norm(c["dM_Nmm"][u]) for c in cases],
+                    "o-",
+                    ms=3,
+                    label=f"unit {u + 1}",
+                )
+            ax.set(title=f"D{p + 1}: contact on unit {unit}", xlabel="case", ylabel="|ΔM| (N·mm)")
+            ax.legend(fontsize=7)
+    if moment:
+        _est_vs_ref(
+            axes[1, 0],
+            moment["cases"],
+            "applied_Nmm",
+            {"cc-mean": "cc-mean_Nmm", "eq. 19": "eq19_Nmm"},
+        )
+        axes[1, 0].set_title("D-moment")
+    if force:
+        obs = [c for c in force["cases"] if c["unit"] >= 2]
+        _est_vs_ref(
+            axes[1, 1], obs, "truth_torque_origin_Nmm", {"cc-mean": "cc-mean_torque_origin_Nmm"}
+        )
+        axes[1, 1].set_title("D-force: torque about o_(c−1), c ≥ 2")
+        axes[1, 2].plot(
+            [c["sigma"] for c in obs],
+            [c["sigma"] + c.get("cc-mean_point_error_pct", 0) / 100 for c in obs],
+            "o",
+        )
+        axes[1, 2].set(
+            title="D-force: contact point (|error| shown above truth)",
+            xlabel="true σ",
+            ylabel="σ + |error|",
+        )
+    return _save(fig, out / "D_three_units.png")
+
+
+def fig_E(r: dict[str, Any], out: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for n, ph in enumerate(r["cases"]):
+        truth = [float(np.linalg.norm(x["truth_torque_origin_Nmm"])) for x in ph["rows"]]
+        est = [float(np.linalg.norm(x["known_point_Nmm"])) for x in ph["rows"]]
+        art = [float(np.linalg.norm(x["article_Nmm"])) for x in ph["rows"]]
+        ax.plot(truth, est, "o-", ms=3, label=f"phase {n + 1} estimate")
+        ax.plot(truth, art, "x:", ms=3, label=f"phase {n + 1} article's torque")
+    ax.plot([0, 62], [0, 62], "k--", lw=0.8)
+    ax.set(
+        xlabel="reference torque about o_0 (N·mm)",
+        ylabel="estimate (N·mm)",
+        title="E: bench in simulation",
+    )
+    ax.legend(fontsize=7)
+    return _save(fig, out / "E_bench.png")
+
+
+def write_figures(results: dict[str, Any], out: Path) -> list[Path]:
+    paths = []
+    if "A" in results:
+        paths.append(fig_A(results["A"], out))
+    if "B" in results:
+        paths.append(fig_B(results["B"], out))
+    if "C-moment" in results or "C-force" in results:
+        paths.append(fig_C(results.get("C-moment"), results.get("C-force"), out))
+    if "D-moment" in results or "D-force" in results:
+        paths.append(fig_D(results.get("D-moment"), results.get("D-force"), out))
+    if "E" in results:
+        paths.append(fig_E(results["E"], out))
+    return paths

@@ -1,0 +1,132 @@
+"""Run the checks (in parallel processes), score them against the targets, write results.json."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from cathsense.reproduce import checks
+from cathsense.robot import Robot, load_robot
+from cathsense.sim import SimOptions
+
+# check key -> (function, default robot, article's figure, our target, number of cases)
+CHECKS: dict[str, tuple[Callable[..., dict[str, Any]], str, Any, Any, int]] = {
+    "A": (checks.check_A, "article-1unit", 2.0, 1.0, 19),
+    "B": (checks.check_B, "article-1unit", 1.26, 0.6, 24),
+    "C-moment": (checks.check_C_moment, "article-1unit", 4.27, 1.0, 75),
+    "C-force": (checks.check_C_force, "article-1unit", 4.27, None, 75),
+    "D-moment": (
+        checks.check_D_moment,
+        "article-3unit",
+        {"1": 6.71, "2": 5.32, "3": 4.76},
+        2.0,
+        90,
+    ),
+    "D-force": (checks.check_D_force, "article-3unit", None, 3.0, 90),
+    "E": (checks.check_E, "article-1unit", 4.81, 3.0, 39),
+}
+GROUPS = {
+    "A": ["A"],
+    "B": ["B"],
+    "C": ["C-moment", "C-force"],
+    "D": ["D-moment", "D-force"],
+    "E": ["E"],
+}
+D_FORCE_POINT_TARGET_PCT = 5.0
+D_FORCE_FORCE_TARGET_PCT = 5.0
+
+
+def select(checks: str) -> list[str]:
+    """ "A,C" -> the check keys; unknown names raise ValueError naming them."""
+    out: list[str] = []
+    for name in (c.strip() for c in checks.split(",") if c.strip()):
+        if name in GROUPS:
+            out += GROUPS[name]
+        elif name in CHECKS:
+            out.append(name)
+        else:
+            raise ValueError(f"--checks: unknown check {name!r} (choose from A, B, C, D, E)")
+    return list(dict.fromkeys(out))
+
+
+def _run_one(key: str, robot_name: str | None) -> tuple[str, dict[str, Any], float]:
+    fn, default, *_ = CHECKS[key]
+    robot = load_robot(robot_name or default)
+    t0 = time.perf_counter()
+    res = fn(robot, SimOptions())
+    res["robot"] = robot.name
+    return key, res, time.perf_counter() - t0
+
+
+def score(key: str, res: dict[str, Any]) -> dict[str, Any]:
+    """Attach article_pct, target_pct and passed to a check's result."""
+    _, _, article, target, _ = CHECKS[key]
+    res["article_pct"] = article
+    res["target_pct"] = target
+    err = res["max_error_pct"]
+    if key == "C-force":
+        res["passed"] = None  # not observable with one unit: reported, not scored
+    elif key == "D-moment":
+        res["passed"] = bool(
+            all(v is not None and v <= target for v in err.values())
+            and res["identified_pct"] == 100.0
+            and res["distal_unchanged"]
+        )
+    elif key == "D-force":
+        res["target_pct"] = {
+            "torque_origin": target,
+            "point_pct_of_length": D_FORCE_POINT_TARGET_PCT,
+            "force": D_FORCE_FORCE_TARGET_PCT,
+        }
+        res["passed"] = bool(
+            res["torque_error_pct"] <= target
+            and res["point_error_pct_of_length"] <= D_FORCE_POINT_TARGET_PCT
+            and res["force_error_pct"] <= D_FORCE_FORCE_TARGET_PCT
+            and res["identified_pct"] == 100.0
+            and res["distal_unchanged"]
+        )
+    else:
+        res["passed"] = bool(err <= target)
+    return res
+
+
+def run_checks(
+    keys: list[str],
+    robot: Robot | None,
+    jobs: int,
+    on_done: Callable[[str, float], None] = lambda k, t: None,
+) -> dict[str, Any]:
+    """Run ``keys``; with ``robot`` given every check uses it (else each its default)."""
+    name = None
+    if robot is not None:
+        name = robot.source if os.path.isfile(robot.source) else robot.name
+    results: dict[str, Any] = {}
+    if jobs <= 1:
+        for k in keys:
+            key, res, dt = _run_one(k, name)
+            results[key] = score(key, res)
+            on_done(key, dt)
+    else:
+        # the slowest checks first, so two workers finish together
+        order = sorted(keys, key=lambda k: -CHECKS[k][4])
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = [pool.submit(_run_one, k, name) for k in order]
+            for fut in futures:
+                key, res, dt = fut.result()
+                results[key] = score(key, res)
+                on_done(key, dt)
+    return {k: results[k] for k in keys}
+
+
+def write_results(results: dict[str, Any], out: Path) -> Path:
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "results.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(results, indent=1), encoding="utf-8")
+    tmp.replace(path)
+    return path

@@ -1,0 +1,424 @@
+"""The study runner: sessions, stages and trials in the virtual environment.
+
+A subject's session is one *stage* per condition, in the order of the balanced
+Latin square (:meth:`StudyDefinition.order`), separated by the protocol's rest.
+Before each stage the experimenter confirms the masking checklist item; each
+stage runs ``training_trials`` unrecorded-for-analysis trials and then the
+recorded ones; after each stage the optional raw NASA-TLX is asked.
+
+A trial: the robot starts at the scene's joint variables with the driven unit in
+contact with a compliant obstacle (:mod:`cathsense.study.plant`). Each step of
+``dt_ms``: the plant gives cable tensions, the estimator turns them into a contact
+estimate, the condition renders it (glove command, or −k·N on the master), the
+operator senses that and moves the master, the master's rotation (frame {0}) is
+mapped onto the driven unit's joint variables, until the operator presses "end"
+(or ``trial_timeout_s``). Recorded: completion time, the maximum contact torque
+(truth: moment of the contact loads about o_(c−1); estimate: the rendered
+article's torque), whether the robot was truly free at "end", the tip path, and
+a per-trial log.
+
+Resume: the plan of every stage is a pure function of (definition, subject), and
+every trial's random stream of (seed, subject, stage, trial), so a session that
+was killed resumes at the first trial without a record and produces the same
+trials as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cathsense.estimation import ContactEstimator, EstimatorConfig
+from cathsense.kinematics import forward, q_from_uv, uv_from_q
+from cathsense.render import (
+    ALL_OFF,
+    Calibration,
+    GloveCommand,
+    MotorCalibration,
+    RenderSettings,
+    RenderState,
+    UnitTorque,
+    get_profile,
+    step,
+    torque_feedback,
+)
+from cathsense.robot import Robot
+from cathsense.study.definition import Scene, StudyDefinition
+from cathsense.study.operator import Cue, Operator
+from cathsense.study.plant import Plant, QuasiStaticPlant, obstacle_for_contact, truth_torque
+from cathsense.study.store import StudyStore, trial_log
+
+FloatArray = NDArray[np.float64]
+LOG_FORMAT = "jsonl"  # cathsense.io.recording (MCAP) did not exist yet; see docs/study.md
+
+
+class RestRefusedError(RuntimeError):
+    """The next stage would start before the protocol's rest is over."""
+
+
+class ChecklistRefusedError(RuntimeError):
+    """The experimenter did not confirm a checklist item."""
+
+
+class Experimenter(Protocol):
+    """The person running the session (terminal prompts, or automatic in simulations)."""
+
+    name: str
+
+    def info(self, message: str) -> None: ...
+
+    def confirm(self, message: str) -> bool: ...
+
+    def tlx(self, subject: str, condition: str) -> dict[str, float] | None: ...
+
+
+@dataclass
+class VirtualClock:
+    """Simulated time in s (for synthetic studies): advanced by the runner, never waits."""
+
+    now_s: float = 0.0
+
+    def __call__(self) -> float:
+        return self.now_s
+
+    def advance(self, dt_s: float) -> None:
+        self.now_s += dt_s
+
+
+def trial_seed(study: StudyDefinition, subject: str, stage: int, trial: int) -> int:
+    h = hashlib.sha256(f"{study.seed}/{subject}/{stage}/{trial}".encode()).digest()
+    return int.from_bytes(h[:8], "little")
+
+
+@dataclass(frozen=True)
+class PlannedTrial:
+    index: int  # 0-based within the stage
+    scene: Scene
+    training: bool
+
+
+def stage_plan(study: StudyDefinition, subject: str, condition: str) -> list[PlannedTrial]:
+    """Training trials (scenes in turn) then every scene ``count`` times, shuffled with a
+    stream fixed by (seed, subject, condition)."""
+    h = hashlib.sha256(f"{study.seed}/{subject}/{condition}/plan".encode()).digest()
+    rng = np.random.default_rng(int.from_bytes(h[:8], "little"))
+    training = [study.scenes[k % len(study.scenes)] for k in range(study.training_trials)]
+    recorded = [s for s in study.scenes for _ in range(s.count)]
+    order = rng.permutation(len(recorded))
+    plan = [PlannedTrial(k, s, True) for k, s in enumerate(training)]
+    plan += [PlannedTrial(len(plan) + k, recorded[j], False) for k, j in enumerate(order)]
+    return plan
+
+
+# --- rendering --------------------------------------------------------------------------
+
+
+def render_settings(study: StudyDefinition) -> RenderSettings:
+    fb = study.feedback
+    cal = Calibration((MotorCalibration(threshold_Nmm=fb.glove_threshold_Nmm),) * 6)
+    return RenderSettings(
+        profile=get_profile(fb.glove_actuator),
+        calibration=cal,
+        k_Hz_per_Nmm=fb.glove_k_Hz_per_Nmm,
+        saturation_Nmm=fb.glove_saturation_Nmm,
+    )
+
+
+def open_glove() -> Any:
+    """The one dependency on the glove devices: the in-process ``sim`` backend (it keeps
+    the commanded state). A real glove plugs in here once issue 7's runtime exists."""
+    from cathsense.devices.glove import open_glove as _open
+
+    return _open("sim")
+
+
+# --- one trial --------------------------------------------------------------------------
+
+
+def apply_master(
+    robot: Robot, q: FloatArray, unit: int, delta_0: FloatArray, frames: FloatArray
+) -> FloatArray:
+    """Map a rotation increment delta_0 (3,) rad in frame {0} onto unit ``unit`` (0-based).
+
+    In frame {c−1} the unit's rotation vector is (−v, u, 0) (PHYSICS.md §2), so the
+    increment's local (x, y) components change (u, v) by (δ_y, −δ_x); torsion about the
+    unit's base axis cannot be produced and is dropped. β is kept within [0, β_max].
+    """
+    local = frames[unit, :3, :3].T @ delta_0
+    uv = uv_from_q(q)
+    uv[unit, 0] += local[1]
+    uv[unit, 1] -= local[0]
+    beta = math.hypot(uv[unit, 0], uv[unit, 1])
+    bmax = float(robot.beta_max[unit])
+    if beta > bmax:
+        uv[unit] *= bmax / beta
+    out: FloatArray = q_from_uv(uv)
+    return out
+
+
+def run_trial(
+    study: StudyDefinition,
+    robot: Robot,
+    scene: Scene,
+    condition: str,
+    operator: Operator,
+    seed: int,
+    log: Any | None = None,
+    plant: Plant | None = None,
+) -> dict[str, Any]:
+    """Run one trial; returns the record's measured fields. ``log``: a text file that
+    gets one JSON line per step (or None). ``plant``: default the quasi-static plant."""
+    rng = np.random.default_rng(seed)
+    q = np.radians(np.array(scene.q_deg, dtype=float))
+    c = scene.contact_unit - 1
+    if plant is None:
+        ob = obstacle_for_contact(
+            robot,
+            q,
+            c,
+            scene.contact_sigma,
+            math.radians(scene.normal_deg),
+            scene.depth_mm * 1e-3,
+            scene.obstacle_radius_mm * 1e-3,
+            scene.stiffness_N_per_mm * 1e3,
+        )
+        plant = QuasiStaticPlant(robot, [ob], study.tension_noise_N, rng)
+    estimator = ContactEstimator(robot, EstimatorConfig(tension_noise_N=study.tension_noise_N))
+    settings = render_settings(study)
+    state = RenderState()
+    fb = study.feedback
+    glove = open_glove() if condition == "vibrotactile" else None
+    operator.begin_trial(condition, int(rng.integers(2**63)))
+    dt = study.dt_ms * 1e-3
+    n_max = math.ceil(study.trial_timeout_s / dt)
+    max_truth = max_est = 0.0
+    initial_truth = 0.0
+    path_len = 0.0
+    tip_prev: FloatArray | None = None
+    ended_by = "timeout"
+    free_at_end = False
+    t = 0.0
+    k = 0
+    try:
+        for k in range(n_max + 1):
+            t = k * dt
+            out = plant.step(q)
+            if k == 0 and not out.in_contact:
+                raise ValueError(f"scene {scene.name!r}: the driven unit starts out of contact")
+            frames = forward(robot, q)
+            tip = frames[-1, :3, 3]
+            if tip_prev is not None:
+                path_len += float(np.linalg.norm(tip - tip_prev))
+            tip_prev = tip
+            truth = float(np.max(np.linalg.norm(truth_torque(robot, q, out.truth_loads), axis=1)))
+            est = estimator.update(q, out.tensions, t)
+            est_mag = float(np.linalg.norm(est.torque_base)) if est.contact_unit else 0.0
+            max_truth = max(max_truth, truth)
+            max_est = max(max_est, est_mag)
+            if k == 0:
+                initial_truth = truth
+            glove_cmd: GloveCommand | None = None
+            master_tau: FloatArray | None = None
+            if condition == "vibrotactile":
+                units = [UnitTorque(est.contact_unit, est.torque_base)] if est.contact_unit else []
+                state, glove_cmd = step(settings, state, units, t)
+                assert glove is not None
+                glove.send(glove_cmd)
+            else:
+                n_c = est.torque_base if est.contact_unit else np.zeros(3)
+                wrench = torque_feedback(n_c, fb.torque_gain, fb.master_max_torque_Nmm * 1e-3)
+                master_tau = np.asarray(wrench.torque_Nm, dtype=float)
+            cue = Cue(t, glove_cmd, master_tau, fb.torque_gain, fb.glove_k_Hz_per_Nmm)
+            action = operator.step(cue, dt)
+            if log is not None:
+                entry = {
+                    "t_s": round(t, 6),
+                    "q_rad": q.round(7).tolist(),
+                    "in_contact": out.in_contact,
+                    "truth_torque_Nmm": round(truth * 1e3, 4),
+                    "est_unit": est.contact_unit,
+                    "est_torque_Nmm": (est.torque_base * 1e3).round(4).tolist(),
+                    "tip_mm": (tip * 1e3).round(4).tolist(),
+                    "end": action.end,
+                }
+                if glove_cmd is not None:
+                    entry["glove_Hz"] = [round(f, 2) for f in glove_cmd.frequency_Hz]
+                if master_tau is not None:
+                    entry["master_torque_Nmm"] = (master_tau * 1e3).round(4).tolist()
+                log.write(json.dumps(entry, separators=(",", ":")) + "\n")
+            if action.end:
+                ended_by = "end"
+                free_at_end = not out.in_contact
+                break
+            delta = np.asarray(action.master_delta_rad, dtype=float)
+            if delta.shape != (3,) or not np.all(np.isfinite(delta)):
+                raise ValueError("operator: master_delta_rad must be a finite (3,) vector")
+            q = apply_master(robot, q, c, delta, frames)
+        else:
+            free_at_end = not out.in_contact
+    finally:
+        if glove is not None:
+            glove.send(ALL_OFF)
+            glove.close()
+    return {
+        "ended_by": ended_by,
+        "completion_time_s": round(t, 6),
+        "free_at_end": bool(free_at_end),
+        "max_torque_truth_Nmm": max_truth * 1e3,
+        "max_torque_est_Nmm": max_est * 1e3,
+        "initial_torque_truth_Nmm": initial_truth * 1e3,
+        "path_length_mm": path_len * 1e3,
+        "final_q_deg": np.degrees(q).round(4).tolist(),
+        "steps": k + 1,
+    }
+
+
+# --- a subject's session ----------------------------------------------------------------
+
+
+def _stage_state(store: StudyStore, subject: str, stage: int) -> tuple[bool, bool]:
+    started = bool(store.of("stage_start", subject=subject, stage=stage))
+    ended = bool(store.of("stage_end", subject=subject, stage=stage))
+    return started, ended
+
+
+def run_subject(
+    study: StudyDefinition,
+    robot: Robot,
+    store: StudyStore,
+    subject: str,
+    operator: Operator,
+    experimenter: Experimenter,
+    clock: Callable[[], float] = time.time,
+    override_rest: bool = False,
+    on_trial: Callable[[dict[str, Any]], None] | None = None,
+) -> str:
+    """Run (or resume) ``subject``'s session as far as the protocol allows.
+
+    Returns "done" when every stage is complete, or "rest" when the next stage must
+    wait for the rest (a wall clock is never slept on; a :class:`VirtualClock` is
+    advanced through the rest). Raises RestRefusedError when a stage would start early
+    without ``override_rest``, ChecklistRefusedError when the masking is not confirmed.
+    """
+    order = study.order(subject)
+    virtual = isinstance(clock, VirtualClock)
+    for stage, condition in enumerate(order, start=1):
+        started, ended = _stage_state(store, subject, stage)
+        if ended:
+            continue
+        if not started:
+            rest_elapsed = None
+            if stage > 1:
+                prev_end = store.of("stage_end", subject=subject, stage=stage - 1)[-1]
+                rest_elapsed = (clock() - prev_end["clock_s"]) / 60.0
+                if rest_elapsed < study.rest_min:
+                    if virtual:
+                        assert isinstance(clock, VirtualClock)
+                        clock.advance((study.rest_min - rest_elapsed) * 60.0)
+                        rest_elapsed = study.rest_min
+                    elif override_rest:
+                        store.append(
+                            "rest_override",
+                            {
+                                "subject": subject,
+                                "stage": stage,
+                                "rest_elapsed_min": round(rest_elapsed, 3),
+                                "rest_required_min": study.rest_min,
+                                "by": experimenter.name,
+                            },
+                        )
+                        experimenter.info(
+                            f"rest override recorded: {rest_elapsed:.1f} of {study.rest_min:g} min"
+                        )
+                    else:
+                        wait = study.rest_min - rest_elapsed
+                        raise RestRefusedError(
+                            f"subject {subject}: stage {stage} ({condition}) needs a rest of "
+                            f"{study.rest_min:g} min after stage {stage - 1}; "
+                            f"{rest_elapsed:.1f} min have passed, {wait:.1f} min to go "
+                            "(--override-rest starts now and records the override)"
+                        )
+            experimenter.info(f"subject {subject}: stage {stage} of {len(order)}: {condition}")
+            if not experimenter.confirm(f"Masking in place ({study.masking})?"):
+                raise ChecklistRefusedError(
+                    f"subject {subject}: masking ({study.masking}) not confirmed; stage not started"
+                )
+            store.append(
+                "stage_start",
+                {
+                    "subject": subject,
+                    "stage": stage,
+                    "condition": condition,
+                    "order": list(order),
+                    "clock_s": clock(),
+                    "clock": "virtual" if virtual else "wall",
+                    "masking_confirmed": True,
+                    "confirmed_by": experimenter.name,
+                    "rest_elapsed_min": rest_elapsed,
+                    "operator": operator.describe(),
+                },
+            )
+        done = {r["trial"] for r in store.of("trial", subject=subject, stage=stage)}
+        plan = stage_plan(study, subject, condition)
+        for pt in plan:
+            if pt.index in done:
+                continue
+            seed = trial_seed(study, subject, stage, pt.index)
+            name = f"{subject}_stage{stage}_trial{pt.index:03d}.jsonl"
+            path = store.logs / name
+            with trial_log(path) as fh:
+                result = run_trial(study, robot, pt.scene, condition, operator, seed, fh)
+            if virtual:
+                assert isinstance(clock, VirtualClock)
+                clock.advance(result["completion_time_s"] + 10.0)  # reset between trials
+            rec = store.append(
+                "trial",
+                {
+                    "subject": subject,
+                    "stage": stage,
+                    "condition": condition,
+                    "trial": pt.index,
+                    "training": pt.training,
+                    "scene": pt.scene.name,
+                    "contact_unit": pt.scene.contact_unit,
+                    "seed": seed,
+                    **result,
+                    "log": f"logs/{name}",
+                    "log_format": LOG_FORMAT,
+                    "log_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+                    "clock_s": clock(),
+                },
+            )
+            if on_trial is not None:
+                on_trial(rec)
+        if study.tlx and not store.of("tlx", subject=subject, stage=stage):
+            scores = experimenter.tlx(subject, condition)
+            store.append(
+                "tlx",
+                {
+                    "subject": subject,
+                    "stage": stage,
+                    "condition": condition,
+                    "raw": scores,
+                    "skipped": scores is None,
+                },
+            )
+        store.append("stage_end", {"subject": subject, "stage": stage, "clock_s": clock()})
+        if stage < len(order) and not virtual and not override_rest and study.rest_min > 0:
+            experimenter.info(
+                f"subject {subject}: stage {stage} done; rest {study.rest_min:g} min, then "
+                "run the same command again to start the next stage"
+            )
+            return "rest"
+    return "done"
+
+
+TLX_SCALES = ("mental", "physical", "temporal", "performance", "effort", "frustration")

@@ -1,0 +1,83 @@
+"""`cathsense reproduce`: the contract of results.json, the report and the figures."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from cathsense.reproduce.runner import score, select
+
+
+def test_select_groups_and_rejects_unknown():
+    assert select("A,C") == ["A", "C-moment", "C-force"]
+    assert select("D-force") == ["D-force"]
+    with pytest.raises(ValueError, match="unknown check 'Z'"):
+        select("A,Z")
+
+
+def test_score_marks_failures():
+    assert score("A", {"max_error_pct": 0.5})["passed"] is True
+    assert score("A", {"max_error_pct": 1.5})["passed"] is False
+    r = score(
+        "D-moment",
+        {
+            "max_error_pct": {"1": 1.0, "2": 1.0, "3": 2.5},
+            "identified_pct": 100.0,
+            "distal_unchanged": True,
+        },
+    )
+    assert r["passed"] is False and r["article_pct"]["3"] == 4.76
+
+
+def test_reproduce_cli_writes_results_report_and_figures(tmp_path):
+    out = tmp_path / "rep"
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "cathsense.cli.main",
+            "reproduce",
+            "--checks",
+            "A,B,E",
+            "--out",
+            str(out),
+            "--jobs",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    results = json.loads((out / "results.json").read_text())
+    assert set(results) == {"A", "B", "E"}
+    for key, r in results.items():
+        assert {"max_error_pct", "target_pct", "article_pct", "passed", "cases"} <= set(r), key
+        assert r["cases"]
+    # the fast model and the rod agree in free space far inside the article's 2 %
+    assert results["A"]["max_error_pct"] < 1.0
+    assert all(len(c["reference_N"]) == 3 for c in results["B"]["cases"])
+    report = (out / "report.md").read_text()
+    assert "| A |" in report and "| E |" in report
+    for name in ("A_force_vs_beta.png", "B_force_vs_alpha.png", "E_bench.png"):
+        assert (out / name).stat().st_size > 1000
+
+
+def test_reproduce_cli_bad_check_is_one_line(tmp_path):
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "cathsense.cli.main",
+            "reproduce",
+            "--checks",
+            "Q",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert res.returncode != 0 and "unknown check" in res.stderr and "Traceback" not in res.stderr

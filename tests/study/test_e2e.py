@@ -1,0 +1,42 @@
+"""A synthetic 4-subject study end to end through the CLI (runner, store, analysis)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from cathsense.cli.main import main
+from cathsense.study.store import read_records
+
+
+def test_synthetic_four_subject_study(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "sim"
+    main(["study", "simulate", "--subjects", "4", "--seed", "5", "--out", str(out)])
+    recs = read_records(out / "records.jsonl")
+    trials = [r for r in recs if r["kind"] == "trial"]
+    assert len(trials) == 4 * 2 * (1 + 3)  # subjects × conditions × (training + recorded)
+    firsts = [r["order"][0] for r in recs if r["kind"] == "stage_start" and r["stage"] == 1]
+    assert sorted(firsts) == ["torque", "torque", "vibrotactile", "vibrotactile"]
+    for r in trials:
+        assert r["max_torque_truth_Nmm"] >= r["initial_torque_truth_Nmm"] > 0
+        assert 0 < r["completion_time_s"] <= 120.0
+        assert (out / r["log"]).is_file()
+    # the simulated rest: each stage 2 starts ≥ 60 min after stage 1 ended (virtual clock)
+    for sid in ("S01", "S02", "S03", "S04"):
+        end1 = next(r for r in recs if r["kind"] == "stage_end" and r["subject"] == sid)
+        start2 = next(
+            r
+            for r in recs
+            if r["kind"] == "stage_start" and r["subject"] == sid and r["stage"] == 2
+        )
+        assert start2["clock_s"] - end1["clock_s"] >= 3600.0
+        assert start2["clock"] == "virtual"
+    res = json.loads((out / "analysis.json").read_text())
+    assert res["n_subjects"] == 4
+    assert (out / "report.md").is_file() and (out / "fig14.png").is_file()
+    # rerunning resumes (nothing left to do) and appends no trial
+    main(["study", "simulate", "--subjects", "4", "--seed", "5", "--out", str(out)])
+    assert len([r for r in read_records(out / "records.jsonl") if r["kind"] == "trial"]) == 32
+    assert "completion_time_s" in capsys.readouterr().out

@@ -1,0 +1,88 @@
+"""A runner killed with SIGKILL mid-study keeps every completed trial and resumes."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from cathsense.study.store import read_records
+from tests.study.conftest import small_text
+
+
+def _cmd(study: Path, out: Path) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "cathsense",
+        "study",
+        "run",
+        str(study),
+        "--subject",
+        "S01",
+        "--out",
+        str(out),
+        "--yes",
+        "--override-rest",
+    ]
+
+
+def test_sigkill_mid_study_then_resume(tmp_path: Path) -> None:
+    study = tmp_path / "kill.toml"
+    study.write_text(small_text(count=12, training=0), encoding="utf-8")
+    out = tmp_path / "data"
+    records = out / "records.jsonl"
+    proc = subprocess.Popen(_cmd(study, out), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 60.0
+        n_trials = 0
+        while time.monotonic() < deadline and proc.poll() is None:
+            if records.exists():
+                n_trials = records.read_bytes().count(b'"kind":"trial"')
+                if n_trials >= 3:
+                    break
+            time.sleep(0.01)
+        assert proc.poll() is None, "runner finished before it could be killed"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGKILL
+    before = read_records(records)  # intact: every line complete and in sequence
+    done = [r for r in before if r["kind"] == "trial"]
+    assert len(done) >= 3
+    for r in done:
+        assert (out / r["log"]).is_file()
+    res = subprocess.run(_cmd(study, out), capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    after = read_records(records)
+    assert after[: len(before)] == before  # nothing rewritten
+    trials = [(r["stage"], r["trial"]) for r in after if r["kind"] == "trial"]
+    assert sorted(trials) == [(s, k) for s in (1, 2) for k in range(12)]
+    assert len(set(trials)) == len(trials)
+    assert [r["kind"] for r in after].count("stage_end") == 2
+    assert json.loads(records.read_text().splitlines()[-1])["kind"] == "stage_end"
+
+
+def test_partial_last_line_stops_run_until_repaired(tmp_path: Path) -> None:
+    study = tmp_path / "p.toml"
+    study.write_text(small_text(count=1, training=0), encoding="utf-8")
+    out = tmp_path / "data"
+    cmd = _cmd(study, out)
+    assert subprocess.run(cmd, capture_output=True, timeout=120).returncode == 0
+    records = out / "records.jsonl"
+    data = records.read_bytes()
+    records.write_bytes(data[:-5])
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "partial last record" in res.stderr
+    assert "Traceback" not in res.stderr
+    assert records.read_bytes() == data[:-5]  # reported, not silently changed
+    res = subprocess.run([*cmd, "--repair-partial"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    kinds = [r["kind"] for r in read_records(records)]
+    assert "repair" in kinds and kinds[-1] == "stage_end"
