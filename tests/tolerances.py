@@ -8,3 +8,5 @@ SOLVER = 1e-9
 FD_REL = 1e-6
 # Inverse-kinematics tip residual (m).
 IK_POS_M = 1e-6
+# Reference simulator (extensible Cosserat rod, RK4) against an inextensible closed form.
+SIM_REL = 1e-6

@@ -34,5 +34,12 @@ def test_batch_equals_streaming(robot3):
     assert not fast.valid[50] and not fast.valid[90]
     for name in ("valid", "contact_unit", "observable"):
         np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
-    for name in ("dM", "torque_local", "torque_base", "force_base", "contact_s", "torque_origin_base"):
+    for name in (
+        "dM",
+        "torque_local",
+        "torque_base",
+        "force_base",
+        "contact_s",
+        "torque_origin_base",
+    ):
         np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), rtol=1e-9, atol=1e-12)

@@ -221,17 +221,15 @@ def run_case(spec: SweepSpec, k: int) -> dict[str, Any]:
     e = est.update(q, T_meas)
     row.update(unit_est=e.contact_unit, unit_ok=e.contact_unit == unit + 1)
     row.update(observable=bool(e.observable), chi2_max=float(np.max(e.chi2)))
-    row["torque_est_Nmm"] = 1e3 * _norm(
-        e.torque_origin_base if e.torque_origin_base is not None else e.torque_base
-    )
-    if e.contact_unit != unit + 1:
-        return row
-    t_true = truth.torque_Nm
-    row["article_torque_err_rel"] = _norm(e.torque_base - t_true) / _norm(t_true)
     if spec.contact_kind == "moment":
         best: FloatArray | None = e.torque_base  # the article's hypothesis is the truth here
     else:
         best = e.torque_origin_base
+    row["torque_est_Nmm"] = 1e3 * _norm(best if best is not None else e.torque_base)
+    if e.contact_unit != unit + 1:
+        return row
+    t_true = truth.torque_Nm
+    row["article_torque_err_rel"] = _norm(e.torque_base - t_true) / _norm(t_true)
     if best is not None:
         row["torque_err_rel"] = _norm(best - t_true) / _norm(t_true)
         row["torque_err_Nmm"] = 1e3 * _norm(best - t_true)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing as mp
+import os
 from collections.abc import Iterator, Sequence
 from typing import Any, Protocol
 
@@ -57,13 +58,17 @@ class SerialExecutor:
         pass
 
 
-def _warm_up(spec: SweepSpec) -> None:
-    # one case loads the numba kernels; forked workers inherit them instead of each loading
-    run_cases(spec, 0, 1)
+# Single-threaded BLAS in the workers: the matrices are ≤ 30×30, where OpenBLAS threads only
+# contend for the cores the other workers need (measured 1.33× → 1.81× at 2 workers).
+BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 class ProcessExecutor:
-    """Local worker processes (concurrent.futures), forked after a warm-up where possible."""
+    """Local worker processes (concurrent.futures).
+
+    Workers fork from a forkserver that started with single-threaded BLAS and loaded the
+    numba kernels once (:mod:`cathsense.sweep._warm`); plain spawn where there is none.
+    """
 
     def __init__(self, jobs: int) -> None:
         if jobs < 1:
@@ -73,10 +78,15 @@ class ProcessExecutor:
 
     def run(self, spec: SweepSpec, chunks: Sequence[int]) -> Iterator[tuple[int, Rows]]:
         if self._pool is None:
-            methods = mp.get_all_start_methods()
-            if "fork" in methods:
-                _warm_up(spec)
-            ctx = mp.get_context("fork" if "fork" in methods else None)
+            for var in BLAS_ENV:  # inherited by the forkserver / spawned workers
+                os.environ.setdefault(var, "1")
+            ctx: mp.context.BaseContext
+            if "forkserver" in mp.get_all_start_methods():
+                fs = mp.get_context("forkserver")
+                fs.set_forkserver_preload(["cathsense.sweep._warm"])
+                ctx = fs
+            else:
+                ctx = mp.get_context("spawn")
             self._pool = cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
         futures = [self._pool.submit(run_chunk, spec, i) for i in chunks]
         try:
@@ -99,7 +109,7 @@ class DaskExecutor:
     spec travels with the tasks, so robot files need not exist on the workers.
     """
 
-    def __init__(self, address: str) -> None:
+    def __init__(self, address: str, timeout_s: float = 10.0) -> None:
         try:
             from dask.distributed import Client
         except ImportError:
@@ -107,7 +117,7 @@ class DaskExecutor:
                 "--scheduler needs Dask: pip install 'cathsense[dask]' (dask[distributed])"
             ) from None
         try:
-            self._client = Client(address, timeout="10s")
+            self._client = Client(address, timeout=f"{timeout_s}s")
         except (OSError, TimeoutError) as exc:
             raise RuntimeError(f"--scheduler {address}: cannot connect: {exc}") from None
         self.workers = max(1, sum(self._client.nthreads().values()))

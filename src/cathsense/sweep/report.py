@@ -29,6 +29,14 @@ ERRORS = {
     "point_err_mm": "contact point error (mm)",
 }
 N_BINS = 5
+# model and sensor errors (what a lab gets wrong); the other factors are operating conditions
+ERROR_FACTORS = {
+    "tension noise (N)",
+    "|modulus error| rms",
+    "|hole-radius error| rms",
+    "|length error| rms",
+    "friction mu (not applied)",
+}
 
 
 def factors(res: dict[str, np.ndarray]) -> dict[str, FloatArray]:
@@ -37,7 +45,7 @@ def factors(res: dict[str, np.ndarray]) -> dict[str, FloatArray]:
 
     def rms(prefix: str) -> FloatArray:
         stack = np.stack([res[f"{prefix}_{i}"] for i in range(1, n + 1)])
-        return np.sqrt(np.mean(stack**2, axis=0))  # type: ignore[no-any-return]
+        return np.sqrt(np.mean(stack**2, axis=0))
 
     return {
         "tension noise (N)": res["noise_N"],
@@ -144,6 +152,8 @@ def analyse(res: dict[str, np.ndarray]) -> Report:
         return -max(vals) if vals else math.inf
 
     sens.sort(key=key)
+    for e in sens:
+        e["group"] = "error" if e["factor"] in ERROR_FACTORS else "condition"
     ident = binned(res["torque_true_Nmm"][ok], res["unit_ok"][ok])
     return Report(summary, sens, ident, [])
 
@@ -232,7 +242,7 @@ def _fmt(v: Any, digits: int = 3) -> str:
 
 def _markdown(rep: Report, title: str, run_info: str) -> str:
     s = rep.summary
-    lines = [f"# Robustness sweep: {title}", "", run_info, ""]
+    lines = [f"# Robustness sweep: {title}", ""] + ([run_info, ""] if run_info else [])
     lines += [
         f"- cases: {s['cases']}, simulated: {s['ok']}, simulator failed: {s['sim_failed']}",
         f"- contacted unit identified: {_fmt(s['identification_rate'])} of simulated cases "
@@ -267,15 +277,25 @@ def _markdown(rep: Report, title: str, run_info: str) -> str:
         "Spearman ρ between each factor's magnitude and the error (positive: larger factor, "
         "larger error; misidentified is 0/1).",
         "",
-        "| rank | factor | ρ torque error | ρ misidentified | ρ point error |",
-        "|---|---|---|---|---|",
     ]
-    for r, e in enumerate(rep.sensitivity, start=1):
-        lines.append(
-            f"| {r} | {e['factor']} | {_fmt(e['rho_torque_err_rel'], 2)} | "
-            f"{_fmt(e['rho_misidentified'], 2)} | {_fmt(e['rho_point_err_mm'], 2)} |"
-        )
-    lines += ["", "![sensitivity](sensitivity.png)", "", "![by factor](error_by_factor.png)"]
+    for group, head in (
+        ("error", "Model and sensor errors"),
+        ("condition", "Operating conditions"),
+    ):
+        lines += [
+            f"**{head}**",
+            "",
+            "| rank | factor | ρ torque error | ρ misidentified | ρ point error |",
+            "|---|---|---|---|---|",
+        ]
+        ranked = [e for e in rep.sensitivity if e["group"] == group]
+        for r, e in enumerate(ranked, start=1):
+            lines.append(
+                f"| {r} | {e['factor']} | {_fmt(e['rho_torque_err_rel'], 2)} | "
+                f"{_fmt(e['rho_misidentified'], 2)} | {_fmt(e['rho_point_err_mm'], 2)} |"
+            )
+        lines.append("")
+    lines += ["![sensitivity](sensitivity.png)", "", "![by factor](error_by_factor.png)"]
     lines += ["", "## Unit identification vs contact torque", ""]
     lines += ["| torque (N·mm) | cases | identified |", "|---|---|---|"]
     for b in rep.identification_vs_torque:

@@ -293,7 +293,9 @@ def parse_sweep(text: str, source: str = "<string>", base_dir: Path | None = Non
         hole_radius_rel=dist("model_error", "hole_radius_rel"),
         length_rel=dist("model_error", "length_rel"),
         friction_mu=dist("friction", "mu"),
-        contact_kind=_choice_str(ctx, ("contact", "kind"), get("contact", "kind"), ("force", "moment")),
+        contact_kind=_choice_str(
+            ctx, ("contact", "kind"), get("contact", "kind"), ("force", "moment")
+        ),
         contact_unit=unit,
         contact_sigma=dist("contact", "sigma"),
         contact_torque_Nmm=dist("contact", "torque_Nmm"),

@@ -1,0 +1,87 @@
+"""Sweep throughput: cases/s at 1 and 2 local workers and on a 2-worker Dask LocalCluster.
+
+    .venv/bin/python benchmarks/bench_sweep.py [--cases 600] [--full]
+
+Each executor first runs a small warm-up sweep (numba kernels loaded, pools started), then
+the timed sweep of --cases cases of the 3-unit robot with the default sweep file. --full
+also times the issue's target: 10 000 cases on 2 local workers (≤ 10 min, ≥ 17 cases/s).
+Figures are measured in this one run; the machine's other load shows in them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from cathsense.sweep.executor import DaskExecutor, Executor, ProcessExecutor
+from cathsense.sweep.runner import run_sweep
+from cathsense.sweep.spec import parse_sweep
+
+TARGET = 10_000 / 600  # cases/s for 10 000 cases in 10 minutes
+
+
+def spec_text(cases: int, seed: int, chunk: int = 50) -> str:
+    return f'robot = "article-3unit"\ncases = {cases}\nseed = {seed}\n[run]\nchunk = {chunk}\n'
+
+
+def timed(make: Callable[[], Executor], cases: int, root: Path, label: str) -> float:
+    ex = make()
+    try:
+        run_sweep(parse_sweep(spec_text(100, 99, 25)), root / f"{label}-warm", ex, progress=False)
+        t0 = time.perf_counter()
+        run = run_sweep(parse_sweep(spec_text(cases, 1)), root / label, ex, progress=False)
+        dt = time.perf_counter() - t0
+    finally:
+        ex.close()
+    rate = run.computed / dt
+    print(f"{label:28s} {run.computed:6d} cases {dt:8.1f} s {rate:7.1f} cases/s", flush=True)
+    return rate
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--cases", type=int, default=600)
+    ap.add_argument("--full", action="store_true", help="also 10 000 cases on 2 local workers")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        r1 = timed(lambda: ProcessExecutor(1), args.cases, root, "local, 1 worker")
+        r2 = timed(lambda: ProcessExecutor(2), args.cases, root, "local, 2 workers")
+        print(f"local scaling 2/1 workers: {r2 / r1:.2f}x")
+        if importlib.util.find_spec("distributed") is not None:
+            from dask.distributed import LocalCluster
+
+            with LocalCluster(
+                n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+            ) as cluster:
+                rd = timed(
+                    lambda: DaskExecutor(cluster.scheduler_address),
+                    args.cases,
+                    root,
+                    "dask LocalCluster, 2 workers",
+                )
+            print(f"dask / local at 2 workers: {rd / r2:.2f}x")
+        else:
+            print("dask LocalCluster: skipped (dask[distributed] not installed)")
+        print(
+            f"target: >= {TARGET:.1f} cases/s; 10 000 cases at 2 local workers ≈ "
+            f"{10_000 / r2 / 60:.1f} min (projected)"
+        )
+        if args.full:
+            t0 = time.perf_counter()
+            run = run_sweep(parse_sweep(spec_text(10_000, 2, 100)), root / "full",
+                            ProcessExecutor(2), progress=False)  # fmt: skip
+            dt = time.perf_counter() - t0
+            verdict = "meets" if dt <= 600 else "misses"
+            print(
+                f"full: {run.computed} cases in {dt / 60:.2f} min = {run.computed / dt:.1f} "
+                f"cases/s ({verdict} the 10-minute target)"
+            )
+
+
+if __name__ == "__main__":
+    main()

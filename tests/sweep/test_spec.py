@@ -1,0 +1,138 @@
+"""Sweep-file validation: the minimal file, defaults, and one test per bad-input class."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cathsense.sweep.spec import DEFAULTS, SweepFileError, load_sweep, parse_sweep
+from tests.sweep.conftest import MINIMAL
+
+
+def test_three_line_file_is_valid_with_documented_defaults(tmp_path: Path) -> None:
+    path = tmp_path / "min.toml"
+    path.write_text(MINIMAL)
+    spec = load_sweep(path)
+    assert (spec.cases, spec.seed, spec.robot.n_units) == (12, 7, 3)
+    assert spec.contact_unit.values == (1.0, 2.0, 3.0)
+    d = DEFAULTS[("model_error", "youngs_modulus_rel")]
+    assert (spec.youngs_modulus_rel.a, spec.youngs_modulus_rel.b) == (d["low"], d["high"])
+    assert spec.estimator_baseline == DEFAULTS[("estimator", "baseline")]
+    assert spec.friction_mu.kind == "constant"
+    # the joint range is capped by the robot's limit
+    assert spec.beta_deg.hi == pytest.approx(math.degrees(spec.robot.beta_max.min()))
+
+
+def test_every_documented_default_is_in_docs() -> None:
+    doc = (Path(__file__).parents[2] / "docs" / "sweep.md").read_text()
+    for table, key in DEFAULTS:
+        assert key in doc, f"{table}.{key} undocumented"
+
+
+def test_distributions_sample_within_their_bounds() -> None:
+    text = MINIMAL + (
+        "[contact]\nsigma = {dist = 'normal', mean = 0.9, std = 0.5}\n"
+        "torque_Nmm = {dist = 'loguniform', low = 1.0, high = 100.0}\n"
+        "unit = {dist = 'choice', values = [2, 3]}\n"
+    )
+    spec = parse_sweep(text)
+    rng = np.random.default_rng(0)
+    s = spec.contact_sigma.sample(rng, 2000)
+    assert s.min() >= 0.05 and s.max() <= 1.0 and np.any(s == 1.0)  # clipped, not rejected
+    t = spec.contact_torque_Nmm.sample(rng, 2000)
+    assert t.min() >= 1.0 and t.max() <= 100.0 and np.median(t) < 30  # log-spread
+    assert set(spec.contact_unit.sample(rng, 200)) == {2.0, 3.0}
+
+
+@pytest.mark.parametrize(
+    ("text", "where", "field"),
+    [
+        ("cases = 5\n", "f.toml", "robot"),  # missing robot
+        ('robot = "article-3unit"\n', "f.toml", "cases"),  # missing cases
+        ('robot = "no-such-robot"\ncases = 5\n', "f.toml:1", "robot"),
+        ('robot = "article-3unit"\ncases = 0\n', "f.toml:2", "cases"),
+        ('robot = "article-3unit"\ncases = 5\nseed = -1\n', "f.toml:3", "seed"),
+        ('robot = "article-3unit"\ncases = 5\ncolour = 1\n', "f.toml:3", "colour"),
+        ('robot = "article-3unit"\ncases = 5\n[noise]\nsensor = 1\n', "f.toml:4", "noise.sensor"),
+        ('robot = "article-3unit"\ncases = 5\nnoise = 3\n', "f.toml:3", "noise"),
+        (
+            MINIMAL + "[noise]\ntension_N = {dist = 'gamma', k = 1}\n",
+            "f.toml:5",
+            "noise.tension_N.dist",
+        ),
+        (
+            MINIMAL + "[noise]\ntension_N = {dist = 'uniform', low = 0.1}\n",
+            "f.toml:5",
+            "noise.tension_N",
+        ),
+        (MINIMAL + "[noise]\ntension_N = 'loud'\n", "f.toml:5", "noise.tension_N"),
+        (MINIMAL + "[noise]\ntension_N = -0.1\n", "f.toml:5", "noise.tension_N"),
+        (
+            MINIMAL + "[joints]\nbeta_deg = {dist = 'uniform', low = 0, high = 120}\n",
+            "f.toml:5",
+            "joints.beta_deg.high",
+        ),
+        (
+            MINIMAL + "[contact]\nsigma = {dist = 'uniform', low = 0.9, high = 0.5}\n",
+            "f.toml:5",
+            "contact.sigma.high",
+        ),
+        (MINIMAL + "[contact]\nunit = 4\n", "f.toml:5", "contact.unit"),
+        (
+            MINIMAL + "[contact]\nunit = {dist = 'uniform', low = 1, high = 3}\n",
+            "f.toml:5",
+            "contact.unit",
+        ),
+        (MINIMAL + "[contact]\nkind = 'pinch'\n", "f.toml:5", "contact.kind"),
+        (MINIMAL + "[estimator]\nbaseline = 'calibrated'\n", "f.toml:5", "estimator.baseline"),
+        (MINIMAL + "[estimator]\ntension_noise_N = 0\n", "f.toml:5", "estimator.tension_noise_N"),
+        (MINIMAL + "[run]\nchunk = 0\n", "f.toml:5", "run.chunk"),
+        (MINIMAL + "[contact\n", "f.toml:4", "invalid TOML"),
+    ],
+    ids=[
+        "missing-robot",
+        "missing-cases",
+        "unknown-robot",
+        "cases-range",
+        "seed-negative",
+        "unknown-top-key",
+        "unknown-table-key",
+        "table-not-table",
+        "unknown-dist",
+        "dist-missing-param",
+        "not-a-number",
+        "constant-out-of-range",
+        "beyond-joint-limit",
+        "high-below-low",
+        "unit-beyond-robot",
+        "unit-not-discrete",
+        "bad-kind",
+        "bad-baseline",
+        "estimator-noise-zero",
+        "chunk-zero",
+        "toml-syntax",
+    ],
+)
+def test_bad_input_names_file_line_and_field(text: str, where: str, field: str) -> None:
+    with pytest.raises(SweepFileError) as exc:
+        parse_sweep(text, source="f.toml")
+    msg = str(exc.value)
+    assert msg.startswith(where + ":"), msg
+    assert field in msg, msg
+
+
+def test_unreadable_file_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(SweepFileError, match="cannot read"):
+        load_sweep(tmp_path / "absent.toml")
+
+
+def test_relative_robot_path_is_taken_from_the_sweep_file(tmp_path: Path) -> None:
+    from importlib import resources
+
+    text = (resources.files("cathsense.robot") / "builtin" / "article-1unit.toml").read_text()
+    (tmp_path / "mine.toml").write_text(text)
+    (tmp_path / "s.toml").write_text('robot = "mine.toml"\ncases = 3\n')
+    assert load_sweep(tmp_path / "s.toml").robot.n_units == 1
