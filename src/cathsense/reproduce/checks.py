@@ -7,6 +7,8 @@ extra summaries. Estimators are run with three observation models:
 
 - ``eq19``: the article's bare −ΔM_c (eq. 19), mapped to frame {0};
 - ``cc-mean``: our constant-curvature mean-form model (independent of the rod);
+- ``cc-twist`` (moment checks): an experimental nonlinear refinement with backbone
+  torsion (:mod:`cathsense.estimation.twist_model`), also independent of the rod;
 - ``cosserat``: the rod linearised about the held configuration (torsion-aware,
   PHYSICS.md §4b). It shares the reference's physics, so its errors measure the
   linearisation only; ``cc-mean`` is the headline figure.
@@ -30,6 +32,7 @@ from cathsense.estimation import (
     dM_noise_std,
     solve_force_at_point,
 )
+from cathsense.estimation.twist_solve import refine_moment
 from cathsense.kinematics import forward, joints_from_motor_angles, motor_angles, uv_from_q
 from cathsense.robot import Robot
 from cathsense.sim import PointLoad, SimOptions, Simulator
@@ -179,6 +182,13 @@ def _moment_cases(
                     case[f"{m}_error_pct"] = _pct(
                         float(np.linalg.norm(e.torque_base - N)), mag * NMM
                     )
+                    if m == "cc-mean":
+                        # the experimental nonlinear torsion model, started from cc-mean
+                        std = dM_noise_std(robot, 1e-3)
+                        tw = refine_moment(robot, q, res.tensions_N, e.dM, c, e.torque_local, std)
+                        case["cc-twist_Nmm"] = (tw.torque_base / NMM).tolist()
+                        err = float(np.linalg.norm(tw.torque_base - N))
+                        case["cc-twist_error_pct"] = _pct(err, mag * NMM)
                 case["distal_unchanged"] = _distal_unchanged(dM, c)
                 cases.append(case)
                 progress(1)
@@ -291,7 +301,7 @@ def check_C_moment(robot: Robot, options: SimOptions, progress: Progress = _noop
         robot, options, _c_configs(), lambda k: 0, C_MAGNITUDES_NMM,
         ("bending-axis", "bending-plane", "between"), progress,
     )  # fmt: skip
-    keys = ["cc-mean_error_pct", "cosserat_error_pct", "eq19_error_pct"]
+    keys = ["cc-mean_error_pct", "cc-twist_error_pct", "cosserat_error_pct", "eq19_error_pct"]
     return {
         "max_error_pct": _max(cases, "cc-mean_error_pct"),
         "by_model": _summary(cases, keys),
@@ -350,7 +360,7 @@ def check_D_moment(robot: Robot, options: SimOptions, progress: Progress = _noop
     )  # fmt: skip
     return {
         "max_error_pct": _per_unit(cases, "cc-mean_error_pct"),
-        "by_model": {m: _per_unit(cases, f"{m}_error_pct") for m in (*MODELS, "eq19")},
+        "by_model": {m: _per_unit(cases, f"{m}_error_pct") for m in (*MODELS, "cc-twist", "eq19")},
         "by_direction": _by_direction(cases, "cc-mean_error_pct"),
         "identified_pct": _identified(cases, "cc-mean"),
         "distal_unchanged": all(c["distal_unchanged"] for c in cases),

@@ -1,0 +1,176 @@
+"""``cathsense demo``: the simulated teleoperated system in the disengagement scene.
+
+    cathsense demo                                   # browser view, web master, sim glove
+    cathsense demo --headless --duration 5 --script run.csv   # CI: JSON summary, no browser
+
+The view binds to 127.0.0.1 unless ``--host`` says otherwise. A recording goes to
+``--log`` (default ``cathsense-demo.mcap`` in the current directory; ``--no-log`` for
+none).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import click
+
+from cathsense.cli.common import CLIError, emit_json, robot_option
+
+
+@click.command()
+@robot_option
+@click.option(
+    "--scene",
+    default="disengage",
+    show_default=True,
+    help="Built-in scene (disengage, free, vessel) or a scene TOML file.",
+)
+@click.option(
+    "--plant",
+    type=click.Choice(["quasistatic", "cosserat", "kinematic"]),
+    default="quasistatic",
+    show_default=True,
+    help="Model behind the sim motors.",
+)
+@click.option(
+    "--rate",
+    "rate_hz",
+    type=float,
+    default=1000.0,
+    show_default=True,
+    help="Loop rate (estimator and renderer), Hz.",
+)
+@click.option(
+    "--feedback",
+    type=click.Choice(["vibrotactile", "torque", "both", "none"]),
+    default="vibrotactile",
+    show_default=True,
+)
+@click.option("--headless", is_flag=True, help="No browser view; print a JSON summary.")
+@click.option(
+    "--duration",
+    type=float,
+    default=None,
+    help="Run this long (s); headless default: the script's length.",
+)
+@click.option(
+    "--script",
+    "script_path",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Master script (CSV); without it the web master is used.",
+)
+@click.option(
+    "--virtual-time",
+    is_flag=True,
+    help="Headless only: run on a virtual clock, faster than real time.",
+)
+@click.option(
+    "--log",
+    "log_path",
+    type=click.Path(dir_okay=False),
+    default="cathsense-demo.mcap",
+    show_default=True,
+    help="MCAP recording.",
+)
+@click.option("--no-log", is_flag=True, help="Do not record.")
+@click.option("--host", default="127.0.0.1", show_default=True, help="View address.")
+@click.option("--port", type=int, default=8080, show_default=True, help="View port.")
+@click.option("--watchdog-ms", type=float, default=50.0, show_default=True)
+def demo(
+    robot_name: str,
+    scene: str,
+    plant: str,
+    rate_hz: float,
+    feedback: str,
+    headless: bool,
+    duration: float | None,
+    script_path: str | None,
+    virtual_time: bool,
+    log_path: str,
+    no_log: bool,
+    host: str,
+    port: int,
+    watchdog_ms: float,
+) -> None:
+    """Run the simulated robot, master, glove and live view."""
+    from cathsense.runtime.loop import LoopConfig, SafetyConfig
+    from cathsense.runtime.scene import SceneFileError
+    from cathsense.runtime.system import build_sim_system
+
+    if virtual_time and not headless:
+        raise CLIError("--virtual-time: only with --headless")
+    if headless and script_path is None and duration is None:
+        raise CLIError("--headless: give --script FILE or --duration S")
+    if duration is not None and not duration > 0:
+        raise CLIError(f"--duration: must be > 0 (got {duration})")
+    if script_path is not None and not Path(script_path).is_file():
+        raise CLIError(f"--script: {script_path}: no such file")
+    try:
+        cfg = LoopConfig(
+            rate_Hz=rate_hz,
+            feedback=feedback,  # type: ignore[arg-type]
+            safety=SafetyConfig(watchdog_s=watchdog_ms * 1e-3),
+        )
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    record = None if no_log else log_path
+    try:
+        system = build_sim_system(
+            robot=robot_name,
+            scene=scene,
+            plant=plant,
+            master="script" if script_path else "web",
+            script=script_path,
+            config=replace(cfg),
+            realtime=not virtual_time,
+            record=record,
+        )
+    except (SceneFileError, ValueError, OSError) as exc:
+        raise CLIError(str(exc)) from None
+    rt = system.runtime
+    try:
+        if headless:
+            length = duration
+            if length is None:
+                length = float(getattr(system.master, "duration_s", 0.0)) + 0.5
+            t0 = time.monotonic()
+            rt.run_for(length)
+            wall = time.monotonic() - t0
+            out: dict[str, Any] = {
+                "scene": system.scene.name,
+                "plant": plant,
+                "duration_s": length,
+                "wall_s": wall,
+                **rt.summary(),
+                "log": record,
+            }
+            out["contacts_detected"] = [
+                int(u) for u, n in out["contact_ticks_per_unit"].items() if n > 0
+            ]
+            system.close()
+            emit_json(out)
+            return
+        from cathsense.ui.view import LiveView
+
+        view = LiveView(system, host=host, port=port)
+        rt.start()
+        click.echo(
+            f"cathsense demo: open {view.url}  (scene {system.scene.name}, "
+            f"plant {plant}; Ctrl-C to stop)"
+        )
+        if record:
+            click.echo(f"recording to {record}")
+        try:
+            end = None if duration is None else time.monotonic() + duration
+            while end is None or time.monotonic() < end:
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            view.close()
+    finally:
+        system.close()

@@ -1,0 +1,442 @@
+"""Plants for the ``sim`` robot backend over the project's models, with scene obstacles.
+
+Both implement :class:`cathsense.devices.robot.plant.Plant` (``tensions(motor_rad) ->
+(tensions_N (N, 3), q (N, 2))``) and are registered there on import of this module as
+``quasistatic`` and ``cosserat``. Both also answer :meth:`view` (backbone samples and the
+contact forces, ground truth for the live view and tests).
+
+- :class:`QuasiStaticPlant` (fast, in the caller's thread): the backbone is a chain of
+  circular arcs (PHYSICS.md §2). Each obstacle pushes on each unit at that unit's deepest
+  point with a penalty force k·depth along the obstacle's normal; the cables balance the
+  loads with the mean-form tensions of :class:`cathsense.statics.QuasiStaticModel`
+  (eq. 17). The motors hold motor angles, not joint variables: the cables stretch under
+  their tension (T·ℓ/EA), so a contact pushes the robot back. The joint variables solve
+  q = joints_from_motor_angles(θ, T(q)) by relaxed fixed-point iteration, ``iterations``
+  per call from the previous call's answer — the plant settles over a few calls, which at
+  100–200 Hz is a few ms, faster than the robot's quasi-static motion (Assumption 2).
+- :class:`CosseratPlant` (the reference simulator, Cosserat rod with compliant obstacles,
+  ``Simulator.solve_motors``): 2–5 ms per warm solve, so it runs in a worker **process**
+  (its compiled kernels hold the GIL, which would stall a 1 kHz loop in a thread). Every
+  ``tensions`` call posts the latest motor angles and returns the newest finished solve;
+  the first call blocks until the first solve is done. A solve that fails (no convergence,
+  a slack cable) keeps the previous answer and is counted in ``failures``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+import threading
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cathsense.devices.robot.plant import register_plant
+from cathsense.kinematics import (
+    arc_points,
+    backbone_points,
+    cable_stretch,
+    forward,
+    pulls_from_motor_angles,
+    q_from_uv,
+    uv_from_pulls,
+)
+from cathsense.robot import Robot
+from cathsense.runtime.scene import Scene, SceneObstacle, penetration
+from cathsense.statics import PointLoad, QuasiStaticModel
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PlantView:
+    """What the plant looks like now (ground truth).
+
+    q: (N, 2); backbone_m: (K, 3) samples from the base to the tip in {0};
+    contact_points_m, contact_forces_N: (C, 3) per contact, in {0}; contact_units: (C,)
+    1-based unit of each contact.
+    """
+
+    q: FloatArray
+    backbone_m: FloatArray
+    contact_points_m: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+    contact_forces_N: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+    contact_units: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+
+
+def _obstacles(scene: Scene | None, obstacles: tuple[SceneObstacle, ...] | None) -> tuple:
+    if scene is not None and obstacles is not None:
+        raise ValueError("scene, obstacles: give one or neither")
+    if scene is not None:
+        return scene.obstacles
+    return tuple(obstacles or ())
+
+
+class QuasiStaticPlant:
+    """Constant-curvature robot with point-penalty contacts (see the module docstring).
+
+    robot; scene or obstacles: the tissue; samples_per_unit: grid on which each unit's
+    deepest point is searched (refined by a parabola); iterations, relaxation: of the
+    fixed point per call; form: the statics' load form ("mean" or "base").
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        scene: Scene | None = None,
+        obstacles: tuple[SceneObstacle, ...] | None = None,
+        *,
+        samples_per_unit: int = 17,
+        iterations: int = 2,
+        relaxation: float = 0.5,
+        form: str = "mean",
+    ) -> None:
+        self.robot = robot
+        self.obstacles: tuple[SceneObstacle, ...] = _obstacles(scene, obstacles)
+        if samples_per_unit < 3:
+            raise ValueError(f"samples_per_unit: must be >= 3, got {samples_per_unit}")
+        if iterations < 1:
+            raise ValueError(f"iterations: must be >= 1, got {iterations}")
+        if not 0.0 < relaxation <= 1.0:
+            raise ValueError(f"relaxation: must lie in (0, 1], got {relaxation}")
+        self.iterations = iterations
+        self.relaxation = relaxation
+        self._model = QuasiStaticModel(robot, form=form)  # type: ignore[arg-type]
+        self._sig = np.linspace(0.0, 1.0, samples_per_unit)
+        self._r_rod = 0.5 * max(u.backbone_diameter for u in robot.units)
+        self._uv: FloatArray | None = None
+        self._loads: list[PointLoad] = []
+        self._lock = threading.Lock()
+        self._view: PlantView | None = None
+        self.evaluations = 0
+        self.max_step_rad = 0.05
+        self._last: tuple[FloatArray, FloatArray] | None = None
+        self._J = np.eye(2 * robot.n_units)
+        n = robot.n_units
+        basis = np.eye(3 * n).reshape(3 * n, n, 3)
+        cols = uv_from_pulls(robot, pulls_from_motor_angles(robot, basis))  # (3N, N, 2)
+        self._L = cols.reshape(3 * n, 2 * n).T  # (2N, 3N): θ → uv without stretch
+
+    def contacts(self, q: FloatArray) -> list[PointLoad]:
+        """The obstacles' point loads (0-based units, frame {0}) at joint variables q."""
+        if not self.obstacles:
+            return []
+        frames = forward(self.robot, q)
+        loads: list[PointLoad] = []
+        n_s = len(self._sig)
+        for i in range(self.robot.n_units):
+            pts = arc_points(self.robot, q, i, self._sig, frames)[:, :3, 3]
+            for ob in self.obstacles:
+                depth, _ = penetration(ob, pts, self._r_rod)
+                k = int(np.argmax(depth))
+                if depth[k] <= 0.0:
+                    continue
+                sigma = float(self._sig[k])
+                if 0 < k < n_s - 1:  # parabola through the deepest sample and its neighbours
+                    a, b, c = depth[k - 1], depth[k], depth[k + 1]
+                    den = a - 2.0 * b + c
+                    if den < 0.0:
+                        h = self._sig[1] - self._sig[0]
+                        sigma = float(np.clip(sigma + 0.5 * h * (a - c) / den, 0.0, 1.0))
+                p = arc_points(self.robot, q, i, [sigma], frames)[0, :3, 3][None]
+                d, n = penetration(ob, p, self._r_rod)
+                if d[0] > 0.0:
+                    loads.append(PointLoad(i, sigma, force=ob.point_stiffness_N_m * d[0] * n[0]))
+        return loads
+
+    def _h(self, uv: FloatArray) -> tuple[FloatArray, FloatArray, list[PointLoad]]:
+        """The stretch part of the fixed point: (uv shift (N, 2), tensions (N, 3), loads)."""
+        q = q_from_uv(uv)
+        loads = self.contacts(q)
+        T = self._model.tensions(q, loads)
+        return uv_from_pulls(self.robot, cable_stretch(self.robot, T)), T, loads
+
+    def tensions(self, motor_rad: FloatArray) -> tuple[FloatArray, FloatArray]:
+        theta = np.asarray(motor_rad, dtype=float)
+        n = self.robot.n_units
+        # The fixed point uv = L·θ − h(uv): L·θ is the stretch-free driving-space map
+        # (linear), h the cables' stretch under the tensions the balance needs at uv.
+        # Solved by Broyden's method with the residual r(uv) = L·θ − h(uv) − uv, its
+        # Jacobian (independent of θ) carried across calls.
+        base = (self._L @ theta.ravel()).reshape(n, 2)
+        if self._uv is None:
+            self._uv = base.copy()
+            h0, _, _ = self._h(self._uv)
+            J = np.empty((2 * n, 2 * n))
+            eps = 1e-5
+            for k in range(2 * n):
+                d = np.zeros(2 * n)
+                d[k] = eps
+                hk, _, _ = self._h(self._uv + d.reshape(n, 2))
+                J[:, k] = -(hk - h0).ravel() / eps - d / eps
+            self._J = J
+            first = True
+        else:
+            first = False
+        uv = self._uv
+        T = np.zeros((n, 3))
+        loads: list[PointLoad] = []
+        q_eval = q_from_uv(uv)
+        for _ in range(100 if first else self.iterations):
+            h, T, loads = self._h(uv)
+            q_eval = q_from_uv(uv)
+            rest = (-h - uv).ravel()  # the θ-independent part of the residual
+            r = base.ravel() + rest
+            if self._last is not None:
+                s_prev, rest_prev = self._last
+                y = rest - rest_prev
+                ss = float(s_prev @ s_prev)
+                if ss > 1e-24:
+                    self._J += np.outer(y - self._J @ s_prev, s_prev) / ss
+            try:
+                step = -np.linalg.solve(self._J, r)
+            except np.linalg.LinAlgError:
+                step = self.relaxation * r
+            big = float(np.max(np.abs(step)))
+            if big > self.max_step_rad:
+                step *= self.max_step_rad / big
+            uv = uv + step.reshape(n, 2)
+            self._last = (step, rest)
+            if first and big < 1e-10:
+                break
+        if not (np.all(np.isfinite(uv)) and np.all(np.isfinite(T))):
+            raise FloatingPointError("quasi-static plant: non-finite state")
+        self._uv = uv
+        self._loads = loads
+        self.evaluations += 1
+        with self._lock:
+            self._view = None  # built lazily by view()
+            self._q_last = q_eval
+            self._loads_last = list(loads)
+        return T, q_eval
+
+    def view(self) -> PlantView | None:
+        """The latest state (computed on demand, so the loop does not pay for it)."""
+        with self._lock:
+            if self._view is not None:
+                return self._view
+            if self._uv is None:
+                return None
+            q, loads = self._q_last, self._loads_last
+        frames = forward(self.robot, q)
+        pts = np.array(
+            [arc_points(self.robot, q, ld.unit, [ld.sigma], frames)[0, :3, 3] for ld in loads]
+        ).reshape(-1, 3)
+        view = PlantView(
+            q,
+            backbone_points(self.robot, q, 12),
+            pts,
+            np.array([ld.force for ld in loads]).reshape(-1, 3),
+            np.array([ld.unit + 1 for ld in loads], dtype=np.int64),
+        )
+        with self._lock:
+            self._view = view
+        return view
+
+
+# --- plants in a worker process ---------------------------------------------------------------
+
+
+class CosseratCore:
+    """The reference simulator as a plant in the caller's thread (slow: 2–5 ms a solve).
+
+    A failed solve (no convergence, a slack cable) keeps the previous answer and is
+    counted in ``failures``; the first solve must succeed.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        scene: Scene | None = None,
+        obstacles: tuple[SceneObstacle, ...] | None = None,
+        *,
+        steps_per_unit: int = 16,
+    ) -> None:
+        from cathsense.sim import SimOptions, Simulator
+
+        self.robot = robot
+        self.obstacles: tuple[SceneObstacle, ...] = _obstacles(scene, obstacles)
+        self._shapes = tuple(o.shape for o in self.obstacles)
+        self._sim = Simulator(robot, SimOptions(steps_per_unit=steps_per_unit))
+        self._last: tuple[FloatArray, FloatArray] | None = None
+        self._view: PlantView | None = None
+        self.failures = 0
+        self.last_error: str | None = None
+
+    def tensions(self, motor_rad: FloatArray) -> tuple[FloatArray, FloatArray]:
+        from cathsense.sim import SimulationError
+
+        try:
+            res = self._sim.solve_motors(np.asarray(motor_rad, float), obstacles=self._shapes)
+        except (SimulationError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            self.failures += 1
+            self.last_error = str(exc)
+            self._sim.forget()
+            if self._last is None:
+                raise
+            return self._last[0].copy(), self._last[1].copy()
+        pts, forces = [], []
+        for c in res.contacts:
+            if c.in_contact and np.all(np.isfinite(c.centroid_m)):
+                pts.append(c.centroid_m)
+                forces.append(c.total_force_N)
+        cp = np.array(pts).reshape(-1, 3)
+        pos = res.positions_m
+        units = np.zeros(0, np.int64)
+        if len(cp):
+            k = np.argmin(np.linalg.norm(pos[None] - cp[:, None], axis=2), axis=1)
+            per = (len(pos) - 1) / self.robot.n_units
+            units = np.clip(np.ceil(k / per), 1, self.robot.n_units).astype(np.int64)
+        self._view = PlantView(res.q, pos, cp, np.array(forces).reshape(-1, 3), units)
+        self._last = (res.tensions_N, res.q)
+        return res.tensions_N.copy(), res.q.copy()
+
+    def view(self) -> PlantView | None:
+        return self._view
+
+
+def _stay_out_of_the_way() -> None:
+    """Lower this process's priority and keep it off CPU 0 where the loop runs: a woken
+    plant must not preempt the 1 kHz loop (waking it is a pipe write from the loop)."""
+    import os
+
+    try:
+        os.nice(5)
+        cpus = sorted(os.sched_getaffinity(0))
+        if len(cpus) > 1:
+            os.sched_setaffinity(0, cpus[1:])
+    except (AttributeError, OSError):  # not Linux, or not allowed: run anyway
+        pass
+
+
+_CORES = {"quasistatic": QuasiStaticPlant, "cosserat": CosseratCore}
+
+
+def _worker(conn: Any, kind: str, robot: Robot, options: dict[str, Any]) -> None:
+    """Answer the newest motor angles until told to stop (runs in the worker process)."""
+    _stay_out_of_the_way()
+    try:
+        plant = _CORES[kind](robot, **options)
+    except Exception as exc:
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        return
+    while True:
+        msg = conn.recv()
+        while conn.poll():  # only the newest set of motor angles matters
+            msg = conn.recv()
+        if msg is None:
+            return
+        try:
+            T, q = plant.tensions(msg)
+        except Exception as exc:
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+            continue
+        conn.send(("ok", T, q, plant.view()))
+
+
+class ProcessPlant:
+    """A plant (``kind``: "quasistatic" or "cosserat") in a worker process.
+
+    Every ``tensions`` call posts the latest motor angles (if the worker is idle) and
+    returns the newest finished answer at once; with ``blocking`` it waits for the answer
+    to these angles (deterministic, for runs on a virtual clock). The first call always
+    waits (up to ``first_timeout_s``: the first solve may compile kernels).
+    Call :meth:`close` when done.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        kind: str = "quasistatic",
+        *,
+        blocking: bool = False,
+        first_timeout_s: float = 120.0,
+        **options: Any,
+    ) -> None:
+        if kind not in _CORES:
+            raise ValueError(f"kind: expected one of {', '.join(_CORES)}, got {kind!r}")
+        self.robot = robot
+        self.kind = kind
+        self.blocking = blocking
+        self.first_timeout_s = first_timeout_s
+        scene = options.get("scene")
+        self.obstacles: tuple[SceneObstacle, ...] = (
+            scene.obstacles if scene is not None else tuple(options.get("obstacles") or ())
+        )
+        # fork: no re-import of the caller's __main__ (spawn needs an import guard there);
+        # build the plant before starting threads of your own (the system builder does)
+        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(  # type: ignore[attr-defined]
+            target=_worker,
+            args=(child, kind, robot, options),
+            name=f"cathsense-{kind}-plant",
+            daemon=True,
+        )
+        self._proc.start()
+        child.close()
+        self._T: FloatArray | None = None
+        self._q: FloatArray | None = None
+        self._view: PlantView | None = None
+        self._busy = False
+        self.answers = 0
+        self.failures = 0
+        self.last_error: str | None = None
+
+    def _take(self, msg: tuple) -> None:
+        self._busy = False
+        if msg[0] == "ok":
+            self._T, self._q, self._view = np.asarray(msg[1]), np.asarray(msg[2]), msg[3]
+            self.answers += 1
+        else:
+            self.failures += 1
+            self.last_error = str(msg[1])
+
+    def _wait(self, timeout_s: float) -> None:
+        if not self._conn.poll(timeout_s):
+            raise RuntimeError(f"{self.kind} plant: no answer within {timeout_s:g} s")
+        self._take(self._conn.recv())
+
+    def tensions(self, motor_rad: FloatArray) -> tuple[FloatArray, FloatArray]:
+        theta = np.array(motor_rad, dtype=float)
+        while self._conn.poll():
+            self._take(self._conn.recv())
+        if self.blocking and self._busy:
+            self._wait(self.first_timeout_s)
+        if not self._busy:
+            self._conn.send(theta)
+            self._busy = True
+        if self._T is None or self.blocking:
+            self._wait(self.first_timeout_s)
+            if self._T is None:
+                raise RuntimeError(f"{self.kind} plant: first answer failed: {self.last_error}")
+        assert self._T is not None and self._q is not None
+        return self._T.copy(), self._q.copy()
+
+    def view(self) -> PlantView | None:
+        return self._view
+
+    def close(self) -> None:
+        if self._proc.is_alive():
+            with contextlib.suppress(BrokenPipeError, OSError):
+                self._conn.send(None)
+            self._proc.join(timeout=2.0)
+            if self._proc.is_alive():
+                self._proc.terminate()
+        self._conn.close()
+
+
+class CosseratPlant(ProcessPlant):
+    """The reference simulator with the scene's obstacles, in a worker process."""
+
+    def __init__(self, robot: Robot, **options: Any) -> None:
+        super().__init__(robot, "cosserat", **options)
+
+
+register_plant("quasistatic", "cathsense.runtime.plants:QuasiStaticPlant")
+register_plant("cosserat", "cathsense.runtime.plants:CosseratPlant")
+register_plant("quasistatic-process", "cathsense.runtime.plants:ProcessPlant")
+
+__all__ = ["CosseratCore", "CosseratPlant", "PlantView", "ProcessPlant", "QuasiStaticPlant"]

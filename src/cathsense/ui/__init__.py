@@ -1,0 +1,1 @@
+"""User interfaces: the live browser view (:mod:`cathsense.ui.view`)."""

@@ -1,0 +1,333 @@
+"""The runtime loop: scripted disengagement, log round trip, safety paths."""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from cathsense.cli.main import main
+from cathsense.devices.master.base import MasterDevice, MasterInput
+from cathsense.io.recording import LogReader
+from cathsense.kinematics import joints_from_motor_angles
+from cathsense.render import ALL_OFF, MOTOR_NAMES
+from cathsense.runtime.loop import LoopConfig, SafetyConfig
+from cathsense.runtime.system import build_sim_system
+
+SCRIPT = """# in contact, then back unit 3 off
+t_s,mode,unit,alpha_deg,beta_deg,clutch,estop
+0.0,joint,3,90,30,1,0
+0.6,joint,3,90,30,1,0
+2.6,joint,3,225,45,1,0
+4.4,joint,3,225,45,1,0
+"""
+
+
+def _script(tmp_path: Path, text: str = SCRIPT) -> Path:
+    p = tmp_path / "run.csv"
+    p.write_text(text)
+    return p
+
+
+def _cli(capsys: pytest.CaptureFixture[str], *args: str) -> str:
+    try:
+        main(list(args))
+    except SystemExit as exc:
+        assert not exc.code, capsys.readouterr().err
+    return capsys.readouterr().out
+
+
+@pytest.fixture(scope="module")
+def disengage_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """One scripted run on a virtual clock, recorded; with ground truth sampled during it."""
+    tmp = tmp_path_factory.mktemp("run")
+    log = tmp / "run.mcap"
+    s = build_sim_system(
+        scene="disengage", master="script", script=_script(tmp), realtime=False, record=log
+    )
+    truth: list[tuple[float, Any]] = []
+    units: list[int] = []
+    glove: list[tuple[float, ...]] = []
+    try:
+        for _ in range(44):
+            s.runtime.run_for(0.1)
+            truth.append((s.runtime.clock(), s.backend.plant.view()))
+            units.append(s.runtime.snapshot().estimate.contact_unit)
+            glove.append(s.runtime.snapshot().glove.amplitude)
+        summary = s.runtime.summary()
+    finally:
+        s.close()
+    return {
+        "log": log,
+        "truth": truth,
+        "units": units,
+        "glove": glove,
+        "summary": summary,
+        "dir": tmp,
+        "robot": s.robot,
+    }
+
+
+def test_contact_detected_on_the_right_unit(disengage_run: dict[str, Any]) -> None:
+    truth, units = disengage_run["truth"], disengage_run["units"]
+    in_contact = [list(v.contact_units) for _, v in truth]
+    # at the start the plant (ground truth) presses unit 3, and the estimator says unit 3
+    assert in_contact[2] == [3] and units[2] == 3
+    assert all(u in (0, 3) for u in units)  # never another unit
+    # after backing off the plant is free and the estimate released
+    assert in_contact[-1] == [] and units[-1] == 0
+
+
+def test_contact_rendered_on_the_right_motors(disengage_run: dict[str, Any]) -> None:
+    _, view = disengage_run["truth"][2]
+    robot = disengage_run["robot"]
+    from cathsense.kinematics import forward
+
+    frames = forward(robot, view.q)
+    # true torque about o_2 of the contact force on unit 3, frame {0}
+    torque = np.cross(view.contact_points_m[0] - frames[2, :3, 3], view.contact_forces_N[0])
+    axis = int(np.argmax(np.abs(torque)))
+    expected = MOTOR_NAMES[2 * axis + (0 if torque[axis] > 0 else 1)]
+    amps = np.array(disengage_run["glove"][1:5])  # in contact, after the unit cue
+    on = {MOTOR_NAMES[c] for c in range(6) if amps[:, c].max() > 0}
+    assert expected in on
+    opposite = MOTOR_NAMES[2 * axis + (1 if torque[axis] > 0 else 0)]
+    assert opposite not in on
+    assert np.all(np.array(disengage_run["glove"][-1]) == 0)  # released: glove off
+
+
+def test_log_round_trips_through_export_and_estimate(
+    disengage_run: dict[str, Any], capsys: pytest.CaptureFixture[str]
+) -> None:
+    log, d = disengage_run["log"], disengage_run["dir"]
+    reader = LogReader(log)
+    assert reader.truncated is None
+    recorded = [m for _, _, m in reader.messages(["/estimate"])]
+    _cli(capsys, "log", "export", str(log), "--csv", str(d / "csv"))
+    out = d / "est.csv"
+    _cli(
+        capsys,
+        "estimate",
+        "--in",
+        str(d / "csv" / "estimator_input.csv"),
+        "--out",
+        str(out),
+        "--no-point",
+        "--tension-noise-n",
+        str(LoopConfig().tension_noise_N),
+    )
+    rows = list(csv.DictReader(out.open()))
+    assert len(rows) == len(recorded) > 2000
+    units_rec = np.array([m["contact_unit"] for m in recorded])
+    units_est = np.array([int(r["contact_unit"]) for r in rows])
+    np.testing.assert_array_equal(units_est, units_rec)
+    tq_rec = np.array([m["torque_base_Nm"] for m in recorded])
+    tq_est = np.array([[float(r[f"torque_base_{a}_Nm"] or 0) for a in "xyz"] for r in rows])
+    np.testing.assert_allclose(tq_est, tq_rec, rtol=0, atol=1e-9)
+
+
+def test_headless_demo_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = _cli(
+        capsys,
+        "demo",
+        "--headless",
+        "--virtual-time",
+        "--script",
+        str(_script(tmp_path)),
+        "--log",
+        str(tmp_path / "d.mcap"),
+    )
+    s = json.loads(out)
+    ticks = {int(u): n for u, n in s["contact_ticks_per_unit"].items()}
+    assert 3 in s["contacts_detected"]
+    # the contact is on unit 3; at its release units 1…2 (which a force also loads) may
+    # stay significant for a debounce or two
+    assert ticks[3] >= 0.99 * sum(ticks.values())
+    assert s["max_torque_Nmm_per_unit"]["3"] > 2.0
+    assert s["loop"]["ticks"] == 4900
+    assert Path(s["log"]).is_file()
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(
+    st.lists(st.floats(-3, 3), min_size=9, max_size=9),
+    st.lists(st.floats(0.5, 30), min_size=9, max_size=9),
+)
+def test_fast_joint_map_matches_kinematics(theta: list[float], tensions: list[float]) -> None:
+    s = _RT
+    from cathsense.devices.robot.base import MotorState
+
+    T = np.array(tensions).reshape(3, 3)
+    th = np.array(theta).reshape(3, 3)
+    tau = s.robot.actuation.torque_from_tension(T)
+    q, T2 = s._measured_q(MotorState(0.0, th, tau))
+    np.testing.assert_allclose(T2, T, atol=1e-12)
+    ref = joints_from_motor_angles(s.robot, th, T)
+    uv = np.stack([q[:, 1] * np.cos(q[:, 0]), q[:, 1] * np.sin(q[:, 0])], -1)
+    uv_ref = np.stack([ref[:, 1] * np.cos(ref[:, 0]), ref[:, 1] * np.sin(ref[:, 0])], -1)
+    np.testing.assert_allclose(uv, uv_ref, atol=1e-12)
+
+
+_SYS = build_sim_system(scene="free", plant="kinematic", master="web", realtime=False)
+_RT = _SYS.runtime
+
+
+# --- safety ---------------------------------------------------------------------------------
+
+
+class StallingMaster(MasterDevice):
+    """Holds still, then stalls (or raises) after ``after_s`` of loop time."""
+
+    interface = "test"
+
+    def __init__(self, inner: MasterDevice, after_s: float, mode: str) -> None:
+        self.inner, self.after_s, self.mode = inner, after_s, mode
+        self.t0: float | None = None
+        self.stalled_at: float | None = None
+
+    def read(self) -> MasterInput:
+        inp = self.inner.read()
+        now = time.monotonic()
+        self.t0 = now if self.t0 is None else self.t0
+        if now - self.t0 > self.after_s and self.stalled_at is None:
+            self.stalled_at = now
+            if self.mode == "stall":
+                time.sleep(0.4)
+            else:
+                raise OSError("USB device disconnected")
+        if self.mode == "raise" and self.stalled_at is not None:
+            raise OSError("USB device disconnected")
+        return inp
+
+
+def _realtime_system(watchdog_s: float = 0.05) -> Any:
+    cfg = LoopConfig(safety=SafetyConfig(watchdog_s=watchdog_s))
+    return build_sim_system(scene="disengage", master="web", config=cfg, realtime=True)
+
+
+def _assert_safe(s: Any, since: float, limit_s: float) -> None:
+    rt = s.runtime
+    assert rt.fault is not None
+    assert rt.trip_wall_s - since <= limit_s
+    assert s.glove.state == ALL_OFF
+    assert s.glove.history[-1][1] == ALL_OFF
+    assert s.backend.read().held
+
+
+def test_watchdog_trips_on_a_stalled_device() -> None:
+    s = _realtime_system(0.05)
+    try:
+        m = StallingMaster(s.master, 0.3, "stall")
+        s.runtime.master = m
+        s.runtime.run_for(0.8)
+        assert m.stalled_at is not None
+        assert s.runtime.fault is not None and s.runtime.fault.startswith("watchdog")
+        # glove off and robot held within the set time (+ poll period and scheduling slack)
+        _assert_safe(s, m.stalled_at, 0.05 + 0.03)
+        theta = s.backend.read().position_rad
+        s.runtime.run_for(0.2)
+        np.testing.assert_allclose(s.backend.read().position_rad, theta, atol=1e-6)
+    finally:
+        s.close()
+
+
+def test_master_loss_trips_at_once() -> None:
+    s = _realtime_system()
+    try:
+        m = StallingMaster(s.master, 0.2, "raise")
+        s.runtime.master = m
+        s.runtime.run_for(0.5)
+        assert s.runtime.fault is not None and "master lost" in s.runtime.fault
+        assert m.stalled_at is not None
+        _assert_safe(s, m.stalled_at, 0.005)
+    finally:
+        s.close()
+
+
+def test_glove_link_down_trips_after_the_watchdog_time() -> None:
+    s = _realtime_system(0.05)
+    try:
+        glove = s.glove
+        real_send = glove.send
+        down: dict[str, float] = {}
+
+        def send(cmd: Any) -> bool:
+            if time.monotonic() - start > 0.2 and cmd != ALL_OFF:
+                down.setdefault("t", time.monotonic())
+                return False
+            return real_send(cmd)
+
+        glove.send = send  # type: ignore[method-assign]
+        start = time.monotonic()
+        s.runtime.run_for(0.6)
+        assert s.runtime.fault is not None and "glove lost" in s.runtime.fault
+        assert s.runtime.trip_wall_s - down["t"] <= 0.05 + 0.03
+        assert s.backend.read().held
+    finally:
+        s.close()
+
+
+def test_estop_from_the_master_and_the_api(tmp_path: Path) -> None:
+    text = SCRIPT.replace("0.6,joint,3,90,30,1,0", "0.6,joint,3,90,30,1,1")
+    s = build_sim_system(
+        scene="disengage", master="script", script=_script(tmp_path, text), realtime=False
+    )
+    try:
+        s.runtime.run_for(1.0)
+        assert s.runtime.fault == "e-stop (master)"
+        t_trip = s.runtime.trips[0][0]
+        assert 0.6 <= t_trip <= 0.6 + 2e-3  # the first tick that saw it
+        assert s.glove.state == ALL_OFF and s.backend.read().held
+        s.runtime.reset()
+        s.runtime.run_for(0.01)
+        assert s.runtime.fault == "e-stop (master)"  # still pressed on the master: trips again
+    finally:
+        s.close()
+    s = build_sim_system(scene="disengage", master="web", realtime=False)
+    try:
+        s.runtime.run_for(0.3)
+        s.runtime.estop("e-stop (test)")
+        s.runtime.run_for(0.01)
+        assert s.runtime.fault == "e-stop (test)"
+        assert s.glove.state == ALL_OFF and s.backend.read().held
+        s.runtime.reset()
+        s.runtime.run_for(0.05)
+        assert s.runtime.fault is None and not s.backend.read().held
+    finally:
+        s.close()
+
+
+def test_joint_limit_and_motion_scaling() -> None:
+    cfg = LoopConfig(safety=SafetyConfig(motion_scale=0.5, max_joint_speed_rad_s=10.0))
+    s = build_sim_system(scene="free", plant="kinematic", master="web", config=cfg, realtime=False)
+    try:
+        ws = s.web_state
+        assert ws is not None
+        ws.set_joint_target(2, 0.0, 0.0)
+        s.runtime.run_for(0.01)
+        ws.set_joint_target(2, 0.0, 0.4)
+        s.runtime.run_for(0.2)
+        assert abs(s.runtime.q_target[2, 1] - 0.2) < 1e-9  # half the master's motion
+        ws.set_joint_target(2, 0.0, 1.57)
+        s.runtime.run_for(0.01)
+        ws.set_joint_target(2, 0.0, 1.5707)
+        s.runtime.run_for(0.01)
+        assert s.runtime.q_target[2, 1] <= s.robot.beta_max[2] + 1e-12
+    finally:
+        s.close()
+
+
+def test_bad_config_names_the_field() -> None:
+    with pytest.raises(ValueError, match="rate_Hz"):
+        LoopConfig(rate_Hz=float("nan"))
+    with pytest.raises(ValueError, match="watchdog_s"):
+        SafetyConfig(watchdog_s=0)
+    with pytest.raises(ValueError, match="feedback"):
+        LoopConfig(feedback="smell")  # type: ignore[arg-type]
