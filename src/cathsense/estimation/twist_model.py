@@ -25,6 +25,7 @@ This model is independent of the Cosserat reference: it shares no code with it.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
