@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/cathsense reproduce --jobs 2
+	$(BIN)/cathsense demo
 
 # Headless Chromium for the browser-view tests (Debian's package; skipped if not root).
 chromium:
