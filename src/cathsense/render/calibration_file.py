@@ -29,7 +29,7 @@ from cathsense.render.layout import MOTOR_NAMES
 from cathsense.render.vibrotactile import Calibration, MotorCalibration, RenderSettings
 
 # Reuse the robot loader's TOML line scanner rather than a second copy of it.
-from cathsense.robot.loader import _line_index
+from cathsense.util.toml_lines import line_index as _line_index
 
 TOP_KEYS = ("subject", "actuator", "k_Hz_per_Nmm", "saturation_Nmm", "motors")
 MOTOR_KEYS = ("threshold_Nmm", "gain")

@@ -16,6 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from cathsense.robot.description import Actuation, Cables, Gravity, Robot, Unit
+from cathsense.util.toml_lines import field_name as _field_name
+from cathsense.util.toml_lines import line_index as _line_index
 
 BUILTIN_NAMES = ("article-3unit", "article-1unit")
 DEFAULT_ROBOT = "article-3unit"
@@ -91,34 +93,6 @@ GRAVITY_FIELDS: dict[str, _Field] = {
 TOP_KEYS = {"name", "unit_defaults", "units", "cables", "actuation", "gravity"}
 
 
-# --- line lookup --------------------------------------------------------------------------
-
-_HEADER = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.\-]+)\s*\]\]?")
-_KEY = re.compile(r"^\s*([A-Za-z0-9_\-]+)\s*=")
-
-
-def _line_index(text: str) -> dict[tuple[Any, ...], int]:
-    """Map (table, [index,] key) paths to 1-based line numbers by a light scan."""
-    index: dict[tuple[Any, ...], int] = {}
-    counts: dict[str, int] = {}
-    table: tuple[Any, ...] = ()
-    for n, line in enumerate(text.splitlines(), start=1):
-        m = _HEADER.match(line)
-        if m:
-            name = m.group(2)
-            if m.group(1) == "[[":
-                counts[name] = counts.get(name, 0) + 1
-                table = (name, counts[name])
-            else:
-                table = (name,)
-            index.setdefault(table, n)
-            continue
-        k = _KEY.match(line)
-        if k:
-            index.setdefault((*table, k.group(1)), n)
-    return index
-
-
 class _Ctx:
     def __init__(self, source: str, text: str) -> None:
         self.source = source
@@ -140,16 +114,6 @@ class _Ctx:
                 break
         where = f"{self.source}:{line}" if line is not None else self.source
         return RobotFileError(f"{where}: {_field_name(path)}: {message}")
-
-
-def _field_name(path: tuple[Any, ...]) -> str:
-    out = ""
-    for p in path:
-        if isinstance(p, int):
-            out += f"[{p}]"
-        else:
-            out += ("." if out else "") + str(p)
-    return out or "<file>"
 
 
 # --- validation ---------------------------------------------------------------------------

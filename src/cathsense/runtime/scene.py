@@ -42,8 +42,8 @@ from numpy.typing import NDArray
 
 from cathsense.kinematics import arc_points
 from cathsense.robot import Robot
-from cathsense.robot.loader import _line_index
 from cathsense.sim.loads import CylinderWall, Plane, Sphere
+from cathsense.util.toml_lines import line_index as _line_index
 
 FloatArray = NDArray[np.float64]
 Shape = Plane | Sphere | CylinderWall

@@ -2,7 +2,7 @@
 
 Errors name the file, the line and the field (``study.toml:12: scenes[2].depth_mm: must
 be > 0 (got -1.0)``); unknown keys are rejected. The line lookup is the robot loader's
-(``cathsense.robot.loader._line_index``), imported rather than copied.
+(``cathsense.util.toml_lines.line_index``), imported rather than copied.
 
 Layout (every table except [[scenes]] is optional; defaults shown in ``docs/study.md``)::
 
@@ -52,7 +52,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cathsense.robot.loader import _field_name, _line_index
+from cathsense.util.toml_lines import field_name as _field_name
+from cathsense.util.toml_lines import line_index as _line_index
 
 CONDITIONS = ("torque", "vibrotactile")
 SUBJECT_ID = re.compile(r"^[A-Z]{1,3}[0-9]{1,4}$")

@@ -24,7 +24,7 @@ from typing import Any, Literal
 import numpy as np
 
 from cathsense.robot import Robot, load_robot
-from cathsense.robot.loader import _line_index
+from cathsense.util.toml_lines import line_index as _line_index
 
 DistKind = Literal["constant", "uniform", "normal", "loguniform", "choice"]
 
