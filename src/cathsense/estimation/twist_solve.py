@@ -40,10 +40,12 @@ def _gauss_newton(
     scale: FloatArray,
     lower: FloatArray,
     upper: FloatArray,
-    max_iter: int = 12,
+    max_iter: int = 20,
 ) -> tuple[FloatArray, float, int]:
+    """Levenberg–Marquardt with a forward-difference Jacobian, steps clipped to bounds."""
     x = x0.copy()
     r = resid(x)
+    lam = 1e-3
     it = 0
     for it in range(1, max_iter + 1):  # noqa: B007 - reported
         J = np.empty((r.size, x.size))
@@ -52,10 +54,19 @@ def _gauss_newton(
             xp = x.copy()
             xp[k] += h
             J[:, k] = (resid(xp) - r) / h
-        step = np.linalg.lstsq(J, -r, rcond=None)[0]
-        x_new = np.clip(x + step, lower, upper)
-        r_new = resid(x_new)
-        if r_new @ r_new >= r @ r:
+        A = J.T @ J
+        g = J.T @ r
+        accepted = False
+        for _ in range(12):
+            step = -np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-300), g)
+            x_new = np.clip(x + step, lower, upper)
+            r_new = resid(x_new)
+            if r_new @ r_new < r @ r:
+                accepted = True
+                lam = max(lam / 10.0, 1e-9)
+                break
+            lam *= 10.0
+        if not accepted:
             break
         done = np.all(np.abs(x_new - x) <= 1e-10 * scale)
         x, r = x_new, r_new
@@ -78,9 +89,12 @@ def refine_moment(
     free = solve_twist(robot, q, tensions, []).moments
     w = 1.0 / dM_std
 
+    # the pure-moment hypothesis is scored on S_c = ΔM_c alone, as the linear solve is:
+    # proximal units carry model error of their own (non-circular bending) that would
+    # otherwise pull the two unknowns
     def resid(n: FloatArray) -> FloatArray:
         st = solve_twist(robot, q, tensions, [Load(unit, 1.0, np.zeros(3), R @ n)])
-        return ((st.moments - free - dM) * w[:, None]).reshape(-1)
+        return (st.moments[unit] - free[unit] - dM[unit]) * w[unit]
 
     s = max(float(np.linalg.norm(n0)), 1e-6)
     big = np.full(2, np.inf)

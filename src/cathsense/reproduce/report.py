@@ -41,8 +41,12 @@ def _sentence(key: str, r: dict[str, Any]) -> str:
             "rotates the large bending moment the cables already carry. That coupling is neither in "
             "eq. 19 nor in the non-twisting mean form, and it is strongly nonlinear at these loads: "
             f"eq. 19 max {_f(bm.get('eq19_error_pct'))} %, cc-mean {_f(bm.get('cc-mean_error_pct'))} %, "
-            f"linearised rod {_f(bm.get('cosserat_error_pct'))} %. We miss the 1 % target; the gap is "
-            "torsion, as PHYSICS.md §4b predicts."
+            f"linearised rod {_f(bm.get('cosserat_error_pct'))} %, experimental nonlinear torsion model "
+            f"(cc-twist) {_f(bm.get('cc-twist_error_pct'))} %. We miss the 1 % target; the gap is "
+            "torsion, as PHYSICS.md §4b predicts. The twist itself is modelled well (cc-twist's end-disk "
+            "twist agrees with the rod's within a few per cent), but at 10–60 N·mm the loads are of the "
+            "order of the bending moments the cables already hold, the shape leaves the circular arc, "
+            "and near-torsional moments (the bending-plane direction at large β) are barely observable."
         )
     if key == "C-force":
         fnd = r.get("finding", {})
@@ -62,8 +66,10 @@ def _sentence(key: str, r: dict[str, Any]) -> str:
             "Three units, D1–D3 (the moving unit 0→60°, the others at 30°, α = 0), pure moments at "
             f"the contacted unit's end disk. Contact unit identified in {_f(r['identified_pct'], 0)} % "
             f"of cases; units distal of the contact unchanged: {r['distal_unchanged']}. "
-            "Moments about the bending axis are exact; the 45° ones carry a twisting component "
-            "(see C-moment)."
+            "Moments about the bending axis are exact; the 45° ones twist the proximal units, which "
+            "turns every distal frame about the backbone (tens of degrees at 60 N·mm), so the cables of "
+            "unit c read the moment in a rotated frame. cc-twist models that rotation; by model (max %): "
+            f"{_dirs(r.get('by_model', {}))}."
         )
     if key == "D-force":
         return (
