@@ -85,6 +85,19 @@ def main() -> None:
     print(f"  tensions hold: warm {warm_t:.3f} ms median, cold {cold_t:.3f} ms median")
     print(f"  joints hold:   warm {warm_j:.3f} ms median, cold {cold_j:.3f} ms median")
     print("  targets: warm <= 2 ms (aim 1 ms), cold <= 20 ms")
+    disks = Simulator(ROBOT, SimOptions(tendon_path="disks"))
+    disks.solve_joints(Q, load())
+    warm_d = median_ms(lambda k: disks.solve_joints(Q + 1e-3 * k, load(k)), 100)
+    cold_d = median_ms(lambda k: disks.solve_joints(Q, load(k), warm=False), 20)
+    print(f"  joints hold, 20 disks/unit: warm {warm_d:.3f} ms, cold {cold_d:.3f} ms median")
+    one = load_robot("article-1unit")
+    print("discrete disks vs continuous tendon path, 1 unit, alpha = 0, joints hold:")
+    for beta in (30.0, 60.0, 90.0):
+        q1 = np.radians([[0.0, beta]])
+        tc = Simulator(one).solve_joints(q1).tensions_N[0, 0]
+        td = Simulator(one, SimOptions(tendon_path="disks")).solve_joints(q1).tensions_N[0, 0]
+        print(f"  beta {beta:4.0f} deg: driving cable {tc:.4f} N continuous, {td:.4f} N with "
+              f"{one.units[0].disks} disks ({100 * (td - tc) / tc:+.3f} %)")  # fmt: skip
 
     ref = Simulator(ROBOT, SimOptions(steps_per_unit=400)).solve_tensions(T, load())
     print("RK4 convergence (tip error vs 400 steps/unit):")
@@ -110,7 +123,7 @@ def main() -> None:
         f(x)
         err = float(np.linalg.norm(Y[-1, 0:3] - ref.tip_position_m))
         print(f"  scipy rtol {rtol:.0e}: {dt:8.1f} ms, tip error {err:.2e} m")
-        if err <= max(target, 1e-12) * 1.5:
+        if err <= max(float(target), 1e-12) * 1.5:
             break
     print(f"scipy solve_ivp+least_squares (cold) / ours cold: {dt / cold_t:.0f}x")
     print(f"scipy (cold) / ours warm: {dt / warm_t:.0f}x  (our tip error {target:.2e} m)")

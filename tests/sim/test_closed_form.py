@@ -11,7 +11,7 @@ from scipy.special import ellipe, ellipeinc, ellipk, ellipkinc
 
 from cathsense.robot import Robot
 from cathsense.sim import PointLoad, SimOptions, Simulator
-from cathsense.sim.model import cc_q_from_moments, moments_from_tensions
+from cathsense.statics import joints_from_tensions
 from tests.tolerances import SOLVER
 
 
@@ -19,7 +19,7 @@ def test_pure_end_moment_gives_exact_circular_arc(robot1: Robot) -> None:
     sim = Simulator(robot1, SimOptions(steps_per_unit=200))
     L, EI = robot1.lengths[0], robot1.bending_stiffness[0]
     M = 1.2 * EI / L
-    res = sim.solve_tensions(np.zeros((1, 3)), (PointLoad(0, 1.0, moment=(0.0, M, 0.0)),))
+    res = sim.solve_tensions(np.zeros((1, 3)), (PointLoad(0, 1.0, moment=np.array([0.0, M, 0.0])),))
     k, s = M / EI, res.s_m
     exact = np.stack([(1 - np.cos(k * s)) / k, 0 * s, np.sin(k * s) / k], axis=1)
     assert np.max(np.abs(res.positions_m - exact)) < SOLVER * L
@@ -48,7 +48,7 @@ def test_planar_cantilever_matches_elastica(robot1: Robot, load: float) -> None:
     sim = Simulator(robot1, SimOptions(steps_per_unit=80, shear_extension_scale=1e6))
     L, EI = robot1.lengths[0], robot1.bending_stiffness[0]
     P = load * EI / L**2
-    res = sim.solve_tensions(np.zeros((1, 3)), (PointLoad(0, 1.0, force=(P, 0.0, 0.0)),))
+    res = sim.solve_tensions(np.zeros((1, 3)), (PointLoad(0, 1.0, force=np.array([P, 0.0, 0.0])),))
     deflection, axial = elastica_tip(load)
     assert res.tip_position_m[0] == pytest.approx(deflection * L, abs=1e-4 * L)
     assert res.tip_position_m[2] == pytest.approx(axial * L, abs=1e-4 * L)
@@ -58,7 +58,7 @@ def test_tension_pure_moment_recovers_constant_curvature(robot3: Robot) -> None:
     sim = Simulator(robot3, SimOptions(shear_extension_scale=1e6))
     T = np.array([[3.0, 0.5, 1.0], [0.5, 2.5, 0.5], [1.5, 0.5, 4.0]])
     res = sim.solve_tensions(T)
-    q_cc = cc_q_from_moments(robot3, moments_from_tensions(robot3, T))
+    q_cc = joints_from_tensions(robot3, T)
     uv = lambda q: q[:, 1:2] * np.stack([np.cos(q[:, 0]), np.sin(q[:, 0])], 1)  # noqa: E731
     assert np.max(np.abs(uv(res.q) - uv(q_cc))) < SOLVER
     # and the unit is a circular arc: constant curvature along it

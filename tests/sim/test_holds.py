@@ -20,8 +20,8 @@ from tests.tolerances import SOLVER
 
 Q3 = np.radians([[0.0, 30.0], [45.0, 20.0], [90.0, 40.0]])
 LOADS = (
-    PointLoad(2, 0.5, force=(0.0, 0.2, 0.05)),
-    PointLoad(1, 1.0, moment=(0.0, 0.0, 1e-3), frame="local"),
+    PointLoad(2, 0.5, force=np.array([0.0, 0.2, 0.05])),
+    PointLoad(1, 1.0, moment=np.array([0.0, 0.0, 1e-3]), frame="local"),
 )
 
 
@@ -72,7 +72,7 @@ def test_plane_contact_balances_tip_push(robot1: Robot) -> None:
     sim = Simulator(robot1, SimOptions(steps_per_unit=64))
     a = 0.5 * robot1.units[0].backbone_diameter
     wall = Plane(point=np.array([0.5e-3 + a, 0.0, 0.0]), normal=np.array([-1.0, 0.0, 0.0]))
-    push = (PointLoad(0, 1.0, force=(0.2, 0.0, 0.0)),)
+    push = (PointLoad(0, 1.0, force=np.array([0.2, 0.0, 0.0])),)
     free = sim.solve_tensions(np.zeros((1, 3)), push)
     res = sim.solve_tensions(np.zeros((1, 3)), push, obstacles=(wall,))
     c = res.contacts[0]
@@ -116,4 +116,4 @@ def test_bad_load_fields_are_named() -> None:
     with pytest.raises(ValueError, match=r"load\.sigma"):
         PointLoad(0, 1.5)
     with pytest.raises(ValueError, match=r"load\.force"):
-        PointLoad(0, 0.5, force=(1.0, 2.0))
+        PointLoad(0, 0.5, force=np.array([1.0, 2.0]))

@@ -23,7 +23,9 @@ SIM3 = Simulator(ROBOT3, SimOptions(tol=1e-13))
     unit=st.integers(0, 2),
     sigma=st.floats(0.05, 1.0),
 )
-def test_sensitivity_matches_finite_differences(q: list, unit: int, sigma: float) -> None:  # type: ignore[type-arg]
+def test_sensitivity_matches_finite_differences(
+    q: list[tuple[float, float]], unit: int, sigma: float
+) -> None:
     q_arr = np.array(q)
     lin = linearise(SIM3, q_arr)
     S = lin.sensitivity(unit, sigma)
@@ -56,7 +58,9 @@ def test_point_force_reads_half_sigma_of_base_torque(robot1: Robot, sigma: float
     """PHYSICS.md §4: straight unit, ⊥ force at σ, joints held → |ΔM| = σ/2 |τ_base|."""
     sim = Simulator(robot1, SimOptions(steps_per_unit=48))
     base = sim.solve_joints(np.zeros((1, 2)))
-    res = sim.solve_joints(np.zeros((1, 2)), (PointLoad(0, sigma, force=(0.0, 0.05, 0.0)),))
+    res = sim.solve_joints(
+        np.zeros((1, 2)), (PointLoad(0, sigma, force=np.array([0.0, 0.05, 0.0])),)
+    )
     ratio = np.linalg.norm(res.M_Nm - base.M_Nm) / np.linalg.norm(
         res.loads[0].torque_about_unit_base_Nm[0]
     )

@@ -98,12 +98,34 @@ def _plot(res: Any, path: str) -> None:
     help='"unit=2,s=0.5,force=0,1.5,0[,moment=..][,frame=base|local]"',
 )
 @click.option("--steps", default=24, show_default=True, help="RK4 steps per unit.")
+@click.option(
+    "--tendon-path",
+    type=click.Choice(["continuous", "disks"]),
+    default="continuous",
+    show_default=True,
+    help="Cables along the backbone, or straight between the guide disks.",
+)
+@click.option(
+    "--friction-mu",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="Capstan friction coefficient of the cables (motors hold; static = kinetic).",
+)
+@click.option(
+    "--shaft-wrap",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="The catheter shaft's wrap angle in rad (degrees with --deg), added to every cable's.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @click.option(
     "--plot", "plot_path", type=click.Path(dir_okay=False), help="Save a PNG of the shape."
 )
 def simulate(robot_name: str, hold: str, q_text: str | None, deg: bool, t_text: str | None,
-             m_text: str | None, load_texts: tuple[str, ...], steps: int, as_json: bool,
+             m_text: str | None, load_texts: tuple[str, ...], steps: int, tendon_path: str,
+             friction_mu: float, shaft_wrap: float, as_json: bool,
              plot_path: str | None) -> None:  # fmt: skip
     """Cosserat-rod reference solve: shape, tensions and load ground truth."""
     from cathsense.sim import SimOptions, Simulator
@@ -113,7 +135,18 @@ def simulate(robot_name: str, hold: str, q_text: str | None, deg: bool, t_text: 
     if steps < 1:
         raise CLIError("--steps: must be >= 1")
     loads = tuple(parse_load(t, N) for t in load_texts)
-    sim = Simulator(robot, SimOptions(steps_per_unit=steps))
+    if not (math.isfinite(friction_mu) and friction_mu >= 0):
+        raise CLIError("--friction-mu: must be a finite number >= 0")
+    if not (math.isfinite(shaft_wrap) and shaft_wrap >= 0):
+        raise CLIError("--shaft-wrap: must be a finite angle >= 0")
+    opts = SimOptions(
+        steps_per_unit=steps,
+        tendon_path=tendon_path,  # type: ignore[arg-type]
+        friction_mu_static=friction_mu,
+        friction_mu_kinetic=friction_mu,
+        shaft_wrap_rad=math.radians(shaft_wrap) if deg else shaft_wrap,
+    )
+    sim = Simulator(robot, opts)
     if hold == "tensions":
         if t_text is None:
             raise CLIError("--hold tensions needs --tensions")
@@ -146,6 +179,8 @@ def simulate(robot_name: str, hold: str, q_text: str | None, deg: bool, t_text: 
             for ld in res.loads
         ],
     }
+    if res.friction is not None:
+        out["tension_motor_N"] = res.friction.tension_motor_N.tolist()
     if plot_path:
         _plot(res, plot_path)
     if as_json:

@@ -3,6 +3,7 @@
 Stands in for the article's FEM (PHYSICS.md §6). Pure core: numpy/numba only, no I/O.
 """
 
+from cathsense.sim.friction import FrictionState
 from cathsense.sim.loads import CylinderWall, Plane, PointLoad, Sphere
 from cathsense.sim.model import SimOptions
 from cathsense.sim.results import (
@@ -17,6 +18,7 @@ from cathsense.sim.solve import Simulator
 __all__ = [
     "ConvergenceError",
     "CylinderWall",
+    "FrictionState",
     "ImpossibleRequestError",
     "LoadReport",
     "Plane",

@@ -125,6 +125,8 @@ class Linearisation:
     def __init__(self, sim: Simulator, result: SimResult, prob: Problem, x: FloatArray) -> None:
         if prob.mode != 1:
             raise SimulationError("linearisation needs a joints-held solution")
+        if prob.grid.dnode.size:
+            raise SimulationError("linearisation supports tendon_path='continuous' only")
         self.sim, self.result, self.prob, self.x = sim, result, prob, x
         kp, g = sim.kp, prob.grid
         fs, Lt = float(kp.sc[0]), float(kp.sc[1])

@@ -111,23 +111,40 @@ def obstacle_rows(obstacles: tuple[Obstacle, ...], rod_radius: float) -> FloatAr
 @dataclass(frozen=True)
 class Grid:
     """Integration grid: nodes s (K+1,), step_unit (K,), bnode (N+1,) unit-boundary nodes,
-    load_node (n_loads,) the node of every point load."""
+    load_node (n_loads,) the node of every point load, dnode the guide-disk nodes (base and
+    every disk, in order; empty for the continuous tendon path)."""
 
     s: FloatArray
     step_unit: IntArray
     bnode: IntArray
     load_node: IntArray
+    dnode: IntArray
 
 
-def build_grid(lengths: FloatArray, steps: int, loads: tuple[PointLoad, ...]) -> Grid:
-    """Uniform RK4 steps per unit, split at interior load points so each load sits on a node."""
+def build_grid(
+    lengths: FloatArray,
+    steps: int,
+    loads: tuple[PointLoad, ...],
+    disks: tuple[int, ...] | None = None,
+) -> Grid:
+    """Uniform RK4 steps per unit, split at interior load points so each load sits on a node.
+
+    With ``disks`` (disks per unit) the nodes include every disk, with ⌈steps / disks⌉ steps
+    between two disks.
+    """
     s_list: list[float] = [0.0]
     unit_list: list[int] = []
     bnode = [0]
+    disk_s: list[float] = [0.0]
     load_node = np.zeros(len(loads), dtype=np.int64)
     base = 0.0
     for i, L in enumerate(lengths):
-        nodes = list(base + L * np.arange(1, steps + 1) / steps)
+        n = steps
+        if disks is not None:
+            sub = max(1, -(-steps // disks[i]))
+            n = sub * disks[i]
+            disk_s += list(base + L * np.arange(1, disks[i] + 1) / disks[i])
+        nodes = list(base + L * np.arange(1, n + 1) / n)
         extra = [base + ld.sigma * L for ld in loads if ld.unit == i and 0.0 < ld.sigma < 1.0]
         for s_c in extra:
             if min(abs(s_c - n) for n in [*nodes, base]) > 1e-12 * L:
@@ -142,7 +159,13 @@ def build_grid(lengths: FloatArray, steps: int, loads: tuple[PointLoad, ...]) ->
     for q, ld in enumerate(loads):
         s_c = float(np.sum(lengths[: ld.unit])) + ld.sigma * float(lengths[ld.unit])
         load_node[q] = int(np.argmin(np.abs(s - s_c)))
-    return Grid(s, np.array(unit_list, dtype=np.int64), np.array(bnode, dtype=np.int64), load_node)
+    dnode = np.array(
+        [int(np.argmin(np.abs(s - d))) for d in disk_s] if disks is not None else [],
+        dtype=np.int64,
+    )
+    return Grid(
+        s, np.array(unit_list, dtype=np.int64), np.array(bnode, dtype=np.int64), load_node, dnode
+    )
 
 
 def pack_loads(loads: tuple[PointLoad, ...]) -> tuple[IntArray, FloatArray]:

@@ -1,13 +1,15 @@
-"""Robot description → kernel parameters, and the constant-curvature initial guesses."""
+"""Robot description → kernel parameters, and the options of the reference simulator."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
+from cathsense.kinematics import cable_free_lengths
 from cathsense.robot import Robot
 
 FloatArray = NDArray[np.float64]
@@ -21,6 +23,10 @@ class SimOptions:
     ~1e-8 of L at β = 90°, tests raise it for closed-form checks).
     shear_extension_scale: multiplies G·A and E·A (large → Kirchhoff rod, inextensible).
     gravity: apply the robot description's gravity (distributed dead load).
+    tendon_path: "continuous" (cables follow the backbone, a distributed load; Rucker &
+    Webster 2011) or "disks" (straight chords between the guide disks, point forces at the
+    disks; see :mod:`cathsense.sim.disks`). With "disks", steps_per_unit is rounded up to a
+    whole number of RK4 steps between two disks.
     tol: convergence threshold on the scaled residual (∞-norm).
     max_iter: Newton iterations before giving up.
     """
@@ -30,6 +36,10 @@ class SimOptions:
     gravity: bool = False
     tol: float = 1e-11
     max_iter: int = 40
+    tendon_path: Literal["continuous", "disks"] = "continuous"
+    friction_mu_static: float = 0.0
+    friction_mu_kinetic: float = 0.0
+    shaft_wrap_rad: float = 0.0
 
     def __post_init__(self) -> None:
         if self.steps_per_unit < 1:
@@ -38,6 +48,20 @@ class SimOptions:
             raise ValueError("shear_extension_scale: must be > 0")
         if not self.tol > 0:
             raise ValueError("tol: must be > 0")
+        for name in ("friction_mu_static", "friction_mu_kinetic", "shaft_wrap_rad"):
+            val = getattr(self, name)
+            if not (math.isfinite(val) and val >= 0):
+                raise ValueError(f"{name}: must be finite and >= 0 (got {val})")
+        if self.friction_mu_kinetic > self.friction_mu_static:
+            raise ValueError("friction_mu_kinetic: must not exceed friction_mu_static")
+        if self.tendon_path not in ("continuous", "disks"):
+            raise ValueError(
+                f"tendon_path: must be 'continuous' or 'disks' (got {self.tendon_path!r})"
+            )
+
+    @property
+    def friction(self) -> bool:
+        return self.friction_mu_static > 0 or self.friction_mu_kinetic > 0
 
 
 @dataclass(frozen=True)
@@ -73,88 +97,11 @@ def kernel_params(robot: Robot, opt: SimOptions) -> KernelParams:
     Lt = robot.total_length
     fs = float(robot.bending_stiffness.min()) / Lt**2
     cab = robot.cables
-    sc = np.array([fs, Lt, cab.min_tension, cab.axial_stiffness, cab.routed_length, 0.0])
+    sc = np.array(
+        [fs, Lt, cab.min_tension, cab.axial_stiffness, cab.routed_length, opt.friction_mu_kinetic]
+    )
     fd = np.zeros(3)
     if opt.gravity and robot.gravity is not None:
         fd = robot.gravity.linear_density_kg_m * np.asarray(robot.gravity.vector_m_s2, float)
-    cum = np.cumsum(robot.lengths)
-    free = np.repeat((cab.routed_length + cum)[:, None], 3, axis=1)
+    free = np.repeat(cable_free_lengths(robot)[:, None], 3, axis=1)
     return KernelParams(up, robot.hole_angles, rm, sc, fd, free)
-
-
-# --- constant-curvature helpers (initial guesses only; the kinematics module is the reference)
-
-
-def cc_transform(alpha: float, beta: float, L: float) -> FloatArray:
-    """T_(i−1)_i (4, 4) of PHYSICS.md §2 eq. 1, smooth at β = 0."""
-    ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
-    Rz = np.array([[ca, -sa, 0.0], [sa, ca, 0.0], [0.0, 0.0, 1.0]])
-    Ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
-    T = np.eye(4)
-    T[:3, :3] = Rz @ Ry @ Rz.T
-    if abs(beta) < 1e-6:
-        f1 = L * (beta / 2.0 - beta**3 / 24.0)
-        f2 = L * (1.0 - beta**2 / 6.0)
-    else:
-        f1 = L * (1.0 - cb) / beta
-        f2 = L * sb / beta
-    T[:3, 3] = (f1 * ca, f1 * sa, f2)
-    return T
-
-
-def cc_point(q: FloatArray, lengths: FloatArray, unit: int, sigma: float) -> FloatArray:
-    """Pose (4, 4) in {0} of the point at arc fraction sigma of ``unit`` on the CC shape q."""
-    T = np.eye(4)
-    for i in range(unit):
-        T = T @ cc_transform(q[i, 0], q[i, 1], lengths[i])
-    return T @ cc_transform(q[unit, 0], sigma * q[unit, 1], sigma * lengths[unit])
-
-
-def cc_free_moments(robot: Robot, q: FloatArray) -> FloatArray:
-    """Driving moments M_i (N, 2) holding q in free space (PHYSICS.md §4, exact for CC)."""
-    K = robot.bending_stiffness
-    L = robot.lengths
-    kappa = (K * q[:, 1] / L)[:, None] * np.stack([-np.sin(q[:, 0]), np.cos(q[:, 0])], axis=1)
-    M = kappa.copy()
-    M[:-1] -= kappa[1:]
-    return M
-
-
-def cc_q_from_moments(robot: Robot, M: FloatArray) -> FloatArray:
-    """Free-space joint variables (N, 2) produced by driving moments M (N, 2)."""
-    S = np.cumsum(M[::-1], axis=0)[::-1]
-    u = S * (robot.lengths / robot.bending_stiffness)[:, None]
-    beta = np.hypot(u[:, 0], u[:, 1])
-    alpha = np.arctan2(-u[:, 0], u[:, 1])
-    return np.stack([alpha, beta], axis=1)
-
-
-def moments_from_tensions(robot: Robot, T: FloatArray) -> FloatArray:
-    """M_i = r_i Σ_j T_ij (−sin φ_ij, cos φ_ij), shape (N, 2)."""
-    phi = robot.hole_angles
-    r = robot.hole_radii[:, None]
-    return np.stack([(-r * T * np.sin(phi)).sum(1), (r * T * np.cos(phi)).sum(1)], axis=1)
-
-
-def pulls_to_q(robot: Robot, pulls: FloatArray) -> FloatArray:
-    """PHYSICS.md §2 inverse: cable pulls s_ij (N, 3) → joint variables (N, 2), unit by unit."""
-    N = robot.n_units
-    phi = robot.hole_angles
-    r = robot.hole_radii
-    q = np.zeros((N, 2))
-    for i in range(N):
-        sp = pulls[i] - sum(r[i] * q[k, 1] * np.cos(q[k, 0] - phi[i]) for k in range(i))
-        uv = 2.0 / (3.0 * r[i]) * np.array([sp @ np.cos(phi[i]), sp @ np.sin(phi[i])])
-        q[i] = (math.atan2(uv[1], uv[0]), math.hypot(uv[0], uv[1]))
-    return q
-
-
-def cc_pulls(robot: Robot, q: FloatArray) -> FloatArray:
-    """Geometric pulls s_ij (N, 3) of PHYSICS.md §2 for joint variables q."""
-    phi = robot.hole_angles
-    r = robot.hole_radii
-    out = np.zeros((robot.n_units, 3))
-    for i in range(robot.n_units):
-        for k in range(i + 1):
-            out[i] += r[i] * q[k, 1] * np.cos(q[k, 0] - phi[i])
-    return out

@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from cathsense.sim.model import moments_from_tensions
+from cathsense.kinematics import joints_from_rotation
 from cathsense.sim.results import ContactReport, LoadReport, SimResult
 from cathsense.sim.rod import contact_force, solve_uv
 from cathsense.sim.shoot import tensions_from_x
+from cathsense.statics import driving_moments
 
 if TYPE_CHECKING:
     from cathsense.sim.solve import Problem, Simulator
@@ -52,13 +52,12 @@ def node_contacts(Y, obs):  # type: ignore[no-untyped-def]
     return out
 
 
-def joint_variables(R_prev: FloatArray, R_next: FloatArray) -> tuple[float, float]:
-    """(α, β) from the end-disk z-axis seen in the base-disk frame (PHYSICS.md §2)."""
-    z = R_prev.T @ R_next[:, 2]
-    z = z / np.linalg.norm(z)
-    beta = math.atan2(math.hypot(z[0], z[1]), z[2])
-    alpha = math.atan2(z[1], z[0]) if beta > 1e-14 else 0.0
-    return alpha, beta
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """a × b for a (M, 3) and b (3,) (np.cross costs ~0.1 ms a call, this a few µs)."""
+    return np.stack(
+        [a[:, 1] * b[2] - a[:, 2] * b[1], a[:, 2] * b[0] - a[:, 0] * b[2],
+         a[:, 0] * b[1] - a[:, 1] * b[0]], axis=1,
+    )  # fmt: skip
 
 
 def build_result(
@@ -68,21 +67,30 @@ def build_result(
     N = robot.n_units
     T = tensions_from_x(x, prob.mode, prob.up, kp.phi, prob.Tg, kp.sc)
     R = Y[:, 3:12].reshape(-1, 3, 3)
-    uv = node_strains(Y, g.step_unit, prob.up[:, 0:3], prob.up[:, 3:6], kp.rm, T)
-    un = g.step_unit[np.minimum(np.arange(Y.shape[0]), g.step_unit.size - 1)]
-    m_loc = prob.up[un, 0:3] * uv[:, 0:3]
-    n_loc = prob.up[un, 3:6] * (uv[:, 3:6] - np.array([0.0, 0.0, 1.0]))
+    if g.dnode.size:
+        # composite minus the span's chords (cathsense.sim.disks): n_b = n − F, m_b = m − M0 + p×F
+        C = Y[:, 18 + 3 * N : 24 + 3 * N]
+        force = Y[:, 12:15] - C[:, 0:3]
+        moment = Y[:, 15:18] - C[:, 3:6] + np.cross(Y[:, 0:3], C[:, 0:3])
+    else:
+        uv = node_strains(Y, g.step_unit, prob.up[:, 0:3], prob.up[:, 3:6], kp.rm, T)
+        un = g.step_unit[np.minimum(np.arange(Y.shape[0]), g.step_unit.size - 1)]
+        m_loc = prob.up[un, 0:3] * uv[:, 0:3]
+        n_loc = prob.up[un, 3:6] * (uv[:, 3:6] - np.array([0.0, 0.0, 1.0]))
+        force = np.einsum("kab,kb->ka", R, n_loc)
+        moment = np.einsum("kab,kb->ka", R, m_loc)
     T_0_i = np.repeat(np.eye(4)[None], N + 1, axis=0)
     for i, b in enumerate(g.bnode):
         T_0_i[i, :3, :3] = R[b]
         T_0_i[i, :3, 3] = Y[b, 0:3]
-    q = np.array([joint_variables(R[g.bnode[i]], R[g.bnode[i + 1]]) for i in range(N)])
+    Rb = R[g.bnode]
+    q = joints_from_rotation(np.einsum("iba,ibc->iac", Rb[:-1], Rb[1:]))
     reports = []
     for n, ld in enumerate(prob.loads):
         k = g.load_node[n]
         F = R[k] @ ld.force if ld.frame == "local" else ld.force.copy()
         Mo = R[k] @ ld.moment if ld.frame == "local" else ld.moment.copy()
-        tau0 = np.array([np.cross(Y[k, 0:3] - T_0_i[i, :3, 3], F) + Mo for i in range(N)])
+        tau0 = _cross(Y[k, 0:3] - T_0_i[:N, :3, 3], F) + Mo
         tau_loc = np.einsum("iba,ib->ia", T_0_i[:N, :3, :3], tau0)
         reports.append(LoadReport(ld.unit, ld.sigma, Y[k, 0:3].copy(), F, Mo, tau0, tau_loc))
     contacts = []
@@ -101,13 +109,13 @@ def build_result(
         s_m=g.s.copy(),
         positions_m=Y[:, 0:3].copy(),
         rotations=R.copy(),
-        force_N=np.einsum("kab,kb->ka", R, n_loc),
-        moment_Nm=np.einsum("kab,kb->ka", R, m_loc),
+        force_N=force,
+        moment_Nm=moment,
         tensions_N=T,
         T_0_i=T_0_i,
         q=q,
-        M_Nm=moments_from_tensions(robot, T),
-        cable_path_m=Y[-1, 18:].reshape(N, 3).copy(),
+        M_Nm=driving_moments(robot, T),
+        cable_path_m=Y[-1, 18 : 18 + 3 * N].reshape(N, 3).copy(),
         loads=tuple(reports),
         contacts=tuple(contacts),
         residual=float(np.max(np.abs(out.r))),

@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from cathsense.sim.friction import FrictionState
 
 FloatArray = NDArray[np.float64]
 
@@ -68,7 +72,8 @@ class SimResult:
     tensions_N (N, 3); T_0_i (N+1, 4, 4) base and end-disk poses; q (N, 2) joint variables
     (α_i, β_i) extracted from the end-disk z-axes; M_Nm (N, 2) driving moments of PHYSICS.md §4;
     cable_path_m (N, 3) each cable's path length inside the robot; loads, contacts; residual
-    (scaled, ∞-norm) and Newton iterations (residual evaluations in brackets: evaluations).
+    (scaled, ∞-norm) and Newton iterations (residual evaluations in brackets: evaluations);
+    friction: the cables' friction state (motors hold with cable friction, else None).
     """
 
     hold: str
@@ -87,6 +92,7 @@ class SimResult:
     residual: float
     iterations: int
     evaluations: int
+    friction: FrictionState | None = None
 
     @property
     def tip_position_m(self) -> FloatArray:

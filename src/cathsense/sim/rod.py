@@ -13,7 +13,7 @@ Why the composite wrench: the cables are internal to "backbone + cables", so n a
 plain Kirchhoff balance n' = −f, m' = −p'×n − l with only external loads, and they do not jump
 where a cable terminates. The backbone's own wrench is recovered pointwise from the
 constitutive law, which couples it to the cable directions (an implicit 6-vector equation for
-the strains u, v solved by fixed-point iteration, contraction ≈ Σ T r² / (G J) ≪ 1):
+the strains u, v solved by Newton's method, see :func:`solve_uv`):
 
     K_bt (u − u*) = Rᵀm − Σ T_j r_j × τ_j,   K_se (v − v*) = Rᵀn − Σ T_j τ_j,
     τ_j = (v + u × r_j) / |v + u × r_j|      (cable tangent in the material frame)
@@ -38,19 +38,41 @@ NB = 18  # size of the mechanical part of the state
 
 
 @njit(cache=True)
+def sym3_inv(a00, a01, a02, a11, a12, a22):  # type: ignore[no-untyped-def]
+    """Inverse of a symmetric 3×3 matrix as its six upper entries (Cramer's rule)."""
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    idet = 1.0 / (a00 * c00 + a01 * c01 + a02 * c02)
+    return c00 * idet, c01 * idet, c02 * idet, c11 * idet, c12 * idet, c22 * idet
+
+
+@njit(cache=True)
 def solve_uv(mh0, mh1, mh2, nh0, nh1, nh2, kbt, kse, rm, T, unit, uv):  # type: ignore[no-untyped-def]
     """Strains (u, v) in the material frame from the composite wrench (material frame).
 
     mh, nh: the composite moment and force in the material frame;
     kbt, kse: (3,) diagonal stiffnesses of this unit; rm: (N, 3, 3) hole positions;
     T: (N, 3) tensions; unit: 0-based unit index (cables of units ≥ unit are active);
-    uv: (6,) initial guess, overwritten with the solution. Returns the iteration count.
+    uv: (6,) initial guess, overwritten with the solution. Returns the Newton pass count.
+
+    Newton's method on F = [K_bt u − mh + Σ T r×τ, K_se (v − e_z) − nh + Σ T τ]. With
+    w = v + u×r, τ = w/|w|, P = (T/|w|)(I − ττᵀ) and a = r×τ, its Jacobian is symmetric,
+        [[K_bt + Σ (T/|w|)(|r|² I − r rᵀ − a aᵀ),  Σ [r]× P], [(Σ [r]× P)ᵀ,  K_se + Σ P]],
+    solved by the Schur complement on the u block. Quadratic convergence: 2–4 passes from
+    the previous stage's strains (the plain fixed point contracts only by ≈ Σ T r² / (G J)).
     """
     nunits = T.shape[0]
     u0, u1, u2, v0, v1, v2 = uv[0], uv[1], uv[2], uv[3], uv[4], uv[5]
     it = 0
-    for it in range(80):  # noqa: B007
+    for it in range(30):  # noqa: B007
         smx = smy = smz = snx = sny = snz = 0.0
+        h00 = h01 = h02 = h11 = h12 = h22 = 0.0
+        p00 = p01 = p02 = p11 = p12 = p22 = 0.0
+        b00 = b01 = b02 = b10 = b11 = b12 = b20 = b21 = b22 = 0.0
         for i in range(unit, nunits):
             for j in range(3):
                 t = T[i, j]
@@ -62,27 +84,95 @@ def solve_uv(mh0, mh1, mh2, nh0, nh1, nh2, kbt, kse, rm, T, unit, uv):  # type: 
                 wx = v0 + u1 * rz - u2 * ry
                 wy = v1 + u2 * rx - u0 * rz
                 wz = v2 + u0 * ry - u1 * rx
-                s = t / math.sqrt(wx * wx + wy * wy + wz * wz)
-                tx = wx * s
-                ty = wy * s
-                tz = wz * s
-                snx += tx
-                sny += ty
-                snz += tz
-                smx += ry * tz - rz * ty
-                smy += rz * tx - rx * tz
-                smz += rx * ty - ry * tx
-        n0 = (mh0 - smx) / kbt[0]
-        n1 = (mh1 - smy) / kbt[1]
-        n2 = (mh2 - smz) / kbt[2]
-        n3 = (nh0 - snx) / kse[0]
-        n4 = (nh1 - sny) / kse[1]
-        n5 = 1.0 + (nh2 - snz) / kse[2]
-        du = max(abs(n0 - u0), abs(n1 - u1), abs(n2 - u2))
-        dv = max(abs(n3 - v0), abs(n4 - v1), abs(n5 - v2))
-        umag = abs(n0) + abs(n1) + abs(n2)
-        u0, u1, u2, v0, v1, v2 = n0, n1, n2, n3, n4, n5
-        if du <= 1e-14 * (umag + 1.0) and dv <= 3e-16:
+                iw = 1.0 / math.sqrt(wx * wx + wy * wy + wz * wz)
+                tx = wx * iw
+                ty = wy * iw
+                tz = wz * iw
+                ax = ry * tz - rz * ty
+                ay = rz * tx - rx * tz
+                az = rx * ty - ry * tx
+                snx += t * tx
+                sny += t * ty
+                snz += t * tz
+                smx += t * ax
+                smy += t * ay
+                smz += t * az
+                c = t * iw
+                r2 = rx * rx + ry * ry + rz * rz
+                h00 += c * (r2 - rx * rx - ax * ax)
+                h01 -= c * (rx * ry + ax * ay)
+                h02 -= c * (rx * rz + ax * az)
+                h11 += c * (r2 - ry * ry - ay * ay)
+                h12 -= c * (ry * rz + ay * az)
+                h22 += c * (r2 - rz * rz - az * az)
+                p00 += c * (1.0 - tx * tx)
+                p01 -= c * tx * ty
+                p02 -= c * tx * tz
+                p11 += c * (1.0 - ty * ty)
+                p12 -= c * ty * tz
+                p22 += c * (1.0 - tz * tz)
+                # [r]x P = c ([r]x − a τᵀ)
+                b00 -= c * ax * tx
+                b01 -= c * (rz + ax * ty)
+                b02 += c * (ry - ax * tz)
+                b10 += c * (rz - ay * tx)
+                b11 -= c * ay * ty
+                b12 -= c * (rx + ay * tz)
+                b20 -= c * (ry + az * tx)
+                b21 += c * (rx - az * ty)
+                b22 -= c * az * tz
+        fu0 = kbt[0] * u0 - mh0 + smx
+        fu1 = kbt[1] * u1 - mh1 + smy
+        fu2 = kbt[2] * u2 - mh2 + smz
+        fv0 = kse[0] * v0 - nh0 + snx
+        fv1 = kse[1] * v1 - nh1 + sny
+        fv2 = kse[2] * (v2 - 1.0) - nh2 + snz
+        # D⁻¹ (D = K_se + Σ P), then the Schur complement S = A − B D⁻¹ Bᵀ
+        d00, d01, d02, d11, d12, d22 = sym3_inv(
+            kse[0] + p00, p01, p02, kse[1] + p11, p12, kse[2] + p22
+        )
+        # E = B D⁻¹ (3×3)
+        e00 = b00 * d00 + b01 * d01 + b02 * d02
+        e01 = b00 * d01 + b01 * d11 + b02 * d12
+        e02 = b00 * d02 + b01 * d12 + b02 * d22
+        e10 = b10 * d00 + b11 * d01 + b12 * d02
+        e11 = b10 * d01 + b11 * d11 + b12 * d12
+        e12 = b10 * d02 + b11 * d12 + b12 * d22
+        e20 = b20 * d00 + b21 * d01 + b22 * d02
+        e21 = b20 * d01 + b21 * d11 + b22 * d12
+        e22 = b20 * d02 + b21 * d12 + b22 * d22
+        s00, s01, s02, s11, s12, s22 = sym3_inv(
+            kbt[0] + h00 - (e00 * b00 + e01 * b01 + e02 * b02),
+            h01 - (e00 * b10 + e01 * b11 + e02 * b12),
+            h02 - (e00 * b20 + e01 * b21 + e02 * b22),
+            kbt[1] + h11 - (e10 * b10 + e11 * b11 + e12 * b12),
+            h12 - (e10 * b20 + e11 * b21 + e12 * b22),
+            kbt[2] + h22 - (e20 * b20 + e21 * b21 + e22 * b22),
+        )
+        g0 = fu0 - (e00 * fv0 + e01 * fv1 + e02 * fv2)
+        g1 = fu1 - (e10 * fv0 + e11 * fv1 + e12 * fv2)
+        g2 = fu2 - (e20 * fv0 + e21 * fv1 + e22 * fv2)
+        du0 = s00 * g0 + s01 * g1 + s02 * g2
+        du1 = s01 * g0 + s11 * g1 + s12 * g2
+        du2 = s02 * g0 + s12 * g1 + s22 * g2
+        # dv = D⁻¹ (fv − Bᵀ du)
+        q0 = fv0 - (b00 * du0 + b10 * du1 + b20 * du2)
+        q1 = fv1 - (b01 * du0 + b11 * du1 + b21 * du2)
+        q2 = fv2 - (b02 * du0 + b12 * du1 + b22 * du2)
+        dv0 = d00 * q0 + d01 * q1 + d02 * q2
+        dv1 = d01 * q0 + d11 * q1 + d12 * q2
+        dv2 = d02 * q0 + d12 * q1 + d22 * q2
+        u0 -= du0
+        u1 -= du1
+        u2 -= du2
+        v0 -= dv0
+        v1 -= dv1
+        v2 -= dv2
+        # quadratic convergence: the error left after a step of relative size 1e-8 is ~1e-16
+        umag = abs(u0) + abs(u1) + abs(u2) + 1.0
+        du = max(abs(du0), abs(du1), abs(du2))
+        dv = max(abs(dv0), abs(dv1), abs(dv2))
+        if du <= 1e-8 * umag and dv <= 1e-11:
             break
     uv[0], uv[1], uv[2], uv[3], uv[4], uv[5] = u0, u1, u2, v0, v1, v2
     return it + 1
@@ -139,20 +229,10 @@ def contact_force(px, py, pz, obs, out):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def rhs(y, unit, kbt, kse, rm, T, fd, obs, uv, dy, fc):  # type: ignore[no-untyped-def]
-    """dy/ds of the state (see module docstring); uv (6,) is the warm guess, updated;
-    fc (3,) scratch."""
+def mechanics(y, u0, u1, u2, v0, v1, v2, fd, obs, dy, fc):  # type: ignore[no-untyped-def]
+    """dy[0:18] from the strains (u, v): kinematics and the composite balance (external loads:
+    distributed dead load fd (3,) N/m and the obstacles); fc (3,) scratch."""
     R = y[3:12]
-    solve_uv(
-        R[0] * y[15] + R[3] * y[16] + R[6] * y[17],
-        R[1] * y[15] + R[4] * y[16] + R[7] * y[17],
-        R[2] * y[15] + R[5] * y[16] + R[8] * y[17],
-        R[0] * y[12] + R[3] * y[13] + R[6] * y[14],
-        R[1] * y[12] + R[4] * y[13] + R[7] * y[14],
-        R[2] * y[12] + R[5] * y[13] + R[8] * y[14],
-        kbt, kse, rm, T, unit, uv,
-    )  # fmt: skip
-    u0, u1, u2, v0, v1, v2 = uv[0], uv[1], uv[2], uv[3], uv[4], uv[5]
     # p' = R v
     for a in range(3):
         dy[a] = R[3 * a] * v0 + R[3 * a + 1] * v1 + R[3 * a + 2] * v2
@@ -175,6 +255,24 @@ def rhs(y, unit, kbt, kse, rm, T, fd, obs, uv, dy, fc):  # type: ignore[no-untyp
     dy[15] = -(py * y[14] - pz * y[13])
     dy[16] = -(pz * y[12] - px * y[14])
     dy[17] = -(px * y[13] - py * y[12])
+
+
+@njit(cache=True)
+def rhs(y, unit, kbt, kse, rm, T, fd, obs, uv, dy, fc):  # type: ignore[no-untyped-def]
+    """dy/ds of the state (see module docstring); uv (6,) is the warm guess, updated;
+    fc (3,) scratch."""
+    R = y[3:12]
+    solve_uv(
+        R[0] * y[15] + R[3] * y[16] + R[6] * y[17],
+        R[1] * y[15] + R[4] * y[16] + R[7] * y[17],
+        R[2] * y[15] + R[5] * y[16] + R[8] * y[17],
+        R[0] * y[12] + R[3] * y[13] + R[6] * y[14],
+        R[1] * y[12] + R[4] * y[13] + R[7] * y[14],
+        R[2] * y[12] + R[5] * y[13] + R[8] * y[14],
+        kbt, kse, rm, T, unit, uv,
+    )  # fmt: skip
+    u0, u1, u2, v0, v1, v2 = uv[0], uv[1], uv[2], uv[3], uv[4], uv[5]
+    mechanics(y, u0, u1, u2, v0, v1, v2, fd, obs, dy, fc)
     nunits = T.shape[0]
     for i in range(nunits):
         for j in range(3):

@@ -10,12 +10,15 @@ then per hold:
 - mode 2 ``motors``: every tension T_ij/fs (3 per unit).
 
 Residual (scaled): tip composite force/fs and moment/(fs·Lt) (must vanish: free end), then
-mode 1: the extracted (u_i, v_i) minus the target (rad); mode 2: T_ij minus the elastic cable
-law EA·(ℓ_routed + ℓ_ij − ℓ_free)/ℓ_free, divided by fs.
+mode 1: the extracted (u_i, v_i) minus the target (rad); mode 2: per cable, by its friction
+state (cathsense.sim.friction), sliding: the mean of the motor-side tension T·exp(±μ_k Θ) and
+the end tension T minus the elastic law EA·(ℓ_routed + ℓ_ij − ℓ_free)/ℓ_free; stuck: T minus its
+last value; all divided by fs (μ_k = 0: exactly the frictionless T − EA·stretch/ℓ_free).
 
 Packed parameters: ``up`` (N, 10) per unit [kbt(3), kse(3), r, cm, L, 0]; ``phi`` (N, 3);
-``mot`` (N, 3, 2) [free length at zero motor angle minus drum pull, unused]; ``sc`` (6,)
-[fs, Lt, t_min, EA, routed length, 0].
+``mot`` (N, 3, 4) [free length at zero motor angle minus drum pull, friction state
+(+1 sliding towards the motor, −1 away, 0 stuck), last end tension, shaft wrap angle]; ``sc``
+(6,) [fs, Lt, t_min, EA, routed length, kinetic friction coefficient μ_k].
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import math
 import numpy as np
 from numba import njit
 
+from cathsense.sim.disks import integrate_disks
 from cathsense.sim.rod import NB, integrate
 
 
@@ -73,10 +77,12 @@ def joint_uv(Ra, Rb, out, o):  # type: ignore[no-untyped-def]
 
 @njit(cache=True)
 def residual(  # type: ignore[no-untyped-def]
-    x, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, fd, obs, lnode, lloc,
-    lflt, Y, res,
+    x, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, dnode, fd, obs, lnode,
+    lloc, lflt, Y, res,
 ):  # fmt: skip
-    """Scaled shooting residual into res; Y (K+1, ns) receives the shot states."""
+    """Scaled shooting residual into res; Y (K+1, ns) receives the shot states.
+
+    dnode: the guide-disk nodes of the discrete tendon path (empty: continuous path)."""
     N = up.shape[0]
     fs, Lt = sc[0], sc[1]
     T = tensions_from_x(x, mode, up, phi, Tg, sc)
@@ -86,7 +92,12 @@ def residual(  # type: ignore[no-untyped-def]
     for a in range(3):
         y0[12 + a] = x[a] * fs
         y0[15 + a] = x[3 + a] * fs * Lt
-    integrate(y0, s_nodes, step_unit, up[:, 0:3], up[:, 3:6], rm, T, fd, obs, lnode, lloc, lflt, Y)
+    if dnode.shape[0] > 0:
+        integrate_disks(y0, s_nodes, step_unit, dnode, up[:, 0:3], up[:, 3:6], rm, T, fd, obs,
+                        lnode, lloc, lflt, Y)  # fmt: skip
+    else:
+        integrate(y0, s_nodes, step_unit, up[:, 0:3], up[:, 3:6], rm, T, fd, obs, lnode, lloc,
+                  lflt, Y)  # fmt: skip
     tip = Y[Y.shape[0] - 1]
     for a in range(3):
         res[a] = tip[12 + a] / fs
@@ -98,18 +109,29 @@ def residual(  # type: ignore[no-untyped-def]
             res[6 + 2 * i] = uvb[2 * i] - target[i, 0]
             res[7 + 2 * i] = uvb[2 * i + 1] - target[i, 1]
     elif mode == 2:
-        EA, routed = sc[3], sc[4]
+        EA, routed, muk = sc[3], sc[4], sc[5]
+        wrap = np.zeros(N + 1)  # Σ_{k≤i} β_k, the cable's turning angle in the robot
+        if muk > 0.0:
+            uvb = np.empty(2)
+            for i in range(N):
+                joint_uv(Y[bnode[i], 3:12], Y[bnode[i + 1], 3:12], uvb, 0)
+                wrap[i + 1] = wrap[i] + math.sqrt(uvb[0] * uvb[0] + uvb[1] * uvb[1])
         for i in range(N):
             for j in range(3):
                 free = mot[i, j, 0]
                 tel = EA * (routed + tip[NB + 3 * i + j] - free) / free
-                res[6 + 3 * i + j] = (T[i, j] - tel) / fs
+                m = mot[i, j, 1]
+                if m == 0.0:  # stuck: the end tension keeps its last value
+                    res[6 + 3 * i + j] = (T[i, j] - mot[i, j, 2]) / fs
+                else:  # sliding: capstan ratio, the stretch from the mean of both ends
+                    tm = T[i, j] * math.exp(m * muk * (mot[i, j, 3] + wrap[i + 1]))
+                    res[6 + 3 * i + j] = (0.5 * (tm + T[i, j]) - tel) / fs
 
 
 @njit(cache=True)
 def jacobian(  # type: ignore[no-untyped-def]
-    x, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, fd, obs, lnode, lloc,
-    lflt, Y, central, h,
+    x, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, dnode, fd, obs, lnode,
+    lloc, lflt, Y, central, h,
 ):  # fmt: skip
     """Finite-difference Jacobian of ``residual`` in x (scaled, so one step size h fits all)."""
     n = x.shape[0]
@@ -117,17 +139,17 @@ def jacobian(  # type: ignore[no-untyped-def]
     r0 = np.empty(n)
     r1 = np.empty(n)
     if not central:
-        residual(x, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, fd, obs,
-                 lnode, lloc, lflt, Y, r0)  # fmt: skip
+        residual(x, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, dnode, fd,
+                 obs, lnode, lloc, lflt, Y, r0)  # fmt: skip
     xp = x.copy()
     for c in range(n):
         xp[c] = x[c] + h
-        residual(xp, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, fd, obs,
-                 lnode, lloc, lflt, Y, r1)  # fmt: skip
+        residual(xp, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, dnode, fd,
+                 obs, lnode, lloc, lflt, Y, r1)  # fmt: skip
         if central:
             xp[c] = x[c] - h
-            residual(xp, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, fd,
-                     obs, lnode, lloc, lflt, Y, r0)  # fmt: skip
+            residual(xp, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, dnode,
+                     fd, obs, lnode, lloc, lflt, Y, r0)  # fmt: skip
             for a in range(n):
                 J[a, c] = (r1[a] - r0[a]) / (2.0 * h)
         else:

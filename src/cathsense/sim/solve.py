@@ -19,14 +19,17 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from cathsense.kinematics import arc_points, cable_pulls, forward, joints_from_pulls
 from cathsense.robot import Robot
 from cathsense.sim import model as mdl
+from cathsense.sim.friction import FrictionState, solve_with_friction
 from cathsense.sim.loads import Grid, Obstacle, PointLoad, build_grid, obstacle_rows, pack_loads
 from cathsense.sim.newton import NewtonOutcome, newton_broyden
 from cathsense.sim.post import build_result
 from cathsense.sim.results import ConvergenceError, ImpossibleRequestError, SimResult
 from cathsense.sim.rod import NB
 from cathsense.sim.shoot import jacobian, residual
+from cathsense.statics import QuasiStaticModel, joints_from_tensions
 
 FloatArray = NDArray[np.float64]
 MODES = {"tensions": 0, "joints": 1, "motors": 2}
@@ -71,7 +74,7 @@ class Simulator:
         """Shape under given cable tensions (N, 3) in N."""
         T = self._check_tensions(tensions_N)
         prob = self._problem(0, loads, obstacles, Tg=T)
-        q_guess = mdl.cc_q_from_moments(self.robot, mdl.moments_from_tensions(self.robot, T))
+        q_guess = joints_from_tensions(self.robot, T)
         return self._run(prob, lambda: self._guess(prob, q_guess, None), warm)
 
     def solve_joints(
@@ -97,7 +100,7 @@ class Simulator:
         uv = q[:, 1:2] * np.stack([np.cos(q[:, 0]), np.sin(q[:, 0])], axis=1)
         prob = self._problem(1, loads, obstacles, target=uv, up=up)
         res = self._run(
-            prob, lambda: self._guess(prob, q, mdl.cc_free_moments(self.robot, q)), warm
+            prob, lambda: self._guess(prob, q, QuasiStaticModel(self.robot).free_moments(q)), warm
         )
         neg = np.argwhere(res.tensions_N < 0.0)
         if neg.size:
@@ -114,28 +117,39 @@ class Simulator:
         loads: tuple[PointLoad, ...] = (),
         obstacles: tuple[Obstacle, ...] = (),
         warm: bool = True,
+        previous: FrictionState | None = None,
     ) -> SimResult:
-        """Elastic cables, motor angles (N, 3) rad held (0 = straight robot, slack cables)."""
+        """Elastic cables, motor angles (N, 3) rad held (0 = straight robot, slack cables).
+
+        With cable friction (SimOptions.friction_mu_*) the plant is stateful: pass the last
+        result's ``friction`` as ``previous`` (see :mod:`cathsense.sim.friction`); None means
+        the cables were just reeled in (all sliding towards the motors).
+        """
         th = np.asarray(motor_rad, float)
         N = self.robot.n_units
         if th.shape != (N, 3) or not np.all(np.isfinite(th)):
             raise ValueError(f"motor_rad: expected ({N}, 3) finite values, got {th.shape}")
         pulls = th * self.robot.actuation.pull_per_rad
-        mot = np.zeros((N, 3, 2))
+        mot = np.zeros((N, 3, 4))
         mot[:, :, 0] = self.kp.free_length - pulls
+        mot[:, :, 1] = 1.0  # sliding towards the motor: frictionless when μ = 0
+        mot[:, :, 3] = self.options.shaft_wrap_rad
         if np.any(mot[:, :, 0] <= 0):
             raise ImpossibleRequestError("motor_rad: a motor reels in more than the cable's length")
         prob = self._problem(2, loads, obstacles, mot=mot)
 
         def guess() -> FloatArray:
-            q_guess = mdl.pulls_to_q(self.robot, pulls)
-            stretch = pulls - mdl.cc_pulls(self.robot, q_guess)
+            q_guess = joints_from_pulls(self.robot, pulls)
+            stretch = pulls - cable_pulls(self.robot, q_guess)
             T0 = np.maximum(self.kp.sc[3] * stretch / mot[:, :, 0], 0.0)
             x0 = self._guess(prob, q_guess, None)
             x0[6:] = T0.reshape(-1) / self.kp.sc[0]
             return x0
 
-        res = self._run(prob, guess, warm)
+        if self.options.friction:
+            res = solve_with_friction(self, prob, guess, warm, previous)
+        else:
+            res = self._run(prob, guess, warm)
         neg = np.argwhere(res.tensions_N < 0.0)
         if neg.size:
             i, j = neg[0]
@@ -193,7 +207,10 @@ class Simulator:
         for n, ld in enumerate(loads):
             if not 0 <= ld.unit < N:
                 raise ValueError(f"loads[{n}].unit: {ld.unit} outside 0..{N - 1}")
-        grid = build_grid(self.robot.lengths, self.options.steps_per_unit, loads)
+        disks = None
+        if self.options.tendon_path == "disks":
+            disks = tuple(u.disks for u in self.robot.units)
+        grid = build_grid(self.robot.lengths, self.options.steps_per_unit, loads, disks)
         lloc, lflt = pack_loads(loads)
         rod_radius = 0.5 * max(u.backbone_diameter for u in self.robot.units)
         return Problem(
@@ -201,7 +218,7 @@ class Simulator:
             self.kp.up if up is None else up,
             np.zeros((N, 3)) if Tg is None else Tg,
             np.zeros((N, 2)) if target is None else target,
-            np.ones((N, 3, 2)) if mot is None else mot,
+            np.ones((N, 3, 4)) if mot is None else mot,
             grid,
             obstacle_rows(tuple(obstacles), rod_radius),
             lloc,
@@ -218,14 +235,15 @@ class Simulator:
         fs, Lt = self.kp.sc[0], self.kp.sc[1]
         n0 = np.zeros(3)
         m0 = np.zeros(3)
+        frames = forward(self.robot, q)
         for ld in prob.loads:
-            T = mdl.cc_point(q, self.robot.lengths, ld.unit, ld.sigma)
+            T = arc_points(self.robot, q, ld.unit, ld.sigma, frames)[0]
             F = T[:3, :3] @ ld.force if ld.frame == "local" else ld.force
             Mo = T[:3, :3] @ ld.moment if ld.frame == "local" else ld.moment
             n0 += F
             m0 += np.cross(T[:3, 3], F) + Mo
         if np.any(self.kp.fd):
-            tip = mdl.cc_point(q, self.robot.lengths, self.robot.n_units - 1, 1.0)[:3, 3]
+            tip = frames[-1, :3, 3]
             W = self.kp.fd * Lt
             n0 += W
             m0 += np.cross(0.5 * tip, W)
@@ -240,7 +258,8 @@ class Simulator:
         kp, g = self.kp, prob.grid
         # fmt: off
         args = (prob.mode, prob.up, kp.phi, kp.rm, prob.Tg, prob.target, prob.mot, kp.sc, g.s,
-                g.step_unit, g.bnode, kp.fd, prob.obs, g.load_node, prob.lloc, prob.lflt, Y)
+                g.step_unit, g.bnode, g.dnode, kp.fd, prob.obs, g.load_node, prob.lloc,
+                prob.lflt, Y)
         # fmt: on
 
         def f(x: FloatArray) -> FloatArray:
@@ -255,18 +274,20 @@ class Simulator:
         return f, jac
 
     def states(self, prob: Problem) -> FloatArray:
-        return np.empty((prob.grid.s.size, NB + 3 * self.robot.n_units))
+        extra = 6 if prob.grid.dnode.size else 0  # a span's cable resultant (disks.py)
+        return np.empty((prob.grid.s.size, NB + 3 * self.robot.n_units + extra))
 
     def _run(self, prob: Problem, guess: Callable[[], FloatArray], warm: bool) -> SimResult:
         Y = self.states(prob)
         f, jac = self._funcs(prob, Y)
         opt = self.options
-        if warm and prob.mode in self._warm:
+        cold = not (warm and prob.mode in self._warm)
+        if not cold:
             x0, J0 = self._warm[prob.mode]
             out = newton_broyden(f, jac, x0, J0, opt.tol, opt.max_iter)
             if not out.converged:  # stale memory: retry cold
-                out = newton_broyden(f, jac, guess(), None, opt.tol, opt.max_iter)
-        else:
+                cold = True
+        if cold:
             out = newton_broyden(f, jac, guess(), None, opt.tol, opt.max_iter)
         if not out.converged and prob.mode != 2:
             out = self._continuation(prob, guess(), Y) or out
@@ -275,9 +296,13 @@ class Simulator:
             raise ConvergenceError(
                 list(MODES)[prob.mode], float(np.max(np.abs(out.r))), out.iterations
             )
+        if cold:
+            # the Broyden-updated Jacobian of a cold solve is poor far from its start; one FD
+            # Jacobian at the solution makes the next warm solves converge at rate ~|Δx|
+            out.J = jac(out.x)
+            f(out.x)  # the FD shots went through Y: leave it at the solution again
         self._warm[prob.mode] = (out.x.copy(), out.J.copy())
         self.last_problem = prob
-        f(out.x)  # leave Y at the solution
         return build_result(self, prob, out.x, Y, out)
 
     def _continuation(self, prob: Problem, x0: FloatArray, Y: FloatArray) -> NewtonOutcome | None:
