@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -71,9 +72,14 @@ def _free_space_case(sim: Simulator, model: QuasiStaticModel, q: FloatArray) -> 
     }
 
 
+def _disk_options(options: SimOptions) -> SimOptions:
+    """The article's FEM had real guide disks: A and B use discrete-disk tendon paths."""
+    return replace(options, tendon_path="disks")
+
+
 def check_A(robot: Robot, options: SimOptions, progress: Progress = _noop) -> dict[str, Any]:
-    """α = 0, β 0…90°: driving force, fast model vs reference (joints hold)."""
-    sim, model = Simulator(robot, options), QuasiStaticModel(robot)
+    """α = 0, β 0…90°: driving force, fast model vs reference (joints hold, disk paths)."""
+    sim, model = Simulator(robot, _disk_options(options)), QuasiStaticModel(robot)
     cases = []
     for beta in np.linspace(0.0, 90.0, 19):
         c = _free_space_case(sim, model, np.array([[0.0, math.radians(beta)]]))
@@ -81,19 +87,27 @@ def check_A(robot: Robot, options: SimOptions, progress: Progress = _noop) -> di
         c["driving_error_pct"] = c["error_pct"][0]
         cases.append(c)
         progress(1)
-    return {"max_error_pct": max(c["driving_error_pct"] for c in cases), "cases": cases}
+    return {
+        "max_error_pct": max(c["driving_error_pct"] for c in cases),
+        "tendon_path": "disks",
+        "cases": cases,
+    }
 
 
 def check_B(robot: Robot, options: SimOptions, progress: Progress = _noop) -> dict[str, Any]:
-    """β = 30°, α 0…360°: every cable's force, fast model vs reference."""
-    sim, model = Simulator(robot, options), QuasiStaticModel(robot)
+    """β = 30°, α 0…360°: every cable's force, fast model vs reference (disk paths)."""
+    sim, model = Simulator(robot, _disk_options(options)), QuasiStaticModel(robot)
     cases = []
     for alpha in np.arange(0.0, 360.0, 15.0):
         cases.append(
             _free_space_case(sim, model, np.array([[math.radians(alpha), math.radians(30.0)]]))
         )
         progress(1)
-    return {"max_error_pct": max(max(c["error_pct"]) for c in cases), "cases": cases}
+    return {
+        "max_error_pct": max(max(c["error_pct"]) for c in cases),
+        "tendon_path": "disks",
+        "cases": cases,
+    }
 
 
 # --- shared estimation helpers -----------------------------------------------------------
