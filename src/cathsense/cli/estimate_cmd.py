@@ -2,14 +2,21 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
+from typing import Any
 
 import click
 import numpy as np
 
 from cathsense.cli.common import CLIError, emit_json, get_robot, robot_option
 from cathsense.estimation import ContactEstimator, EstimatorConfig, estimate_batch
-from cathsense.estimation.calibration import fit_calibration, load_calibration
+from cathsense.estimation.calibration import (
+    CalibrationError,
+    fit_calibration,
+    load_calibration,
+)
+from cathsense.estimation.friction import FrictionCompensation
 from cathsense.estimation.logcsv import format_output, parse_input
 
 
@@ -63,11 +70,20 @@ def estimate(
     data = parse_input(_read(in_path), robot, source=str(in_path))
     config = EstimatorConfig(tension_noise_N=tension_noise_n, solve_point=not no_point)
     calib_fn = None
+    friction: FrictionCompensation | None = None
     if baseline == "calibrated":
         if calibration is None:
             raise CLIError("--baseline calibrated needs --calibration FILE")
-        calib_fn = load_calibration(calibration).baseline(robot)
-    est = ContactEstimator(robot, config, baseline=baseline, calibration=calib_fn)  # type: ignore[arg-type]
+        cal = load_calibration(calibration)
+        calib_fn = cal.baseline(robot)
+        friction = cal.friction_compensation()  # a version-2 file with μ compensates friction
+    est = ContactEstimator(
+        robot,
+        config,
+        baseline=baseline,  # type: ignore[arg-type]
+        calibration=calib_fn,
+        friction=friction,
+    )
     if baseline == "tare":
         if not 1 <= tare_rows <= data.t_s.shape[0]:
             raise CLIError(
@@ -103,13 +119,73 @@ def estimate(
 @click.option(
     "--out", "out_path", required=True, type=click.Path(path_type=Path), help="Calibration JSON."
 )
-def calibrate(robot_name: str, in_path: Path, out_path: Path) -> None:
-    """Fit the `calibrated` baseline from a recorded contact-free sweep."""
+@click.option(
+    "--friction/--no-friction",
+    default=False,
+    show_default=True,
+    help="Identify the cable friction μ (needs a back-and-forth sweep, in time order).",
+)
+@click.option(
+    "--stiffness/--no-stiffness",
+    default=True,
+    show_default=True,
+    help="Identify each unit's stiffness correction (needs every unit bent).",
+)
+@click.option(
+    "--shaft-wrap-deg",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="The catheter shaft's wrap angle, added to every cable's wrap (deg).",
+)
+def calibrate(
+    robot_name: str,
+    in_path: Path,
+    out_path: Path,
+    friction: bool,
+    stiffness: bool,
+    shaft_wrap_deg: float,
+) -> None:
+    """Fit friction, stiffness corrections and the residual baseline from a contact-free sweep.
+
+    The log must be in time order: the sliding direction of each cable comes from
+    successive samples. Reports the fit quality; refuses a sweep that does not excite
+    what it must identify.
+    """
     robot = get_robot(robot_name)
+    if not (math.isfinite(shaft_wrap_deg) and shaft_wrap_deg >= 0):
+        raise CLIError(f"--shaft-wrap-deg: must be finite and >= 0, got {shaft_wrap_deg}")
     data = parse_input(_read(in_path), robot, source=str(in_path))
     ok = np.all(np.isfinite(data.q), axis=(1, 2)) & np.all(np.isfinite(data.tensions), axis=(1, 2))
-    cal = fit_calibration(robot, data.q[ok], data.tensions[ok])
-    cal.save(out_path)
-    emit_json(
-        {"samples": cal.samples, "rms_Nmm": (cal.rms_Nm * 1e3).tolist(), "out": str(out_path)}
-    )
+    try:
+        cal = fit_calibration(
+            robot,
+            data.q[ok],
+            data.tensions[ok],
+            friction=friction,
+            stiffness=stiffness,
+            shaft_wrap_rad=math.radians(shaft_wrap_deg),
+        )
+    except CalibrationError as exc:
+        raise CLIError(f"{in_path}: {exc}") from None
+    try:
+        cal.save(out_path)
+    except OSError as exc:
+        raise CLIError(f"{out_path}: cannot write: {exc}") from None
+    report: dict[str, Any] = {
+        "samples": cal.samples,
+        "rms_Nmm": (cal.rms_Nm * 1e3).tolist(),
+        "out": str(out_path),
+        "version": cal.version,
+    }
+    if cal.friction is not None:
+        report["friction"] = cal.friction.to_json()
+    if cal.stiffness_scale is not None and cal.stiffness_scale_std is not None:
+        report["stiffness_scale"] = cal.stiffness_scale.tolist()
+        report["stiffness_scale_std"] = cal.stiffness_scale_std.tolist()
+        report["identifiable"] = (
+            "stiffness_scale c_i = (K_i/K_desc)·(r_desc/r_i)^2: K_i and r_i are not separable "
+            "from free motion; applied to K_i, r_i kept"
+        )
+    report["quality"] = cal.quality
+    emit_json(report)

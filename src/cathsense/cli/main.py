@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import os
 import sys
 from typing import Any
 
@@ -73,6 +74,12 @@ def main(argv: list[str] | None = None) -> Any:
         sys.exit(2)
     except KeyboardInterrupt:
         sys.exit(130)
+    except Exception as exc:  # a bug or a device failure: one line, never a traceback
+        if os.environ.get("CATHSENSE_DEBUG"):
+            raise
+        name = type(exc).__name__
+        click.echo(f"error: {name}: {exc} (CATHSENSE_DEBUG=1 shows details)", err=True)
+        sys.exit(1)
 
 
 if __name__ == "__main__":

@@ -1,29 +1,67 @@
-"""The `calibrated` baseline: a residual model fitted from recorded free motion.
+"""The `calibrated` baseline: friction, stiffness and a residual model, fitted from free motion.
 
-The quasi-static model's free-space moments are corrected by a linear model in
-the singularity-free joint variables: M_k(q) ≈ M_model,k(q) + B_k·φ(q), with
-φ(q) = (1, u_1, v_1, …, u_N, v_N). That absorbs stiffness and hole-radius
-errors to first order, and a constant offset (sensor bias). The later friction
-issue extends the calibration; the file format carries a version for that.
+From a recorded contact-free sweep (back and forth over the workspace) the fit
+identifies, in this order:
+
+1. **Cable friction μ** from the hysteresis between pulling and releasing. Per cable,
+   log T_motor = g(q) + μ·Θ(q)·d, with d = ±1 the sliding direction
+   (:mod:`cathsense.estimation.friction`) and g an unknown smooth function of the joint
+   variables (a polynomial in (u, v)) that absorbs every stiffness or geometry error.
+   μ is the part of log T that changes sign with the direction at the same q, so it
+   needs reversals; samples where a cable sticks are left out.
+2. **Stiffness per unit.** With the tensions compensated, free space gives
+   Σ_(k≥i) M̂_k = c_i·K_i κ̂_i (−sin α̂_i, cos α̂_i). What is identifiable is c_i, and
+   it is *not* K_i alone: the joint variables are themselves computed from the motor
+   angles with the described hole radius r̂, and the moments with r̂ too, so for a true
+   (K, r) the ratio read is c_i = (K_i/K̂_i)·(r̂_i/r_i)² (from motor angles; a
+   shape-sensed q would give (K_i/K̂_i)·(r̂_i/r_i)). K_i and r_i are not separately
+   identifiable from tensions and motor angles in free space. We apply c_i as a
+   correction to K_i and keep r̂_i; a hole-radius error then leaves a scale error
+   r̂_i/r_i on contact torques that only a known load (a bench fixture) can reveal.
+3. **Residual baseline**: M_k(q) ≈ M_model,k(q; c) + B_k·φ(q), φ(q) = (1, u_1, v_1, …),
+   absorbing what remains to first order, and a constant offset (sensor bias).
+
+File format: version 2 adds ``friction`` and ``stiffness_scale``; version 1 files
+(residual only) still load, with no friction and unit scales.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 
+from cathsense.estimation.friction import (
+    STICK,
+    CapstanFriction,
+    FrictionCompensation,
+    cable_wrap,
+    pull_directions,
+    stick_travel_m,
+)
 from cathsense.kinematics import uv_from_q
 from cathsense.robot import Robot
 from cathsense.statics import QuasiStaticModel, driving_moments
+from cathsense.statics.quasistatic import elastic_moments, unit_to_cumulative
 
 FloatArray = NDArray[np.float64]
 FORMAT = "cathsense-calibration"
-VERSION = 1
+VERSION = 2
+READABLE_VERSIONS = (1, 2)
+
+# identification thresholds (documented in docs/friction.md)
+MU_PRIOR = 0.3  # μ assumed for the first stick-exclusion band, before μ is known
+MIN_WRAP_RAD = math.radians(2.0)  # a sweep whose cables never wrap more cannot show μ
+MIN_FREE_FRACTION = 0.02  # share of the friction signal not explained by q alone
+MAX_MU_STD = 0.02
+MIN_BEND_RAD = math.radians(5.0)  # a unit never bent further has no identifiable stiffness
+MAX_SCALE_STD = 0.05
 
 
 class CalibrationError(ValueError):
@@ -38,21 +76,78 @@ def features(q: ArrayLike) -> FloatArray:
 
 
 @dataclass(frozen=True)
+class FrictionFit:
+    """Identified cable friction. mu ± mu_std; wrap convention (shaft_wrap_rad,
+    own_fraction) of :func:`cathsense.estimation.friction.cable_wrap`; fit quality:
+    reversals counted, samples left out as sticking, rms of the log-tension fit."""
+
+    mu: float
+    mu_std: float
+    shaft_wrap_rad: float = 0.0
+    own_fraction: float = 1.0
+    reversals: int = 0
+    stick_samples: int = 0
+    log_rms: float = 0.0
+
+    def compensation(self) -> FrictionCompensation:
+        return FrictionCompensation(
+            CapstanFriction(self.mu),
+            shaft_wrap_rad=self.shaft_wrap_rad,
+            own_fraction=self.own_fraction,
+            mu_std=self.mu_std,
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "mu": self.mu,
+            "mu_std": self.mu_std,
+            "shaft_wrap_rad": self.shaft_wrap_rad,
+            "own_fraction": self.own_fraction,
+            "reversals": self.reversals,
+            "stick_samples": self.stick_samples,
+            "log_rms": self.log_rms,
+        }
+
+
+@dataclass(frozen=True)
 class Calibration:
-    """coefficients: (N, 2, 2N + 1); rms_Nm: fit residual per unit (N,)."""
+    """coefficients: (N, 2, 2N + 1); rms_Nm: fit residual per unit (N,).
+
+    stiffness_scale (N,): c_i applied to K_i (see the module doc for what it means),
+    with its standard error; friction: the identified μ or None (not fitted, or a
+    version-1 file).
+    """
 
     robot_name: str
     coefficients: FloatArray
     rms_Nm: FloatArray
     samples: int
+    stiffness_scale: FloatArray | None = None
+    stiffness_scale_std: FloatArray | None = None
+    friction: FrictionFit | None = None
+    version: int = VERSION
+    quality: dict[str, Any] = field(default_factory=dict)
 
-    def baseline(self, robot: Robot) -> Any:
-        """A function q (N, 2) → baseline moments (N, 2) for the estimator."""
+    def corrected_robot(self, robot: Robot) -> Robot:
+        """``robot`` with K_i scaled by stiffness_scale (E_i scaled; r_i kept)."""
+        self._check_robot(robot)
+        if self.stiffness_scale is None:
+            return robot
+        units = tuple(
+            replace(u, youngs_modulus=u.youngs_modulus * float(c))
+            for u, c in zip(robot.units, self.stiffness_scale, strict=True)
+        )
+        return replace(robot, units=units)
+
+    def _check_robot(self, robot: Robot) -> None:
         if robot.n_units != self.coefficients.shape[0]:
             raise CalibrationError(
                 f"calibration is for {self.coefficients.shape[0]} units, robot has {robot.n_units}"
             )
-        model = QuasiStaticModel(robot)
+
+    def baseline(self, robot: Robot) -> Any:
+        """A function q (N, 2) → baseline moments (N, 2) for the estimator."""
+        model = QuasiStaticModel(self.corrected_robot(robot))
         B = self.coefficients
 
         def fn(q: FloatArray) -> FloatArray:
@@ -60,8 +155,12 @@ class Calibration:
 
         return fn
 
+    def friction_compensation(self) -> FrictionCompensation | None:
+        """The estimator's ``friction=`` argument, or None without a friction fit."""
+        return None if self.friction is None else self.friction.compensation()
+
     def to_json(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "format": FORMAT,
             "version": VERSION,
             "robot": self.robot_name,
@@ -69,13 +168,168 @@ class Calibration:
             "rms_Nm": self.rms_Nm.tolist(),
             "coefficients": self.coefficients.tolist(),
         }
+        n = self.coefficients.shape[0]
+        scale = np.ones(n) if self.stiffness_scale is None else self.stiffness_scale
+        std = np.zeros(n) if self.stiffness_scale_std is None else self.stiffness_scale_std
+        out["stiffness_scale"] = scale.tolist()
+        out["stiffness_scale_std"] = std.tolist()
+        out["friction"] = None if self.friction is None else self.friction.to_json()
+        out["quality"] = self.quality
+        return out
 
     def save(self, path: str | Path) -> None:
         Path(path).write_text(json.dumps(self.to_json(), indent=2), encoding="utf-8")
 
 
-def fit_calibration(robot: Robot, q: ArrayLike, tensions: ArrayLike) -> Calibration:
-    """Fit the residual model from free motion: q (T, N, 2), tensions (T, N, 3)."""
+# --- the fit -----------------------------------------------------------------------------
+
+
+def fit_friction(
+    robot: Robot,
+    q: FloatArray,
+    tensions: FloatArray,
+    shaft_wrap_rad: float = 0.0,
+    own_fraction: float = 1.0,
+    band_m: float | None = None,
+) -> tuple[FrictionFit, NDArray[np.int8]]:
+    """Identify μ from a free sweep: q (T, N, 2), motor-side tensions (T, N, 3).
+
+    Returns the fit and the direction codes (T, N, 3) used (0 = left out, sticking).
+    Raises CalibrationError when the sweep cannot show μ.
+    """
+    wrap = cable_wrap(robot, q, shaft_wrap_rad, own_fraction)
+    if float(wrap.max()) < MIN_WRAP_RAD:
+        raise CalibrationError(
+            "free-motion sweep does not excite the cable friction: the cables never wrap "
+            f"more than {math.degrees(float(wrap.max())):.2f}° "
+            f"(need {math.degrees(MIN_WRAP_RAD):.0f}°); bend the units"
+        )
+    n_t = q.shape[0]
+    uv = uv_from_q(q).reshape(n_t, -1)
+    k = min(4 * (uv.shape[1] + 1), n_t)
+    if n_t < 4 * (uv.shape[1] + 1):
+        raise CalibrationError(
+            f"free-motion sweep has {n_t} samples: too few to separate friction from the "
+            f"shape (need at least {4 * (uv.shape[1] + 1)})"
+        )
+    _, nbr = cKDTree(uv).query(uv, k)  # neighbours in pose space, both directions
+    A = np.concatenate([np.ones((n_t, k, 1)), uv[nbr] - uv[:, None, :]], axis=2)  # (T, k, p)
+    logT = np.log(np.maximum(tensions, 1e-9)).reshape(n_t, -1)
+    wrap_f = wrap.reshape(n_t, -1)
+    mu = MU_PRIOR
+    fit: FrictionFit | None = None
+    d = np.zeros(tensions.shape, dtype=np.int8)
+    for _ in range(2):  # the stick band depends on μ: a prior first, then the estimate
+        band: Any = band_m
+        if band is None:
+            band = np.maximum(stick_travel_m(robot, tensions, max(mu, 0.02) * 1.5, wrap), 20e-6)
+        d, rev = pull_directions(robot, q, band)
+        reversals = int(rev.sum())
+        if reversals == 0:
+            raise CalibrationError(
+                "free-motion sweep does not excite the cable friction: no cable ever reverses "
+                "its direction, so pulling and releasing are never compared (μ not "
+                "identifiable); sweep back and forth"
+            )
+        d_f = d.reshape(n_t, -1)
+        x_f = wrap_f * d_f
+        sliding = (d_f != STICK) & (tensions.reshape(n_t, -1) > 0)
+        # partially linear model log T = g(q) + μ·x: take out of x and log T their local
+        # linear fit in pose space (Robinson's double residual), then regress
+        rx_all, ry_all = [], []
+        for c in range(x_f.shape[1]):
+            w = sliding[nbr, c].astype(float)  # (T, k)
+            P = np.linalg.pinv(A * w[..., None], rcond=1e-9)  # (T, p, k)
+            fx = np.einsum("tk,tk->t", P[:, 0, :], x_f[nbr, c] * w)
+            fy = np.einsum("tk,tk->t", P[:, 0, :], logT[nbr, c] * w)
+            rows = sliding[:, c]
+            rx_all.append((x_f[:, c] - fx)[rows])
+            ry_all.append((logT[:, c] - fy)[rows])
+        rx, ry = np.concatenate(rx_all), np.concatenate(ry_all)
+        sxx, sxy = float(rx @ rx), float(rx @ ry)
+        x2 = float(np.sum(x_f[sliding] ** 2))
+        if x2 == 0.0 or sxx < MIN_FREE_FRACTION * x2:
+            raise CalibrationError(
+                "free-motion sweep does not excite the cable friction: the sliding direction "
+                "is (almost) a function of the pose, so friction cannot be told from the "
+                "shape; revisit the same poses in both directions"
+            )
+        mu = sxy / sxx
+        res = ry - mu * rx
+        s2 = float(res @ res) / max(res.size - 1, 1) * k / (k - A.shape[2])
+        mu_std = math.sqrt(s2 / sxx)
+        fit = FrictionFit(
+            max(mu, 0.0),
+            mu_std,
+            shaft_wrap_rad,
+            own_fraction,
+            reversals,
+            int((d == STICK).any(axis=(1, 2)).sum()),
+            math.sqrt(s2),
+        )
+    assert fit is not None
+    if fit.mu_std > MAX_MU_STD:
+        raise CalibrationError(
+            f"free-motion sweep does not excite the cable friction enough: μ = {fit.mu:.3f} "
+            f"± {fit.mu_std:.3f} (need ± {MAX_MU_STD}); sweep longer or with more reversals"
+        )
+    return fit, d
+
+
+def fit_stiffness(
+    robot: Robot, q: FloatArray, tensions_end: FloatArray, rows: NDArray[np.bool_] | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """Stiffness scales c_i ± std (N,) from compensated free-space tensions (T, N, 3).
+
+    rows (T, N): the samples usable for unit i (every cable that crosses it sliding).
+    """
+    if rows is None:
+        rows = np.ones(q.shape[:2], dtype=bool)
+    S_meas = unit_to_cumulative(driving_moments(robot, tensions_end))  # (T, N, 2)
+    model = QuasiStaticModel(robot)
+    S_model = unit_to_cumulative(np.stack([model.moments(qk) for qk in q]))
+    E = elastic_moments(robot, q)  # K_i κ_i e_i, the part c_i scales
+    other = S_model - E  # gravity, unscaled
+    scale = np.ones(robot.n_units)
+    std = np.zeros(robot.n_units)
+    for i in range(robot.n_units):
+        bent = float(q[:, i, 1].max())
+        if bent < MIN_BEND_RAD:
+            raise CalibrationError(
+                f"free-motion sweep does not excite unit {i + 1}: it never bends beyond "
+                f"{math.degrees(bent):.1f}° (need {math.degrees(MIN_BEND_RAD):.0f}°), so its "
+                f"stiffness K_{i + 1} is not identifiable"
+            )
+        e = E[rows[:, i], i].reshape(-1)
+        y = (S_meas[rows[:, i], i] - other[rows[:, i], i]).reshape(-1)
+        ee = float(e @ e)
+        c = float(e @ y) / ee
+        r = y - c * e
+        scale[i] = c
+        std[i] = math.sqrt(float(r @ r) / max(r.size - 1, 1) / ee)
+        if std[i] > MAX_SCALE_STD:
+            raise CalibrationError(
+                f"free-motion sweep does not excite unit {i + 1} enough: its stiffness scale "
+                f"is {c:.3f} ± {std[i]:.3f} (need ± {MAX_SCALE_STD}); bend it further"
+            )
+    return scale, std
+
+
+def fit_calibration(
+    robot: Robot,
+    q: ArrayLike,
+    tensions: ArrayLike,
+    friction: bool = False,
+    stiffness: bool = False,
+    shaft_wrap_rad: float = 0.0,
+    own_fraction: float = 1.0,
+    band_m: float | None = None,
+) -> Calibration:
+    """Fit from free motion: q (T, N, 2), motor-side tensions (T, N, 3), in time order.
+
+    friction: identify μ (needs reversals); stiffness: identify c_i (needs every unit
+    bent). The residual baseline is always fitted, on top of both.
+    """
     qa = np.asarray(q, dtype=float)
     T = np.asarray(tensions, dtype=float)
     n_f = 2 * robot.n_units + 1
@@ -84,6 +338,32 @@ def fit_calibration(robot: Robot, q: ArrayLike, tensions: ArrayLike) -> Calibrat
             f"free-motion sweep has {qa.shape[0] if qa.ndim == 3 else 0} samples; "
             f"need at least {3 * n_f} for {n_f} parameters per unit"
         )
+    if qa.shape[1:] != (robot.n_units, 2) or T.shape != (qa.shape[0], robot.n_units, 3):
+        raise CalibrationError(
+            f"free-motion sweep: expected q (T, {robot.n_units}, 2) and tensions "
+            f"(T, {robot.n_units}, 3), got {qa.shape} and {T.shape}"
+        )
+    quality: dict[str, Any] = {"samples_in": int(qa.shape[0])}
+    fr: FrictionFit | None = None
+    n = robot.n_units
+    rows = np.ones((qa.shape[0], n), dtype=bool)
+    T_end = T
+    if friction:
+        fr, d = fit_friction(robot, qa, T, shaft_wrap_rad, own_fraction, band_m)
+        comp = fr.compensation()
+        wrap = comp.wrap(robot, qa)
+        T_end = comp.capstan.end_tension(T, wrap, d.astype(float))
+        # unit i reads the cables of units i…N: use a sample for it where all of them slide
+        slides = np.all(d != STICK, axis=2)  # (T, N)
+        rows = np.flip(np.cumprod(np.flip(slides, axis=1), axis=1), axis=1).astype(bool)
+        quality["samples_used_per_unit"] = rows.sum(axis=0).tolist()
+    for i in range(n):
+        if rows[:, i].sum() < 3 * n_f:
+            raise CalibrationError(
+                f"free-motion sweep has only {int(rows[:, i].sum())} samples where every cable "
+                f"crossing unit {i + 1} slides; need at least {3 * n_f}: sweep further "
+                "between reversals"
+            )
     Phi = features(qa)  # (T, F)
     s = np.linalg.svd(Phi[:, 1:] - Phi[:, 1:].mean(axis=0), compute_uv=False)
     if s[-1] < 1e-6 * max(s[0], 1e-300) or s[0] == 0:
@@ -91,17 +371,31 @@ def fit_calibration(robot: Robot, q: ArrayLike, tensions: ArrayLike) -> Calibrat
             "free-motion sweep does not excite every joint direction (u_i and v_i of "
             "every unit must vary independently): move every unit in two planes"
         )
-    model = QuasiStaticModel(robot)
-    resid = driving_moments(robot, T) - np.stack([model.moments(qk) for qk in qa])
-    Y = resid.reshape(qa.shape[0], -1)  # (T, 2N)
-    coef, *_ = np.linalg.lstsq(Phi, Y, rcond=None)  # (F, 2N)
-    fit = Phi @ coef - Y
-    rms = np.sqrt(np.mean(fit.reshape(qa.shape[0], robot.n_units, 2) ** 2, axis=(0, 2)))
-    B = np.asarray(coef.T.reshape(robot.n_units, 2, n_f), dtype=np.float64)
-    return Calibration(robot.name, B, rms, int(qa.shape[0]))
+    scale: FloatArray | None = None
+    scale_std: FloatArray | None = None
+    fitted = robot
+    if stiffness:
+        scale, scale_std = fit_stiffness(robot, qa, T_end, rows)
+        fitted = Calibration(robot.name, np.zeros((n, 2, n_f)), np.zeros(1), 0,
+                             scale).corrected_robot(robot)  # fmt: skip
+    model = QuasiStaticModel(fitted)
+    resid = driving_moments(robot, T_end) - np.stack([model.moments(x) for x in qa])  # (T, N, 2)
+    B = np.zeros((n, 2, n_f))
+    rms = np.zeros(n)
+    before = np.zeros(n)
+    for i in range(n):
+        Pi, Yi = Phi[rows[:, i]], resid[rows[:, i], i]  # (T_i, F), (T_i, 2)
+        coef, *_ = np.linalg.lstsq(Pi, Yi, rcond=None)  # (F, 2)
+        B[i] = coef.T
+        rms[i] = math.sqrt(float(np.mean((Pi @ coef - Yi) ** 2)))
+        before[i] = math.sqrt(float(np.mean(Yi**2)))
+    quality["residual_before_Nmm"] = (before * 1e3).tolist()
+    quality["residual_after_Nmm"] = (rms * 1e3).tolist()
+    return Calibration(robot.name, B, rms, int(qa.shape[0]), scale, scale_std, fr, VERSION, quality)
 
 
 def load_calibration(path: str | Path) -> Calibration:
+    """Read a calibration file (versions 1 and 2); errors name the file and the field."""
     p = Path(path)
     try:
         data = json.loads(p.read_text(encoding="utf-8"))
@@ -109,14 +403,54 @@ def load_calibration(path: str | Path) -> Calibration:
         raise CalibrationError(f"{p}: cannot read calibration: {exc}") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CalibrationError(f"{p}: format: not a {FORMAT} file")
+    version = data.get("version")
+    if version not in READABLE_VERSIONS:
+        raise CalibrationError(
+            f"{p}: version: {version!r} not readable (this build reads {READABLE_VERSIONS})"
+        )
     try:
         B = np.asarray(data["coefficients"], dtype=float)
         rms = np.asarray(data["rms_Nm"], dtype=float)
-        out = Calibration(str(data["robot"]), B, rms, int(data["samples"]))
+        robot_name, samples = str(data["robot"]), int(data["samples"])
     except (KeyError, TypeError, ValueError) as exc:
         raise CalibrationError(f"{p}: malformed calibration field: {exc}") from None
     if B.ndim != 3 or B.shape[1] != 2 or B.shape[2] != 2 * B.shape[0] + 1:
         raise CalibrationError(f"{p}: coefficients: expected shape (N, 2, 2N+1), got {B.shape}")
     if not np.all(np.isfinite(B)):
         raise CalibrationError(f"{p}: coefficients: non-finite values")
-    return out
+    if version == 1:
+        return Calibration(robot_name, B, rms, samples, version=1)
+    n = B.shape[0]
+    scale = _vector(p, data, "stiffness_scale", n, positive=True)
+    scale_std = _vector(p, data, "stiffness_scale_std", n, positive=False)
+    fr = None
+    if data.get("friction") is not None:
+        f = data["friction"]
+        try:
+            fr = FrictionFit(
+                float(f["mu"]),
+                float(f["mu_std"]),
+                float(f.get("shaft_wrap_rad", 0.0)),
+                float(f.get("own_fraction", 1.0)),
+                int(f.get("reversals", 0)),
+                int(f.get("stick_samples", 0)),
+                float(f.get("log_rms", 0.0)),
+            )
+            fr.compensation()  # validates the values
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CalibrationError(f"{p}: friction: malformed: {exc}") from None
+    q_raw = data.get("quality")
+    quality: dict[str, Any] = q_raw if isinstance(q_raw, dict) else {}
+    return Calibration(robot_name, B, rms, samples, scale, scale_std, fr, 2, quality)
+
+
+def _vector(p: Path, data: dict[str, Any], key: str, n: int, positive: bool) -> FloatArray:
+    try:
+        v = np.asarray(data[key], dtype=float)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CalibrationError(f"{p}: {key}: missing or malformed: {exc}") from None
+    if v.shape != (n,) or not np.all(np.isfinite(v)) or np.any(v <= 0 if positive else v < 0):
+        raise CalibrationError(
+            f"{p}: {key}: expected {n} finite {'positive ' if positive else ''}values"
+        )
+    return v

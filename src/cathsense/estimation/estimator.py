@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from cathsense.estimation import _cc_kernels as ck
 from cathsense.estimation.cc_model import ConstantCurvatureObservation
+from cathsense.estimation.friction import FrictionCompensation, FrictionState
 from cathsense.estimation.observation import LoadSensitivity, ObservationModel
 from cathsense.estimation.solve import solve_point_force, solve_pure_moment
 from cathsense.kinematics import _kernels as kk
@@ -91,6 +92,9 @@ class ContactEstimate:
     contact_s: float | None = None
     contact_s_std: float | None = None
     torque_origin_base: FloatArray | None = None
+    # cable friction (only with ``friction=``): a cable sticks near a reversal, so this
+    # sample's torque is uncertain; its noise was inflated by the stick interval
+    friction_uncertain: bool = False
 
 
 def dM_noise_std(robot: Robot, tension_noise_N: float) -> FloatArray:
@@ -117,6 +121,10 @@ class ContactEstimator:
     baseline: "model" (free-space quasi-static tensions at the current q),
     "tare" (moments recorded by :meth:`tare` at the same joint variables), or
     "calibrated" (a fitted function q → M given as ``calibration``).
+
+    friction: capstan compensation of the motor-side tensions (see
+    :mod:`cathsense.estimation.friction`); the pull direction comes from successive
+    samples' q. Without it the compiled batch path is used unchanged.
     """
 
     def __init__(
@@ -126,6 +134,7 @@ class ContactEstimator:
         observation: ObservationModel | None = None,
         baseline: BaselineMode = "model",
         calibration: BaselineFn | None = None,
+        friction: FrictionCompensation | None = None,
     ) -> None:
         self.robot = robot
         self.config = config or EstimatorConfig()
@@ -162,6 +171,7 @@ class ContactEstimator:
         self._candidate = 0
         self._candidate_count = 0
         self._last: ContactEstimate | None = None
+        self._friction = None if friction is None else FrictionState(robot, friction)
 
     # -- baselines ---------------------------------------------------------------------
     def tare(self, tensions: ArrayLike) -> None:
@@ -190,6 +200,8 @@ class ContactEstimator:
         self._on[:] = False
         self._reported = self._candidate = self._candidate_count = 0
         self._last = None
+        if self._friction is not None:
+            self._friction.reset()
 
     # -- per sample --------------------------------------------------------------------
     def update(self, q: ArrayLike, tensions: ArrayLike, t_s: float = 0.0) -> ContactEstimate:
@@ -199,6 +211,16 @@ class ContactEstimator:
         n = self.robot.n_units
         if qa.shape != (n, 2) or T.shape != (n, 3):
             return self._hold(t_s)
+        inv_var, uncertain = self._inv_var, False
+        if self._friction is not None:
+            if ck.sample_status(qa, T, self._beta_max) != ck.STATUS_OK:
+                return self._hold(t_s)
+            comp = self._friction.step(qa, T)
+            T, uncertain = comp.tensions_N, comp.sticking
+            # a sticking cable's end tension is an interval: widen ΔM's noise by its
+            # half-width (conservatively along both moment components)
+            extra = self._r**2 * np.sum(comp.extra_std_N**2, axis=1)
+            inv_var = 1.0 / (self._std**2 + extra)
         use_model = self._free_model
         if use_model:
             base = self._no_baseline
@@ -215,7 +237,7 @@ class ContactEstimator:
             self._K_over_L,
             base,
             use_model,
-            self._inv_var,
+            inv_var,
         )
         if status != ck.STATUS_OK:
             return self._hold(t_s)
@@ -229,6 +251,8 @@ class ContactEstimator:
         self._debounce(raw)
         extra = self._solve(self._reported - 1, dM, qa, uv) if self._reported else {}
         est = ContactEstimate(t_s, True, dM, chi2, on.copy(), self._reported, **extra)
+        if uncertain:
+            est = replace(est, friction_uncertain=True)
         self._last = est
         return est
 
@@ -352,6 +376,7 @@ class BatchEstimate:
     contact_s: FloatArray
     contact_s_std: FloatArray
     torque_origin_base: FloatArray
+    friction_uncertain: NDArray[np.bool_] | None = None  # (T,), only with friction
 
 
 def estimate_batch(
@@ -373,7 +398,8 @@ def estimate_batch(
             f"estimate_batch: expected q ({n_t}, {n}, 2) and tensions ({n_t}, {n}, 3), "
             f"got {qa.shape} and {T.shape}"
         )
-    if estimator._cc is not None and estimator._reported == 0 and estimator._last is None:
+    fresh = estimator._reported == 0 and estimator._last is None
+    if estimator._cc is not None and fresh and estimator._friction is None:
         return estimator._batch_compiled(t, qa, T)
     return _batch_streaming(estimator, t, qa, T)
 
@@ -394,6 +420,7 @@ def _batch_streaming(
         contact_s=np.full(n_t, np.nan),
         contact_s_std=np.full(n_t, np.nan),
         torque_origin_base=np.full((n_t, 3), np.nan),
+        friction_uncertain=None if estimator._friction is None else np.zeros(n_t, dtype=bool),
     )
     for k in range(n_t):
         e = estimator.update(qa[k], T[k], float(t[k]))
@@ -403,6 +430,8 @@ def _batch_streaming(
         out.torque_local[k] = e.torque_local
         out.torque_base[k] = e.torque_base
         out.observable[k] = e.observable
+        if out.friction_uncertain is not None:
+            out.friction_uncertain[k] = e.friction_uncertain
         if e.observable:
             assert e.force_base is not None and e.torque_origin_base is not None
             out.force_base[k] = e.force_base

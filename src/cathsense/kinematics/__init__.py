@@ -1,6 +1,7 @@
 """Constant-curvature kinematics and the driving-space map (PHYSICS.md §2)."""
 
 from cathsense.kinematics.driving import (
+    backbone_compression,
     cable_free_lengths,
     cable_pulls,
     cable_stretch,
@@ -30,6 +31,7 @@ from cathsense.kinematics.jacobian import jacobian, jacobian_uv
 __all__ = [
     "IKResult",
     "arc_points",
+    "backbone_compression",
     "backbone_points",
     "cable_free_lengths",
     "cable_pulls",

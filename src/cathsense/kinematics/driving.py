@@ -75,26 +75,46 @@ def cable_stretch(robot: Robot, tensions: ArrayLike) -> FloatArray:
     return T * cable_free_lengths(robot)[:, None] / robot.cables.axial_stiffness
 
 
+def backbone_compression(robot: Robot, tensions: ArrayLike) -> FloatArray:
+    """Axial shortening of every cable's path by the compressed backbone (m), (..., N, 3).
+
+    Unit k carries the pull of every cable crossing it (units ≥ k), so it shortens by
+    δ_k = L_k·Σ_{i≥k} Σ_j T_ij / (E_k·A_k); a cable of unit i loses Σ_{k≤i} δ_k of
+    path. This is common mode (the same for the three cables of a unit) and so does
+    not change the joint variables, but a position-controlled motor must take it up.
+    """
+    T = np.asarray(tensions, dtype=float)
+    carried = np.flip(np.cumsum(np.flip(T.sum(axis=-1), axis=-1), axis=-1), axis=-1)
+    EA = np.array([u.youngs_modulus * u.area for u in robot.units])
+    delta = robot.lengths * carried / EA  # (..., N)
+    return np.repeat(np.cumsum(delta, axis=-1)[..., None], 3, axis=-1)
+
+
 def motor_angles_from_pulls(
-    robot: Robot, pulls: ArrayLike, tensions: ArrayLike | None = None
+    robot: Robot, pulls: ArrayLike, tensions: ArrayLike | None = None, compression: bool = False
 ) -> FloatArray:
     """Motor angles θ_ij = G·(s_ij + stretch)/ρ (rad); (..., N, 3) → (..., N, 3).
 
-    With ``tensions`` the motor also takes up each cable's elastic stretch.
+    With ``tensions`` the motor also takes up each cable's elastic stretch, and with
+    ``compression`` the backbone's axial compression under them.
     """
     s = np.asarray(pulls, dtype=float)
     if tensions is not None:
         s = s + cable_stretch(robot, tensions)
+        if compression:
+            s = s + backbone_compression(robot, tensions)
     return s / robot.actuation.pull_per_rad
 
 
 def pulls_from_motor_angles(
-    robot: Robot, motor_rad: ArrayLike, tensions: ArrayLike | None = None
+    robot: Robot, motor_rad: ArrayLike, tensions: ArrayLike | None = None, compression: bool = False
 ) -> FloatArray:
     """Inverse of :func:`motor_angles_from_pulls`; (..., N, 3) → (..., N, 3)."""
     s = np.asarray(motor_rad, dtype=float) * robot.actuation.pull_per_rad
     if tensions is not None:
         s = s - cable_stretch(robot, tensions)
+        if compression:
+            s = s - backbone_compression(robot, tensions)
     return s
 
 

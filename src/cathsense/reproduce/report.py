@@ -89,7 +89,15 @@ def _sentence(key: str, r: dict[str, Any]) -> str:
             "error is scored against full scale. The article's contact torque on the same data errs "
             f"by up to {_f(r.get('article_error_pct'), 1)} % (the σ/2 effect)."
         )
+    if key == "H":
+        return _sentence_h(r)
     return ""
+
+
+def _sentence_h(r: dict[str, Any]) -> str:
+    from cathsense.reproduce.check_h import describe
+
+    return describe(r)
 
 
 def render_report(results: dict[str, Any], elapsed_s: float) -> str:

@@ -10,7 +10,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from cathsense.reproduce import checks
+from cathsense.reproduce import check_h, checks
 from cathsense.robot import Robot, load_robot
 from cathsense.sim import SimOptions
 
@@ -29,6 +29,7 @@ CHECKS: dict[str, tuple[Callable[..., dict[str, Any]], str, Any, Any, int]] = {
     ),
     "D-force": (checks.check_D_force, "article-3unit", None, 3.0, 90),
     "E": (checks.check_E, "article-1unit", 4.81, 3.0, 39),
+    "H": (check_h.check_H, "article-1unit", None, check_h.H_TARGET_PCT, 60),
 }
 GROUPS = {
     "A": ["A"],
@@ -36,6 +37,7 @@ GROUPS = {
     "C": ["C-moment", "C-force"],
     "D": ["D-moment", "D-force"],
     "E": ["E"],
+    "H": ["H"],
 }
 D_FORCE_POINT_TARGET_PCT = 5.0
 D_FORCE_FORCE_TARGET_PCT = 5.0
@@ -50,7 +52,7 @@ def select(checks: str) -> list[str]:
         elif name in CHECKS:
             out.append(name)
         else:
-            raise ValueError(f"--checks: unknown check {name!r} (choose from A, B, C, D, E)")
+            raise ValueError(f"--checks: unknown check {name!r} (choose from A, B, C, D, E, H)")
     return list(dict.fromkeys(out))
 
 

@@ -104,6 +104,11 @@ class SafetyConfig:
         _positive("tension_limit_N", self.tension_limit_N)
 
 
+def setpoint_model(robot: Robot, pretension_N: float) -> QuasiStaticModel:
+    """The model behind the motor set-points, with the loop's pretension policy."""
+    return QuasiStaticModel(robot, min_tension=max(robot.cables.min_tension, pretension_N))
+
+
 @dataclass(frozen=True)
 class LoopConfig:
     """Settings of the loop (see the module docstring).
@@ -116,7 +121,10 @@ class LoopConfig:
     tension_noise_N: the estimator's noise model; solve_point: force-and-point solve
     every tick (off by default: the 1 kHz budget); ik_period_s: task-mode IK rate;
     spin_s: busy-wait this long before a slot (sleep is coarse);
-    history_every: ticks per sample of the ΔM history the view plots.
+    history_every: ticks per sample of the ΔM history the view plots;
+    pretension_N: the slackest cable's tension in the set-points (at least the robot's
+    min_tension): an elastic plant needs a margin so model error never slackens a cable
+    (the demo's Cosserat plant uses 5 N).
     """
 
     rate_Hz: float = 1000.0
@@ -132,6 +140,7 @@ class LoopConfig:
     spin_s: float = 3e-4
     history_every: int = 10
     history_len: int = 1000
+    pretension_N: float = 0.0
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     render: RenderSettings = field(
         default_factory=lambda: RenderSettings(
@@ -291,7 +300,7 @@ class Runtime:
         n = robot.n_units
         self._n = n
         self._dt = self.config.period_s
-        self._model = QuasiStaticModel(robot)
+        self._model = setpoint_model(robot, self.config.pretension_N)
         self.estimator = ContactEstimator(
             robot,
             EstimatorConfig(

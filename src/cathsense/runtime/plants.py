@@ -268,8 +268,13 @@ class CosseratCore:
     def tensions(self, motor_rad: FloatArray) -> tuple[FloatArray, FloatArray]:
         from cathsense.sim import SimulationError
 
+        theta = np.asarray(motor_rad, float)
         try:
-            res = self._sim.solve_motors(np.asarray(motor_rad, float), obstacles=self._shapes)
+            if self._last is None and self._shapes:
+                # continuation for the first answer: the free shape first, then the
+                # obstacles from that warm start (a cold solve deep in contact diverges)
+                self._sim.solve_motors(theta)
+            res = self._sim.solve_motors(theta, obstacles=self._shapes)
         except (SimulationError, FloatingPointError, np.linalg.LinAlgError) as exc:
             self.failures += 1
             self.last_error = str(exc)

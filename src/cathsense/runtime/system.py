@@ -23,10 +23,9 @@ from cathsense.devices.master.web import WebMaster, WebMasterState
 from cathsense.devices.robot.sim import SimRobot
 from cathsense.kinematics import motor_angles
 from cathsense.robot import DEFAULT_ROBOT, Robot, load_robot
-from cathsense.runtime.loop import LoopConfig, Runtime
+from cathsense.runtime.loop import LoopConfig, Runtime, setpoint_model
 from cathsense.runtime.plants import ProcessPlant
 from cathsense.runtime.scene import Scene, load_scene
-from cathsense.statics import QuasiStaticModel
 
 PLANT_RATES_HZ = {"kinematic": 1000.0, "quasistatic": 200.0, "cosserat": 100.0}
 
@@ -61,6 +60,9 @@ class SimSystem:
                 self.recorder.close()
 
 
+COSSERAT_PRETENSION_N = 5.0
+
+
 def build_sim_system(
     *,
     robot: Robot | str = DEFAULT_ROBOT,
@@ -79,10 +81,13 @@ def build_sim_system(
     rob = load_robot(robot) if isinstance(robot, str) else robot
     sc = load_scene(scene, rob) if isinstance(scene, str) else scene
     cfg = replace(config or LoopConfig(), realtime=realtime)
+    if plant == "cosserat" and cfg.pretension_N < COSSERAT_PRETENSION_N:
+        # the elastic rod shortens under its cables; a margin keeps every cable taut
+        cfg = replace(cfg, pretension_N=COSSERAT_PRETENSION_N)
     rate = plant_rate_Hz or PLANT_RATES_HZ.get(plant, 200.0)
     q0 = sc.start_q
     # start where the loop will hold: the motor angles include the cables' stretch
-    theta0 = motor_angles(rob, q0, QuasiStaticModel(rob).tensions(q0))
+    theta0 = motor_angles(rob, q0, setpoint_model(rob, cfg.pretension_N).tensions(q0))
     options: dict[str, Any] = {} if plant == "kinematic" else {"scene": sc}
     plant_obj: Any = plant
     if plant in ("quasistatic", "cosserat"):
