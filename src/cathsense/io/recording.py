@@ -56,12 +56,12 @@ import time
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 from typing import IO, Any
 
 import numpy as np
 
 from cathsense.robot import Robot, parse_robot, robot_to_dict
+from cathsense.util.closing import Closeable
 
 
 class RecordingError(RuntimeError):
@@ -248,7 +248,7 @@ _STOP = object()
 _FLUSH = object()
 
 
-class Recorder:
+class Recorder(Closeable):
     """Writes an MCAP log (see the module docstring). Thread-safe ``write``.
 
     path: output file (overwritten).
@@ -437,17 +437,6 @@ class Recorder:
         with self._lock:
             self._writer.finish()
             self._file.close()
-
-    def __enter__(self) -> Recorder:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # -- typed helpers -------------------------------------------------------------------
     def master_input(self, inp: Any) -> None:

@@ -7,8 +7,6 @@ must be > 0 (got -1.0)``. Units are numbered from 1 (base) as in PHYSICS.md.
 from __future__ import annotations
 
 import math
-import re
-import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from importlib import resources
@@ -16,8 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from cathsense.robot.description import Actuation, Cables, Gravity, Robot, Unit
-from cathsense.util.toml_lines import field_name as _field_name
-from cathsense.util.toml_lines import line_index as _line_index
+from cathsense.util.toml_lines import TomlContext, field_name, read_text
 
 BUILTIN_NAMES = ("article-3unit", "article-1unit")
 DEFAULT_ROBOT = "article-3unit"
@@ -93,10 +90,9 @@ GRAVITY_FIELDS: dict[str, _Field] = {
 TOP_KEYS = {"name", "unit_defaults", "units", "cables", "actuation", "gravity"}
 
 
-class _Ctx:
+class _Ctx(TomlContext[RobotFileError]):
     def __init__(self, source: str, text: str) -> None:
-        self.source = source
-        self.lines = _line_index(text)
+        super().__init__(source, text, RobotFileError)
 
     def fail(
         self, path: tuple[Any, ...], message: str, origins: Mapping[str, Any] | None = None
@@ -105,15 +101,9 @@ class _Ctx:
         key -> path where it was set) is reported at the line that set it."""
         origin = origins.get(path[-1]) if origins is not None and path else None
         if origin is not None and tuple(origin) != tuple(path):
-            message = f"{message} (inherited by {_field_name(path[:-1])})"
+            message = f"{message} (inherited by {field_name(path[:-1])})"
             path = tuple(origin)
-        line = None
-        for cut in range(len(path), 0, -1):
-            line = self.lines.get(path[:cut])
-            if line is not None:
-                break
-        where = f"{self.source}:{line}" if line is not None else self.source
-        return RobotFileError(f"{where}: {_field_name(path)}: {message}")
+        return super().fail(path, message)
 
 
 # --- validation ---------------------------------------------------------------------------
@@ -121,19 +111,11 @@ class _Ctx:
 
 def _coerce(ctx: _Ctx, path: tuple[Any, ...], spec: _Field, value: Any) -> Any:
     if spec.kind == "float":
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ctx.fail(path, f"expected a number, got {type(value).__name__} {value!r}")
-        v = float(value)
-        if not math.isfinite(v):
-            raise ctx.fail(path, f"must be finite (got {v})")
+        v: float = ctx.number(path, value)
     elif spec.kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ctx.fail(path, f"expected an integer, got {type(value).__name__} {value!r}")
-        v = value
+        v = ctx.integer(path, value)
     elif spec.kind == "str":
-        if not isinstance(value, str) or not value:
-            raise ctx.fail(path, f"expected a non-empty string, got {value!r}")
-        return value
+        return ctx.string(path, value)
     elif spec.kind == "vec3":
         ok = isinstance(value, list) and len(value) == 3
         ok = ok and all(isinstance(x, int | float) and not isinstance(x, bool) for x in value)
@@ -152,37 +134,21 @@ def _coerce(ctx: _Ctx, path: tuple[Any, ...], spec: _Field, value: Any) -> Any:
 def _table(
     ctx: _Ctx, path: tuple[Any, ...], data: Any, fields: Mapping[str, _Field]
 ) -> dict[str, Any]:
-    if not isinstance(data, dict):
-        raise ctx.fail(path, f"expected a table, got {type(data).__name__}")
-    out: dict[str, Any] = {}
-    for key, value in data.items():
-        if key not in fields:
-            raise ctx.fail((*path, key), f"unknown key (allowed: {', '.join(fields)})")
-        out[key] = _coerce(ctx, (*path, key), fields[key], value)
-    return out
+    table = ctx.table(path, data, fields)
+    return {key: _coerce(ctx, (*path, key), fields[key], value) for key, value in table.items()}
 
 
-def _require(ctx: _Ctx, path: tuple[Any, ...], values: dict[str, Any], fields: Any) -> None:
-    for key, spec in fields.items():
-        if spec.required and key not in values:
-            raise ctx.fail(path, f"missing field '{key}'")
+def _require(
+    ctx: _Ctx, path: tuple[Any, ...], values: dict[str, Any], fields: Mapping[str, _Field]
+) -> None:
+    ctx.require(path, values, (key for key, spec in fields.items() if spec.required))
 
 
 def parse_robot(text: str, source: str = "<string>") -> Robot:
     """Parse and validate robot TOML ``text``; ``source`` names it in errors."""
     ctx = _Ctx(source, text)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        # tomllib (3.11) has no lineno attribute; its message ends "(at line L, column C)"
-        at = re.search(r"at line (\d+)", str(exc))
-        where = f"{source}:{at.group(1)}" if at else source
-        raise RobotFileError(f"{where}: invalid TOML: {exc}") from None
-    for key in data:
-        if key not in TOP_KEYS:
-            raise ctx.fail((key,), f"unknown key (allowed: {', '.join(sorted(TOP_KEYS))})")
-    if "name" not in data:
-        raise RobotFileError(f"{source}: name: missing field 'name'")
+    data = ctx.table((), ctx.parse(), TOP_KEYS)
+    ctx.require(("name",), data, ["name"])
     name = _coerce(ctx, ("name",), _Field("str"), data["name"])
     defaults = _table(ctx, ("unit_defaults",), data.get("unit_defaults", {}), UNIT_FIELDS)
     raw_units = data.get("units")
@@ -279,11 +245,7 @@ def load_robot(name_or_path: str | Path = DEFAULT_ROBOT) -> Robot:
             f"{key}: no such robot file, and not a built-in robot "
             f"(built-ins: {', '.join(BUILTIN_NAMES)})"
         )
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RobotFileError(f"{key}: cannot read: {exc}") from None
-    return parse_robot(text, source=str(path))
+    return parse_robot(read_text(key, RobotFileError), source=str(path))
 
 
 def robot_to_dict(robot: Robot) -> dict[str, Any]:

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -43,7 +42,7 @@ from numpy.typing import NDArray
 from cathsense.kinematics import arc_points
 from cathsense.robot import Robot
 from cathsense.sim.loads import CylinderWall, Plane, Sphere
-from cathsense.util.toml_lines import line_index as _line_index
+from cathsense.util.toml_lines import TomlContext, line_index, non_negative, positive, read_text
 
 FloatArray = NDArray[np.float64]
 Shape = Plane | Sphere | CylinderWall
@@ -124,7 +123,7 @@ _KEY = re.compile(r"^\s*([A-Za-z0-9_\-]+)\s*=")
 def _scene_lines(text: str) -> dict[tuple[Any, ...], int]:
     """The robot loader's line index, plus ``[obstacles.touch]`` sub-tables filed under
     their obstacle: ("obstacles", k, "touch"[, key])."""
-    index = _line_index(text)
+    index = line_index(text)
     k = 0
     in_touch = False
     for n, line in enumerate(text.splitlines(), start=1):
@@ -141,53 +140,16 @@ def _scene_lines(text: str) -> dict[tuple[Any, ...], int]:
     return index
 
 
-class _Ctx:
-    def __init__(self, source: str, text: str) -> None:
-        self.source = source
-        self.lines = _scene_lines(text)
-
-    def fail(self, path: tuple[Any, ...], message: str) -> SceneFileError:
-        line = None
-        for cut in range(len(path), 0, -1):
-            line = self.lines.get(path[:cut])
-            if line is not None:
-                break
-        where = f"{self.source}:{line}" if line is not None else self.source
-        name = ""
-        for p in path:
-            name += f"[{p}]" if isinstance(p, int) else ("." if name else "") + str(p)
-        return SceneFileError(f"{where}: {name or '<file>'}: {message}")
-
-
-def _number(ctx: _Ctx, path: tuple[Any, ...], v: Any, check: str = "") -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise ctx.fail(path, f"expected a number, got {type(v).__name__} {v!r}")
-    x = float(v)
-    if not math.isfinite(x):
-        raise ctx.fail(path, f"must be finite (got {x})")
-    if check == ">0" and not x > 0:
-        raise ctx.fail(path, f"must be > 0 (got {x})")
-    if check == ">=0" and not x >= 0:
-        raise ctx.fail(path, f"must be >= 0 (got {x})")
-    return x
+_Ctx = TomlContext[SceneFileError]
 
 
 def _vec3(ctx: _Ctx, path: tuple[Any, ...], v: Any, nonzero: bool = False) -> FloatArray:
     if not (isinstance(v, list) and len(v) == 3):
         raise ctx.fail(path, f"expected a list of 3 numbers, got {v!r}")
-    arr = np.array([_number(ctx, path, x) for x in v])
+    arr = np.array([ctx.number(path, x) for x in v])
     if nonzero and not np.linalg.norm(arr) > 0:
         raise ctx.fail(path, "must not be the zero vector")
     return arr
-
-
-def _keys(ctx: _Ctx, path: tuple[Any, ...], table: Any, allowed: set[str]) -> dict[str, Any]:
-    if not isinstance(table, dict):
-        raise ctx.fail(path, f"expected a table, got {type(table).__name__}")
-    for k in table:
-        if k not in allowed:
-            raise ctx.fail((*path, k), f"unknown key (allowed: {', '.join(sorted(allowed))})")
-    return table
 
 
 _OBSTACLE_KEYS = {
@@ -216,20 +178,18 @@ def _touch(
     ctx: _Ctx, path: tuple[Any, ...], raw: Any, robot: Robot, q: FloatArray
 ) -> tuple[FloatArray, FloatArray, float]:
     """(backbone point p (3,), push direction n (3,), depth m) of a ``touch`` table."""
-    t = _keys(ctx, path, raw, _TOUCH_KEYS)
-    for k in _TOUCH_KEYS:
-        if k not in t:
-            raise ctx.fail(path, f"missing field '{k}'")
+    t = ctx.table(path, raw, _TOUCH_KEYS)
+    ctx.require(path, t, _TOUCH_KEYS)
     unit = t["unit"]
     if isinstance(unit, bool) or not isinstance(unit, int):
         raise ctx.fail((*path, "unit"), f"expected an integer, got {unit!r}")
     if not 1 <= unit <= robot.n_units:
         raise ctx.fail((*path, "unit"), f"must lie in 1…{robot.n_units} (got {unit})")
-    sigma = _number(ctx, (*path, "sigma"), t["sigma"])
+    sigma = ctx.number((*path, "sigma"), t["sigma"])
     if not 0.0 <= sigma <= 1.0:
         raise ctx.fail((*path, "sigma"), f"must lie in [0, 1] (got {sigma})")
-    ang = math.radians(_number(ctx, (*path, "normal_deg"), t["normal_deg"]))
-    depth = _number(ctx, (*path, "depth_mm"), t["depth_mm"], ">=0") * 1e-3
+    ang = math.radians(ctx.number((*path, "normal_deg"), t["normal_deg"]))
+    depth = ctx.number((*path, "depth_mm"), t["depth_mm"], non_negative) * 1e-3
     pose = arc_points(robot, q, unit - 1, [sigma])[0]
     n = pose[:3, :3] @ np.array([math.cos(ang), math.sin(ang), 0.0])
     return pose[:3, 3], n, depth
@@ -244,19 +204,18 @@ def _obstacle(ctx: _Ctx, k: int, raw: Any, robot: Robot, q: FloatArray) -> Scene
         raise ctx.fail(
             (*path, "type"), f"expected one of {', '.join(OBSTACLE_TYPES)}, got {kind!r}"
         )
-    _keys(ctx, path, raw, _OBSTACLE_KEYS[kind])
-    k_pt = _number(ctx, (*path, "stiffness_N_per_mm"), raw.get("stiffness_N_per_mm", 0.5), ">0")
-    k_d = _number(ctx, (*path, "stiffness_N_per_mm2"), raw.get("stiffness_N_per_mm2", 0.1), ">0")
+    ctx.table(path, raw, _OBSTACLE_KEYS[kind])
+    k_pt = ctx.number((*path, "stiffness_N_per_mm"), raw.get("stiffness_N_per_mm", 0.5), positive)
+    k_d = ctx.number((*path, "stiffness_N_per_mm2"), raw.get("stiffness_N_per_mm2", 0.1), positive)
     r_rod = 0.5 * max(u.backbone_diameter for u in robot.units)
 
     def need(key: str) -> Any:
-        if key not in raw:
-            raise ctx.fail(path, f"missing field '{key}'")
+        ctx.require(path, raw, [key])
         return raw[key]
 
     shape: Shape
     if kind == "sphere":
-        radius = _number(ctx, (*path, "radius_mm"), need("radius_mm"), ">0") * 1e-3
+        radius = ctx.number((*path, "radius_mm"), need("radius_mm"), positive) * 1e-3
         if ("centre_mm" in raw) == ("touch" in raw):
             raise ctx.fail(path, "give exactly one of 'centre_mm' and 'touch'")
         if "touch" in raw:
@@ -279,7 +238,7 @@ def _obstacle(ctx: _Ctx, k: int, raw: Any, robot: Robot, q: FloatArray) -> Scene
     else:
         point = _vec3(ctx, (*path, "point_mm"), need("point_mm")) * 1e-3
         axis = _vec3(ctx, (*path, "axis"), need("axis"), nonzero=True)
-        radius = _number(ctx, (*path, "radius_mm"), need("radius_mm"), ">0") * 1e-3
+        radius = ctx.number((*path, "radius_mm"), need("radius_mm"), positive) * 1e-3
         if radius <= r_rod:
             raise ctx.fail((*path, "radius_mm"), "must exceed the backbone radius")
         shape = CylinderWall(point, axis / np.linalg.norm(axis), radius, stiffness_N_m2=k_d * 1e6)
@@ -288,24 +247,16 @@ def _obstacle(ctx: _Ctx, k: int, raw: Any, robot: Robot, q: FloatArray) -> Scene
 
 def parse_scene(text: str, robot: Robot, source: str = "<string>") -> Scene:
     """Parse and validate scene TOML ``text`` for ``robot``; ``source`` names it in errors."""
-    ctx = _Ctx(source, text)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        at = re.search(r"at line (\d+)", str(exc))
-        where = f"{source}:{at.group(1)}" if at else source
-        raise SceneFileError(f"{where}: invalid TOML: {exc}") from None
-    _keys(ctx, (), data, {"name", "robot", "description", "start", "obstacles"})
-    name = data.get("name")
-    if not isinstance(name, str) or not name:
-        raise ctx.fail(("name",), f"expected a non-empty string, got {name!r}")
+    ctx = _Ctx(source, text, SceneFileError, _scene_lines(text))
+    data = ctx.table((), ctx.parse(), {"name", "robot", "description", "start", "obstacles"})
+    name = ctx.string(("name",), data.get("name"))
     robot_name = data.get("robot")
     if robot_name is not None and (not isinstance(robot_name, str) or not robot_name):
         raise ctx.fail(("robot",), f"expected a robot name, got {robot_name!r}")
     description = data.get("description", "")
     if not isinstance(description, str):
         raise ctx.fail(("description",), "expected a string")
-    start = _keys(ctx, ("start",), data.get("start", {}), {"q_deg", "selected_unit"})
+    start = ctx.table(("start",), data.get("start", {}), {"q_deg", "selected_unit"})
     n = robot.n_units
     q = np.zeros((n, 2))
     if "q_deg" in start:
@@ -319,8 +270,8 @@ def parse_scene(text: str, robot: Robot, source: str = "<string>") -> Scene:
         for i, row in enumerate(rows):
             if not (isinstance(row, list) and len(row) == 2):
                 raise ctx.fail(("start", "q_deg"), f"unit {i + 1}: expected [alpha, beta]")
-            a = _number(ctx, ("start", "q_deg"), row[0])
-            b = _number(ctx, ("start", "q_deg"), row[1])
+            a = ctx.number(("start", "q_deg"), row[0])
+            b = ctx.number(("start", "q_deg"), row[1])
             if not 0.0 <= math.radians(b) <= robot.units[i].beta_max + 1e-12:
                 raise ctx.fail(
                     ("start", "q_deg"),
@@ -350,11 +301,7 @@ def load_scene(name_or_path: str | Path, robot: Robot) -> Scene:
             f"{key}: no such scene file, and not a built-in scene "
             f"(built-ins: {', '.join(BUILTIN_SCENES)})"
         )
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SceneFileError(f"{key}: cannot read: {exc}") from None
-    return parse_scene(text, robot, source=str(path))
+    return parse_scene(read_text(key, SceneFileError), robot, source=str(path))
 
 
 # --- geometry used by the quasi-static plant and the view ---------------------------------

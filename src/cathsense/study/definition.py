@@ -1,8 +1,8 @@
 """The study definition: a TOML file validated like robot files (PHYSICS.md §6, check F).
 
 Errors name the file, the line and the field (``study.toml:12: scenes[2].depth_mm: must
-be > 0 (got -1.0)``); unknown keys are rejected. The line lookup is the robot loader's
-(``cathsense.util.toml_lines.line_index``), imported rather than copied.
+be > 0 (got -1.0)``); unknown keys are rejected. Parsing, line lookup and the number
+checks are ``cathsense.util.toml_lines.TomlContext``, shared with the other loaders.
 
 Layout (every table except [[scenes]] is optional; defaults shown in ``docs/study.md``)::
 
@@ -44,16 +44,13 @@ Layout (every table except [[scenes]] is optional; defaults shown in ``docs/stud
 from __future__ import annotations
 
 import hashlib
-import math
 import re
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cathsense.util.toml_lines import field_name as _field_name
-from cathsense.util.toml_lines import line_index as _line_index
+from cathsense.util.toml_lines import TomlContext, fraction, non_negative, positive, read_text
 
 CONDITIONS = ("torque", "vibrotactile")
 SUBJECT_ID = re.compile(r"^[A-Z]{1,3}[0-9]{1,4}$")
@@ -163,73 +160,12 @@ def balanced_latin_square(n: int) -> list[list[int]]:
 # --- parsing ------------------------------------------------------------------------------
 
 
-class _Ctx:
-    def __init__(self, source: str, text: str) -> None:
-        self.source = source
-        self.lines = _line_index(text)
-
-    def fail(self, path: tuple[Any, ...], message: str) -> StudyFileError:
-        line = None
-        for cut in range(len(path), 0, -1):
-            line = self.lines.get(path[:cut])
-            if line is not None:
-                break
-        where = f"{self.source}:{line}" if line is not None else self.source
-        return StudyFileError(f"{where}: {_field_name(path)}: {message}")
-
-
-Check = Callable[[Any], str | None]
-
-
-def _pos(v: float) -> str | None:
-    return None if v > 0 else f"must be > 0 (got {v})"
-
-
-def _nonneg(v: float) -> str | None:
-    return None if v >= 0 else f"must be >= 0 (got {v})"
-
-
-def _fraction(v: float) -> str | None:
-    return None if 0 < v <= 1 else f"must lie in (0, 1] (got {v})"
-
-
-def _num(ctx: _Ctx, path: tuple[Any, ...], v: Any, check: Check | None = None) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise ctx.fail(path, f"expected a number, got {type(v).__name__} {v!r}")
-    x = float(v)
-    if not math.isfinite(x):
-        raise ctx.fail(path, f"must be finite (got {x})")
-    if check is not None and (problem := check(x)):
-        raise ctx.fail(path, problem)
-    return x
-
-
-def _int(ctx: _Ctx, path: tuple[Any, ...], v: Any, minimum: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise ctx.fail(path, f"expected an integer, got {type(v).__name__} {v!r}")
-    if v < minimum:
-        raise ctx.fail(path, f"must be >= {minimum} (got {v})")
-    return v
-
-
-def _str(ctx: _Ctx, path: tuple[Any, ...], v: Any) -> str:
-    if not isinstance(v, str) or not v.strip():
-        raise ctx.fail(path, f"expected a non-empty string, got {v!r}")
-    return v
+_Ctx = TomlContext[StudyFileError]
 
 
 def _bool(ctx: _Ctx, path: tuple[Any, ...], v: Any) -> bool:
     if not isinstance(v, bool):
         raise ctx.fail(path, f"expected true or false, got {v!r}")
-    return v
-
-
-def _table(ctx: _Ctx, path: tuple[Any, ...], v: Any, allowed: set[str]) -> dict[str, Any]:
-    if not isinstance(v, dict):
-        raise ctx.fail(path, f"expected a table, got {type(v).__name__}")
-    for key in v:
-        if key not in allowed:
-            raise ctx.fail((*path, key), f"unknown key (allowed: {', '.join(sorted(allowed))})")
     return v
 
 
@@ -258,11 +194,11 @@ FEEDBACK = set(Feedback.__dataclass_fields__)
 
 
 def _subjects(ctx: _Ctx, raw: Any) -> tuple[str, ...]:
-    tab = _table(ctx, ("subjects",), raw, {"ids", "count"})
+    tab = ctx.table(("subjects",), raw, {"ids", "count"})
     if ("ids" in tab) == ("count" in tab):
         raise ctx.fail(("subjects",), "give exactly one of 'ids' or 'count'")
     if "count" in tab:
-        n = _int(ctx, ("subjects", "count"), tab["count"], 1)
+        n = ctx.integer(("subjects", "count"), tab["count"], 1)
         width = max(2, len(str(n)))
         return tuple(f"S{k:0{width}d}" for k in range(1, n + 1))
     ids = tab["ids"]
@@ -279,39 +215,37 @@ def _subjects(ctx: _Ctx, raw: Any) -> tuple[str, ...]:
 
 def _scene(ctx: _Ctx, k: int, raw: Any, n_units: int | None) -> Scene:
     path: tuple[Any, ...] = ("scenes", k)
-    tab = _table(ctx, path, raw, SCENE)
-    for key in ("name", "contact_unit", "q_deg", "depth_mm"):
-        if key not in tab:
-            raise ctx.fail(path, f"missing field '{key}'")
+    tab = ctx.table(path, raw, SCENE)
+    ctx.require(path, tab, ("name", "contact_unit", "q_deg", "depth_mm"))
     q = tab["q_deg"]
     ok = isinstance(q, list) and q and all(isinstance(r, list) and len(r) == 2 for r in q)
     if not ok:
         raise ctx.fail(
             (*path, "q_deg"), "expected a list of [alpha, beta] pairs (deg), one per unit"
         )
-    qq = tuple((_num(ctx, (*path, "q_deg"), a), _num(ctx, (*path, "q_deg"), b)) for a, b in q)
+    qq = tuple((ctx.number((*path, "q_deg"), a), ctx.number((*path, "q_deg"), b)) for a, b in q)
     if n_units is not None and len(qq) != n_units:
         raise ctx.fail((*path, "q_deg"), f"{len(qq)} units given, the robot has {n_units}")
     for i, (_, b) in enumerate(qq, start=1):
         if b < 0:
             raise ctx.fail((*path, "q_deg"), f"unit {i}: beta must be >= 0 (got {b})")
-    unit = _int(ctx, (*path, "contact_unit"), tab["contact_unit"], 1)
+    unit = ctx.integer((*path, "contact_unit"), tab["contact_unit"], 1)
     if unit > len(qq):
         raise ctx.fail((*path, "contact_unit"), f"unit {unit} beyond the {len(qq)} units of q_deg")
     scene = Scene(
-        name=_str(ctx, (*path, "name"), tab["name"]),
+        name=ctx.string((*path, "name"), tab["name"], strip=True),
         contact_unit=unit,
         q_deg=qq,
-        contact_sigma=_num(ctx, (*path, "contact_sigma"), tab.get("contact_sigma", 0.8), _fraction),
-        normal_deg=_num(ctx, (*path, "normal_deg"), tab.get("normal_deg", 0.0)),
-        depth_mm=_num(ctx, (*path, "depth_mm"), tab["depth_mm"], _pos),
-        stiffness_N_per_mm=_num(
-            ctx, (*path, "stiffness_N_per_mm"), tab.get("stiffness_N_per_mm", 0.5), _pos
+        contact_sigma=ctx.number((*path, "contact_sigma"), tab.get("contact_sigma", 0.8), fraction),
+        normal_deg=ctx.number((*path, "normal_deg"), tab.get("normal_deg", 0.0)),
+        depth_mm=ctx.number((*path, "depth_mm"), tab["depth_mm"], positive),
+        stiffness_N_per_mm=ctx.number(
+            (*path, "stiffness_N_per_mm"), tab.get("stiffness_N_per_mm", 0.5), positive
         ),
-        obstacle_radius_mm=_num(
-            ctx, (*path, "obstacle_radius_mm"), tab.get("obstacle_radius_mm", 8.0), _pos
+        obstacle_radius_mm=ctx.number(
+            (*path, "obstacle_radius_mm"), tab.get("obstacle_radius_mm", 8.0), positive
         ),
-        count=_int(ctx, (*path, "count"), tab.get("count", 1), 1),
+        count=ctx.integer((*path, "count"), tab.get("count", 1), 1),
     )
     if scene.depth_mm >= scene.obstacle_radius_mm:
         raise ctx.fail((*path, "depth_mm"), "must be smaller than obstacle_radius_mm")
@@ -323,21 +257,15 @@ def parse_study(
 ) -> StudyDefinition:
     """Parse and validate study TOML ``text``. ``n_units(robot)`` (optional) returns the
     robot's unit count so scene joint variables are checked against it."""
-    ctx = _Ctx(source, text)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        at = re.search(r"at line (\d+)", str(exc))
-        where = f"{source}:{at.group(1)}" if at else source
-        raise StudyFileError(f"{where}: invalid TOML: {exc}") from None
-    _table(ctx, (), data, TOP)
-    name = _str(ctx, ("name",), data.get("name", Path(source).stem))
-    robot = _str(ctx, ("robot",), data.get("robot", "article-3unit"))
-    seed = _int(ctx, ("seed",), data.get("seed", 1), 0)
+    ctx = _Ctx(source, text, StudyFileError)
+    data = ctx.table((), ctx.parse(), TOP)
+    name = ctx.string(("name",), data.get("name", Path(source).stem), strip=True)
+    robot = ctx.string(("robot",), data.get("robot", "article-3unit"), strip=True)
+    seed = ctx.integer(("seed",), data.get("seed", 1), 0)
     if "subjects" not in data:
         raise ctx.fail(("subjects",), "missing table [subjects] (ids = [...] or count = N)")
     subjects = _subjects(ctx, data["subjects"])
-    pro = _table(ctx, ("protocol",), data.get("protocol", {}), PROTOCOL)
+    pro = ctx.table(("protocol",), data.get("protocol", {}), PROTOCOL)
     conds = pro.get("conditions", list(CONDITIONS))
     if not isinstance(conds, list) or not conds:
         raise ctx.fail(("protocol", "conditions"), "expected a non-empty list")
@@ -349,7 +277,7 @@ def parse_study(
             )
     if len(set(conds)) != len(conds):
         raise ctx.fail(("protocol", "conditions"), "a condition is listed twice")
-    fb_raw = _table(ctx, ("feedback",), data.get("feedback", {}), FEEDBACK)
+    fb_raw = ctx.table(("feedback",), data.get("feedback", {}), FEEDBACK)
     fb_vals: dict[str, Any] = {}
     for key, val in fb_raw.items():
         p = ("feedback", key)
@@ -358,14 +286,14 @@ def parse_study(
                 raise ctx.fail(p, f"unknown actuator {val!r} (known: {', '.join(ACTUATORS)})")
             fb_vals[key] = val
         elif key in ("torque_gain", "glove_threshold_Nmm"):
-            fb_vals[key] = _num(ctx, p, val, _nonneg)
+            fb_vals[key] = ctx.number(p, val, non_negative)
         else:
-            fb_vals[key] = _num(ctx, p, val, _pos)
+            fb_vals[key] = ctx.number(p, val, positive)
     feedback = Feedback(**fb_vals)
     if feedback.glove_threshold_Nmm >= feedback.glove_saturation_Nmm:
         raise ctx.fail(("feedback", "glove_threshold_Nmm"), "must be below glove_saturation_Nmm")
-    est = _table(ctx, ("estimator",), data.get("estimator", {}), {"tension_noise_N"})
-    noise = _num(ctx, ("estimator", "tension_noise_N"), est.get("tension_noise_N", 0.05), _pos)
+    est = ctx.table(("estimator",), data.get("estimator", {}), {"tension_noise_N"})
+    noise = ctx.number(("estimator", "tension_noise_N"), est.get("tension_noise_N", 0.05), positive)
     raw_scenes = data.get("scenes")
     if not isinstance(raw_scenes, list) or not raw_scenes:
         raise ctx.fail(("scenes",), "missing field 'scenes': at least one [[scenes]] table")
@@ -386,18 +314,18 @@ def parse_study(
         seed=seed,
         subjects=subjects,
         conditions=tuple(conds),
-        rest_min=_num(ctx, ("protocol", "rest_min"), pro.get("rest_min", 60.0), _nonneg),
-        training_trials=_int(
-            ctx, ("protocol", "training_trials"), pro.get("training_trials", 1), 0
+        rest_min=ctx.number(("protocol", "rest_min"), pro.get("rest_min", 60.0), non_negative),
+        training_trials=ctx.integer(
+            ("protocol", "training_trials"), pro.get("training_trials", 1), 0
         ),
-        masking=_str(
-            ctx, ("protocol", "masking"), pro.get("masking", "white noise over headphones")
+        masking=ctx.string(
+            ("protocol", "masking"), pro.get("masking", "white noise over headphones"), strip=True
         ),
         tlx=_bool(ctx, ("protocol", "tlx"), pro.get("tlx", True)),
-        trial_timeout_s=_num(
-            ctx, ("protocol", "trial_timeout_s"), pro.get("trial_timeout_s", 180.0), _pos
+        trial_timeout_s=ctx.number(
+            ("protocol", "trial_timeout_s"), pro.get("trial_timeout_s", 180.0), positive
         ),
-        dt_ms=_num(ctx, ("protocol", "dt_ms"), pro.get("dt_ms", 20.0), _pos),
+        dt_ms=ctx.number(("protocol", "dt_ms"), pro.get("dt_ms", 20.0), positive),
         feedback=feedback,
         tension_noise_N=noise,
         scenes=scenes,
@@ -423,11 +351,7 @@ def load_study(path: str | Path) -> StudyDefinition:
     p = Path(path)
     if not p.is_file():
         raise StudyFileError(f"{p}: no such study file")
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise StudyFileError(f"{p}: cannot read: {exc}") from None
-    return parse_study(text, source=str(p), n_units=_robot_units(p.parent))
+    return parse_study(read_text(p, StudyFileError), source=str(p), n_units=_robot_units(p.parent))
 
 
 def resolve_robot_path(study: StudyDefinition) -> str:

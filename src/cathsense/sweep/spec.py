@@ -15,8 +15,6 @@ Errors name the file, line and dotted field, like the robot loader.
 from __future__ import annotations
 
 import math
-import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -24,7 +22,7 @@ from typing import Any, Literal
 import numpy as np
 
 from cathsense.robot import Robot, load_robot
-from cathsense.util.toml_lines import line_index as _line_index
+from cathsense.util.toml_lines import TomlContext, read_text
 
 DistKind = Literal["constant", "uniform", "normal", "loguniform", "choice"]
 
@@ -138,29 +136,7 @@ TOP_KEYS = {"robot", "cases", "seed", *TABLES}
 MAX_CASES = 100_000_000
 
 
-class _Ctx:
-    def __init__(self, source: str, text: str) -> None:
-        self.source = source
-        self.lines = _line_index(text)
-
-    def fail(self, path: tuple[str, ...], message: str) -> SweepFileError:
-        line = None
-        for cut in range(len(path), 0, -1):
-            line = self.lines.get(path[:cut])
-            if line is not None:
-                break
-        where = f"{self.source}:{line}" if line is not None else self.source
-        name = ".".join(p for p in path if p) or "<file>"
-        return SweepFileError(f"{where}: {name}: {message}")
-
-
-def _number(ctx: _Ctx, path: tuple[str, ...], value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ctx.fail(path, f"expected a number, got {type(value).__name__} {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ctx.fail(path, f"must be finite (got {v})")
-    return v
+_Ctx = TomlContext[SweepFileError]
 
 
 def _dist(ctx: _Ctx, path: tuple[str, ...], value: Any, lo: float, hi: float) -> Dist:
@@ -172,7 +148,7 @@ def _dist(ctx: _Ctx, path: tuple[str, ...], value: Any, lo: float, hi: float) ->
         return v
 
     if not isinstance(value, dict):
-        return Dist("constant", inside(_number(ctx, path, value), path), lo=lo, hi=hi)
+        return Dist("constant", inside(ctx.number(path, value), path), lo=lo, hi=hi)
     kind = value.get("dist")
     keys = {
         "uniform": {"low", "high"},
@@ -192,16 +168,16 @@ def _dist(ctx: _Ctx, path: tuple[str, ...], value: Any, lo: float, hi: float) ->
         vals = value["values"]
         if not isinstance(vals, list) or not vals:
             raise ctx.fail((*path, "values"), "expected a non-empty list of numbers")
-        nums = tuple(inside(_number(ctx, (*path, "values"), v), (*path, "values")) for v in vals)
+        nums = tuple(inside(ctx.number((*path, "values"), v), (*path, "values")) for v in vals)
         return Dist("choice", values=nums, lo=lo, hi=hi)
     if kind == "normal":
-        mean = _number(ctx, (*path, "mean"), value["mean"])
-        std = _number(ctx, (*path, "std"), value["std"])
+        mean = ctx.number((*path, "mean"), value["mean"])
+        std = ctx.number((*path, "std"), value["std"])
         if std < 0:
             raise ctx.fail((*path, "std"), f"must be >= 0 (got {std:g})")
         return Dist("normal", mean, std, lo=lo, hi=hi)
-    low = inside(_number(ctx, (*path, "low"), value["low"]), (*path, "low"))
-    high = inside(_number(ctx, (*path, "high"), value["high"]), (*path, "high"))
+    low = inside(ctx.number((*path, "low"), value["low"]), (*path, "low"))
+    high = inside(ctx.number((*path, "high"), value["high"]), (*path, "high"))
     if high < low:
         raise ctx.fail((*path, "high"), f"must be >= low ({low:g}), got {high:g}")
     if kind == "loguniform" and low <= 0:
@@ -217,21 +193,15 @@ def _choice_str(ctx: _Ctx, path: tuple[str, ...], value: Any, allowed: tuple[str
 
 def parse_sweep(text: str, source: str = "<string>", base_dir: Path | None = None) -> SweepSpec:
     """Parse and validate sweep TOML ``text``. A relative robot path is taken from base_dir."""
-    ctx = _Ctx(source, text)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        at = re.search(r"at line (\d+)", str(exc))
-        where = f"{source}:{at.group(1)}" if at else source
-        raise SweepFileError(f"{where}: invalid TOML: {exc}") from None
+    ctx = _Ctx(source, text, SweepFileError)
+    data = ctx.parse()
     for key, val in data.items():
         if key not in TOP_KEYS:
             raise ctx.fail((key,), f"unknown key (allowed: {', '.join(sorted(TOP_KEYS))})")
         if key in TABLES and not isinstance(val, dict):
             raise ctx.fail((key,), f"expected a table, got {type(val).__name__}")
     for key in ("robot", "cases"):
-        if key not in data:
-            raise SweepFileError(f"{source}: {key}: missing field '{key}'")
+        ctx.require((key,), data, [key])
     robot_ref = data["robot"]
     if not isinstance(robot_ref, str) or not robot_ref:
         raise ctx.fail(("robot",), f"expected a robot name or path, got {robot_ref!r}")
@@ -274,10 +244,10 @@ def parse_sweep(text: str, source: str = "<string>", base_dir: Path | None = Non
             raise ctx.fail(("contact", "unit"), "expected a unit number (1-based) or a choice")
     beta_hi = math.degrees(float(robot.beta_max.min()))
     noise = get("estimator", "tension_noise_N")
-    est_noise = _number(ctx, ("estimator", "tension_noise_N"), noise)
+    est_noise = ctx.number(("estimator", "tension_noise_N"), noise)
     if est_noise <= 0:
         raise ctx.fail(("estimator", "tension_noise_N"), f"must be > 0 (got {est_noise:g})")
-    fa = _number(ctx, ("estimator", "false_alarm"), get("estimator", "false_alarm"))
+    fa = ctx.number(("estimator", "false_alarm"), get("estimator", "false_alarm"))
     if not 0 < fa < 1:
         raise ctx.fail(("estimator", "false_alarm"), f"must lie in (0, 1) (got {fa:g})")
     chunk = get("run", "chunk")
@@ -319,8 +289,4 @@ def parse_sweep(text: str, source: str = "<string>", base_dir: Path | None = Non
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and validate a sweep file."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SweepFileError(f"{p}: cannot read: {exc}") from None
-    return parse_sweep(text, source=str(p), base_dir=p.parent)
+    return parse_sweep(read_text(p, SweepFileError), source=str(p), base_dir=p.parent)

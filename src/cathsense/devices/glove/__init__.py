@@ -10,42 +10,31 @@ Modules are imported only when their backend is opened.
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
 from cathsense.devices.glove.base import GloveDevice, GloveError
+from cathsense.devices.registry import Registry
 
-BACKENDS: dict[str, str] = {
-    "sim": "cathsense.devices.glove.sim:SimGlove",
-    "serial": "cathsense.devices.glove.serial_link:SerialGlove",
-}
+REGISTRY = Registry[GloveDevice]("glove", GloveError)
+REGISTRY.register("sim", "cathsense.devices.glove.sim:SimGlove")
+REGISTRY.register("serial", "cathsense.devices.glove.serial_link:SerialGlove", extra="serial")
+#: Backend name -> "module:ClassName" (the registry's live table).
+BACKENDS: dict[str, str] = REGISTRY.targets
 
-
-def register_backend(name: str, target: str) -> None:
-    """Add a backend as "module:ClassName" (a GloveDevice subclass)."""
-    if ":" not in target:
-        raise ValueError(f"target: expected 'module:ClassName' (got {target!r})")
-    BACKENDS[name] = target
-
-
-def backend_class(interface: str) -> type[GloveDevice]:
-    target = BACKENDS.get(interface)
-    if target is None:
-        raise GloveError(
-            f"interface: unknown glove backend {interface!r} (known: {', '.join(BACKENDS)})"
-        )
-    module, attr = target.split(":")
-    cls: type[GloveDevice] = getattr(importlib.import_module(module), attr)
-    return cls
+#: register_backend(name, "module:ClassName", extra=None): add a GloveDevice subclass.
+register_backend = REGISTRY.register
+#: backend_class(interface): the backend's class, its module imported now.
+backend_class = REGISTRY.load
 
 
 def open_glove(interface: str = "sim", **kwargs: Any) -> GloveDevice:
     """Open a glove by backend name; keyword arguments go to the backend (e.g. ``port``)."""
-    return backend_class(interface)(**kwargs)
+    return REGISTRY.create(interface, **kwargs)
 
 
 __all__ = [
     "BACKENDS",
+    "REGISTRY",
     "GloveDevice",
     "GloveError",
     "backend_class",

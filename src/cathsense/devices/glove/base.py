@@ -2,19 +2,19 @@
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
-from types import TracebackType
+from abc import abstractmethod
 from typing import Any
 
 from cathsense.devices.glove.protocol import Telemetry
 from cathsense.render.vibrotactile import ALL_OFF, GloveCommand
+from cathsense.util.closing import Closeable
 
 
 class GloveError(RuntimeError):
     """A glove device could not be opened, or failed in a way the caller must know about."""
 
 
-class GloveDevice(ABC):
+class GloveDevice(Closeable):
     """Six vibrotactile channels in MOTOR_NAMES order.
 
     ``send`` returns True when the command went out and False when the link is down
@@ -49,14 +49,3 @@ class GloveDevice(ABC):
 
     def info(self) -> dict[str, Any]:
         return {"interface": self.interface}
-
-    def __enter__(self) -> GloveDevice:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

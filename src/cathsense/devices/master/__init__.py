@@ -13,7 +13,6 @@ a missing optional package raises :class:`MissingExtraError` naming the extra.
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
 from cathsense.devices.master.base import (
@@ -23,43 +22,35 @@ from cathsense.devices.master.base import (
     MissingExtraError,
     check_wrench,
 )
+from cathsense.devices.registry import Registry
 
-BACKENDS: dict[str, str] = {
-    "web": "cathsense.devices.master.web:WebMaster",
-    "script": "cathsense.devices.master.script:ScriptMaster",
-    "gamepad": "cathsense.devices.master.gamepad:GamepadMaster",
-    "spacemouse": "cathsense.devices.master.spacemouse:SpaceMouseMaster",
-    "touch": "cathsense.devices.master.touch:TouchMaster",
-}
+REGISTRY = Registry[MasterDevice]("master", MasterError)
+REGISTRY.register("web", "cathsense.devices.master.web:WebMaster")
+REGISTRY.register("script", "cathsense.devices.master.script:ScriptMaster")
+REGISTRY.register("gamepad", "cathsense.devices.master.gamepad:GamepadMaster", "gamepad")
+REGISTRY.register(
+    "spacemouse", "cathsense.devices.master.spacemouse:SpaceMouseMaster", "spacemouse"
+)
+REGISTRY.register("touch", "cathsense.devices.master.touch:TouchMaster", "touch")
+#: Backend name -> "module:ClassName" (the registry's live table).
+BACKENDS: dict[str, str] = REGISTRY.targets
 
-
-def register_backend(name: str, target: str) -> None:
-    """Add a backend as "module:ClassName" (a MasterDevice subclass)."""
-    if ":" not in target:
-        raise ValueError(f"target: expected 'module:ClassName' (got {target!r})")
-    BACKENDS[name] = target
-
-
-def backend_class(interface: str) -> type[MasterDevice]:
-    target = BACKENDS.get(interface)
-    if target is None:
-        raise MasterError(
-            f"interface: unknown master backend {interface!r} (known: {', '.join(BACKENDS)})"
-        )
-    module, attr = target.split(":")
-    cls: type[MasterDevice] = getattr(importlib.import_module(module), attr)
-    return cls
+#: register_backend(name, "module:ClassName", extra=None): add a MasterDevice subclass.
+register_backend = REGISTRY.register
+#: backend_class(interface): the backend's class, its module imported now.
+backend_class = REGISTRY.load
 
 
 def open_master(interface: str = "web", **kwargs: Any) -> MasterDevice:
     """Construct the backend ``interface`` with ``kwargs`` and open it."""
-    dev = backend_class(interface)(**kwargs)
+    dev = REGISTRY.create(interface, **kwargs)
     dev.open()
     return dev
 
 
 __all__ = [
     "BACKENDS",
+    "REGISTRY",
     "MasterDevice",
     "MasterError",
     "MasterInput",

@@ -18,13 +18,16 @@ torque-feedback condition). Conventions:
 from __future__ import annotations
 
 import math
-from abc import ABC, abstractmethod
+from abc import abstractmethod
 from dataclasses import dataclass
-from types import TracebackType
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from cathsense.devices.registry import MissingExtraError as MissingExtraError
+from cathsense.devices.registry import import_extra as _import_extra
+from cathsense.util.closing import Openable
 
 FloatArray = NDArray[np.float64]
 Mode = Literal["joint", "task"]
@@ -34,21 +37,10 @@ class MasterError(RuntimeError):
     """A master device could not be opened or failed; the message names the device."""
 
 
-class MissingExtraError(ImportError):
-    """An optional dependency of a master backend is not installed (the message names the
-    extra to install)."""
-
-
 def import_extra(module: str, extra: str, what: str) -> Any:
-    """Import ``module`` or raise MissingExtraError naming ``pip install cathsense[extra]``."""
-    import importlib
-
-    try:
-        return importlib.import_module(module)
-    except ImportError:
-        raise MissingExtraError(
-            f"the {what} master needs the '{module}' package: pip install cathsense[{extra}]"
-        ) from None
+    """Import ``module`` or raise MissingExtraError naming ``pip install cathsense[extra]``
+    (``what`` names the master, e.g. "gamepad")."""
+    return _import_extra(module, extra, f"{what} master")
 
 
 @dataclass(frozen=True)
@@ -98,14 +90,14 @@ def check_wrench(force_N: ArrayLike, torque_Nm: ArrayLike) -> tuple[FloatArray, 
     return out[0], out[1]
 
 
-class MasterDevice(ABC):
+class MasterDevice(Openable):
     """Base class: ``read()``, optional ``render_wrench``, context manager."""
 
     interface: str = "?"
     #: True when ``render_wrench`` reaches the operator's hand.
     supports_feedback: bool = False
 
-    def open(self) -> None:  # noqa: B027 - optional hook
+    def open(self) -> None:
         """Acquire the device (idempotent); most backends open in ``__init__``."""
 
     @abstractmethod
@@ -119,17 +111,5 @@ class MasterDevice(ABC):
         check_wrench(force_N, torque_Nm)
         return False
 
-    def close(self) -> None:  # noqa: B027 - optional hook
+    def close(self) -> None:
         """Stop any feedback, release the device (idempotent)."""
-
-    def __enter__(self) -> MasterDevice:
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

@@ -24,9 +24,9 @@ only when it is opened, so optional dependencies stay optional.
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
+from cathsense.devices.registry import Registry
 from cathsense.devices.robot.base import (
     MissingExtraError,
     MotorState,
@@ -35,39 +35,28 @@ from cathsense.devices.robot.base import (
     check_motor_array,
 )
 
-BACKENDS: dict[str, str] = {
-    "sim": "cathsense.devices.robot.sim:SimRobot",
-    "canopen": "cathsense.devices.robot.canopen_backend:CanopenRobot",
-}
+REGISTRY = Registry[RobotBackend]("robot", RobotBackendError)
+REGISTRY.register("sim", "cathsense.devices.robot.sim:SimRobot")
+REGISTRY.register("canopen", "cathsense.devices.robot.canopen_backend:CanopenRobot", "canopen")
+#: Backend name -> "module:ClassName" (the registry's live table).
+BACKENDS: dict[str, str] = REGISTRY.targets
 
-
-def register_backend(name: str, target: str) -> None:
-    """Add a backend as "module:ClassName" (a RobotBackend subclass)."""
-    if ":" not in target:
-        raise ValueError(f"target: expected 'module:ClassName' (got {target!r})")
-    BACKENDS[name] = target
-
-
-def backend_class(interface: str) -> type[RobotBackend]:
-    target = BACKENDS.get(interface)
-    if target is None:
-        raise RobotBackendError(
-            f"interface: unknown robot backend {interface!r} (known: {', '.join(BACKENDS)})"
-        )
-    module, attr = target.split(":")
-    cls: type[RobotBackend] = getattr(importlib.import_module(module), attr)
-    return cls
+#: register_backend(name, "module:ClassName", extra=None): add a RobotBackend subclass.
+register_backend = REGISTRY.register
+#: backend_class(interface): the backend's class, its module imported now.
+backend_class = REGISTRY.load
 
 
 def open_robot(interface: str = "sim", **kwargs: Any) -> RobotBackend:
     """Construct the backend ``interface`` with ``kwargs`` and open it."""
-    backend = backend_class(interface)(**kwargs)
+    backend = REGISTRY.create(interface, **kwargs)
     backend.open()
     return backend
 
 
 __all__ = [
     "BACKENDS",
+    "REGISTRY",
     "MissingExtraError",
     "MotorState",
     "RobotBackend",

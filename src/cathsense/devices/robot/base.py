@@ -28,22 +28,20 @@ Rules every backend keeps (the base class enforces the first two):
 from __future__ import annotations
 
 import math
-from abc import ABC, abstractmethod
+from abc import abstractmethod
 from dataclasses import dataclass
-from types import TracebackType
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from cathsense.devices.registry import MissingExtraError as MissingExtraError
+from cathsense.util.closing import Openable
 
 FloatArray = NDArray[np.float64]
 
 
 class RobotBackendError(RuntimeError):
     """A robot backend could not be opened or enabled, or was used out of order."""
-
-
-class MissingExtraError(ImportError):
-    """An optional dependency of a backend is not installed; the message names the extra."""
 
 
 @dataclass(frozen=True)
@@ -79,7 +77,7 @@ def check_motor_array(value: ArrayLike, n_units: int, what: str = "motor_rad") -
     return arr
 
 
-class RobotBackend(ABC):
+class RobotBackend(Openable):
     """Base class: validates set-points and provides the context manager.
 
     Subclasses implement ``_open``, ``_close``, ``_enable``, ``_command``, ``_hold`` and
@@ -159,18 +157,6 @@ class RobotBackend(ABC):
     def _require_open(self) -> None:
         if not self._is_open:
             raise RobotBackendError(f"{self.interface} robot backend is not open")
-
-    def __enter__(self) -> RobotBackend:
-        self.open()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def finite_or_raise(value: float, what: str) -> float:
