@@ -462,3 +462,30 @@ def batch(
                 sig_std[k] = s_std if math.isfinite(s_std) else 1.0
                 t_orig[k] = tq
     return valid, unit, dM_out, t_loc, t_base, obs, force, sig, sig_std, t_orig
+
+
+@njit(cache=True)
+def moment_from_q(
+    uv: np.ndarray,
+    L: np.ndarray,
+    c: int,
+    dM_c: np.ndarray,
+    form: int,
+    nodes: np.ndarray,
+    weights: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """:func:`moment_solve` with the frames up to unit c computed here (one call per tick)."""
+    n = uv.shape[0]
+    frames = np.zeros((n + 1, 4, 4))
+    for a in range(4):
+        frames[0, a, a] = 1.0
+    T_i = np.empty((4, 4))
+    for i in range(c + 1):
+        unit_transform_uv(uv[i, 0], uv[i, 1], L[i], T_i)
+        _compose(frames[i], T_i, frames[i + 1])
+    T_s = np.empty((4, 4))
+    T_sub = np.empty((4, 4))
+    n_loc = np.zeros(2)
+    n_base = np.zeros(3)
+    ok = moment_solve_into(frames, uv, L, c, dM_c, form, nodes, weights, T_s, T_sub, n_loc, n_base)
+    return n_loc, n_base, ok

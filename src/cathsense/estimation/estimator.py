@@ -296,8 +296,14 @@ class ContactEstimator:
 
     def _solve(self, c: int, dM: FloatArray, q: FloatArray, uv: FloatArray) -> dict[str, Any]:
         """Fields of the estimate for contact on unit c (0-based); {} when unsolvable."""
-        frames = kk.forward_q(q[None], self._L, _EYE4)[0]
         point = c >= 1 and self.config.solve_point
+        if self._cc is not None and not point:
+            # the 1 kHz path: one compiled call for frames and the pure-moment solve
+            n_loc, n_base, ok = ck.moment_from_q(
+                uv, self._L, c, dM[c], self._form, GL_NODES, GL_WEIGHTS
+            )
+            return {"torque_local": n_loc, "torque_base": n_base} if ok else {}
+        frames = kk.forward_q(q[None], self._L, _EYE4)[0]
         if self._cc is not None:
             n_loc, n_base, ok = ck.moment_solve(
                 frames, uv, self._L, c, dM[c], self._form, GL_NODES, GL_WEIGHTS
@@ -305,8 +311,6 @@ class ContactEstimator:
             if not ok:
                 return {}
             out: dict[str, Any] = {"torque_local": n_loc, "torque_base": n_base}
-            if not point:
-                return out
             force, sigma, sigma_std, torque, _, _ = ck.point_solve(
                 frames, uv, self._L, c, dM, self._w, self._form, GL_NODES, GL_WEIGHTS, 10, 30
             )
