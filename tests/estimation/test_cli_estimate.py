@@ -160,3 +160,16 @@ def test_calibrate_refuses_unexciting_sweep(tmp_path):
             w.writerow([k, *q.reshape(-1), *model.tensions(q).reshape(-1)])
     res = _run("calibrate", "--in", str(log), "--out", str(tmp_path / "c.json"))
     assert res.returncode != 0 and "excite" in res.stderr
+
+
+@pytest.mark.parametrize("model", ["cc-base", "cosserat"])
+def test_estimate_model_option(tmp_path, model):
+    """A planar moment about the bending axis is exact in every observation model."""
+    log, out = tmp_path / "log.csv", tmp_path / "est.csv"
+    _write_log(log)
+    res = _run("estimate", "--in", str(log), "--out", str(out), "--model", model, "--no-point")
+    assert res.returncode == 0, res.stderr
+    rows = list(csv.DictReader(out.open()))
+    assert rows[-1]["contact_unit"] == "3"
+    tau = np.array([float(rows[-1][f"torque_base_{a}_Nm"]) for a in "xyz"])
+    np.testing.assert_allclose(tau, 0.03 * forward(R3, Q)[2, :3, 1], atol=1e-6)

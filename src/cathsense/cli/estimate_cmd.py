@@ -10,7 +10,13 @@ import click
 import numpy as np
 
 from cathsense.cli.common import CLIError, emit_json, get_robot, robot_option
-from cathsense.estimation import ContactEstimator, EstimatorConfig, estimate_batch
+from cathsense.estimation import (
+    ConstantCurvatureObservation,
+    ContactEstimator,
+    EstimatorConfig,
+    ObservationModel,
+    estimate_batch,
+)
 from cathsense.estimation.calibration import (
     CalibrationError,
     fit_calibration,
@@ -18,6 +24,16 @@ from cathsense.estimation.calibration import (
 )
 from cathsense.estimation.friction import FrictionCompensation
 from cathsense.estimation.logcsv import format_output, parse_input
+from cathsense.robot import Robot
+
+
+def observation_model(robot: Robot, name: str) -> ObservationModel:
+    """The observation model named on the command line."""
+    if name == "cosserat":
+        from cathsense.sim.linearise import CosseratObservationModel
+
+        return CosseratObservationModel(robot)
+    return ConstantCurvatureObservation(robot, form="base" if name == "cc-base" else "mean")
 
 
 def _read(path: Path) -> str:
@@ -55,6 +71,15 @@ def _read(path: Path) -> str:
     help="Std of one cable's tension reading (N); sets the significance test.",
 )
 @click.option("--no-point", is_flag=True, help="Skip the force-and-point solve.")
+@click.option(
+    "--model",
+    "model_name",
+    type=click.Choice(["cc-mean", "cc-base", "cosserat"]),
+    default="cc-mean",
+    show_default=True,
+    help="Observation model: constant-curvature mean form (eq. 17), the article's base form, "
+    "or the linearised Cosserat rod (torsion-aware; ~10 ms per new configuration).",
+)
 def estimate(
     robot_name: str,
     in_path: Path,
@@ -64,6 +89,7 @@ def estimate(
     calibration: Path | None,
     tension_noise_n: float,
     no_point: bool,
+    model_name: str,
 ) -> None:
     """Estimate contacts from a log of joint variables (or motor angles) and tensions."""
     robot = get_robot(robot_name)
@@ -80,6 +106,7 @@ def estimate(
     est = ContactEstimator(
         robot,
         config,
+        observation=observation_model(robot, model_name),
         baseline=baseline,  # type: ignore[arg-type]
         calibration=calib_fn,
         friction=friction,
