@@ -9,7 +9,10 @@ def _f(x: Any, nd: int = 2) -> str:
     if x is None:
         return "—"
     if isinstance(x, dict):
-        return " / ".join(f"u{k}: {_f(v, nd)}" for k, v in x.items())
+        # unit numbers read "u1: …"; named entries keep their names
+        return " / ".join(
+            f"{'u' if str(k).isdigit() else ''}{k}: {_f(v, nd)}" for k, v in x.items()
+        )
     return f"{x:.{nd}f}"
 
 
