@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cathsense.kinematics import cable_pulls
 from cathsense.robot import Robot
-from cathsense.sim import SimOptions, Simulator
+from cathsense.sim import PointLoad, SimOptions, Simulator
 from cathsense.sim.friction import FrictionState, wrap_angles
 from tests.tolerances import EXACT, SOLVER
 
@@ -73,3 +74,35 @@ def test_zero_friction_reproduces_the_frictionless_plant(robot3: Robot) -> None:
 def test_bad_friction_options_are_named(kwargs: dict[str, float], field: str) -> None:
     with pytest.raises(ValueError, match=field):
         SimOptions(**kwargs)  # type: ignore[arg-type]
+
+
+def test_growing_contact_load_draws_the_outer_cables_in(robot1: Robot) -> None:
+    """Motors held, a growing load bends the unit further: the outer cables are pulled into the
+    robot (their geometric pull falls, slip > 0) while their end tension rises. They stick,
+    then slide away from the motor (T_end = T_motor·e^(+μΘ) > T_motor); never 'towards'."""
+    sim = Simulator(robot1, SimOptions(friction_mu_static=MU, friction_mu_kinetic=MU))
+    th = np.array([[0.5, 0.1, 0.1]])
+    res = sim.solve_motors(th)  # just reeled in: all sliding towards the motors
+    assert res.friction is not None
+    prev: FrictionState = res.friction
+    q0 = res.q
+    d = np.array([np.cos(q0[0, 0]), np.sin(q0[0, 0]), 0.0])  # the bending direction
+    for F in (0.75, 1.5, 2.25, 3.0):
+        res = sim.solve_motors(th, loads=(PointLoad(0, 1.0, force=F * d),), previous=prev)
+        st = res.friction
+        assert st is not None
+        assert np.all(st.tension_end_N[0, 1:] > prev.tension_end_N[0, 1:])  # rising end tension
+        # the label agrees with the slip: sliding cables slip their way, stuck ones not at all
+        assert np.all(st.mode * st.slip_m <= 0.0)
+        # stuck means no slip: the solved path and end tension keep λ = ℓ_in/(1 + T/EA)
+        lam = res.cable_path_m / (1.0 + res.tensions_N / robot1.cables.axial_stiffness)
+        stuck = st.mode == 0
+        assert lam[stuck] == pytest.approx(prev.unstretched_inside_m[stuck], rel=SOLVER)
+        prev = st
+    assert res.q[0, 1] > q0[0, 1]
+    assert np.all(cable_pulls(robot1, res.q)[0, 1:] < cable_pulls(robot1, q0)[0, 1:])
+    assert np.all(prev.mode[0, 1:] == -1) and np.all(prev.slip_m[0, 1:] > 0.0)
+    ratio = prev.tension_end_N[0, 1:] / prev.tension_motor_N[0, 1:]
+    assert np.all(ratio > 1.0)
+    assert ratio == pytest.approx(np.exp(MU * prev.wrap_rad[0, 1:]), rel=SOLVER)
+    assert prev.mode[0, 0] == 1  # the inner cable keeps sliding towards its motor

@@ -2,26 +2,33 @@
 
 A cable sliding through its guide holes loses tension along the angle Θ its path turns
 through: the catheter shaft's own bend (``SimOptions.shaft_wrap_rad``) plus the bend of every
-unit it crosses, Θ_ij = shaft + Σ_{k≤i} β_k. Sliding towards the motor (reeling in), the
-end-disk tension is T_end = T_motor·exp(−μ_k Θ); sliding away (releasing),
-T_end = T_motor·exp(+μ_k Θ). A cable that does not slide is stuck. Its end tension may then be
-anything within the static band T_motor·exp(−μ_s Θ) ≤ T_end ≤ T_motor·exp(+μ_s Θ).
+unit it crosses, Θ_ij = shaft + Σ_{k≤i} β_k. Sliding towards the motor (its material leaving
+the robot), the end-disk tension is T_end = T_motor·exp(−μ_k Θ); sliding away (material drawn
+into the robot), T_end = T_motor·exp(+μ_k Θ). A cable that does not slide is stuck. Its end
+tension may then be anything within the static band
+T_motor·exp(−μ_s Θ) ≤ T_end ≤ T_motor·exp(+μ_s Θ).
 
-Deterministic policy (the plant needs its last state, :class:`FrictionState`):
+Cable model (the rod is loaded by T_end along the whole path inside the robot): two segments
+of uniform tension, the path inside the robot ℓ_in (from the solve) at T_end and the motor
+side ℓ_routed at T_motor, with the friction lumped at the junction. The cable's unstretched
+length ℓ_free (drum → termination, fixed by the motor angle) splits exactly between them:
+λ = ℓ_in/(1 + T_end/EA) inside, ℓ_free − λ = ℓ_routed/(1 + T_motor/EA) outside. Slip is what
+crosses the junction, Δλ between two solves: Δλ < 0 is sliding towards the motor, Δλ > 0
+away. Whatever the tensions do: a contact load that bends the unit further pulls the outer
+cables into the robot (Δλ > 0), while their end tensions rise.
 
-- stuck: the end tension keeps its last value, and the motor-side tension follows from the
-  cable's stretch. The cable stays stuck while that keeps it inside the static band. Past the
-  upper limit it slides towards the motor, past the lower limit away from it;
-- sliding (kinetic μ_k): it keeps sliding while its end tension moves the same way (rises when
-  sliding towards the motor, falls when sliding away), otherwise it sticks.
+Incremental policy (the plant needs its last state, :class:`FrictionState`):
+
+- stuck: zero slip, λ keeps its last value, so T_end = EA·(ℓ_in/λ − 1) and
+  T_motor = EA·(ℓ_routed/(ℓ_free − λ) − 1). It stays stuck while T_end/T_motor lies inside the
+  static band; below the band it slides towards the motor, above it away;
+- sliding (kinetic μ_k, T_end/T_motor = e^(∓μ_k Θ)): it keeps sliding while its slip has the
+  sign of its mode; a slip of the other sign means it reverses, and it sticks first.
 
 The states of all cables are settled by an active-set loop: solve, check every cable, switch
-the inconsistent ones, and solve again (warm) until none switches. Cable stretch: the tension
-varies along a sliding cable, and where it varies depends on where the bends are. The elastic
-law uses the mean of the two end tensions: EA·stretch/ℓ_free = (T_motor + T_end)/2. The cable
-is exact at μ = 0 (T_motor = T_end), and the error is second order in μΘ otherwise.
-With no previous state, the cables are taken as just reeled in (all sliding towards the
-motors).
+the inconsistent ones, and solve again (warm) until none switches. μ = 0 is exactly the
+frictionless plant (one uniform tension). With no previous state, the cables are taken as
+just reeled in (all sliding towards the motors).
 """
 
 from __future__ import annotations
@@ -50,13 +57,17 @@ class FrictionState:
     """The cables' friction state after a motors-hold solve, for the next one.
 
     tension_end_N, tension_motor_N (N, 3); wrap_rad (N, 3) the wrap angles Θ_ij; mode (N, 3):
-    +1 sliding towards the motor, −1 sliding away, 0 stuck.
+    +1 sliding towards the motor, −1 sliding away, 0 stuck; unstretched_inside_m (N, 3) λ, the
+    unstretched cable length inside the robot (the slip is its change); slip_m (N, 3) the
+    change of λ over this solve (> 0: drawn into the robot).
     """
 
     tension_end_N: FloatArray
     tension_motor_N: FloatArray
     wrap_rad: FloatArray
     mode: IntArray
+    unstretched_inside_m: FloatArray
+    slip_m: FloatArray
 
 
 def wrap_angles(q: FloatArray, shaft_wrap_rad: float) -> FloatArray:
@@ -65,18 +76,25 @@ def wrap_angles(q: FloatArray, shaft_wrap_rad: float) -> FloatArray:
     return np.repeat(theta[:, None], 3, axis=1)
 
 
-def motor_tensions(
-    sim: Simulator, prob: Problem, res: SimResult, mode: IntArray
-) -> tuple[FloatArray, FloatArray]:
-    """(motor-side tensions (N, 3), wrap angles (N, 3)) of a solved motors hold."""
-    kp, opt = sim.kp, sim.options
+def split_cable(
+    sim: Simulator, prob: Problem, res: SimResult, mode: IntArray, lam_prev: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(λ inside (N, 3), motor-side tensions (N, 3), wrap angles (N, 3)) of a solved hold.
+
+    Stuck cables keep λ_prev exactly (the solve held it); sliding ones take λ from the solved
+    path and end tension, and their motor side from the capstan ratio.
+    """
+    EA, routed = sim.kp.sc[3], sim.kp.sc[4]
+    opt = sim.options
     wrap = wrap_angles(res.q, opt.shaft_wrap_rad)
     free = prob.mot[:, :, 0]
-    elastic = kp.sc[3] * (kp.sc[4] + res.cable_path_m - free) / free
-    Tm = res.tensions_N * np.exp(mode * opt.friction_mu_kinetic * wrap)
+    T = res.tensions_N
+    lam = res.cable_path_m / (1.0 + T / EA)
+    Tm = T * np.exp(mode * opt.friction_mu_kinetic * wrap)
     stuck = mode == 0
-    Tm[stuck] = 2.0 * elastic[stuck] - res.tensions_N[stuck]
-    return Tm, wrap
+    lam[stuck] = lam_prev[stuck]
+    Tm[stuck] = EA * (routed / (free[stuck] - lam[stuck]) - 1.0)
+    return lam, Tm, wrap
 
 
 def next_modes(
@@ -84,12 +102,14 @@ def next_modes(
     T_end: FloatArray,
     T_motor: FloatArray,
     wrap: FloatArray,
-    T_prev: FloatArray,
+    slip: FloatArray,
+    slip_tol: FloatArray,
     mu_s: float,
 ) -> IntArray:
     """The policy of the module docstring: each cable's state consistent with this solve.
 
-    A relative margin of SWITCH_RTOL keeps a cable that sits on a limit (to round-off) in its
+    slip (N, 3): Δλ over the step (> 0: drawn into the robot). Margins (SWITCH_RTOL on the
+    band, slip_tol on the slip) keep a cable that sits on a limit (to round-off) in its
     state, so the active set cannot flip on solver noise.
     """
     new = mode.copy()
@@ -97,10 +117,10 @@ def next_modes(
     upper = T_motor * np.exp(mu_s * wrap) * band
     lower = T_motor * np.exp(-mu_s * wrap) / band
     stuck = mode == 0
-    new[stuck & (T_end < lower)] = 1  # the motor pulls harder than friction can hold
-    new[stuck & (T_end > upper)] = -1
-    new[(mode == 1) & (T_end * band < T_prev)] = 0  # the slide would reverse: it sticks first
-    new[(mode == -1) & (T_end > T_prev * band)] = 0
+    new[stuck & (T_end < lower)] = 1  # the motor side pulls harder than friction can hold
+    new[stuck & (T_end > upper)] = -1  # the robot side does
+    new[(mode == 1) & (slip > slip_tol)] = 0  # the slide would reverse: it sticks first
+    new[(mode == -1) & (slip < -slip_tol)] = 0
     return new
 
 
@@ -115,27 +135,33 @@ def solve_with_friction(
     N = sim.robot.n_units
     if previous is None:
         mode = np.ones((N, 3), dtype=np.int64)
-        T_prev = np.zeros((N, 3))
+        lam_prev = np.full((N, 3), np.nan)
     else:
         mode = np.asarray(previous.mode, dtype=np.int64).copy()
-        T_prev = np.asarray(previous.tension_end_N, dtype=float)
-        if mode.shape != (N, 3) or T_prev.shape != (N, 3):
+        lam_prev = np.asarray(previous.unstretched_inside_m, dtype=float)
+        if mode.shape != (N, 3) or lam_prev.shape != (N, 3):
             raise ValueError(f"previous: friction state of shape ({N}, 3) expected")
+        if not np.all(np.isfinite(lam_prev) & (lam_prev > 0)):
+            raise ValueError("previous.unstretched_inside_m: must be finite and > 0")
+    slip_tol = SWITCH_RTOL * np.nan_to_num(lam_prev, nan=0.0)
     seen: set[bytes] = set()
     for _ in range(MAX_ROUNDS):
         mot = prob.mot.copy()
         mot[:, :, 1] = mode
-        mot[:, :, 2] = T_prev
+        mot[:, :, 2] = np.nan_to_num(lam_prev, nan=1.0)  # read by stuck cables only
         step = dataclasses.replace(prob, mot=mot)
         res = sim._run(step, guess, warm)
-        T_motor, wrap = motor_tensions(sim, step, res, mode)
-        new = next_modes(
-            mode, res.tensions_N, T_motor, wrap, T_prev, sim.options.friction_mu_static
-        )
+        lam, T_motor, wrap = split_cable(sim, step, res, mode, lam_prev)
         if previous is None:
-            new[:] = 1  # no history: the cables were just reeled in
+            slip = np.zeros((N, 3))
+            new = mode  # no history: the cables were just reeled in
+        else:
+            slip = lam - lam_prev
+            new = next_modes(
+                mode, res.tensions_N, T_motor, wrap, slip, slip_tol, sim.options.friction_mu_static
+            )
         if np.array_equal(new, mode):
-            state = FrictionState(res.tensions_N.copy(), T_motor, wrap, mode.copy())
+            state = FrictionState(res.tensions_N.copy(), T_motor, wrap, mode.copy(), lam, slip)
             return dataclasses.replace(res, friction=state)
         seen.add(mode.tobytes())
         if new.tobytes() in seen:

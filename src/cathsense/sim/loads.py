@@ -45,6 +45,13 @@ class PointLoad:
             raise ValueError(f"load.frame: must be 'base' or 'local' (got {self.frame!r})")
 
 
+# Common fields of the obstacles: stiffness_N_m2 the penalty (normal force per length per
+# metre of penetration), smoothing_m the penetration below which it is softened (C¹);
+# friction the Coulomb coefficient μ (0: frictionless) and slip_m the tangential lag δ_s at
+# which a sticking contact starts to slide (cathsense.sim.rod.friction_force). Friction needs
+# the contact's history: pass the previous result as ``previous_contact`` to the solve.
+
+
 @dataclass(frozen=True)
 class Plane:
     """Half-space wall: ``point`` (3,) on the surface, ``normal`` (3,) towards the free side."""
@@ -53,6 +60,8 @@ class Plane:
     normal: FloatArray
     stiffness_N_m2: float = 1e5
     smoothing_m: float = 1e-5
+    friction: float = 0.0
+    slip_m: float = 1e-4
 
 
 @dataclass(frozen=True)
@@ -63,6 +72,8 @@ class Sphere:
     radius: float
     stiffness_N_m2: float = 1e5
     smoothing_m: float = 1e-5
+    friction: float = 0.0
+    slip_m: float = 1e-4
 
 
 @dataclass(frozen=True)
@@ -74,17 +85,23 @@ class CylinderWall:
     radius: float
     stiffness_N_m2: float = 1e5
     smoothing_m: float = 1e-5
+    friction: float = 0.0
+    slip_m: float = 1e-4
 
 
 Obstacle = Plane | Sphere | CylinderWall
 
 
 def obstacle_rows(obstacles: tuple[Obstacle, ...], rod_radius: float) -> FloatArray:
-    """Pack obstacles into the kernel's (n_obs, 12) array (see :mod:`cathsense.sim.rod`)."""
-    rows = np.zeros((len(obstacles), 12))
+    """Pack obstacles into the kernel's (n_obs, 13) array (see :mod:`cathsense.sim.rod`)."""
+    rows = np.zeros((len(obstacles), 13))
     for o, ob in enumerate(obstacles):
         if ob.stiffness_N_m2 <= 0 or ob.smoothing_m <= 0:
             raise ValueError(f"obstacle[{o}]: stiffness and smoothing must be > 0")
+        if not (math.isfinite(ob.friction) and ob.friction >= 0):
+            raise ValueError(f"obstacle[{o}].friction: must be finite and >= 0 (got {ob.friction})")
+        if not (math.isfinite(ob.slip_m) and ob.slip_m > 0):
+            raise ValueError(f"obstacle[{o}].slip_m: must be finite and > 0 (got {ob.slip_m})")
         if isinstance(ob, Plane):
             nrm = _vec3(ob.normal, f"obstacle[{o}].normal")
             rows[o, 0] = 0
@@ -104,7 +121,9 @@ def obstacle_rows(obstacles: tuple[Obstacle, ...], rod_radius: float) -> FloatAr
             raise ValueError(f"obstacle[{o}]: unknown obstacle type {type(ob).__name__}")
         rows[o, 1] = ob.stiffness_N_m2
         rows[o, 2] = ob.smoothing_m
+        rows[o, 3] = ob.friction
         rows[o, 11] = rod_radius
+        rows[o, 12] = ob.slip_m
     return rows
 
 

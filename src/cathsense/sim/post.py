@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -9,8 +10,8 @@ from numba import njit
 from numpy.typing import NDArray
 
 from cathsense.kinematics import joints_from_rotation
-from cathsense.sim.results import ContactReport, LoadReport, SimResult
-from cathsense.sim.rod import contact_force, solve_uv
+from cathsense.sim.results import ContactReport, ContactState, LoadReport, SimResult
+from cathsense.sim.rod import contact_force, contact_normal, friction_force, solve_uv
 from cathsense.sim.shoot import tensions_from_x
 from cathsense.statics import driving_moments
 
@@ -50,6 +51,55 @@ def node_contacts(Y, obs):  # type: ignore[no-untyped-def]
             contact_force(Y[k, 0], Y[k, 1], Y[k, 2], obs[o : o + 1], f)
             out[o, k] = f
     return out
+
+
+@njit(cache=True)
+def node_friction(Y, obs, fric):  # type: ignore[no-untyped-def]
+    """Friction point forces (n_obs, K+1, 3) in N the rod felt at the nodes, and the updated
+    anchors (K+1, 3): a node in frictional contact keeps its anchor while its tangential lag
+    (to the obstacle pushing hardest) is below that obstacle's slip lag δ_s, else the anchor
+    is dragged to trail it by δ_s (the force is then exactly μ·w·f_n, so re-solving the same
+    input reproduces it); any other node's anchor is the node itself."""
+    n_obs, K1 = obs.shape[0], Y.shape[0]
+    forces = np.zeros((n_obs, K1, 3))
+    anchors = Y[:, 0:3].copy()
+    fc = np.empty(3)
+    for k in range(K1):
+        px, py, pz = Y[k, 0], Y[k, 1], Y[k, 2]
+        best = -1
+        fbest = 0.0
+        nbx = nby = nbz = 0.0
+        for o in range(n_obs):
+            if obs[o, 3] == 0.0:
+                continue
+            f, nx, ny, nz = contact_normal(px, py, pz, obs, o)
+            if f > fbest:
+                best, fbest, nbx, nby, nbz = o, f, nx, ny, nz
+            if fric.shape[0] > 0:
+                friction_force(px, py, pz, fric[k, 0], fric[k, 1], fric[k, 2], fric[k, 3],
+                               obs, o, fc)  # fmt: skip
+                forces[o, k] = fc
+        if best < 0 or fric.shape[0] == 0:
+            continue  # no history (anchor = node) or no frictional contact here
+        dx = px - fric[k, 0]
+        dy = py - fric[k, 1]
+        dz = pz - fric[k, 2]
+        dn = dx * nbx + dy * nby + dz * nbz
+        dx -= dn * nbx
+        dy -= dn * nby
+        dz -= dn * nbz
+        lag = math.sqrt(dx * dx + dy * dy + dz * dz)
+        c = min(1.0, obs[best, 12] / lag) if lag > 0.0 else 1.0
+        anchors[k, 0] = px - c * dx
+        anchors[k, 1] = py - c * dy
+        anchors[k, 2] = pz - c * dz
+    return forces, anchors
+
+
+def node_weights(s: FloatArray) -> FloatArray:
+    """Trapezoid weights (K+1,) in m of the nodes s (K+1,)."""
+    w: FloatArray = np.diff(s, prepend=s[0]) * 0.5 + np.diff(s, append=s[-1]) * 0.5
+    return w
 
 
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
@@ -94,16 +144,25 @@ def build_result(
         tau_loc = np.einsum("iba,ib->ia", T_0_i[:N, :3, :3], tau0)
         reports.append(LoadReport(ld.unit, ld.sigma, Y[k, 0:3].copy(), F, Mo, tau0, tau_loc))
     contacts = []
+    state = None
     if prob.obs.shape[0]:
         dens = node_contacts(Y, prob.obs)
-        w = np.diff(g.s, prepend=g.s[0]) * 0.5 + np.diff(g.s, append=g.s[-1]) * 0.5
+        w = node_weights(g.s)
+        tang = np.zeros_like(dens)
+        if np.any(prob.obs[:, 3] > 0):
+            tang_N, anchors = node_friction(Y, prob.obs, prob.fric)
+            tang = tang_N / np.where(w > 0, w, 1.0)[None, :, None]
+            state = ContactState(g.s.copy(), anchors)
         for o in range(prob.obs.shape[0]):
-            fo = dens[o]
-            total = (fo * w[:, None]).sum(0)
+            fn, ft = dens[o], tang[o]
+            normal = (fn * w[:, None]).sum(0)
+            tangential = (ft * w[:, None]).sum(0)
+            fo = fn + ft if state is not None else fn
+            total = normal + tangential if state is not None else normal
             mag = np.linalg.norm(fo, axis=1) * w
             touching = bool(mag.sum() > 0)
             cen = (Y[:, 0:3] * mag[:, None]).sum(0) / mag.sum() if touching else np.full(3, np.nan)
-            contacts.append(ContactReport(fo, total, cen, touching))
+            contacts.append(ContactReport(fo, total, cen, touching, fn, ft, normal, tangential))
     return SimResult(
         hold=("tensions", "joints", "motors")[prob.mode],
         s_m=g.s.copy(),
@@ -121,4 +180,5 @@ def build_result(
         residual=float(np.max(np.abs(out.r))),
         iterations=int(out.iterations),
         evaluations=int(out.evaluations),
+        contact_state=state,
     )

@@ -54,12 +54,32 @@ class LoadReport:
 @dataclass(frozen=True)
 class ContactReport:
     """One obstacle's contact: force density (K+1, 3) N/m at the nodes, total force (3,) in N
-    and the force-weighted centroid (3,) in m (NaN when not touching), all in {0}."""
+    and the force-weighted centroid (3,) in m (NaN when not touching), all in {0}.
+
+    The totals are normal + tangential (friction): normal_/tangential_force_density_N_m
+    (K+1, 3) and normal_/tangential_force_N (3,) split them. The friction is lumped at the nodes
+    (cathsense.sim.rod): its density is a node's point force over its trapezoid weight, and
+    tangential_force_N is exactly the sum of the point forces the rod felt.
+    """
 
     force_density_N_m: FloatArray
     total_force_N: FloatArray
     centroid_m: FloatArray
     in_contact: bool
+    normal_force_density_N_m: FloatArray
+    tangential_force_density_N_m: FloatArray
+    normal_force_N: FloatArray
+    tangential_force_N: FloatArray
+
+
+@dataclass(frozen=True)
+class ContactState:
+    """Obstacle-friction memory after a solve, for the next one: s_m (K+1,) node arc lengths,
+    anchors_m (K+1, 3) in {0} each node's stick point (the node itself where it slid past the
+    slip lag or is not in frictional contact). A next solve on another grid interpolates in s."""
+
+    s_m: FloatArray
+    anchors_m: FloatArray
 
 
 @dataclass(frozen=True)
@@ -73,7 +93,9 @@ class SimResult:
     (α_i, β_i) extracted from the end-disk z-axes; M_Nm (N, 2) driving moments of PHYSICS.md §4;
     cable_path_m (N, 3) each cable's path length inside the robot; loads, contacts; residual
     (scaled, ∞-norm) and Newton iterations (residual evaluations in brackets: evaluations);
-    friction: the cables' friction state (motors hold with cable friction, else None).
+    friction: the cables' friction state (motors hold with cable friction, else None);
+    contact_state: the obstacles' friction memory (any obstacle with friction > 0, else None),
+    pass this result as ``previous_contact`` to the next solve.
     """
 
     hold: str
@@ -93,6 +115,7 @@ class SimResult:
     iterations: int
     evaluations: int
     friction: FrictionState | None = None
+    contact_state: ContactState | None = None
 
     @property
     def tip_position_m(self) -> FloatArray:

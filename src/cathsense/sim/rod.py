@@ -21,10 +21,14 @@ the strains u, v solved by Newton's method, see :func:`solve_uv`):
 with u* = 0, v* = e_z, r_j the guide-hole position in the material frame (fixed: the disks are
 clamped on the backbone, so cables follow its twist).
 
-Obstacles are rows of ``obs`` (n_obs, 12): [type, k, eps, mu, c(3), e(3), radius, rod_radius]
-with type 0 plane (c on it, e the unit normal towards the free side), 1 sphere (centre c), 2
-cylinder wall (axis through c along unit e, the rod inside). The contact force per length is
+Obstacles are rows of ``obs`` (n_obs, 13): [type, k, eps, mu, c(3), e(3), radius, rod_radius,
+slip] with type 0 plane (c on it, e the unit normal towards the free side), 1 sphere (centre c),
+2 cylinder wall (axis through c along unit e, the rod inside). The contact force per length is
 k·pen_s(δ) along the surface normal, pen_s a C¹ smoothed penetration (quadratic below eps).
+
+Coulomb friction (mu > 0, see :func:`friction_force`) is lumped at the grid nodes as point
+forces at the centreline: node k gets w_k·f_t(k), w_k its trapezoid weight, ``fric`` (K+1, 4)
+[anchor a_k (3), w_k] (empty: frictionless, the code path of a frictionless rod unchanged).
 """
 
 from __future__ import annotations
@@ -190,42 +194,95 @@ def _pen(d, eps):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
+def contact_normal(px, py, pz, obs, o):  # type: ignore[no-untyped-def]
+    """(f, nx, ny, nz): obstacle o's normal force per length f >= 0 (N/m) at centreline point
+    p and the unit direction n it pushes in (f = 0 where n is undefined)."""
+    typ = int(obs[o, 0])
+    k = obs[o, 1]
+    eps = obs[o, 2]
+    dx = px - obs[o, 4]
+    dy = py - obs[o, 5]
+    dz = pz - obs[o, 6]
+    ex, ey, ez = obs[o, 7], obs[o, 8], obs[o, 9]
+    rad = obs[o, 10]
+    a = obs[o, 11]
+    if typ == 0:
+        d = dx * ex + dy * ey + dz * ez - a
+        nx, ny, nz = ex, ey, ez
+    elif typ == 1:
+        rho = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if rho == 0.0:
+            return 0.0, 0.0, 0.0, 0.0
+        d = rho - rad - a
+        nx, ny, nz = dx / rho, dy / rho, dz / rho
+    else:
+        along = dx * ex + dy * ey + dz * ez
+        qx = dx - along * ex
+        qy = dy - along * ey
+        qz = dz - along * ez
+        rho = math.sqrt(qx * qx + qy * qy + qz * qz)
+        if rho == 0.0:
+            return 0.0, 0.0, 0.0, 0.0
+        d = rad - a - rho
+        nx, ny, nz = -qx / rho, -qy / rho, -qz / rho
+    return k * _pen(d, eps), nx, ny, nz
+
+
+@njit(cache=True)
 def contact_force(px, py, pz, obs, out):  # type: ignore[no-untyped-def]
-    """Total obstacle force per length (N/m) at centreline point p into out (3,)."""
+    """Total obstacle normal force per length (N/m) at centreline point p into out (3,)."""
     out[0] = out[1] = out[2] = 0.0
     for o in range(obs.shape[0]):
-        typ = int(obs[o, 0])
-        k = obs[o, 1]
-        eps = obs[o, 2]
-        dx = px - obs[o, 4]
-        dy = py - obs[o, 5]
-        dz = pz - obs[o, 6]
-        ex, ey, ez = obs[o, 7], obs[o, 8], obs[o, 9]
-        rad = obs[o, 10]
-        a = obs[o, 11]
-        if typ == 0:
-            d = dx * ex + dy * ey + dz * ez - a
-            nx, ny, nz = ex, ey, ez
-        elif typ == 1:
-            rho = math.sqrt(dx * dx + dy * dy + dz * dz)
-            if rho == 0.0:
-                continue
-            d = rho - rad - a
-            nx, ny, nz = dx / rho, dy / rho, dz / rho
-        else:
-            along = dx * ex + dy * ey + dz * ez
-            qx = dx - along * ex
-            qy = dy - along * ey
-            qz = dz - along * ez
-            rho = math.sqrt(qx * qx + qy * qy + qz * qz)
-            if rho == 0.0:
-                continue
-            d = rad - a - rho
-            nx, ny, nz = -qx / rho, -qy / rho, -qz / rho
-        f = k * _pen(d, eps)
+        f, nx, ny, nz = contact_normal(px, py, pz, obs, o)
         out[0] += f * nx
         out[1] += f * ny
         out[2] += f * nz
+
+
+@njit(cache=True)
+def friction_force(px, py, pz, ax, ay, az, w, obs, o, out):  # type: ignore[no-untyped-def]
+    """Friction point force (N) of obstacle o on a node at p with anchor a and weight w (m),
+    into out (3,); returns the normal force w·f_n (N) it is bounded by (times μ).
+
+    Regularised elastic–plastic Coulomb law on the tangential lag δ = (p − a) − ((p − a)·n) n:
+    F_t = −μ w f_n φ(|δ|/δ_s) δ/|δ|, φ(x) = x (2 − x) for x < 1, else 1. It is C¹, linear
+    (slope 2 μ f_n/δ_s) for |δ| ≪ δ_s (stick), and exactly μ w f_n once |δ| ≥ δ_s (slip).
+    """
+    out[0] = out[1] = out[2] = 0.0
+    mu = obs[o, 3]
+    if mu == 0.0:
+        return 0.0
+    f, nx, ny, nz = contact_normal(px, py, pz, obs, o)
+    if f == 0.0:
+        return 0.0
+    slip = obs[o, 12]
+    dx = px - ax
+    dy = py - ay
+    dz = pz - az
+    dn = dx * nx + dy * ny + dz * nz
+    dx -= dn * nx
+    dy -= dn * ny
+    dz -= dn * nz
+    lag = math.sqrt(dx * dx + dy * dy + dz * dz)
+    # φ(x)/|δ|, finite at δ = 0 (the stick stiffness)
+    g = (2.0 - lag / slip) / slip if lag < slip else 1.0 / lag
+    c = -mu * w * f * g
+    out[0] = c * dx
+    out[1] = c * dy
+    out[2] = c * dz
+    return w * f
+
+
+@njit(cache=True)
+def apply_friction(y, node, fric, obs, fc):  # type: ignore[no-untyped-def]
+    """The friction point forces of every obstacle at grid node ``node`` (in place, like a
+    point load: the composite force drops by them; at the centreline, so no moment)."""
+    for o in range(obs.shape[0]):
+        friction_force(y[0], y[1], y[2], fric[node, 0], fric[node, 1], fric[node, 2],
+                       fric[node, 3], obs, o, fc)  # fmt: skip
+        y[12] -= fc[0]
+        y[13] -= fc[1]
+        y[14] -= fc[2]
 
 
 @njit(cache=True)
@@ -335,14 +392,19 @@ def apply_loads(y, node, lnode, lloc, lflt):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def integrate(y0, s_nodes, step_unit, kbt, kse, rm, T, fd, obs, lnode, lloc, lflt, Y):  # type: ignore[no-untyped-def]
+def integrate(y0, s_nodes, step_unit, kbt, kse, rm, T, fd, obs, lnode, lloc, lflt, fric, Y):  # type: ignore[no-untyped-def]
     """Shoot from the base: Y (K+1, ns) receives the state after the loads at each node.
 
-    kbt, kse: (N, 3) per unit. Returns nothing; Y[-1] is the tip state after tip loads.
+    kbt, kse: (N, 3) per unit; fric (K+1, 4) or (0, 4): obstacle friction (module docstring).
+    Returns nothing; Y[-1] is the tip state after tip loads.
     """
     K = step_unit.shape[0]
     y = y0.copy()
+    friction = fric.shape[0] > 0
+    fc = np.empty(3)
     apply_loads(y, 0, lnode, lloc, lflt)
+    if friction:
+        apply_friction(y, 0, fric, obs, fc)
     Y[0] = y
     uv = np.zeros(6)
     uv[5] = 1.0
@@ -354,4 +416,6 @@ def integrate(y0, s_nodes, step_unit, kbt, kse, rm, T, fd, obs, lnode, lloc, lfl
         rk4_step(y, h, un, kbt[un], kse[un], rm, T, fd, obs, uv, out, work)
         y[:] = out
         apply_loads(y, k + 1, lnode, lloc, lflt)
+        if friction:
+            apply_friction(y, k + 1, fric, obs, fc)
         Y[k + 1] = y

@@ -11,13 +11,17 @@ then per hold:
 
 Residual (scaled): tip composite force/fs and moment/(fs·Lt) (must vanish: free end), then
 mode 1: the extracted (u_i, v_i) minus the target (rad); mode 2: per cable, by its friction
-state (cathsense.sim.friction), sliding: the mean of the motor-side tension T·exp(±μ_k Θ) and
-the end tension T minus the elastic law EA·(ℓ_routed + ℓ_ij − ℓ_free)/ℓ_free; stuck: T minus its
-last value; all divided by fs (μ_k = 0: exactly the frictionless T − EA·stretch/ℓ_free).
+state (cathsense.sim.friction). The cable is two segments of uniform tension: inside the robot
+(path ℓ_ij, tension T, which loads the rod) and the motor side (routed length ℓ_routed, tension
+T_m), with the capstan friction lumped between them. Sliding: T_m = T·exp(±μ_k Θ) and the two
+unstretched lengths ℓ_routed/(1 + T_m/EA) + ℓ_ij/(1 + T/EA) add up to ℓ_free; stuck (no slip):
+the unstretched length inside, λ, is held, T = EA·(ℓ_ij − λ)/λ; all in tension units over fs
+(μ_k = 0: exactly the frictionless T − EA·(ℓ_routed + ℓ_ij − ℓ_free)/ℓ_free).
 
 Packed parameters: ``up`` (N, 10) per unit [kbt(3), kse(3), r, cm, L, 0]; ``phi`` (N, 3);
 ``mot`` (N, 3, 4) [free length at zero motor angle minus drum pull, friction state
-(+1 sliding towards the motor, −1 away, 0 stuck), last end tension, shaft wrap angle]; ``sc``
+(+1 sliding towards the motor, −1 away, 0 stuck), held unstretched length inside the robot
+(stuck), shaft wrap angle]; ``sc``
 (6,) [fs, Lt, t_min, EA, routed length, kinetic friction coefficient μ_k].
 """
 
@@ -78,11 +82,13 @@ def joint_uv(Ra, Rb, out, o):  # type: ignore[no-untyped-def]
 @njit(cache=True)
 def residual(  # type: ignore[no-untyped-def]
     x, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, dnode, fd, obs, lnode,
-    lloc, lflt, Y, res,
+    lloc, lflt, fric, Y, res,
 ):  # fmt: skip
     """Scaled shooting residual into res; Y (K+1, ns) receives the shot states.
 
-    dnode: the guide-disk nodes of the discrete tendon path (empty: continuous path)."""
+    dnode: the guide-disk nodes of the discrete tendon path (empty: continuous path);
+    fric (K+1, 4) obstacle friction anchors and weights (cathsense.sim.rod; empty: none, and
+    the continuous path only)."""
     N = up.shape[0]
     fs, Lt = sc[0], sc[1]
     T = tensions_from_x(x, mode, up, phi, Tg, sc)
@@ -97,7 +103,7 @@ def residual(  # type: ignore[no-untyped-def]
                         lnode, lloc, lflt, Y)  # fmt: skip
     else:
         integrate(y0, s_nodes, step_unit, up[:, 0:3], up[:, 3:6], rm, T, fd, obs, lnode, lloc,
-                  lflt, Y)  # fmt: skip
+                  lflt, fric, Y)  # fmt: skip
     tip = Y[Y.shape[0] - 1]
     for a in range(3):
         res[a] = tip[12 + a] / fs
@@ -119,19 +125,24 @@ def residual(  # type: ignore[no-untyped-def]
         for i in range(N):
             for j in range(3):
                 free = mot[i, j, 0]
-                tel = EA * (routed + tip[NB + 3 * i + j] - free) / free
+                path = tip[NB + 3 * i + j]
                 m = mot[i, j, 1]
-                if m == 0.0:  # stuck: the end tension keeps its last value
-                    res[6 + 3 * i + j] = (T[i, j] - mot[i, j, 2]) / fs
-                else:  # sliding: capstan ratio, the stretch from the mean of both ends
+                if m == 0.0:  # stuck: no slip, the unstretched length inside is held
+                    lam = mot[i, j, 2]
+                    res[6 + 3 * i + j] = (T[i, j] - EA * (path - lam) / lam) / fs
+                elif muk > 0.0:  # sliding: two segments at T and T·e^(±μ_k Θ), total free
                     tm = T[i, j] * math.exp(m * muk * (mot[i, j, 3] + wrap[i + 1]))
-                    res[6 + 3 * i + j] = (0.5 * (tm + T[i, j]) - tel) / fs
+                    unstretched = routed / (1.0 + tm / EA) + path / (1.0 + T[i, j] / EA)
+                    res[6 + 3 * i + j] = EA * (free - unstretched) / (free * fs)
+                else:  # frictionless: one uniform tension
+                    tel = EA * (routed + path - free) / free
+                    res[6 + 3 * i + j] = (T[i, j] - tel) / fs
 
 
 @njit(cache=True)
 def jacobian(  # type: ignore[no-untyped-def]
     x, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, dnode, fd, obs, lnode,
-    lloc, lflt, Y, central, h,
+    lloc, lflt, fric, Y, central, h,
 ):  # fmt: skip
     """Finite-difference Jacobian of ``residual`` in x (scaled, so one step size h fits all)."""
     n = x.shape[0]
@@ -140,16 +151,16 @@ def jacobian(  # type: ignore[no-untyped-def]
     r1 = np.empty(n)
     if not central:
         residual(x, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, dnode, fd,
-                 obs, lnode, lloc, lflt, Y, r0)  # fmt: skip
+                 obs, lnode, lloc, lflt, fric, Y, r0)  # fmt: skip
     xp = x.copy()
     for c in range(n):
         xp[c] = x[c] + h
         residual(xp, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, dnode, fd,
-                 obs, lnode, lloc, lflt, Y, r1)  # fmt: skip
+                 obs, lnode, lloc, lflt, fric, Y, r1)  # fmt: skip
         if central:
             xp[c] = x[c] - h
             residual(xp, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, dnode,
-                     fd, obs, lnode, lloc, lflt, Y, r0)  # fmt: skip
+                     fd, obs, lnode, lloc, lflt, fric, Y, r0)  # fmt: skip
             for a in range(n):
                 J[a, c] = (r1[a] - r0[a]) / (2.0 * h)
         else:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,8 +25,13 @@ from cathsense.sim import model as mdl
 from cathsense.sim.friction import FrictionState, solve_with_friction
 from cathsense.sim.loads import Grid, Obstacle, PointLoad, build_grid, obstacle_rows, pack_loads
 from cathsense.sim.newton import NewtonOutcome, newton_broyden
-from cathsense.sim.post import build_result
-from cathsense.sim.results import ConvergenceError, ImpossibleRequestError, SimResult
+from cathsense.sim.post import build_result, node_weights
+from cathsense.sim.results import (
+    ContactState,
+    ConvergenceError,
+    ImpossibleRequestError,
+    SimResult,
+)
 from cathsense.sim.rod import NB
 from cathsense.sim.shoot import jacobian, residual
 from cathsense.statics import QuasiStaticModel, joints_from_tensions
@@ -50,6 +55,11 @@ class Problem:
     lflt: FloatArray
     loads: tuple[PointLoad, ...]
     obstacles: tuple[Obstacle, ...]
+    # (K+1, 4) obstacle-friction anchors and node weights (cathsense.sim.rod); (0, 4): none
+    fric: FloatArray = field(default_factory=lambda: np.zeros((0, 4)))
+
+
+PreviousContact = SimResult | ContactState | None
 
 
 class Simulator:
@@ -70,10 +80,15 @@ class Simulator:
         loads: tuple[PointLoad, ...] = (),
         obstacles: tuple[Obstacle, ...] = (),
         warm: bool = True,
+        previous_contact: PreviousContact = None,
     ) -> SimResult:
-        """Shape under given cable tensions (N, 3) in N."""
+        """Shape under given cable tensions (N, 3) in N.
+
+        previous_contact (every hold): the last result (or its ``contact_state``), the history
+        obstacle friction acts on; None: the contacts were just made, no friction yet.
+        """
         T = self._check_tensions(tensions_N)
-        prob = self._problem(0, loads, obstacles, Tg=T)
+        prob = self._problem(0, loads, obstacles, Tg=T, previous_contact=previous_contact)
         q_guess = joints_from_tensions(self.robot, T)
         return self._run(prob, lambda: self._guess(prob, q_guess, None), warm)
 
@@ -84,6 +99,7 @@ class Simulator:
         obstacles: tuple[Obstacle, ...] = (),
         warm: bool = True,
         common_mode_N: FloatArray | None = None,
+        previous_contact: PreviousContact = None,
     ) -> SimResult:
         """Tensions holding each unit's end disk at q (N, 2) = (α_i, β_i) rad.
 
@@ -98,7 +114,9 @@ class Simulator:
                 raise ValueError(f"common_mode_N: expected {self.robot.n_units} finite values")
             up[:, 7] = cm
         uv = q[:, 1:2] * np.stack([np.cos(q[:, 0]), np.sin(q[:, 0])], axis=1)
-        prob = self._problem(1, loads, obstacles, target=uv, up=up)
+        prob = self._problem(
+            1, loads, obstacles, target=uv, up=up, previous_contact=previous_contact
+        )
         res = self._run(
             prob, lambda: self._guess(prob, q, QuasiStaticModel(self.robot).free_moments(q)), warm
         )
@@ -118,6 +136,7 @@ class Simulator:
         obstacles: tuple[Obstacle, ...] = (),
         warm: bool = True,
         previous: FrictionState | None = None,
+        previous_contact: PreviousContact = None,
     ) -> SimResult:
         """Elastic cables, motor angles (N, 3) rad held (0 = straight robot, slack cables).
 
@@ -136,7 +155,7 @@ class Simulator:
         mot[:, :, 3] = self.options.shaft_wrap_rad
         if np.any(mot[:, :, 0] <= 0):
             raise ImpossibleRequestError("motor_rad: a motor reels in more than the cable's length")
-        prob = self._problem(2, loads, obstacles, mot=mot)
+        prob = self._problem(2, loads, obstacles, mot=mot, previous_contact=previous_contact)
 
         def guess() -> FloatArray:
             q_guess = joints_from_pulls(self.robot, pulls)
@@ -201,6 +220,7 @@ class Simulator:
         target: FloatArray | None = None,
         mot: FloatArray | None = None,
         up: FloatArray | None = None,
+        previous_contact: PreviousContact = None,
     ) -> Problem:
         N = self.robot.n_units
         loads = tuple(loads)
@@ -213,6 +233,15 @@ class Simulator:
         grid = build_grid(self.robot.lengths, self.options.steps_per_unit, loads, disks)
         lloc, lflt = pack_loads(loads)
         rod_radius = 0.5 * max(u.backbone_diameter for u in self.robot.units)
+        obs = obstacle_rows(tuple(obstacles), rod_radius)
+        fric = np.zeros((0, 4))
+        if np.any(obs[:, 3] > 0):
+            if disks is not None:
+                raise ValueError("obstacle friction: supported with tendon_path='continuous' only")
+            if previous_contact is not None:
+                fric = np.empty((grid.s.size, 4))
+                fric[:, :3] = self._anchors(previous_contact, grid.s)
+                fric[:, 3] = node_weights(grid.s)
         return Problem(
             mode,
             self.kp.up if up is None else up,
@@ -220,12 +249,36 @@ class Simulator:
             np.zeros((N, 2)) if target is None else target,
             np.ones((N, 3, 4)) if mot is None else mot,
             grid,
-            obstacle_rows(tuple(obstacles), rod_radius),
+            obs,
             lloc,
             lflt,
             loads,
             tuple(obstacles),
+            fric,
         )
+
+    def _anchors(self, previous: SimResult | ContactState, s: FloatArray) -> FloatArray:
+        """The previous solve's friction anchors (K+1, 3) on the nodes s (interpolated in s)."""
+        if isinstance(previous, SimResult):
+            previous = previous.contact_state or ContactState(previous.s_m, previous.positions_m)
+        if not isinstance(previous, ContactState):
+            raise ValueError(
+                "previous_contact: expected a SimResult or ContactState, "
+                f"got {type(previous).__name__}"
+            )
+        s0 = np.asarray(previous.s_m, float)
+        a0 = np.asarray(previous.anchors_m, float)
+        if s0.ndim != 1 or a0.shape != (s0.size, 3) or s0.size < 2:
+            raise ValueError(f"previous_contact: anchors {a0.shape} do not match s {s0.shape}")
+        if not (np.all(np.isfinite(s0)) and np.all(np.isfinite(a0))):
+            raise ValueError("previous_contact: contains a non-finite value")
+        if abs(s0[-1] - s[-1]) > 1e-9 * s[-1]:
+            raise ValueError(
+                f"previous_contact: a rod of length {s0[-1]:.6g} m, this one is {s[-1]:.6g} m"
+            )
+        if s0.shape == s.shape and np.array_equal(s0, s):
+            return a0.copy()
+        return np.stack([np.interp(s, s0, a0[:, c]) for c in range(3)], axis=1)
 
     def n_unknowns(self, mode: int) -> int:
         return 6 + {0: 0, 1: 2, 2: 3}[mode] * self.robot.n_units
@@ -259,7 +312,7 @@ class Simulator:
         # fmt: off
         args = (prob.mode, prob.up, kp.phi, kp.rm, prob.Tg, prob.target, prob.mot, kp.sc, g.s,
                 g.step_unit, g.bnode, g.dnode, kp.fd, prob.obs, g.load_node, prob.lloc,
-                prob.lflt, Y)
+                prob.lflt, prob.fric, Y)
         # fmt: on
 
         def f(x: FloatArray) -> FloatArray:
