@@ -12,22 +12,46 @@ from cathsense.estimation.calibration import (
     load_calibration,
 )
 from cathsense.robot import load_robot
-from tests.friction.conftest import free_log, planar_sweep, scaled
+from tests.friction.conftest import free_log, planar_sweep, q_read, scaled
 
 R1 = load_robot("article-1unit")
 R3 = load_robot("article-3unit")
 
 
+@pytest.mark.parametrize("reading", ["shape", "motor"])
 @pytest.mark.parametrize("mu", [0.1, 0.2])
-def test_recovers_mu_and_stiffness(mu):
+def test_recovers_mu_and_stiffness(mu, reading):
+    """Known μ and a 10 % stiffness error, with the direction-dependent common shift of the
+    end tensions a motor-driven plant has (a per-cable log-tension fit read it as μ), and q
+    either the shape itself or read from the motor angles with T_motor (the runtime)."""
     true = scaled(R1, [1.1])  # the description's K is 10 % off
     q = planar_sweep(1)
-    T, _, _ = free_log(R1, true, q, mu, noise=0.005)
-    cal = fit_calibration(R1, q, T, friction=True, stiffness=True)
+    T, T_end, _ = free_log(R1, true, q, mu, noise=0.005, common_shift_N=0.3)
+    from_motor = reading == "motor"
+    q_in = q_read(R1, q, T, T_end) if from_motor else q
+    cal = fit_calibration(R1, q_in, T, friction=True, stiffness=True,
+                          q_from_motor_tension=from_motor)  # fmt: skip
     assert cal.friction is not None and cal.stiffness_scale is not None
     assert abs(cal.friction.mu - mu) <= 0.1 * mu  # issue target: within 10 %
     assert abs(cal.stiffness_scale[0] / 1.1 - 1) <= 0.02  # issue target: within 2 %
     assert cal.friction.reversals > 0 and cal.quality["residual_after_Nmm"][0] < 1.0
+
+
+@pytest.mark.parametrize("mu", [0.1, 0.2])
+def test_recovers_mu_on_the_reference_plant(mu):
+    """The reference simulator's capstan (two-segment cable, slip-based sticking) through
+    check H's sweep and bench reading: μ within 10 %."""
+    from dataclasses import replace
+
+    from cathsense.reproduce.check_h import _sweep
+    from cathsense.sim import SimOptions
+
+    opt = replace(SimOptions(), friction_mu_static=mu, friction_mu_kinetic=mu)
+    q, T = _sweep(R1, opt, "sim", np.random.default_rng(9))
+    cal = fit_calibration(R1, q, T, friction=True)
+    assert cal.friction is not None
+    assert abs(cal.friction.mu - mu) <= 0.1 * mu
+    assert abs(cal.friction.mu - mu) <= 3 * cal.friction.mu_std + 0.03 * mu
 
 
 def test_refuses_sweep_without_reversals():
@@ -66,7 +90,7 @@ def test_refuses_unit_never_bent():
 def test_version_2_round_trip_and_version_1_still_loads(tmp_path):
     q = planar_sweep(1)
     T, _, _ = free_log(R1, scaled(R1, [1.05]), q, 0.15)
-    cal = fit_calibration(R1, q, T, friction=True, stiffness=True)
+    cal = fit_calibration(R1, q, T, friction=True, stiffness=True, q_from_motor_tension=False)
     p2 = tmp_path / "v2.json"
     cal.save(p2)
     back = load_calibration(p2)
@@ -102,7 +126,7 @@ def test_estimator_with_friction_on_simulated_log():
     mu = 0.2
     q = planar_sweep(1, per_leg=25)
     T, _, _ = free_log(R1, R1, q, mu, noise=0.002, seed=3)
-    cal = fit_calibration(R1, q, T, friction=True)
+    cal = fit_calibration(R1, q, T, friction=True, q_from_motor_tension=False)
     t = np.arange(q.shape[0]) * 0.01
     cfg = EstimatorConfig(tension_noise_N=0.05)
     plain = estimate_batch(ContactEstimator(R1, cfg), t, q, T)

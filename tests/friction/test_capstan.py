@@ -13,9 +13,12 @@ from cathsense.estimation.friction import (
     PullDirection,
     cable_wrap,
     plant_motor_tensions,
+    reread_joints,
+    stretch_tension,
+    unit_policy,
 )
 from cathsense.robot import load_robot
-from cathsense.statics import QuasiStaticModel
+from cathsense.statics import QuasiStaticModel, driving_moments
 from tests.tolerances import EXACT
 
 R1 = load_robot("article-1unit")
@@ -134,3 +137,86 @@ def test_stick_interval_contains_truth_on_reversals(mu, gain):
     assert np.any(stick) and err_c[~np.array(stick)].max() < 1e-9  # sliding: exact
     # the stick band grows with μ·Θ·T: at μ = 0.3 most of this trajectory sticks
     assert err_c.mean() < gain * err_u.mean()
+
+
+def test_unit_policy_is_all_or_nothing():
+    d = np.array([[1, -1, -1], [1, STICK, -1], [STICK, STICK, STICK]], dtype=np.int8)
+    d_use, fallback = unit_policy(d)
+    assert fallback.tolist() == [False, True, True]
+    np.testing.assert_array_equal(d_use, [[1, -1, -1], [STICK] * 3, [STICK] * 3])
+
+
+def _moment_errors(mu, mu_used):
+    """Per sample on the reversal log: driving-moment error uncompensated, with the unit
+    policy, and with each cable compensated on its own (the policy it replaces)."""
+    q, T_end, T_m, _ = _reversal_log(mu)
+    cap = CapstanFriction(mu_used)
+    comp = FrictionCompensation(cap, noise_m=0.0)
+    state = FrictionState(R1, comp)
+    errs = np.zeros((q.shape[0], 3))
+    mixed = 0
+    for k in range(q.shape[0]):
+        out = state.step(q[k], T_m[k])
+        per_cable = cap.end_tension(T_m[k], comp.wrap(R1, q[k]), out.direction.astype(float))
+        M = driving_moments(R1, T_end[k])
+        for j, T in enumerate((T_m[k], out.tensions_N, per_cable)):
+            errs[k, j] = np.linalg.norm(driving_moments(R1, T) - M)
+        assert out.fallback is not None
+        mixed += bool(np.any(out.fallback & np.any(out.direction != STICK, axis=-1)))
+    return errs, mixed
+
+
+@pytest.mark.parametrize("mu", [0.1, 0.2, 0.3])
+@pytest.mark.parametrize("factor", [0.5, 1.3, 1.6])
+def test_wrong_mu_never_worse_than_none(mu, factor):
+    """A μ off by −50 … +60 %: the moment is never worse than uncompensated, also while only
+    part of a unit's cables stick (the unit is then read uncompensated)."""
+    errs, mixed = _moment_errors(mu, factor * mu)
+    assert mixed > 0  # the trajectory has partly stuck units
+    assert np.all(errs[:, 1] <= errs[:, 0] * (1 + 1e-9) + 1e-12)
+
+
+def test_partly_compensated_unit_can_be_worse_than_none():
+    """Why the unit policy: compensating the sliding cables of a partly stuck unit with a
+    wrong μ reads a worse moment than no compensation (here up to several times)."""
+    errs, _ = _moment_errors(0.3, 0.15)
+    assert np.any(errs[:, 2] > 1.5 * errs[:, 0])
+
+
+def test_reread_joints_matches_rereading_the_motor_angles():
+    from cathsense.kinematics import joints_from_motor_angles, motor_angles
+
+    rng = np.random.default_rng(2)
+    q = np.stack([rng.uniform(-3, 3, (20, 3)), rng.uniform(0.1, 0.8, (20, 3))], -1)
+    T_m = rng.uniform(3, 20, (20, 3, 3))
+    T_e = T_m * rng.uniform(0.8, 1.2, T_m.shape)
+    theta = motor_angles(R3, q, T_m) + rng.normal(0, 1e-3, T_m.shape)  # any motor angles
+    q_m = joints_from_motor_angles(R3, theta, T_m)
+    np.testing.assert_allclose(
+        reread_joints(R3, q_m, T_m, T_e),
+        joints_from_motor_angles(R3, theta, stretch_tension(R3, T_m, T_e)),
+        atol=1e-12,
+    )
+
+
+def test_stretch_tension_rereads_q_on_the_friction_plant():
+    """The reference plant's cable stretches at T_motor outside, T_end inside: q read from the
+    motor angles with stretch_tension is much closer to the solved shape than with T_motor."""
+    from cathsense.kinematics import joints_from_motor_angles
+    from cathsense.sim import SimOptions, Simulator
+
+    T = np.array([[3.0, 5.0, 7.0]])
+    np.testing.assert_allclose(stretch_tension(R1, T, T), T, rtol=EXACT)
+    sim = Simulator(R1, SimOptions(friction_mu_static=0.2, friction_mu_kinetic=0.2))
+    prev = None
+    for a in (0.6, 0.9, 1.2):  # reeling cable 1 in: it slides towards its motor
+        th = np.array([[a, 0.1, 0.1]])
+        res = sim.solve_motors(th, previous=prev)
+        prev = res.friction
+    assert prev is not None and prev.mode[0, 0] == 1
+    T_m, T_e = prev.tension_motor_N, res.tensions_N
+    err_motor = abs(joints_from_motor_angles(R1, th, T_m)[0, 1] - res.q[0, 1])
+    err_both = abs(
+        joints_from_motor_angles(R1, th, stretch_tension(R1, T_m, T_e))[0, 1] - res.q[0, 1]
+    )
+    assert err_both < 0.4 * err_motor

@@ -3,12 +3,15 @@
 From a recorded contact-free sweep (back and forth over the workspace) the fit
 identifies, in this order:
 
-1. **Cable friction μ** from the hysteresis between pulling and releasing. Per cable,
-   log T_motor = g(q) + μ·Θ(q)·d, with d = ±1 the sliding direction
-   (:mod:`cathsense.estimation.friction`) and g an unknown smooth function of the joint
-   variables (a polynomial in (u, v)) that absorbs every stiffness or geometry error.
-   μ is the part of log T that changes sign with the direction at the same q, so it
-   needs reversals; samples where a cable sticks are left out.
+1. **Cable friction μ** from the hysteresis between pulling and releasing. Per unit,
+   the compensated driving moment M_i(μ) = r_i Σ_j T_ij·e^(−μΘ_ij d_ij)·e_ij, with
+   d = ±1 the sliding direction (:mod:`cathsense.estimation.friction`), must be a
+   function g_i(q) of the joint variables alone, g unknown (it absorbs every stiffness
+   or geometry error). μ is what makes the up and down legs' moments agree at the same
+   q, so it needs reversals; samples where a cable sticks are left out. The moments,
+   not the tensions: friction on a motor-driven plant also shifts a unit's three
+   tensions together, by direction, and that common mode carries no moment. q is
+   re-read with both cable segments' stretch as μ converges.
 2. **Stiffness per unit.** With the tensions compensated, free space gives
    Σ_(k≥i) M̂_k = c_i·K_i κ̂_i (−sin α̂_i, cos α̂_i). What is identifiable is c_i, and
    it is *not* K_i alone: the joint variables are themselves computed from the motor
@@ -43,6 +46,7 @@ from cathsense.estimation.friction import (
     FrictionCompensation,
     cable_wrap,
     pull_directions,
+    reread_joints,
     stick_travel_m,
 )
 from cathsense.kinematics import uv_from_q
@@ -60,6 +64,8 @@ MU_PRIOR = 0.3  # μ assumed for the first stick-exclusion band, before μ is kn
 MIN_WRAP_RAD = math.radians(2.0)  # a sweep whose cables never wrap more cannot show μ
 MIN_FREE_FRACTION = 0.02  # share of the friction signal not explained by q alone
 MAX_MU_STD = 0.02
+MU_ITERATIONS = 6  # Gauss–Newton steps of the moment fit (3–4 settle to MU_TOL)
+MU_TOL = 1e-4
 MIN_BEND_RAD = math.radians(5.0)  # a unit never bent further has no identifiable stiffness
 MAX_SCALE_STD = 0.05
 
@@ -79,7 +85,7 @@ def features(q: ArrayLike) -> FloatArray:
 class FrictionFit:
     """Identified cable friction. mu ± mu_std; wrap convention (shaft_wrap_rad,
     own_fraction) of :func:`cathsense.estimation.friction.cable_wrap`; fit quality:
-    reversals counted, samples left out as sticking, rms of the log-tension fit."""
+    reversals counted, samples left out as sticking, rms of the moment fit (N·m)."""
 
     mu: float
     mu_std: float
@@ -87,7 +93,7 @@ class FrictionFit:
     own_fraction: float = 1.0
     reversals: int = 0
     stick_samples: int = 0
-    log_rms: float = 0.0
+    moment_rms_Nm: float = 0.0
 
     def compensation(self) -> FrictionCompensation:
         return FrictionCompensation(
@@ -105,7 +111,7 @@ class FrictionFit:
             "own_fraction": self.own_fraction,
             "reversals": self.reversals,
             "stick_samples": self.stick_samples,
-            "log_rms": self.log_rms,
+            "moment_rms_Nm": self.moment_rms_Nm,
         }
 
 
@@ -191,10 +197,26 @@ def fit_friction(
     shaft_wrap_rad: float = 0.0,
     own_fraction: float = 1.0,
     band_m: float | None = None,
-) -> tuple[FrictionFit, NDArray[np.int8]]:
+    q_from_motor_tension: bool = True,
+) -> tuple[FrictionFit, NDArray[np.int8], FloatArray]:
     """Identify μ from a free sweep: q (T, N, 2), motor-side tensions (T, N, 3).
 
-    Returns the fit and the direction codes (T, N, 3) used (0 = left out, sticking).
+    Per unit, the compensated driving moment M_i(μ) = r_i Σ_j T_ij e^(−μΘ_ij d_ij) e_ij
+    must be a function of the pose alone in free space, M_i(μ) = g_i(q). Its common mode
+    is invisible there: on a motor-driven plant friction also shifts the three tensions
+    of a unit together, depending on the direction, and a per-cable fit of log T reads
+    that shift as μ. Linearised about the current μ₀, M_i(μ₀) = g_i(q) + (μ − μ₀)·X_i
+    with X_i = r_i Σ_j Θ_ij d_ij T_ij e^(−μ₀Θ_ij d_ij) e_ij; g is removed by a local
+    linear fit in pose space (Robinson's double residual) and μ − μ₀ regressed;
+    Gauss–Newton steps until μ settles.
+
+    q_from_motor_tension: q was read from the motor angles with T_motor (the runtime's
+    reading). Then each step also re-reads q with both cable segments' stretch
+    (:func:`cathsense.estimation.friction.reread_joints`): the reading otherwise misplaces
+    the pose by a direction-dependent amount, which is read as μ too.
+
+    Returns the fit, the direction codes (T, N, 3) used (0 = left out, sticking) and the
+    joint variables (T, N, 2) re-read (q itself without ``q_from_motor_tension``).
     Raises CalibrationError when the sweep cannot show μ.
     """
     wrap = cable_wrap(robot, q, shaft_wrap_rad, own_fraction)
@@ -204,26 +226,24 @@ def fit_friction(
             f"more than {math.degrees(float(wrap.max())):.2f}° "
             f"(need {math.degrees(MIN_WRAP_RAD):.0f}°); bend the units"
         )
-    n_t = q.shape[0]
-    uv = uv_from_q(q).reshape(n_t, -1)
-    k = min(4 * (uv.shape[1] + 1), n_t)
-    if n_t < 4 * (uv.shape[1] + 1):
+    n_t, n = q.shape[0], robot.n_units
+    n_p = 2 * n + 1  # local linear model in pose space: offset + (u, v) per unit
+    k = 4 * n_p
+    if n_t < k:
         raise CalibrationError(
             f"free-motion sweep has {n_t} samples: too few to separate friction from the "
-            f"shape (need at least {4 * (uv.shape[1] + 1)})"
+            f"shape (need at least {k})"
         )
-    _, nbr = cKDTree(uv).query(uv, k)  # neighbours in pose space, both directions
-    A = np.concatenate([np.ones((n_t, k, 1)), uv[nbr] - uv[:, None, :]], axis=2)  # (T, k, p)
-    logT = np.log(np.maximum(tensions, 1e-9)).reshape(n_t, -1)
-    wrap_f = wrap.reshape(n_t, -1)
     mu = MU_PRIOR
+    q_use = q
     fit: FrictionFit | None = None
     d = np.zeros(tensions.shape, dtype=np.int8)
-    for _ in range(2):  # the stick band depends on μ: a prior first, then the estimate
+    for _ in range(MU_ITERATIONS):
+        wrap = cable_wrap(robot, q_use, shaft_wrap_rad, own_fraction)
         band: Any = band_m
         if band is None:
             band = np.maximum(stick_travel_m(robot, tensions, max(mu, 0.02) * 1.5, wrap), 20e-6)
-        d, rev = pull_directions(robot, q, band)
+        d, rev = pull_directions(robot, q_use, band)
         reversals = int(rev.sum())
         if reversals == 0:
             raise CalibrationError(
@@ -231,49 +251,57 @@ def fit_friction(
                 "its direction, so pulling and releasing are never compared (μ not "
                 "identifiable); sweep back and forth"
             )
-        d_f = d.reshape(n_t, -1)
-        x_f = wrap_f * d_f
-        sliding = (d_f != STICK) & (tensions.reshape(n_t, -1) > 0)
-        # partially linear model log T = g(q) + μ·x: take out of x and log T their local
-        # linear fit in pose space (Robinson's double residual), then regress
+        uv = uv_from_q(q_use).reshape(n_t, -1)
+        _, nbr = cKDTree(uv).query(uv, k)  # neighbours in pose space, both directions
+        A = np.concatenate([np.ones((n_t, k, 1)), uv[nbr] - uv[:, None, :]], axis=2)
+        # a unit's moment is usable where its three cables slide
+        sliding = np.all((d != STICK) & (tensions > 0), axis=2)  # (T, N)
+        T_comp = tensions * np.exp(-mu * wrap * d)
+        Y = driving_moments(robot, T_comp)  # (T, N, 2)
+        X = driving_moments(robot, T_comp * wrap * d)
         rx_all, ry_all = [], []
-        for c in range(x_f.shape[1]):
-            w = sliding[nbr, c].astype(float)  # (T, k)
-            P = np.linalg.pinv(A * w[..., None], rcond=1e-9)  # (T, p, k)
-            fx = np.einsum("tk,tk->t", P[:, 0, :], x_f[nbr, c] * w)
-            fy = np.einsum("tk,tk->t", P[:, 0, :], logT[nbr, c] * w)
-            rows = sliding[:, c]
-            rx_all.append((x_f[:, c] - fx)[rows])
-            ry_all.append((logT[:, c] - fy)[rows])
+        for i in range(n):
+            w = sliding[nbr, i].astype(float)  # (T, k)
+            P = np.linalg.pinv(A * w[..., None], rcond=1e-9)[:, 0, :]  # (T, k): local offset
+            rows = sliding[:, i]
+            for c in range(2):
+                fx = np.einsum("tk,tk->t", P, X[nbr, i, c] * w)
+                fy = np.einsum("tk,tk->t", P, Y[nbr, i, c] * w)
+                rx_all.append((X[:, i, c] - fx)[rows])
+                ry_all.append((Y[:, i, c] - fy)[rows])
         rx, ry = np.concatenate(rx_all), np.concatenate(ry_all)
         sxx, sxy = float(rx @ rx), float(rx @ ry)
-        x2 = float(np.sum(x_f[sliding] ** 2))
+        x2 = float(np.sum(X[sliding] ** 2))
         if x2 == 0.0 or sxx < MIN_FREE_FRACTION * x2:
             raise CalibrationError(
                 "free-motion sweep does not excite the cable friction: the sliding direction "
                 "is (almost) a function of the pose, so friction cannot be told from the "
                 "shape; revisit the same poses in both directions"
             )
-        mu = sxy / sxx
-        res = ry - mu * rx
-        s2 = float(res @ res) / max(res.size - 1, 1) * k / (k - A.shape[2])
-        mu_std = math.sqrt(s2 / sxx)
+        step = sxy / sxx
+        res = ry - step * rx
+        s2 = float(res @ res) / max(res.size - 1, 1) * k / (k - n_p)
+        mu_prev, mu = mu, mu + step
         fit = FrictionFit(
             max(mu, 0.0),
-            mu_std,
+            math.sqrt(s2 / sxx),
             shaft_wrap_rad,
             own_fraction,
             reversals,
             int((d == STICK).any(axis=(1, 2)).sum()),
             math.sqrt(s2),
         )
+        if q_from_motor_tension:
+            q_use = reread_joints(robot, q, tensions, tensions * np.exp(-mu * wrap * d))
+        if abs(mu - mu_prev) < MU_TOL:
+            break
     assert fit is not None
     if fit.mu_std > MAX_MU_STD:
         raise CalibrationError(
             f"free-motion sweep does not excite the cable friction enough: μ = {fit.mu:.3f} "
             f"± {fit.mu_std:.3f} (need ± {MAX_MU_STD}); sweep longer or with more reversals"
         )
-    return fit, d
+    return fit, d, q_use
 
 
 def fit_stiffness(
@@ -324,11 +352,15 @@ def fit_calibration(
     shaft_wrap_rad: float = 0.0,
     own_fraction: float = 1.0,
     band_m: float | None = None,
+    q_from_motor_tension: bool = True,
 ) -> Calibration:
     """Fit from free motion: q (T, N, 2), motor-side tensions (T, N, 3), in time order.
 
     friction: identify μ (needs reversals); stiffness: identify c_i (needs every unit
     bent). The residual baseline is always fitted, on top of both.
+    q_from_motor_tension: q was read from the motor angles with the motor-side tensions
+    (the runtime's reading); with friction, stiffness and residual are then fitted on q
+    re-read with the compensated tensions (:func:`fit_friction`).
     """
     qa = np.asarray(q, dtype=float)
     T = np.asarray(tensions, dtype=float)
@@ -349,7 +381,9 @@ def fit_calibration(
     rows = np.ones((qa.shape[0], n), dtype=bool)
     T_end = T
     if friction:
-        fr, d = fit_friction(robot, qa, T, shaft_wrap_rad, own_fraction, band_m)
+        fr, d, qa = fit_friction(
+            robot, qa, T, shaft_wrap_rad, own_fraction, band_m, q_from_motor_tension
+        )
         comp = fr.compensation()
         wrap = comp.wrap(robot, qa)
         T_end = comp.capstan.end_tension(T, wrap, d.astype(float))
@@ -434,7 +468,7 @@ def load_calibration(path: str | Path) -> Calibration:
                 float(f.get("own_fraction", 1.0)),
                 int(f.get("reversals", 0)),
                 int(f.get("stick_samples", 0)),
-                float(f.get("log_rms", 0.0)),
+                float(f.get("moment_rms_Nm", 0.0)),
             )
             fr.compensation()  # validates the values
         except (KeyError, TypeError, ValueError) as exc:

@@ -28,6 +28,9 @@ Choices this module makes (tested in tests/friction/):
   the half-width as an extra tension uncertainty. The estimator inflates its noise
   with it (a higher significance threshold) and marks the sample uncertain. So a
   reversal can never make the estimate worse than no compensation.
+- **Unit policy.** A unit is compensated all or nothing (:func:`unit_policy`): while
+  any of its cables sticks, its three cables are read uncompensated with the stick
+  interval as noise. A partly compensated unit can read a worse moment than none.
 """
 
 from __future__ import annotations
@@ -38,8 +41,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cathsense.kinematics import cable_pulls
-from cathsense.kinematics.driving import cable_free_lengths
+from cathsense.kinematics import cable_pulls, joints_from_pulls
+from cathsense.kinematics.driving import cable_stretch
 from cathsense.robot import Robot
 
 FloatArray = NDArray[np.float64]
@@ -135,18 +138,67 @@ def cable_wrap(
     return np.asarray(np.repeat(theta[..., None], 3, axis=-1), dtype=np.float64)
 
 
+def stick_compliance_m_per_N(robot: Robot) -> FloatArray:
+    """Compliance ℓ_in/(E·A) (m/N) of each unit's cables inside the robot, (N, 1).
+
+    While a cable sticks in its holes no cable crosses from the motor side into the robot,
+    so a pull the shape imposes (the geometric s_ij) stretches only the segment inside,
+    ℓ_in = Σ_(k≤i) L_k (the reference simulator's stuck cable, :mod:`cathsense.sim.friction`).
+    A motor that follows the pull also swings the motor-side tension, which only shortens
+    the travel: ℓ_in alone is the conservative bound.
+    """
+    return np.asarray(np.cumsum(robot.lengths)[:, None] / robot.cables.axial_stiffness)
+
+
+def stretch_tension(
+    robot: Robot, tension_motor_N: ArrayLike, tension_end_N: ArrayLike
+) -> FloatArray:
+    """The uniform tension (N) that stretches a cable as much as its two segments, (..., N, 3).
+
+    With friction lumped between the motor side (ℓ_routed at T_motor) and the robot (ℓ_in at
+    T_end, :func:`stick_compliance_m_per_N`), the cable stretches by
+    (ℓ_routed·T_motor + ℓ_in·T_end)/(E·A). Reading q from motor angles with T_motor alone
+    misplaces it by ℓ_in·(T_motor − T_end)/(E·A) of pull, a direction-dependent error;
+    pass this tension instead (:func:`cathsense.kinematics.joints_from_motor_angles`).
+    """
+    l_in = np.cumsum(robot.lengths)[:, None]
+    l_out = robot.cables.routed_length
+    Tm = np.asarray(tension_motor_N, float)
+    Te = np.asarray(tension_end_N, float)
+    return np.asarray((l_out * Tm + l_in * Te) / (l_out + l_in), dtype=np.float64)
+
+
+def reread_joints(
+    robot: Robot, q: ArrayLike, tension_motor_N: ArrayLike, tension_end_N: ArrayLike
+) -> FloatArray:
+    """q read from motor angles with T_motor, re-read with both segments' stretch, (..., N, 2).
+
+    q (..., N, 2) as the runtime reads it (motor angles and the motor-side tensions);
+    tensions (..., N, 3). Same result as re-reading the motor angles with
+    :func:`stretch_tension`, without them: the reading is linear in the pulls and ignores
+    their common mode, so the motor angles are recovered from q and T_motor exactly.
+    """
+    Tm = np.asarray(tension_motor_N, dtype=float)
+    Ts = stretch_tension(robot, Tm, tension_end_N)
+    s = cable_pulls(robot, np.asarray(q, dtype=float))
+    return np.asarray(
+        joints_from_pulls(robot, s + cable_stretch(robot, Tm) - cable_stretch(robot, Ts)),
+        dtype=np.float64,
+    )
+
+
 def stick_travel_m(
     robot: Robot, tension_N: ArrayLike, mu: float, wrap_rad: ArrayLike
 ) -> FloatArray:
     """Pull travel (m) a reversal needs before the cable slides again, (..., N, 3).
 
-    Stuck in its holes, the cable's tension at the motor must swing by
-    T·(e^(2μΘ) − 1) before the capstan reverses; the cable's elastic compliance
-    ℓ/(E·A) turns that into motor travel. Doubled as a margin for the backbone's
-    own compliance, which this neglects.
+    Stuck in its holes, the end tension must swing by T·(e^(2μΘ) − 1) relative to the
+    motor side before the capstan reverses; the compliance of the cable inside the robot
+    (:func:`stick_compliance_m_per_N`) turns that into pull travel. Doubled as a margin for
+    the backbone's own compliance, which this neglects.
     """
     T = np.asarray(tension_N, float)
-    comp = cable_free_lengths(robot)[:, None] / robot.cables.axial_stiffness
+    comp = stick_compliance_m_per_N(robot)
     return np.asarray(
         2.0 * np.abs(T) * np.expm1(2.0 * mu * np.asarray(wrap_rad)) * comp, dtype=np.float64
     )
@@ -262,16 +314,35 @@ def pull_directions(
 
 @dataclass(frozen=True)
 class Compensated:
-    """One sample's friction-compensated tensions (N, 3), extra noise std (N, 3) N,
-    directions (N, 3) and whether any cable sticks."""
+    """One sample's friction-compensated tensions (N, 3), extra noise std (N, 3) N, the
+    tracker's directions (N, 3), and the units read uncompensated (N,) bool (some of their
+    cables stick: :meth:`FrictionState.step`)."""
 
     tensions_N: FloatArray
     extra_std_N: FloatArray
     direction: IntArray
+    fallback: NDArray[np.bool_] | None = None
 
     @property
     def sticking(self) -> bool:
         return bool(np.any(self.direction == STICK))
+
+
+def unit_policy(direction: ArrayLike) -> tuple[IntArray, NDArray[np.bool_]]:
+    """The direction codes to compensate with, (N, 3), and the units left uncompensated (N,).
+
+    A unit is compensated all or nothing: if any of its cables sticks, all three are read
+    uncompensated (code STICK). Why: a unit's driving moment sees only the differential
+    part of its cable errors; uncompensated, the errors μΘ·T_j·d_j partly cancel in it.
+    Compensating some cables and not others breaks that cancellation, and with a μ off
+    its true value (a cable flagged as stuck through a phase while the others are
+    compensated) the moment can come out worse than uncompensated. All three cables of a
+    unit share Θ, so compensating them together with μ' scales each cable's error, and
+    so the moment's, by |1 − μ'/μ| to first order: never worse than none for 0 ≤ μ' ≤ 2μ.
+    """
+    d = np.asarray(direction, dtype=np.int8)
+    fallback = np.any(d == STICK, axis=-1)
+    return np.asarray(np.where(fallback[..., None], STICK, d), dtype=np.int8), fallback
 
 
 class FrictionState:
@@ -286,20 +357,28 @@ class FrictionState:
         self.tracker.reset()
 
     def step(self, q: FloatArray, tension_motor_N: FloatArray) -> Compensated:
-        """Compensate one valid sample: q (N, 2), motor-side tensions (N, 3)."""
+        """Compensate one valid sample: q (N, 2), motor-side tensions (N, 3).
+
+        Units with a sticking cable are read uncompensated (:func:`unit_policy`), with the
+        stick interval's half-width as extra noise on all their cables: a sliding cable's
+        end tension lies inside that interval too.
+        """
         wrap = self.comp.wrap(self.robot, q)
         band = self.comp.band(self.robot, tension_motor_N, wrap)
-        # the reading-noise tolerance never exceeds a quarter of the physical stick travel:
+        # the reading-noise tolerance never exceeds an eighth of the physical stick travel
+        # (at a quarter a reversal could pass half-way unflagged, where compensating stops
+        # beating none):
         # a slack, barely wrapped cable reverses within microns
         travel = stick_travel_m(self.robot, tension_motor_N, self.comp.capstan.mu_stick, wrap)
-        noise = np.minimum(self.comp.noise_m, 0.125 * travel)
+        noise = np.minimum(self.comp.noise_m, 0.0625 * travel)
         d = self.tracker.update(cable_pulls(self.robot, q), band, noise)
+        d_use, fallback = unit_policy(d)
         cap = self.comp.capstan
-        T = cap.end_tension(tension_motor_N, wrap, d.astype(float))
-        extra = np.where(d == STICK, cap.stick_half_width(tension_motor_N, wrap), 0.0)
+        T = cap.end_tension(tension_motor_N, wrap, d_use.astype(float))
+        extra = np.where(d_use == STICK, cap.stick_half_width(tension_motor_N, wrap), 0.0)
         if self.comp.mu_std > 0:
             extra = np.hypot(extra, T * wrap * self.comp.mu_std)
-        return Compensated(T, np.asarray(extra, dtype=np.float64), d)
+        return Compensated(T, np.asarray(extra, dtype=np.float64), d, fallback)
 
 
 def plant_motor_tensions(
@@ -316,9 +395,10 @@ def plant_motor_tensions(
     q (T, N, 2) the shape actually taken, tension_end_N (T, N, 3) the tensions the
     structure needs (a frictionless solve). Each cable carries a capstan state
     λ ∈ [−1, 1] (+1: fully sliding while pulled, −1: while released) that moves with
-    the geometric pull by Δλ = 2·Δs / travel, travel = T·(e^(2μΘ) − 1)·ℓ/(E·A): the
-    motor-side tension swing a reversal needs, stretched through the cable's
-    compliance (a Dahl-like stick, linear in travel). T_motor = T_end·exp(μΘλ).
+    the geometric pull by Δλ = 2·Δs / travel, travel = T·(e^(2μΘ) − 1)·ℓ_in/(E·A): the
+    tension swing a reversal needs, stretched through the compliance of the cable inside
+    the robot (:func:`stick_compliance_m_per_N`; a Dahl-like stick, linear in travel).
+    T_motor = T_end·exp(μΘλ).
     Returns (T_motor (T, N, 3), λ (T, N, 3)). state0: λ before the first sample.
     """
     qa = np.asarray(q, dtype=float)
@@ -329,7 +409,7 @@ def plant_motor_tensions(
         )
     wrap = cable_wrap(robot, qa, shaft_wrap_rad, own_fraction)
     s = cable_pulls(robot, qa)
-    comp = cable_free_lengths(robot)[:, None] / robot.cables.axial_stiffness
+    comp = stick_compliance_m_per_N(robot)
     lam = np.zeros_like(Te)
     cur = np.broadcast_to(np.asarray(state0, dtype=float), Te.shape[1:]).copy()
     for k in range(Te.shape[0]):

@@ -14,12 +14,21 @@ The reference simulator's motors hold with capstan friction (static = kinetic μ
    rises by E_H_APPROACH_DEG over the ramp after a pre-roll without load, so each
    cable's sliding direction is defined. The estimator derives it from successive
    samples' joint variables (:class:`cathsense.estimation.friction.FrictionState`),
-   as the runtime does; it never sees the plant's friction state.
+   as the runtime does; it never sees the plant's friction state. Once a cable's
+   direction is known, q is re-read from the motor angles with the stretch of both cable
+   segments (T_motor outside, the compensated T_end inside:
+   :func:`cathsense.estimation.friction.stretch_tension`).
 3. The torque about o_0 with the contact point known (E's scored figure) is computed
    from the motor-side tensions uncompensated, compensated with the identified μ,
    and compensated with the true μ. Errors are relative to the phase's full scale,
    as in E. Samples where the compensation reports a sticking cable are counted and
-   scored separately (the estimator marks them uncertain).
+   scored separately (the estimator marks them uncertain). A unit with some cables
+   sticking is read uncompensated as a whole
+   (:func:`cathsense.estimation.friction.unit_policy`).
+
+The 'kinematic' plant's cables carry T_end over their whole length (friction at the
+drum), which the estimator's two-segment re-read of q does not model: even the true μ
+leaves 10–20 % there, and the identified μ is biased high. It is a diagnostic, not scored.
 """
 
 from __future__ import annotations
@@ -42,6 +51,7 @@ from cathsense.estimation.friction import (
     FrictionCompensation,
     FrictionState,
     plant_motor_tensions,
+    stretch_tension,
 )
 from cathsense.kinematics import forward, joints_from_motor_angles, motor_angles
 from cathsense.reproduce.checks import (
@@ -174,7 +184,6 @@ def _phase(
         T_est = _read(robot, T_m[k], rng)
         q_est = joints_from_motor_angles(robot, theta, T_est)
         truth = res.loads[0].torque_about_unit_base_Nm[c] if tau > 0 else np.zeros(3)
-        frames, uv, sens = bind_observation(robot, cc, q_est)
         noise_N = NOISE * float(T_est.mean()) / math.sqrt(E_READS)
         row: dict[str, Any] = {
             "beta_deg": float(b),
@@ -185,13 +194,18 @@ def _phase(
         for name in comps:
             T_use, extra = T_est, np.zeros_like(T_est)
             sticking = False
+            q_use = q_est
             if name in states:
                 out = states[name].step(q_est, T_est)
                 T_use, extra, sticking = out.tensions_N, out.extra_std_N, out.sticking
-            dM = driving_moments(robot, T_use) - model.moments(q_est)
+                # the cable inside the robot carries T_end, not T_motor: re-read q from the
+                # stretch of both segments once the direction is known
+                q_use = joints_from_motor_angles(robot, theta, stretch_tension(robot, T_est, T_use))
+            dM = driving_moments(robot, T_use) - model.moments(q_use)
             std = np.sqrt(
                 dM_noise_std(robot, noise_N) ** 2 + robot.hole_radii**2 * np.sum(extra**2, 1)
             )
+            frames, uv, sens = bind_observation(robot, cc, q_use)
             known = solve_force_at_point(sens, frames, uv, robot.lengths, dM, c, sigma, std)
             row[f"{name}_Nmm"] = (known.torque_origin_base / NMM).tolist()
             row[f"{name}_uncertain"] = bool(sticking)
@@ -246,6 +260,13 @@ def check_H(
                     for x in ph["rows"]
                     if x["applied_Nmm"] > 0
                 )
+            # the safety target: the identified μ never makes a phase worse than none
+            summary["compensated_not_worse"] = all(
+                c is None or u is None or c <= u + 1e-9
+                for c, u in zip(
+                    summary["compensated_pct"], summary["uncompensated_pct"], strict=True
+                )
+            )
             by_mu[f"{mu:g}"] = {
                 "mu": mu,
                 "mu_identified": cal.friction.mu,
@@ -287,12 +308,13 @@ def describe(r: dict[str, Any]) -> str:
                 f"± {v['mu_identified_std']:.3f}; uncompensated {v['max_uncompensated_pct']:.1f} "
                 f"→ compensated {v['max_compensated_pct']:.1f} (true μ: "
                 f"{max(x for x in v['true_mu_pct'] if x is not None):.1f}); "
-                f"{v['compensated_uncertain_rows']} uncertain rows."
+                f"{v['compensated_uncertain_rows']} uncertain rows"
+                f"{'' if v['compensated_not_worse'] else '; WORSE than uncompensated'}."
             )
     parts.append(
-        "Plant 'sim' is the reference simulator's capstan (its sliding state follows a "
-        "tension rule); plant 'kinematic' applies the capstan law to the frictionless "
-        "simulator with the sliding direction of the shape actually taken. The target "
+        "Plant 'sim' is the reference simulator's capstan (its sliding state follows each "
+        "cable's slip through its holes); plant 'kinematic' applies the capstan law to the "
+        "frictionless simulator with the sliding direction of the shape actually taken. The target "
         f"(≤ {H_TARGET_PCT:.0f} % at μ = 0.2) is scored on plant 'sim'."
     )
     return " ".join(parts)
