@@ -31,6 +31,13 @@ class TerminalExperimenter:
             return True
         return bool(click.confirm(message, default=False, err=True))
 
+    def wait(self, message: str) -> None:
+        """Block until the experimenter presses Enter (not with ``--yes``)."""
+        if self.yes:
+            click.echo(f"{message} [started by --yes]", err=True)
+            return
+        click.prompt(message, default="", show_default=False, err=True, prompt_suffix=" ")
+
     def tlx(self, subject: str, condition: str) -> dict[str, float] | None:
         from cathsense.study.runner import TLX_SCALES
 
@@ -118,9 +125,41 @@ def study() -> None:
     type=click.Choice(["sim", "master"]),
     default="sim",
     show_default=True,
-    help="Who is at the master: the simulated operator, or a person (issue 7).",
+    help="Who is at the master: the simulated operator, or a person through the runtime.",
 )
 @click.option("--operator-seed", type=int, default=0, show_default=True)
+@click.option(
+    "--master-device",
+    type=click.Choice(["web", "touch", "gamepad", "spacemouse", "script"]),
+    default="web",
+    show_default=True,
+    help="With --operator master: the device (web = the browser view's controls; "
+    "script = a scripted operator for dry runs, 'end' when the script is done).",
+)
+@click.option(
+    "--script",
+    "script_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Master script (CSV) for --master-device script.",
+)
+@click.option(
+    "--plant",
+    type=click.Choice(["quasistatic", "cosserat"]),
+    default="quasistatic",
+    show_default=True,
+    help="With --operator master: the sim plant.",
+)
+@click.option("--rate", "rate_hz", type=float, default=1000.0, show_default=True)
+@click.option("--no-view", is_flag=True, help="With --operator master: no browser view.")
+@click.option("--host", default="127.0.0.1", show_default=True, help="Browser view address.")
+@click.option("--port", type=int, default=8080, show_default=True, help="Browser view port.")
+@click.option(
+    "--virtual-time",
+    is_flag=True,
+    help="With --master-device script: run on a virtual clock (dry runs, CI).",
+)
+@click.option("--watchdog-ms", type=float, default=50.0, show_default=True)
 @click.option(
     "--repair-partial",
     is_flag=True,
@@ -134,9 +173,23 @@ def run(
     yes: bool,
     operator: str,
     operator_seed: int,
+    master_device: str,
+    script_path: Path | None,
+    plant: str,
+    rate_hz: float,
+    no_view: bool,
+    host: str,
+    port: int,
+    virtual_time: bool,
+    watchdog_ms: float,
     repair_partial: bool,
 ) -> None:
-    """Run (or resume) one subject's session of STUDY_FILE."""
+    """Run (or resume) one subject's session of STUDY_FILE.
+
+    With --operator master each trial runs in the teleoperation runtime: the subject
+    drives the robot in the browser view (or a hardware master) and presses "End" there,
+    or Enter in this terminal; the experimenter starts each trial with Enter.
+    """
     from cathsense.robot import load_robot
     from cathsense.study.definition import check_subject_id, load_study, resolve_robot_path
     from cathsense.study.runner import ChecklistRefusedError, RestRefusedError, run_subject
@@ -146,11 +199,22 @@ def run(
     definition = load_study(study_file)
     if subject not in definition.subjects:
         raise CLIError(f"--subject: {subject} is not listed in {study_file}")
-    if operator == "master":
+    if operator == "sim":
+        for flag, given in (("--script", script_path is not None), ("--no-view", no_view)):
+            if given:
+                raise CLIError(f"{flag}: only with --operator master")
+    if master_device == "script" and script_path is None:
+        raise CLIError("--master-device script: give --script FILE")
+    if script_path is not None and master_device != "script":
+        raise CLIError("--script: only with --master-device script")
+    if script_path is not None and not script_path.is_file():
+        raise CLIError(f"--script: {script_path}: no such file")
+    if virtual_time and master_device != "script":
         raise CLIError(
-            "--operator master: the master-device runtime (issue 7) is not available yet; "
-            "use --operator sim"
+            "--virtual-time: only with --master-device script (a person needs real time)"
         )
+    if not (rate_hz > 0 and watchdog_ms > 0):
+        raise CLIError("--rate and --watchdog-ms: must be > 0")
     folder = out_dir or study_file.parent / f"{definition.name}-data"
     store = _open_store(
         folder, study_file.read_text(encoding="utf-8"), definition.sha256, repair_partial
@@ -167,7 +231,37 @@ def run(
             f"  trial {rec['trial']} ({'training' if rec['training'] else rec['scene']}): "
             f"{rec['completion_time_s']:.2f} s, max torque {rec['max_torque_truth_Nmm']:.1f} N·mm, "
             f"{'free' if rec['free_at_end'] else 'STILL IN CONTACT'} at {rec['ended_by']}"
+            + (
+                f", feedback on {rec['feedback_on_fraction']:.0%} of ticks"
+                if "feedback_on_fraction" in rec
+                else ""
+            )
         )
+        if rec.get("feedback_on_fraction") == 0.0:
+            exp.info("  warning: the condition's feedback never switched on in this trial")
+
+    who: Any
+    if operator == "master":
+        import sys
+
+        from cathsense.study.human import RuntimeTrials
+
+        who = RuntimeTrials(
+            master=master_device,
+            script=script_path,
+            plant=plant,
+            rate_Hz=rate_hz,
+            realtime=not virtual_time,
+            view=not no_view,
+            host=host,
+            port=port,
+            terminal_end=sys.stdin.isatty(),
+            experimenter=exp,
+            watchdog_s=watchdog_ms * 1e-3,
+        )
+    else:
+        who = _sim_operator(operator_seed, subject)
+    from cathsense.study.human import TrialAbortedError
 
     try:
         status = run_subject(
@@ -175,12 +269,14 @@ def run(
             robot,
             store,
             subject,
-            _sim_operator(operator_seed, subject),
+            who,
             exp,
             override_rest=override_rest,
             on_trial=show,
         )
-    except (RestRefusedError, ChecklistRefusedError) as exc:
+    except (RestRefusedError, ChecklistRefusedError, TrialAbortedError) as exc:
+        raise CLIError(str(exc)) from None
+    except ValueError as exc:  # e.g. a scene that starts out of contact in the runtime plant
         raise CLIError(str(exc)) from None
     click.echo(f"{subject}: {status}; data in {folder}")
 

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from scipy import optimize, stats
 
-from cathsense.study.store import RECORDS, read_records
+from cathsense.study.store import LOG_FORMATS, RECORDS, check_trial_log, read_records
 
 ALPHA = 0.05
 CONDS = ("torque", "vibrotactile")
@@ -119,6 +119,28 @@ class StudyData:
     overrides: list[dict[str, Any]]
     tlx: list[dict[str, Any]]
     repairs: list[dict[str, Any]]
+    logs: dict[str, Any] | None = None  # per-trial log check (formats, problems)
+
+
+def check_logs(folder: Path, recs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Every trial record's log: how many per format (MCAP, or JSON Lines in folders from
+    before the MCAP switch; "none" for records that name no log) and what is wrong
+    (missing file, sha256 differs from the record)."""
+    formats = {f: 0 for f in (*LOG_FORMATS, "none")}
+    problems: list[str] = []
+    for r in recs:
+        if r["kind"] != "trial":
+            continue
+        if not r.get("log"):
+            formats["none"] += 1
+            continue
+        fmt = str(r.get("log_format", "jsonl"))  # folders before the MCAP switch: jsonl
+        formats[fmt] = formats.get(fmt, 0) + 1
+        if (why := check_trial_log(folder, r)) is not None:
+            problems.append(
+                f"{r.get('subject')} stage {r.get('stage')} trial {r.get('trial')}: {why}"
+            )
+    return {"formats": formats, "problems": problems}
 
 
 def load_data(folder: str | Path) -> StudyData:
@@ -150,6 +172,7 @@ def load_data(folder: str | Path) -> StudyData:
         overrides=[r for r in recs if r["kind"] == "rest_override"],
         tlx=[r for r in recs if r["kind"] == "tlx"],
         repairs=[r for r in recs if r["kind"] == "repair"],
+        logs=check_logs(Path(folder), recs),
     )
 
 
@@ -211,6 +234,12 @@ def analyze(data: StudyData) -> dict[str, Any]:
         for c in CONDS
     }
     out["timeouts"] = timeouts
+    ops: dict[str, int] = {}
+    for r in data.trials:
+        key = str(r.get("operator", "sim"))
+        ops[key] = ops.get(key, 0) + 1
+    out["operators"] = ops
+    out["logs"] = data.logs
     out["rest_overrides"] = len(data.overrides)
     out["repairs"] = len(data.repairs)
     return out
@@ -312,11 +341,22 @@ def report_md(result: dict[str, Any], figure_name: str) -> str:
         f"- Timeouts: {result['timeouts']}",
         f"- Rest overrides recorded: {result['rest_overrides']}; "
         f"store repairs: {result['repairs']}",
+        f"- Recorded trials by operator: {result.get('operators', {})}",
+        *_log_lines(result.get("logs")),
         "",
         f"![Fig. 14 style]({figure_name})",
         "",
     ]
     return "\n".join(lines)
+
+
+def _log_lines(logs: dict[str, Any] | None) -> list[str]:
+    if not logs:
+        return []
+    fmts = ", ".join(f"{k} {v}" for k, v in logs["formats"].items() if v)
+    lines = [f"- Trial logs: {fmts or 'none'}; problems: {len(logs['problems'])}"]
+    lines += [f"  - {p}" for p in logs["problems"]]
+    return lines
 
 
 def run_analysis(folder: str | Path) -> dict[str, Any]:

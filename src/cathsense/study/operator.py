@@ -5,8 +5,9 @@ only what the trial's condition renders — the glove command (``vibrotactile``)
 the torque the master renders on the hand (``torque``) — and gets back an
 :class:`Action`: the master's rotation increment (3,) rad in the master frame,
 which the runner maps 1:1 onto a rotation of the driven unit in frame {0}
-(master frame aligned with {0}), and whether "end" was pressed. A human at a real
-master (issue 7's runtime) implements the same two methods.
+(master frame aligned with {0}), and whether "end" was pressed. A person at a real
+master does not go through this interface: their trials run in the teleoperation
+runtime (:class:`cathsense.study.human.RuntimeTrials`).
 
 The simulated operator (:class:`SimulatedOperator`, parameters :class:`OperatorParams`)
 is a small, documented model, not a fit to the article:

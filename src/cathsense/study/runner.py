@@ -15,7 +15,8 @@ mapped onto the driven unit's joint variables, until the operator presses "end"
 (or ``trial_timeout_s``). Recorded: completion time, the maximum contact torque
 (truth: moment of the contact loads about o_(c−1); estimate: the rendered
 article's torque), whether the robot was truly free at "end", the tip path, and
-a per-trial log.
+the trial's MCAP log. That is the simulated operator (:class:`SimTrialRunner`); a
+person at the master runs the trial in the runtime (:mod:`cathsense.study.human`).
 
 Resume: the plan of every stage is a pure function of (definition, subject), and
 every trial's random stream of (seed, subject, stage, trial), so a session that
@@ -26,18 +27,19 @@ trials as an uninterrupted one.
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any, Protocol
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Protocol, cast
 
 import numpy as np
 from numpy.typing import NDArray
 
+from cathsense.devices.master.base import MasterInput
 from cathsense.estimation import ContactEstimator, EstimatorConfig
-from cathsense.kinematics import forward, q_from_uv, uv_from_q
+from cathsense.kinematics import arc_points, forward, motor_angles, q_from_uv, uv_from_q
 from cathsense.render import (
     ALL_OFF,
     Calibration,
@@ -54,10 +56,10 @@ from cathsense.robot import Robot
 from cathsense.study.definition import Scene, StudyDefinition
 from cathsense.study.operator import Cue, Operator
 from cathsense.study.plant import Plant, QuasiStaticPlant, obstacle_for_contact, truth_torque
-from cathsense.study.store import StudyStore, trial_log
+from cathsense.study.store import StudyStore, trial_recorder
 
 FloatArray = NDArray[np.float64]
-LOG_FORMAT = "jsonl"  # cathsense.io.recording (MCAP) did not exist yet; see docs/study.md
+LOG_FORMAT = "mcap"  # per-trial logs through cathsense.io.recording (old folders: "jsonl")
 
 
 class RestRefusedError(RuntimeError):
@@ -133,8 +135,8 @@ def render_settings(study: StudyDefinition) -> RenderSettings:
 
 
 def open_glove() -> Any:
-    """The one dependency on the glove devices: the in-process ``sim`` backend (it keeps
-    the commanded state). A real glove plugs in here once issue 7's runtime exists."""
+    """The simulated operator's glove: the in-process ``sim`` backend (it keeps the
+    commanded state). Human trials use the runtime's glove (cathsense.study.human)."""
     from cathsense.devices.glove import open_glove as _open
 
     return _open("sim")
@@ -164,6 +166,86 @@ def apply_master(
     return out
 
 
+def estimate_payload(est: Any) -> dict[str, Any]:
+    """The estimator's output as the runtime records it on ``/estimate``."""
+    out: dict[str, Any] = {
+        "contact_unit": int(est.contact_unit),
+        "valid": bool(est.valid),
+        "torque_base_Nm": est.torque_base,
+        "torque_local_Nm": est.torque_local,
+        "dM_Nm": est.dM,
+        "observable": bool(est.observable),
+    }
+    if est.observable:
+        out["force_base_N"] = est.force_base
+        out["contact_s"] = est.contact_s
+        out["torque_origin_base_Nm"] = est.torque_origin_base
+    return out
+
+
+def truth_payload(
+    robot: Robot,
+    q: FloatArray,
+    points_m: FloatArray,
+    forces_N: FloatArray,
+    units: Any,
+    torque_Nm: FloatArray,
+    tip_m: FloatArray | None = None,
+) -> dict[str, Any]:
+    """The ``/truth`` message (the plant's ground truth): q (N, 2), contacts (C, 3) points
+    and forces in {0} with their 1-based units, per-unit moment (N, 3) about o_(i−1), its
+    largest magnitude, and the tip position (3,) (``tip_m``, computed if not given)."""
+    mags = np.linalg.norm(torque_Nm, axis=1)
+    return {
+        "q_rad": q,
+        "in_contact": bool(len(units)),
+        "contact_units": [int(u) for u in units],
+        "contact_points_m": points_m,
+        "contact_forces_N": forces_N,
+        "torque_Nm": torque_Nm,
+        "max_torque_Nm": float(np.max(mags)) if mags.size else 0.0,
+        "tip_m": forward(robot, q)[-1, :3, 3] if tip_m is None else tip_m,
+    }
+
+
+def _log_step(
+    log: Any,
+    robot: Robot,
+    t: float,
+    q: FloatArray,
+    frames: FloatArray,
+    out: Any,
+    truth_tq: FloatArray,
+    est: Any,
+    glove_cmd: GloveCommand | None,
+    master_tau: FloatArray | None,
+    action: Any,
+    first: bool,
+) -> None:
+    """One step of a simulated trial on the runtime's channels (set-point, tensions,
+    estimate, glove or master feedback) plus ``/truth`` and ``/operator/action``."""
+    if first:
+        log.write("/trial/event", t, {"event": "start"})
+    log.setpoint(t, motor_angles(robot, q), q)  # the study plant holds q (Assumption 2)
+    log.tensions(t, out.tensions)
+    log.estimate(t, estimate_payload(est))
+    if glove_cmd is not None:
+        log.glove_command(t, glove_cmd)
+    if master_tau is not None:
+        log.master_feedback(t, np.zeros(3), master_tau)
+    loads = out.truth_loads
+    pts = np.array(
+        [arc_points(robot, q, ld.unit, [ld.sigma], frames)[0, :3, 3] for ld in loads]
+    ).reshape(-1, 3)
+    forces = np.array([ld.force for ld in loads]).reshape(-1, 3)
+    units = [ld.unit + 1 for ld in loads]
+    tip = frames[-1, :3, 3]
+    log.write("/truth", t, truth_payload(robot, q, pts, forces, units, truth_tq, tip))
+    log.write(
+        "/operator/action", t, {"master_delta_rad": action.master_delta_rad, "end": action.end}
+    )
+
+
 def run_trial(
     study: StudyDefinition,
     robot: Robot,
@@ -174,8 +256,9 @@ def run_trial(
     log: Any | None = None,
     plant: Plant | None = None,
 ) -> dict[str, Any]:
-    """Run one trial; returns the record's measured fields. ``log``: a text file that
-    gets one JSON line per step (or None). ``plant``: default the quasi-static plant."""
+    """Run one trial; returns the record's measured fields. ``log``: a
+    :class:`cathsense.io.recording.Recorder` that gets every signal of every step (see
+    :func:`_log_step`), or None. ``plant``: default the quasi-static plant."""
     rng = np.random.default_rng(seed)
     q = np.radians(np.array(scene.q_deg, dtype=float))
     c = scene.contact_unit - 1
@@ -218,7 +301,8 @@ def run_trial(
             if tip_prev is not None:
                 path_len += float(np.linalg.norm(tip - tip_prev))
             tip_prev = tip
-            truth = float(np.max(np.linalg.norm(truth_torque(robot, q, out.truth_loads), axis=1)))
+            truth_tq = truth_torque(robot, q, out.truth_loads)
+            truth = float(np.max(np.linalg.norm(truth_tq, axis=1)))
             est = estimator.update(q, out.tensions, t)
             est_mag = float(np.linalg.norm(est.torque_base)) if est.contact_unit else 0.0
             max_truth = max(max_truth, truth)
@@ -239,21 +323,20 @@ def run_trial(
             cue = Cue(t, glove_cmd, master_tau, fb.torque_gain, fb.glove_k_Hz_per_Nmm)
             action = operator.step(cue, dt)
             if log is not None:
-                entry = {
-                    "t_s": round(t, 6),
-                    "q_rad": q.round(7).tolist(),
-                    "in_contact": out.in_contact,
-                    "truth_torque_Nmm": round(truth * 1e3, 4),
-                    "est_unit": est.contact_unit,
-                    "est_torque_Nmm": (est.torque_base * 1e3).round(4).tolist(),
-                    "tip_mm": (tip * 1e3).round(4).tolist(),
-                    "end": action.end,
-                }
-                if glove_cmd is not None:
-                    entry["glove_Hz"] = [round(f, 2) for f in glove_cmd.frequency_Hz]
-                if master_tau is not None:
-                    entry["master_torque_Nmm"] = (master_tau * 1e3).round(4).tolist()
-                log.write(json.dumps(entry, separators=(",", ":")) + "\n")
+                _log_step(
+                    log,
+                    robot,
+                    t,
+                    q,
+                    frames,
+                    out,
+                    truth_tq,
+                    est,
+                    glove_cmd,
+                    master_tau,
+                    action,
+                    k == 0,
+                )
             if action.end:
                 ended_by = "end"
                 free_at_end = not out.in_contact
@@ -262,8 +345,14 @@ def run_trial(
             if delta.shape != (3,) or not np.all(np.isfinite(delta)):
                 raise ValueError("operator: master_delta_rad must be a finite (3,) vector")
             q = apply_master(robot, q, c, delta, frames)
+            if log is not None:
+                # the master as the runtime would read it: the driven unit's joint target
+                alpha, beta = float(q[c, 0]), float(q[c, 1])
+                log.master_input(MasterInput(t, "joint", c, (alpha, beta)))
         else:
             free_at_end = not out.in_contact
+        if log is not None:
+            log.write("/trial/event", t, {"event": ended_by, "free_at_end": bool(free_at_end)})
     finally:
         if glove is not None:
             glove.send(ALL_OFF)
@@ -281,7 +370,98 @@ def run_trial(
     }
 
 
+# --- who runs the trials ----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TrialContext:
+    """One trial to run: where it sits in the session and where its log goes."""
+
+    subject: str
+    stage: int
+    condition: str
+    planned: PlannedTrial
+    n_trials: int  # in this stage, training included
+    seed: int
+    log_path: Path
+
+    def settings(self, study: StudyDefinition) -> dict[str, Any]:
+        """What the trial's log stores as its ``settings`` metadata."""
+        return {
+            "study": study.name,
+            "study_sha256": study.sha256,
+            "subject": self.subject,
+            "stage": self.stage,
+            "condition": self.condition,
+            "trial": self.planned.index,
+            "training": self.planned.training,
+            "scene": self.planned.scene.name,
+            "seed": self.seed,
+        }
+
+
+class TrialRunner(Protocol):
+    """Runs the trials of a session: the simulated operator (:class:`SimTrialRunner`) or a
+    person at the master through the runtime (:class:`cathsense.study.human.RuntimeTrials`).
+
+    ``stage_checks`` runs before a stage starts (it may ask the experimenter and raise
+    ChecklistRefusedError); its fields go into the ``stage_start`` record. ``run`` runs one
+    trial, writes its MCAP log to ``ctx.log_path`` and returns the record's measured fields.
+    """
+
+    def describe(self) -> dict[str, Any]: ...
+
+    def stage_checks(
+        self, study: StudyDefinition, condition: str, experimenter: Experimenter
+    ) -> dict[str, Any]: ...
+
+    def run(self, study: StudyDefinition, robot: Robot, ctx: TrialContext) -> dict[str, Any]: ...
+
+
+class SimTrialRunner:
+    """The simulated operator in the study's plant (:func:`run_trial`), MCAP-logged."""
+
+    def __init__(self, operator: Operator) -> None:
+        self.operator = operator
+
+    def describe(self) -> dict[str, Any]:
+        return self.operator.describe()
+
+    def stage_checks(
+        self, study: StudyDefinition, condition: str, experimenter: Experimenter
+    ) -> dict[str, Any]:
+        return {}
+
+    def run(self, study: StudyDefinition, robot: Robot, ctx: TrialContext) -> dict[str, Any]:
+        scene = ctx.planned.scene
+        settings = {
+            **ctx.settings(study),
+            "operator": self.operator.describe(),
+            "plant": "study quasi-static (joint variables held)",
+            "dt_s": study.dt_ms * 1e-3,
+            "trial_timeout_s": study.trial_timeout_s,
+            "feedback": asdict(study.feedback),
+            "tension_noise_N": study.tension_noise_N,
+        }
+        with trial_recorder(
+            ctx.log_path,
+            robot=robot,
+            scene=asdict(scene),
+            settings=settings,
+            threaded=False,  # deterministic and in this thread: the trial is not real time
+            flush_period_s=0.25,
+        ) as rec:
+            return run_trial(study, robot, scene, ctx.condition, self.operator, ctx.seed, rec)
+
+
 # --- a subject's session ----------------------------------------------------------------
+
+
+def as_trial_runner(operator: Operator | TrialRunner) -> TrialRunner:
+    """A TrialRunner as given, or a simulated Operator wrapped in :class:`SimTrialRunner`."""
+    if hasattr(operator, "stage_checks") and hasattr(operator, "run"):
+        return cast(TrialRunner, operator)
+    return SimTrialRunner(cast(Operator, operator))
 
 
 def _stage_state(store: StudyStore, subject: str, stage: int) -> tuple[bool, bool]:
@@ -295,7 +475,7 @@ def run_subject(
     robot: Robot,
     store: StudyStore,
     subject: str,
-    operator: Operator,
+    operator: Operator | TrialRunner,
     experimenter: Experimenter,
     clock: Callable[[], float] = time.time,
     override_rest: bool = False,
@@ -303,11 +483,15 @@ def run_subject(
 ) -> str:
     """Run (or resume) ``subject``'s session as far as the protocol allows.
 
+    ``operator``: a simulated :class:`Operator` (run in the study plant) or any
+    :class:`TrialRunner` (e.g. a person at the master through the runtime).
+
     Returns "done" when every stage is complete, or "rest" when the next stage must
     wait for the rest (a wall clock is never slept on; a :class:`VirtualClock` is
     advanced through the rest). Raises RestRefusedError when a stage would start early
     without ``override_rest``, ChecklistRefusedError when the masking is not confirmed.
     """
+    runner = as_trial_runner(operator)
     order = study.order(subject)
     virtual = isinstance(clock, VirtualClock)
     for stage, condition in enumerate(order, start=1):
@@ -351,6 +535,7 @@ def run_subject(
                 raise ChecklistRefusedError(
                     f"subject {subject}: masking ({study.masking}) not confirmed; stage not started"
                 )
+            checks = runner.stage_checks(study, condition, experimenter)
             store.append(
                 "stage_start",
                 {
@@ -363,7 +548,8 @@ def run_subject(
                     "masking_confirmed": True,
                     "confirmed_by": experimenter.name,
                     "rest_elapsed_min": rest_elapsed,
-                    "operator": operator.describe(),
+                    "operator": runner.describe(),
+                    **checks,
                 },
             )
         done = {r["trial"] for r in store.of("trial", subject=subject, stage=stage)}
@@ -372,10 +558,10 @@ def run_subject(
             if pt.index in done:
                 continue
             seed = trial_seed(study, subject, stage, pt.index)
-            name = f"{subject}_stage{stage}_trial{pt.index:03d}.jsonl"
+            name = f"{subject}_stage{stage}_trial{pt.index:03d}.{LOG_FORMAT}"
             path = store.logs / name
-            with trial_log(path) as fh:
-                result = run_trial(study, robot, pt.scene, condition, operator, seed, fh)
+            ctx = TrialContext(subject, stage, condition, pt, len(plan), seed, path)
+            result = runner.run(study, robot, ctx)
             if virtual:
                 assert isinstance(clock, VirtualClock)
                 clock.advance(result["completion_time_s"] + 10.0)  # reset between trials

@@ -4,7 +4,8 @@ Layout of a study folder::
 
     DIR/study.toml        copy of the definition the data were taken with (sha256 checked)
     DIR/records.jsonl     one JSON object per line, appended and fsync'd one at a time
-    DIR/logs/*.jsonl      one per-trial log (written, fsync'd, then its record appended)
+    DIR/logs/*.mcap       one per-trial log (written, fsync'd, then its record appended);
+                          folders from before the MCAP switch hold ``*.jsonl`` logs
 
 Every record has ``kind`` (``stage_start``, ``trial``, ``stage_end``, ``tlx``,
 ``rest_override``, ``repair``), ``seq`` (0, 1, 2 … in file order) and ``written_utc``.
@@ -201,17 +202,111 @@ class StudyStore:
         ]
 
 
+LOG_FORMATS = ("mcap", "jsonl")
+
+
+def set_aside(path: Path) -> Path | None:
+    """Move a leftover log (a trial that never got its record: the session died) to
+    ``*.aborted-N`` (the first free N) so it is kept, never overwritten; returns where."""
+    if not path.exists():
+        return None
+    k = 1
+    while path.with_name(f"{path.name}.aborted-{k}").exists():
+        k += 1
+    side = path.with_name(f"{path.name}.aborted-{k}")
+    os.replace(path, side)
+    return side
+
+
+def fsync_path(path: Path) -> None:
+    """fsync a written file and its directory entry (a log closed by someone else)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    _fsync_dir(path.parent)
+
+
 @contextmanager
 def trial_log(path: Path) -> Iterator[Any]:
-    """A per-trial JSON Lines log, fsync'd on close. A leftover log of a trial that never
-    got its record (the session died) is kept aside as ``*.aborted-N``, not overwritten."""
-    if path.exists():
-        k = 1
-        while path.with_name(f"{path.name}.aborted-{k}").exists():
-            k += 1
-        os.replace(path, path.with_name(f"{path.name}.aborted-{k}"))
+    """A per-trial JSON Lines log, fsync'd on close (the format before the MCAP switch;
+    kept for tools that still write it). A leftover log is set aside as ``*.aborted-N``."""
+    set_aside(path)
     with open(path, "w", encoding="utf-8") as fh:
         yield fh
         fh.flush()
         os.fsync(fh.fileno())
     _fsync_dir(path.parent)
+
+
+@contextmanager
+def trial_recorder(path: Path, **recorder_options: Any) -> Iterator[Any]:
+    """A per-trial MCAP log (:class:`cathsense.io.recording.Recorder`), closed (summary
+    written) and fsync'd on exit, also when the trial raises. A leftover log is set aside
+    as ``*.aborted-N``; a log cut by a kill is readable up to its last flushed chunk
+    (``LogReader.truncated`` says where it ends). ``recorder_options`` go to Recorder."""
+    from cathsense.io.recording import Recorder
+
+    set_aside(path)
+    rec = Recorder(path, **recorder_options)
+    try:
+        yield rec
+    finally:
+        rec.close()
+        fsync_path(path)
+
+
+def log_path(folder: Path, record: dict[str, Any]) -> Path | None:
+    """The trial log a record names (relative to the study folder), or None."""
+    name = record.get("log")
+    return None if not name else Path(folder) / str(name)
+
+
+def check_trial_log(folder: Path, record: dict[str, Any]) -> str | None:
+    """Why a trial record's log is not intact (missing, unknown format, sha256 differs),
+    or None. Works for both formats (``log_format`` "mcap", or "jsonl" in old folders)."""
+    path = log_path(folder, record)
+    if path is None:
+        return "the record names no log"
+    fmt = record.get("log_format", "jsonl")
+    if fmt not in LOG_FORMATS:
+        return f"{path}: unknown log_format {fmt!r} (known: {', '.join(LOG_FORMATS)})"
+    if not path.is_file():
+        return f"{path}: missing"
+    want = record.get("log_sha256")
+    if want is not None:
+        import hashlib
+
+        have = hashlib.sha256(path.read_bytes()).hexdigest()
+        if have != want:
+            return f"{path}: sha256 {have[:12]}… differs from the record's {str(want)[:12]}…"
+    return None
+
+
+def read_trial_log(folder: Path, record: dict[str, Any]) -> Iterator[tuple[str, float, dict]]:
+    """The messages of a trial's log as (topic, t_s, payload), whatever its format.
+
+    MCAP logs yield their channels (``/truth``, ``/estimate``, …). Old JSON Lines logs
+    (one object per step) yield each line on the topic ``/step``.
+    """
+    path = log_path(folder, record)
+    if path is None:
+        raise ValueError("trial record: no 'log' field")
+    fmt = record.get("log_format", "jsonl")
+    if fmt == "mcap":
+        from cathsense.io.recording import LogReader
+
+        yield from LogReader(path).messages()
+    elif fmt == "jsonl":
+        with open(path, encoding="utf-8") as fh:
+            for n, line in enumerate(fh, start=1):
+                if not line.strip():
+                    continue
+                try:
+                    entry = json.loads(line)
+                except json.JSONDecodeError:
+                    raise ValueError(f"{path}:{n}: corrupt log line") from None
+                yield "/step", float(entry.get("t_s", 0.0)), entry
+    else:
+        raise ValueError(f"{path}: unknown log_format {fmt!r} (known: {', '.join(LOG_FORMATS)})")

@@ -7,6 +7,11 @@ write into the ``web`` master's state: unit selector, α/β sliders and ±5° bu
 the selected unit, mode, clutch, e-stop and reset, and a transform gizmo for the tip
 target in task mode. Binds to 127.0.0.1 unless ``host`` says otherwise.
 
+For user-study trials (``cathsense study run --operator master``): ``banner`` shows a
+trial banner, ``on_end`` adds the subject's "End" button, and ``show_feedback=False``
+hides everything that would show the contact (torque arrows, glove panel, ΔM plot,
+contact status), so the condition's channel is the subject's only feedback.
+
     view = LiveView(system, host="127.0.0.1", port=8080)   # system: runtime.system.SimSystem
     print(view.url); ...; view.close()
 """
@@ -16,6 +21,7 @@ from __future__ import annotations
 import html
 import math
 import threading
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -58,7 +64,15 @@ class LiveView:
     """The viser server over a :class:`cathsense.runtime.system.SimSystem`."""
 
     def __init__(
-        self, system: Any, host: str = "127.0.0.1", port: int = 8080, rate_Hz: float = 20.0
+        self,
+        system: Any,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        rate_Hz: float = 20.0,
+        *,
+        show_feedback: bool = True,
+        banner: str | None = None,
+        on_end: Callable[[], None] | None = None,
     ) -> None:
         try:
             import viser
@@ -72,6 +86,9 @@ class LiveView:
         self.host, self.port = host, self.server.get_port()
         self._stop = threading.Event()
         self._period = 1.0 / rate_Hz
+        self.show_feedback = show_feedback
+        self._banner_text = banner
+        self._on_end = on_end
         self._build_scene()
         self._build_gui()
         self._thread = threading.Thread(target=self._run, name="cathsense-view", daemon=True)
@@ -128,6 +145,16 @@ class LiveView:
         gui = self.server.gui
         n = self.robot.n_units
         snap = self.runtime.snapshot()
+        self._banner = gui.add_markdown(self._banner_text) if self._banner_text else None
+        self._end_button = None
+        if self._on_end is not None:
+            self._end_button = gui.add_button("End (no feedback felt)", color="green")
+            on_end = self._on_end
+
+            @self._end_button.on_click
+            def _(_: Any) -> None:
+                on_end()
+
         sel = self.state.snapshot(0.0).selected_unit if self.state is not None else n - 1
         self._unit = gui.add_dropdown(
             "Unit", tuple(str(i) for i in range(1, n + 1)), initial_value=str(sel + 1)
@@ -143,8 +170,10 @@ class LiveView:
         self._estop = gui.add_button("E-STOP", color="red")
         self._reset = gui.add_button("Reset")
         self._status = gui.add_markdown("status")
-        self._glove = gui.add_html(glove_html((0.0,) * 6, (0.0,) * 6))
-        self._plot = self._make_plot()
+        self._glove = self._plot = None
+        if self.show_feedback:
+            self._glove = gui.add_html(glove_html((0.0,) * 6, (0.0,) * 6))
+            self._plot = self._make_plot()
         self._syncing = False
 
         def push(_: Any = None) -> None:
@@ -244,6 +273,35 @@ class LiveView:
         cols = np.array([_colour(i) for i in range(1, self.robot.n_units + 1)], dtype=np.uint8)
         sc.add_point_cloud("/robot/disks", disks, colors=cols, point_size=0.05)
         est = snap.estimate
+        if self.show_feedback:
+            self._update_feedback(snap, frames)
+        loop = self.runtime.stats
+        late = loop.late / loop.ticks if loop.ticks else 0.0
+        status = "**FAULT: " + html.escape(snap.fault) + "**" if snap.fault else "running"
+        contact = (
+            f"  \ncontact: {('unit ' + str(est.contact_unit)) if est.contact_unit else 'none'}, "
+            f"|N| {np.linalg.norm(est.torque_base) * 1e3:.1f} N·mm"
+            if self.show_feedback
+            else ""
+        )
+        self._status.content = (
+            f"**Status:** {status}  \n"
+            f"robot {'held' if snap.held else 'following'}, master "
+            f"{type(self.system.master).__name__}, glove {self.system.glove.interface}  \n"
+            f"loop {self.runtime.config.rate_Hz:.0f} Hz, ticks {loop.ticks}, late "
+            f"{100 * late:.2f} %, compute median "
+            f"{loop.compute.quantile(0.5) * 1e3:.3f} ms" + contact
+        )
+
+    def set_banner(self, text: str) -> None:
+        """Replace the trial banner (only if the view was made with one)."""
+        if self._banner is not None:
+            self._banner.content = text
+
+    def _update_feedback(self, snap: Any, frames: np.ndarray) -> None:
+        """Torque arrows, glove panel and ΔM plot (hidden with ``show_feedback=False``)."""
+        sc = self.server.scene
+        est = snap.estimate
         for i in range(1, self.robot.n_units + 1):
             name = f"/torque/unit{i}"
             if est.contact_unit == i:
@@ -260,24 +318,12 @@ class LiveView:
             else:
                 sc.add_arrows(name, np.zeros((1, 2, 3)), colors=_colour(i), visible=False)
         g = snap.glove
+        assert self._glove is not None and self._plot is not None
         self._glove.content = glove_html(g.amplitude, g.frequency_Hz)
         t, dM = self.runtime.dM_history()
         if len(t) >= 2:
             mag = np.hypot(dM[..., 0], dM[..., 1]) * 1e3
             self._plot.data = (t - t[-1], *[mag[:, i] for i in range(self.robot.n_units)])
-        loop = self.runtime.stats
-        late = loop.late / loop.ticks if loop.ticks else 0.0
-        status = "**FAULT: " + html.escape(snap.fault) + "**" if snap.fault else "running"
-        self._status.content = (
-            f"**Status:** {status}  \n"
-            f"robot {'held' if snap.held else 'following'}, master "
-            f"{type(self.system.master).__name__}, glove {self.system.glove.interface}  \n"
-            f"loop {self.runtime.config.rate_Hz:.0f} Hz, ticks {loop.ticks}, late "
-            f"{100 * late:.2f} %, compute median "
-            f"{loop.compute.quantile(0.5) * 1e3:.3f} ms  \n"
-            f"contact: {('unit ' + str(est.contact_unit)) if est.contact_unit else 'none'}, "
-            f"|N| {np.linalg.norm(est.torque_base) * 1e3:.1f} N·mm"
-        )
 
     def close(self) -> None:
         self._stop.set()
