@@ -43,6 +43,7 @@ def main() -> None:
     )
     ap.add_argument("--rate", type=float, default=1000.0)
     ap.add_argument("--no-record", action="store_true")
+    ap.add_argument("--pin-cpu0", action="store_true", help="pin the loop thread to CPU 0")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         script = Path(tmp) / "bench.csv"
@@ -54,10 +55,11 @@ def main() -> None:
             plant=args.plant,
             master="script",
             script=script,
-            config=LoopConfig(rate_Hz=args.rate),
+            config=LoopConfig(rate_Hz=args.rate, pin_cpu0=args.pin_cpu0),
             realtime=True,
             record=None if args.no_record else Path(tmp) / "bench.mcap",
         )
+        load0 = os.getloadavg()[0]
         t0 = time.monotonic()
         try:
             s.runtime.run_for(args.duration)
@@ -72,7 +74,8 @@ def main() -> None:
     print(
         f"runtime benchmark: {args.duration:g} s at {args.rate:g} Hz, plant {args.plant}, "
         f"recording {'off' if args.no_record else 'on'}, wall {wall:.1f} s, "
-        f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs"
+        f"load average {load0:.2f} before, {os.getloadavg()[0]:.2f} after, on "
+        f"{os.cpu_count()} CPUs"
     )
     print(
         f"  ticks {loop['ticks']}, late {loop['late_ticks']} "

@@ -28,7 +28,11 @@ Stored with the messages: metadata ``cathsense`` (versions, host, start time), `
 ``scene.json`` and any the caller adds.
 
 Crash safety: a background thread serialises and writes (so the real-time loop only
-enqueues), and closes a chunk and flushes the file every ``flush_period_s``. After a crash
+enqueues), and closes a chunk and flushes the file every ``flush_period_s``. With
+``writer="process"`` (what the runtime uses) serialising and writing happen in a forked
+worker process instead: the caller converts arrays to lists and sends a pickled batch
+every ``batch_period_s``, so the 1 kHz loop never competes for the GIL with the JSON
+encoder and the MCAP writer. After a crash
 everything up to the last flush is readable: :class:`LogReader` reads a file without its
 summary section and reports where it was cut (``LogReader.truncated``).
 
@@ -256,6 +260,9 @@ class Recorder(Closeable):
     flush_period_s: close the chunk and flush the file at least this often.
     threaded: serialise and write in a background thread (the default); False writes in
         the caller's thread (tests, offline tools).
+    writer: "thread" (per ``threaded``) or "process": serialise and write in a forked
+        worker process (niced, off CPU 0), messages sent in batches every
+        ``batch_period_s`` (see the module docstring). Build it before starting threads.
     fsync: also fsync on every flush (survives power loss, costs milliseconds).
     """
 
@@ -270,6 +277,8 @@ class Recorder(Closeable):
         threaded: bool = True,
         fsync: bool = False,
         compression: str = "zstd",
+        writer: str = "thread",
+        batch_period_s: float = 0.01,
     ) -> None:
         mcap = _import_mcap()
         from mcap.writer import CompressionType, Writer
@@ -283,6 +292,10 @@ class Recorder(Closeable):
         }
         if compression not in comp:
             raise ValueError(f"compression: expected one of {', '.join(comp)}, got {compression!r}")
+        if writer not in ("thread", "process"):
+            raise ValueError(f"writer: expected 'thread' or 'process', got {writer!r}")
+        if not (math.isfinite(batch_period_s) and batch_period_s >= 0):
+            raise ValueError(f"batch_period_s: must be >= 0, got {batch_period_s!r}")
         self.path = Path(path)
         try:
             self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
@@ -292,6 +305,7 @@ class Recorder(Closeable):
         self._writer = Writer(self._file, chunk_size=256 * 1024, compression=comp[compression])
         self._writer.start(profile="", library="cathsense")
         self._channel_ids: dict[str, int] = {}
+        self._conn: Any = None  # the pipe to the writer process (writer="process")
         self._fsync = fsync
         self.flush_period_s = float(flush_period_s)
         self._last_flush = time.monotonic()
@@ -314,7 +328,13 @@ class Recorder(Closeable):
         self._writer.flush()  # the header, schemas and metadata survive any crash
         self._queue: queue.SimpleQueue[Any] | None = None
         self._thread: threading.Thread | None = None
-        if threaded:
+        self._proc: Any = None
+        self._pending: list[Any] = []
+        self.batch_period_s = float(batch_period_s)
+        self._batch_t = time.monotonic()
+        if writer == "process":
+            self._start_process()
+        elif threaded:
             self._queue = queue.SimpleQueue()
             self._thread = threading.Thread(
                 target=self._run, name=f"recorder:{self.path.name}", daemon=True
@@ -344,6 +364,9 @@ class Recorder(Closeable):
     ) -> None:
         """Store a file in the log (e.g. the scene's source)."""
         t = time.time_ns() if time_ns is None else time_ns
+        if self._conn is not None:
+            self._post(("attach", name, data, t, media_type), now=True)
+            return
         with self._lock:
             self._writer.add_attachment(
                 create_time=t, log_time=t, name=name, media_type=media_type, data=data
@@ -361,6 +384,9 @@ class Recorder(Closeable):
             raise ValueError(f"t_s: must be finite, got {t_s!r}")
         if self.error is not None:
             raise RecordingError(f"{self.path}: writer failed: {self.error}")
+        if self._conn is not None:
+            self._post((topic, float(t_s), {k: _listed(v) for k, v in payload.items()}))
+            return
         item = (topic, float(t_s), {k: _snapshot(v) for k, v in payload.items()})
         if self._queue is not None:
             self._queue.put(item)
@@ -416,8 +442,113 @@ class Recorder(Closeable):
                 if isinstance(item, threading.Event):
                     item.set()
 
+    # -- the writer process ------------------------------------------------------------
+    def _start_process(self) -> None:
+        import multiprocessing as mp
+
+        self._file.flush()  # nothing buffered in the parent's copy of the file
+        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(  # type: ignore[attr-defined]
+            target=self._serve, args=(child,), name=f"recorder:{self.path.name}", daemon=True
+        )
+        self._proc.start()
+        child.close()
+        # the child owns the writer and the file from here on
+        self._file.close()
+        # Batches are pickled and written by a sender thread: a write blocks (the GIL
+        # released) when the writer process falls behind, and the loop must not.
+        self._outbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._sender = threading.Thread(
+            target=self._send_batches, name=f"recorder-send:{self.path.name}", daemon=True
+        )
+        self._sender.start()
+
+    def _send_batches(self) -> None:
+        import pickle
+
+        while True:
+            batch = self._outbox.get()
+            try:
+                self._conn.send_bytes(pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL))
+            except (OSError, ValueError) as exc:
+                self.error = exc
+            if batch and batch[-1][0] == "stop":
+                return
+
+    def _serve(self, conn: Any) -> None:
+        """The writer process: write batches, flush on time and on request."""
+        import pickle
+
+        _nice_off_cpu0()
+        # the parent's end, inherited: close it, so a parent that dies gives EOF here; and
+        # from here on attach() and write() act directly
+        self._conn.close()
+        self._conn = None
+        while True:
+            timeout = max(0.0, self.flush_period_s - (time.monotonic() - self._last_flush))
+            try:
+                if not conn.poll(timeout):
+                    self._flush_now()
+                    continue
+                batch = pickle.loads(conn.recv_bytes())
+            except (EOFError, OSError):  # the parent is gone: keep what we have
+                with contextlib.suppress(Exception):
+                    self._writer.finish()
+                    self._file.close()
+                return
+            for item in batch:
+                try:
+                    if item[0] == "msg":
+                        self._write_now(*item[1:])
+                    elif item[0] == "attach":
+                        self.attach(*item[1:])
+                    elif item[0] == "flush":
+                        self._flush_now()
+                        conn.send(("flushed", self.messages_written, _err(self.error)))
+                    elif item[0] == "stop":
+                        self._writer.finish()
+                        self._file.close()
+                        conn.send(("closed", self.messages_written, _err(self.error)))
+                        return
+                except BaseException as exc:  # reported back on the next flush/close
+                    self.error = exc
+                    if item[0] in ("flush", "stop"):
+                        conn.send(("failed", self.messages_written, _err(exc)))
+                        if item[0] == "stop":
+                            return
+            self._maybe_flush()
+
+    def _post(self, item: tuple[Any, ...], now: bool = False) -> None:
+        """Queue one message (or a request, ``now``) for the writer process; hand the
+        batch to the sender thread when it is due."""
+        if self.error is not None and not now:
+            raise RecordingError(f"{self.path}: writer failed: {self.error}")
+        with self._lock:
+            self._pending.append(item if now else ("msg", *item))
+            t = time.monotonic()
+            if now or t - self._batch_t >= self.batch_period_s:
+                batch, self._pending = self._pending, []
+                self._batch_t = t
+                self._outbox.put(batch)
+        if not now:
+            self.messages_written += 1
+
+    def _ask(self, request: str, timeout_s: float) -> None:
+        self._post((request,), now=True)
+        if not self._conn.poll(timeout_s):
+            raise RecordingError(f"{self.path}: {request} timed out after {timeout_s} s")
+        _status, written, err = self._conn.recv()
+        self.messages_written = int(written)
+        if err is not None:
+            self.error = RecordingError(err)
+            raise RecordingError(f"{self.path}: writer failed: {err}")
+
     def flush(self, timeout_s: float = 5.0) -> None:
         """Write everything enqueued so far, close the chunk and flush the file."""
+        if self._conn is not None:
+            self._ask("flush", timeout_s)
+            return
         if self._queue is None:
             self._flush_now()
             return
@@ -431,6 +562,14 @@ class Recorder(Closeable):
         if self._closed:
             return
         self._closed = True
+        if self._conn is not None:
+            try:
+                self._ask("stop", 30.0)
+            finally:
+                self._sender.join(timeout=5.0)
+                self._proc.join(timeout=5.0)
+                self._conn.close()
+            return
         if self._queue is not None and self._thread is not None:
             self._queue.put(_STOP)
             self._thread.join()
@@ -510,6 +649,26 @@ def _fast_default(obj: Any) -> Any:
 
 def _snapshot(v: Any) -> Any:
     return v.copy() if isinstance(v, np.ndarray) else v
+
+
+def _listed(v: Any) -> Any:
+    """Arrays as nested lists: cheaper to pickle than arrays (and a copy)."""
+    return v.tolist() if isinstance(v, np.ndarray | np.generic) else v
+
+
+def _err(exc: BaseException | None) -> str | None:
+    return None if exc is None else f"{type(exc).__name__}: {exc}"
+
+
+def _nice_off_cpu0() -> None:
+    """Lower this process's priority and keep it off CPU 0, where the loop runs."""
+    try:
+        os.nice(5)
+        cpus = sorted(os.sched_getaffinity(0))
+        if len(cpus) > 1:
+            os.sched_setaffinity(0, cpus[1:])
+    except (AttributeError, OSError):  # not Linux, or not allowed: run anyway
+        pass
 
 
 # -- reading ---------------------------------------------------------------------------

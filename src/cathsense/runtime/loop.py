@@ -37,7 +37,9 @@ then describe compute only.
 from __future__ import annotations
 
 import contextlib
+import gc
 import math
+import os
 import sys
 import threading
 import time
@@ -58,6 +60,7 @@ from cathsense.kinematics import (
     inverse,
     motor_angles,
     pulls_from_motor_angles,
+    pulls_from_uv,
     q_from_uv,
     uv_from_pulls,
     uv_from_q,
@@ -73,6 +76,7 @@ from cathsense.render import (
 from cathsense.render import step as render_step
 from cathsense.robot import Robot
 from cathsense.statics import QuasiStaticModel
+from cathsense.statics.quasistatic import cumulative_to_unit
 
 FloatArray = NDArray[np.float64]
 Feedback = Literal["vibrotactile", "torque", "both", "none"]
@@ -109,6 +113,49 @@ def setpoint_model(robot: Robot, pretension_N: float) -> QuasiStaticModel:
     return QuasiStaticModel(robot, min_tension=max(robot.cables.min_tension, pretension_N))
 
 
+class _SetpointMap:
+    """θ(q) = motor_angles(q, T_free(q)) of ``model`` as two linear maps in (u, v).
+
+    In free space without gravity both the cable pulls and the tension differences the
+    balance needs are linear in (u, v) (PHYSICS.md §2–4); only the pretension policy
+    (T = D − min_j D + T_min per unit) is not. So θ = P·uv + c ⊙ T with P, D (3N, 2N)
+    and c (N, 3) the stretch per newton in motor radians: ~5 µs instead of ~100 µs
+    through the general functions, equal to them to rounding. ``None`` from
+    :meth:`build` when the model has loads (gravity): then the general path is used.
+    """
+
+    def __init__(self, robot: Robot, model: QuasiStaticModel) -> None:
+        n = robot.n_units
+        ppr = robot.actuation.pull_per_rad
+        basis = np.eye(2 * n).reshape(2 * n, n, 2)  # unit vectors in uv
+        self._P = (pulls_from_uv(robot, basis) / ppr).reshape(2 * n, 3 * n).T
+        k = (robot.bending_stiffness / robot.lengths)[:, None]
+        M = cumulative_to_unit(k * np.stack([-basis[..., 1], basis[..., 0]], axis=-1))
+        phi = robot.hole_angles
+        dirs = np.stack([-np.sin(phi), np.cos(phi)], axis=-1)  # (N, 3, 2)
+        diff = (2.0 / (3.0 * robot.hole_radii))[:, None] * np.einsum("njc,...nc->...nj", dirs, M)
+        self._D = diff.reshape(2 * n, 3 * n).T
+        self._c = cable_stretch(robot, np.ones((n, 3))) / ppr
+        self._t_min = robot.cables.min_tension if model.min_tension is None else model.min_tension
+        self._n = n
+        self._uv = np.empty((n, 2))
+
+    @classmethod
+    def build(cls, robot: Robot, model: QuasiStaticModel) -> _SetpointMap | None:
+        return None if model.all_loads() else cls(robot, model)
+
+    def __call__(self, q: FloatArray) -> FloatArray:
+        """Motor angles (N, 3) for joint variables q (N, 2)."""
+        uv = self._uv
+        uv[:, 0] = q[:, 1] * np.cos(q[:, 0])
+        uv[:, 1] = q[:, 1] * np.sin(q[:, 0])
+        x = uv.reshape(-1)
+        d = (self._D @ x).reshape(self._n, 3)
+        T = d - d.min(axis=1, keepdims=True) + self._t_min
+        theta: FloatArray = (self._P @ x).reshape(self._n, 3) + self._c * T
+        return theta
+
+
 @dataclass(frozen=True)
 class LoopConfig:
     """Settings of the loop (see the module docstring).
@@ -124,7 +171,9 @@ class LoopConfig:
     history_every: ticks per sample of the ΔM history the view plots;
     pretension_N: the slackest cable's tension in the set-points (at least the robot's
     min_tension): an elastic plant needs a margin so model error never slackens a cable
-    (the demo's Cosserat plant uses 5 N).
+    (the demo's Cosserat plant uses 5 N);
+    pin_cpu0: in real time, keep the loop thread on CPU 0 (the plant and recorder
+    workers stay off it); helps on a quiet machine, hurts when other work loads CPU 0.
     """
 
     rate_Hz: float = 1000.0
@@ -141,6 +190,7 @@ class LoopConfig:
     history_every: int = 10
     history_len: int = 1000
     pretension_N: float = 0.0
+    pin_cpu0: bool = False
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     render: RenderSettings = field(
         default_factory=lambda: RenderSettings(
@@ -301,6 +351,7 @@ class Runtime:
         self._n = n
         self._dt = self.config.period_s
         self._model = setpoint_model(robot, self.config.pretension_N)
+        self._setpoint_map = _SetpointMap.build(robot, self._model)
         self.estimator = ContactEstimator(
             robot,
             EstimatorConfig(
@@ -335,10 +386,14 @@ class Runtime:
         self._last_master: MasterInput | None = None
         self._anchor: tuple[Any, ...] | None = None
         self._anchor_key: tuple[Any, ...] | None = None
+        self._target_done = False  # the last input's target is in q_target
+        self._cmd_reached: FloatArray | None = None  # the q_target that q_cmd has reached
         self._ik_t = -math.inf
         self._ik_q: FloatArray | None = None
         self._setpoint_q: FloatArray | None = None
         self._setpoint_theta: FloatArray | None = None
+        self._setpoint_q_obj: FloatArray | None = None
+        self._setpoint_finite = True
         self._robot_t_last: float | None = None
         self._robot_t_changed = 0.0
         self._last_tick_done = time.monotonic()
@@ -365,7 +420,9 @@ class Runtime:
         # no estimator update here: the recorded estimates must be the estimator's whole
         # history (the log round-trips through ``cathsense estimate``)
         est = ContactEstimate(0.0, False, np.zeros((n, 2)), np.zeros(n), np.zeros(n, bool))
-        self._snap = self._snapshot(state, self._measured_q(state)[0], est, None)
+        self._snap_parts: tuple[Any, ...] | None = None
+        first = self._snapshot(state, self._measured_q(state)[0], est, None)
+        self._snap: tuple[Any, Snapshot] | None = (None, first)
         backend.enable()
         self._send_setpoint(state.t_s)
 
@@ -381,7 +438,30 @@ class Runtime:
         self._reset_request = True
 
     def snapshot(self) -> Snapshot:
-        return self._snap
+        parts = self._snap_parts
+        cached = self._snap
+        if cached is not None and cached[0] is parts:
+            return cached[1]
+        if parts is None:
+            raise RuntimeError("runtime: no snapshot yet")
+        t, tick, q_target, q_meas, state, est, inp, glove, fb, fault, tensions = parts
+        snap = Snapshot(
+            t_s=t,
+            tick=tick,
+            q_target=q_target.copy(),
+            q_measured=q_meas,
+            motor_rad=state.position_rad,
+            torque_Nm=state.torque_Nm,
+            tensions_N=tensions,
+            estimate=est,
+            glove=glove,
+            feedback_torque_Nm=fb,
+            fault=fault,
+            held=state.held,
+            master=inp,
+        )
+        self._snap = (parts, snap)
+        return snap
 
     def dM_history(self) -> tuple[FloatArray, FloatArray]:
         """(t (H,), ΔM (H, N, 2)) in time order, the newest last."""
@@ -452,8 +532,9 @@ class Runtime:
         dt = self._dt
         if cfg.realtime:
             old_switch = sys.getswitchinterval()
-            # other Python threads (recorder, view) must hand over the GIL within a tick
+            # other Python threads (view, watchdog) must hand over the GIL within a tick
             sys.setswitchinterval(min(old_switch, 1e-4))
+            old_cpus = _pin_to_cpu0() if cfg.pin_cpu0 else None
         t0 = self.clock()
         k = 0
         prev_start: float | None = None
@@ -504,6 +585,7 @@ class Runtime:
         finally:
             if cfg.realtime:
                 sys.setswitchinterval(old_switch)
+                _unpin(old_cpus)
 
     def _wait_until(self, slot: float) -> None:
         spin = self.config.spin_s
@@ -521,6 +603,13 @@ class Runtime:
     def _start_watchdog(self) -> None:
         if self._wd_thread is not None or not self.config.realtime:
             return
+        # A full collection walks every object the imports made (numba, scipy, viser):
+        # tens of ms, at any tick. Collected once now and frozen, they are never walked
+        # again; the loop's own garbage is young and acyclic (freed by reference counting
+        # or in cheap young collections). Undone when the loop ends.
+        gc.collect()
+        gc.freeze()
+        self._last_tick_done = time.monotonic()
         self._wd_stop = threading.Event()
         self._wd_thread = threading.Thread(
             target=self._watchdog, name="cathsense-watchdog", daemon=True
@@ -532,6 +621,7 @@ class Runtime:
             self._wd_stop.set()
             self._wd_thread.join(timeout=2.0)
             self._wd_thread = None
+            gc.unfreeze()
 
     def _watchdog(self) -> None:
         limit = self.config.safety.watchdog_s
@@ -562,14 +652,17 @@ class Runtime:
         if inp is not None:
             if inp.estop and self.fault is None:
                 self._trip(t, "e-stop (master)")
-            if self.recorder is not None and _changed(self._last_master, inp):
+            changed = _changed(self._last_master, inp)
+            if self.recorder is not None and changed:
                 self.recorder.master_input(inp)
             self._last_master = inp
-            if self.fault is None:
+            # an unchanged joint-mode input maps to the same target: skip the work
+            if self.fault is None and (changed or not self._target_done):
                 self._update_target(inp, t)
         # set-points
         if self.fault is None:
-            self._rate_limit()
+            if self.q_target is not self._cmd_reached:
+                self._rate_limit()
             self._send_setpoint(t)
         # robot feedback
         with self._dev_lock:
@@ -578,7 +671,7 @@ class Runtime:
         self._state = state
         self._check_robot(state, t)
         q_meas, tensions = self._measured_q(state)
-        if self.fault is None and float(np.max(tensions)) > cfg.safety.tension_limit_N:
+        if self.fault is None and tensions.max() > cfg.safety.tension_limit_N:
             i, j = np.unravel_index(int(np.argmax(tensions)), tensions.shape)
             self._trip(
                 t,
@@ -589,7 +682,8 @@ class Runtime:
         c = est.contact_unit
         self.contact_ticks[c] += 1
         if c:
-            mag = float(np.linalg.norm(est.torque_base))
+            tb = est.torque_base
+            mag = math.sqrt(float(tb @ tb))
             if mag > self.max_torque_Nm[c - 1]:
                 self.max_torque_Nm[c - 1] = mag
         # render
@@ -604,13 +698,14 @@ class Runtime:
         for ch, a in enumerate(cmd.amplitude):
             if a > 0:
                 self.glove_on_ticks[ch] += 1
-        fb = np.zeros(3)
         if cfg.feedback in ("torque", "both") and self.fault is None and c:
             fb = torque_feedback(
                 torque, cfg.torque_feedback_gain, cfg.master_max_torque_Nm
             ).torque_Nm
-        if not np.array_equal(fb, self._last_feedback):
-            self._feedback(fb, t)
+            if not np.array_equal(fb, self._last_feedback):
+                self._feedback(fb, t)
+        elif self._last_feedback.any():  # back to zero once
+            self._feedback(np.zeros(3), t)
         # record
         rec = self.recorder
         if rec is not None:
@@ -624,7 +719,21 @@ class Runtime:
             self._hist_dM[h] = est.dM
             self._hist_k = k // cfg.history_every + 1
         self._tick += 1
-        self._snap = self._snapshot(state, q_meas, est, inp, tensions)
+        # the view reads a snapshot at tens of Hz: keep the parts, build it on demand
+        # (one assignment: a reader in another thread sees one tick's parts)
+        self._snap_parts = (
+            self.clock(),
+            self._tick,
+            self.q_target,
+            q_meas,
+            state,
+            est,
+            inp,
+            self._glove_cmd,
+            self._last_feedback,
+            self.fault,
+            tensions,
+        )
 
     def _measured_q(self, state: MotorState) -> tuple[FloatArray, FloatArray]:
         """(q (N, 2), tensions (N, 3)) from a motor sample: T = η·G·τ/ρ, and q from the
@@ -633,7 +742,7 @@ class Runtime:
         uv = (self._A_theta @ state.position_rad.ravel() - self._A_T @ T.ravel()).reshape(
             self._n, 2
         )
-        return q_from_uv(uv), T
+        return _q_of(uv), T
 
     def _check_robot(self, state: MotorState, t: float) -> None:
         if state.fault and self.fault is None:
@@ -652,6 +761,7 @@ class Runtime:
     def _update_target(self, inp: MasterInput, t: float) -> None:
         n, scale = self._n, self.config.safety.motion_scale
         key = (inp.mode, inp.selected_unit, inp.clutch)
+        self._target_done = inp.mode == "joint"  # task mode: IK iterates on every call
         if inp.selected_unit >= n:
             return
         if not inp.clutch:
@@ -659,11 +769,12 @@ class Runtime:
             self._anchor_key = key
             return
         if self._anchor is None or key != self._anchor_key:
+            self._target_done = False  # the next tick applies the motion from the anchor
             # (re-)engage: motion from here on is relative to this master pose
             self._anchor_key = key
             if inp.mode == "joint":
                 assert inp.joint_target is not None
-                self._anchor = (_uv(inp.joint_target), uv_from_q(self.q_target)[inp.selected_unit])
+                self._anchor = (_uv(inp.joint_target), _uv_of(self.q_target)[inp.selected_unit])
             else:
                 assert inp.tip_target_m is not None
                 tip = forward(self.robot, self.q_target)[-1, :3, 3]
@@ -673,9 +784,9 @@ class Runtime:
             assert inp.joint_target is not None
             m0, r0 = self._anchor
             uv = r0 + scale * (_uv(inp.joint_target) - m0)
-            uv_all = uv_from_q(self.q_target)
+            uv_all = _uv_of(self.q_target)
             uv_all[inp.selected_unit] = uv
-            self.q_target = q_from_uv(self._limit_uv(uv_all))
+            self.q_target = _q_of(self._limit_uv(uv_all))
         else:
             assert inp.tip_target_m is not None
             if t - self._ik_t < self.config.ik_period_s:
@@ -695,26 +806,37 @@ class Runtime:
 
     def _rate_limit(self) -> None:
         step = self.config.safety.max_joint_speed_rad_s * self._dt
-        cur = uv_from_q(self._q_cmd)
-        d = uv_from_q(self.q_target) - cur
+        cur = _uv_of(self._q_cmd)
+        d = _uv_of(self.q_target) - cur
         norm = float(np.max(np.hypot(d[:, 0], d[:, 1])))
         if norm > step:
             d *= step / norm
+        else:  # reached: nothing to do until the target changes (a new q_target array)
+            self._cmd_reached = self.q_target
         if norm > 0:
-            self._q_cmd = q_from_uv(self._limit_uv(cur + d))
+            self._q_cmd = _q_of(self._limit_uv(cur + d))
 
     def _send_setpoint(self, t: float) -> None:
         q = self._q_cmd
-        if self._setpoint_q is not None and np.array_equal(q, self._setpoint_q):
+        # q_cmd is replaced, never changed in place: the same object has the same θ
+        if q is self._setpoint_q_obj or (
+            self._setpoint_q is not None and np.array_equal(q, self._setpoint_q)
+        ):
             assert self._setpoint_theta is not None
             theta = self._setpoint_theta
+            finite = self._setpoint_finite
         else:
             # cable-stretch compensation: the free-space tensions at q stretch the cables
-            theta = motor_angles(self.robot, q, self._model.tensions(q))
+            sp = self._setpoint_map
+            theta = motor_angles(self.robot, q, self._model.tensions(q)) if sp is None else sp(q)
+            # a sum is non-finite if any element is (or on overflow: refused, safe side)
+            finite = math.isfinite(float(theta.sum()))
             self._setpoint_q, self._setpoint_theta = q.copy(), theta
-            if self.recorder is not None and np.all(np.isfinite(theta)):
+            self._setpoint_finite = finite
+            if self.recorder is not None and finite:
                 self.recorder.setpoint(t, theta, q)
-        if not np.all(np.isfinite(theta)):
+        self._setpoint_q_obj = q
+        if not finite:
             self._trip(t, "set-point: non-finite motor angle (not sent)")
             return
         with self._dev_lock:
@@ -799,7 +921,10 @@ class Runtime:
         q, _ = self._measured_q(state)
         self.q_target, self._q_cmd = q.copy(), q.copy()
         self._anchor = None
+        self._target_done = False
         self._setpoint_q, self._setpoint_theta = q.copy(), state.position_rad.copy()
+        self._setpoint_finite = bool(np.all(np.isfinite(self._setpoint_theta)))
+        self._setpoint_q_obj = None
 
     def _snapshot(
         self,
@@ -824,6 +949,42 @@ class Runtime:
             held=state.held,
             master=inp,
         )
+
+
+def _pin_to_cpu0() -> set[int] | None:
+    """Keep the calling thread (Linux: only it) on CPU 0, where the plant and recorder
+    workers never run; returns the previous set, or None where not possible."""
+    try:
+        old = os.sched_getaffinity(0)
+        if len(old) > 1 and 0 in old:
+            os.sched_setaffinity(0, {0})
+            return old
+    except (AttributeError, OSError):
+        pass
+    return None
+
+
+def _unpin(cpus: set[int] | None) -> None:
+    if cpus is not None:
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, cpus)
+
+
+def _uv_of(q: FloatArray) -> FloatArray:
+    """uv_from_q for one (N, 2) array, without the general function's stacking."""
+    out = np.empty_like(q)
+    np.multiply(q[:, 1], np.cos(q[:, 0]), out=out[:, 0])
+    np.multiply(q[:, 1], np.sin(q[:, 0]), out=out[:, 1])
+    return out
+
+
+def _q_of(uv: FloatArray) -> FloatArray:
+    """q_from_uv for one (N, 2) array (same values: α = 0 where β = 0)."""
+    out = np.empty_like(uv)
+    np.hypot(uv[:, 0], uv[:, 1], out=out[:, 1])
+    np.arctan2(uv[:, 1], uv[:, 0], out=out[:, 0])
+    out[out[:, 1] <= 0.0, 0] = 0.0
+    return out
 
 
 def _uv(joint: tuple[float, float]) -> FloatArray:

@@ -28,7 +28,7 @@ import contextlib
 import multiprocessing as mp
 import threading
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,6 +46,9 @@ from cathsense.kinematics import (
 from cathsense.robot import Robot
 from cathsense.runtime.scene import Scene, SceneObstacle, penetration
 from cathsense.statics import PointLoad, QuasiStaticModel
+
+if TYPE_CHECKING:
+    from cathsense.sim import SimResult
 
 FloatArray = NDArray[np.float64]
 
@@ -261,6 +264,7 @@ class CosseratCore:
         self._shapes = tuple(o.shape for o in self.obstacles)
         self._sim = Simulator(robot, SimOptions(steps_per_unit=steps_per_unit))
         self._last: tuple[FloatArray, FloatArray] | None = None
+        self._contact: SimResult | None = None  # obstacle friction's history
         self._view: PlantView | None = None
         self.failures = 0
         self.last_error: str | None = None
@@ -274,7 +278,9 @@ class CosseratCore:
                 # continuation for the first answer: the free shape first, then the
                 # obstacles from that warm start (a cold solve deep in contact diverges)
                 self._sim.solve_motors(theta)
-            res = self._sim.solve_motors(theta, obstacles=self._shapes)
+            res = self._sim.solve_motors(
+                theta, obstacles=self._shapes, previous_contact=self._contact
+            )
         except (SimulationError, FloatingPointError, np.linalg.LinAlgError) as exc:
             self.failures += 1
             self.last_error = str(exc)
@@ -296,6 +302,7 @@ class CosseratCore:
             units = np.clip(np.ceil(k / per), 1, self.robot.n_units).astype(np.int64)
         self._view = PlantView(res.q, pos, cp, np.array(forces).reshape(-1, 3), units)
         self._last = (res.tensions_N, res.q)
+        self._contact = res
         return res.tensions_N.copy(), res.q.copy()
 
     def view(self) -> PlantView | None:
@@ -319,8 +326,24 @@ def _stay_out_of_the_way() -> None:
 _CORES = {"quasistatic": QuasiStaticPlant, "cosserat": CosseratCore}
 
 
-def _worker(conn: Any, kind: str, robot: Robot, options: dict[str, Any]) -> None:
-    """Answer the newest motor angles until told to stop (runs in the worker process)."""
+# slots of the shared control array (int64)
+_REQ, _ANS, _ANS_REQ, _FAIL, _VIEW = range(5)
+
+
+def _worker(
+    conn: Any,
+    kind: str,
+    robot: Robot,
+    options: dict[str, Any],
+    shared: tuple[Any, Any, Any] | None = None,
+) -> None:
+    """Answer the newest motor angles until told to stop (runs in the worker process).
+
+    Through the pipe (blocking mode, and always the first answer): one answer with the
+    view per request. With ``shared`` (non-blocking mode) after the first answer: the
+    request and the answer go through shared memory under sequence counters (no system
+    call and no pickling on the loop's side), the view through the pipe when asked for.
+    """
     _stay_out_of_the_way()
     try:
         plant = _CORES[kind](robot, **options)
@@ -339,6 +362,40 @@ def _worker(conn: Any, kind: str, robot: Robot, options: dict[str, Any]) -> None
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
             continue
         conn.send(("ok", T, q, plant.view()))
+        if shared is not None:
+            break
+    assert shared is not None
+    ctl, req, ans = (np.frombuffer(a, dtype=d) for a, d in zip(shared, "qdd", strict=True))
+    n3 = req.size
+    last = int(ctl[_REQ])
+    while True:
+        # the poll doubles as the idle wait (a request waits ≤ 1 ms; the plant's
+        # period is 5–10 ms)
+        if conn.poll(1e-3) and conn.recv() is None:
+            return
+        if ctl[_VIEW]:
+            ctl[_VIEW] = 0
+            conn.send(("view", plant.view()))
+        s1 = int(ctl[_REQ])
+        if s1 == last or s1 % 2:
+            continue
+        theta = req.reshape(-1, 3).copy()
+        if int(ctl[_REQ]) != s1:  # overwritten while copying: take the next one
+            continue
+        last = s1
+        try:
+            T, q = plant.tensions(theta)
+        except Exception as exc:
+            ctl[_FAIL] += 1
+            with contextlib.suppress(Exception):
+                conn.send(("error", f"{type(exc).__name__}: {exc}"))
+            ctl[_ANS_REQ] = s1
+            continue
+        ctl[_ANS] += 1  # odd: writing
+        ans[:n3] = np.ravel(T)
+        ans[n3:] = np.ravel(q)
+        ctl[_ANS_REQ] = s1
+        ctl[_ANS] += 1  # even: complete
 
 
 class ProcessPlant:
@@ -348,7 +405,9 @@ class ProcessPlant:
     returns the newest finished answer at once; with ``blocking`` it waits for the answer
     to these angles (deterministic, for runs on a virtual clock). The first call always
     waits (up to ``first_timeout_s``: the first solve may compile kernels).
-    Call :meth:`close` when done.
+    Non-blocking, requests and answers go through shared memory (the 1 kHz loop makes no
+    system call and pickles nothing for them); :meth:`view` asks the worker for a fresh
+    view and returns the newest one received. Call :meth:`close` when done.
     """
 
     def __init__(
@@ -373,10 +432,22 @@ class ProcessPlant:
         # fork: no re-import of the caller's __main__ (spawn needs an import guard there);
         # build the plant before starting threads of your own (the system builder does)
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        n3 = 3 * robot.n_units
+        shared = None
+        if not blocking:
+            shared = (
+                ctx.RawArray("q", 8),
+                ctx.RawArray("d", n3),
+                ctx.RawArray("d", n3 + 2 * n3 // 3),
+            )
+            self._ctl, self._req, self._ans = (
+                np.frombuffer(a, dtype=d) for a, d in zip(shared, "qdd", strict=True)
+            )
+        self._shared = shared is not None
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(  # type: ignore[attr-defined]
             target=_worker,
-            args=(child, kind, robot, options),
+            args=(child, kind, robot, options, shared),
             name=f"cathsense-{kind}-plant",
             daemon=True,
         )
@@ -386,17 +457,28 @@ class ProcessPlant:
         self._q: FloatArray | None = None
         self._view: PlantView | None = None
         self._busy = False
+        self._req_seq = 0
+        self._ans_seen = 0
+        self._pipe_lock = threading.Lock()
         self.answers = 0
-        self.failures = 0
+        self._failures = 0
         self.last_error: str | None = None
 
+    @property
+    def failures(self) -> int:
+        """Plant evaluations that failed (the previous answer was kept)."""
+        return self._failures + (int(self._ctl[_FAIL]) if self._shared else 0)
+
     def _take(self, msg: tuple) -> None:
+        if msg[0] == "view":
+            self._view = msg[1]
+            return
         self._busy = False
         if msg[0] == "ok":
             self._T, self._q, self._view = np.asarray(msg[1]), np.asarray(msg[2]), msg[3]
             self.answers += 1
         else:
-            self.failures += 1
+            self._failures += 1
             self.last_error = str(msg[1])
 
     def _wait(self, timeout_s: float) -> None:
@@ -405,22 +487,50 @@ class ProcessPlant:
         self._take(self._conn.recv())
 
     def tensions(self, motor_rad: FloatArray) -> tuple[FloatArray, FloatArray]:
+        if self._shared and self._T is not None:
+            return self._tensions_shared(motor_rad)
         theta = np.array(motor_rad, dtype=float)
-        while self._conn.poll():
-            self._take(self._conn.recv())
-        if self.blocking and self._busy:
-            self._wait(self.first_timeout_s)
-        if not self._busy:
-            self._conn.send(theta)
-            self._busy = True
-        if self._T is None or self.blocking:
-            self._wait(self.first_timeout_s)
-            if self._T is None:
-                raise RuntimeError(f"{self.kind} plant: first answer failed: {self.last_error}")
+        with self._pipe_lock:
+            while self._conn.poll():
+                self._take(self._conn.recv())
+            if self.blocking and self._busy:
+                self._wait(self.first_timeout_s)
+            if not self._busy:
+                self._conn.send(theta)
+                self._busy = True
+            if self._T is None or self.blocking:
+                self._wait(self.first_timeout_s)
+                if self._T is None:
+                    raise RuntimeError(f"{self.kind} plant: first answer failed: {self.last_error}")
+        assert self._T is not None and self._q is not None
+        if self._shared:  # the worker now serves through shared memory
+            self._req_seq = self._ans_seen = 0
+        return self._T.copy(), self._q.copy()
+
+    def _tensions_shared(self, motor_rad: FloatArray) -> tuple[FloatArray, FloatArray]:
+        ctl, n = self._ctl, self.robot.n_units
+        a = int(ctl[_ANS])
+        if a != self._ans_seen and a % 2 == 0:
+            vals = self._ans.copy()
+            if int(ctl[_ANS]) == a:  # not overwritten while copying
+                self._T = vals[: 3 * n].reshape(n, 3)
+                self._q = vals[3 * n :].reshape(n, 2)
+                self._ans_seen = a
+                self.answers += 1
+        if int(ctl[_ANS_REQ]) == self._req_seq:  # the worker is idle: post these angles
+            ctl[_REQ] = self._req_seq + 1  # odd: writing
+            self._req[:] = np.ravel(motor_rad)
+            self._req_seq += 2
+            ctl[_REQ] = self._req_seq
         assert self._T is not None and self._q is not None
         return self._T.copy(), self._q.copy()
 
     def view(self) -> PlantView | None:
+        if self._shared and self._T is not None:
+            with self._pipe_lock:
+                while self._conn.poll():
+                    self._take(self._conn.recv())
+            self._ctl[_VIEW] = 1  # a fresh one for the next call
         return self._view
 
     def close(self) -> None:

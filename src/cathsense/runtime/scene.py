@@ -14,6 +14,7 @@ A scene is a TOML file (errors name the file, the line and the field, like robot
     radius_mm = 8.0
     stiffness_N_per_mm = 0.5        # point penalty of the quasi-static plant
     stiffness_N_per_mm2 = 0.1       # distributed penalty of the Cosserat plant
+    friction = 0.0                  # optional Coulomb coefficient (Cosserat plant only)
     centre_mm = [0, 20, 100]        # absolute position in frame {0} ...
     [obstacles.touch]               # ... or placed against the start configuration:
     unit = 3                        #   1-based unit, arc fraction sigma of that unit,
@@ -91,6 +92,7 @@ class Scene:
             s = o.shape
             d: dict[str, Any] = {"type": o.kind, "stiffness_N_m": o.point_stiffness_N_m}
             d["stiffness_N_m2"] = s.stiffness_N_m2
+            d["friction"] = s.friction
             if isinstance(s, Sphere):
                 d.update(centre_m=list(map(float, s.centre)), radius_m=float(s.radius))
             elif isinstance(s, Plane):
@@ -160,8 +162,17 @@ _OBSTACLE_KEYS = {
         "touch",
         "stiffness_N_per_mm",
         "stiffness_N_per_mm2",
+        "friction",
     },
-    "plane": {"type", "point_mm", "normal", "touch", "stiffness_N_per_mm", "stiffness_N_per_mm2"},
+    "plane": {
+        "type",
+        "point_mm",
+        "normal",
+        "touch",
+        "stiffness_N_per_mm",
+        "stiffness_N_per_mm2",
+        "friction",
+    },
     "cylinder": {
         "type",
         "point_mm",
@@ -169,6 +180,7 @@ _OBSTACLE_KEYS = {
         "radius_mm",
         "stiffness_N_per_mm",
         "stiffness_N_per_mm2",
+        "friction",
     },
 }
 _TOUCH_KEYS = {"unit", "sigma", "normal_deg", "depth_mm"}
@@ -207,6 +219,7 @@ def _obstacle(ctx: _Ctx, k: int, raw: Any, robot: Robot, q: FloatArray) -> Scene
     ctx.table(path, raw, _OBSTACLE_KEYS[kind])
     k_pt = ctx.number((*path, "stiffness_N_per_mm"), raw.get("stiffness_N_per_mm", 0.5), positive)
     k_d = ctx.number((*path, "stiffness_N_per_mm2"), raw.get("stiffness_N_per_mm2", 0.1), positive)
+    mu = ctx.number((*path, "friction"), raw.get("friction", 0.0), non_negative)
     r_rod = 0.5 * max(u.backbone_diameter for u in robot.units)
 
     def need(key: str) -> Any:
@@ -223,7 +236,7 @@ def _obstacle(ctx: _Ctx, k: int, raw: Any, robot: Robot, q: FloatArray) -> Scene
             centre = p - (radius + r_rod - depth) * n
         else:
             centre = _vec3(ctx, (*path, "centre_mm"), raw["centre_mm"]) * 1e-3
-        shape = Sphere(centre, radius, stiffness_N_m2=k_d * 1e6)
+        shape = Sphere(centre, radius, stiffness_N_m2=k_d * 1e6, friction=mu)
     elif kind == "plane":
         if "touch" in raw:
             if "point_mm" in raw or "normal" in raw:
@@ -234,14 +247,16 @@ def _obstacle(ctx: _Ctx, k: int, raw: Any, robot: Robot, q: FloatArray) -> Scene
             point = _vec3(ctx, (*path, "point_mm"), need("point_mm")) * 1e-3
             normal = _vec3(ctx, (*path, "normal"), need("normal"), nonzero=True)
             normal = normal / np.linalg.norm(normal)
-        shape = Plane(point, normal, stiffness_N_m2=k_d * 1e6)
+        shape = Plane(point, normal, stiffness_N_m2=k_d * 1e6, friction=mu)
     else:
         point = _vec3(ctx, (*path, "point_mm"), need("point_mm")) * 1e-3
         axis = _vec3(ctx, (*path, "axis"), need("axis"), nonzero=True)
         radius = ctx.number((*path, "radius_mm"), need("radius_mm"), positive) * 1e-3
         if radius <= r_rod:
             raise ctx.fail((*path, "radius_mm"), "must exceed the backbone radius")
-        shape = CylinderWall(point, axis / np.linalg.norm(axis), radius, stiffness_N_m2=k_d * 1e6)
+        shape = CylinderWall(
+            point, axis / np.linalg.norm(axis), radius, stiffness_N_m2=k_d * 1e6, friction=mu
+        )
     return SceneObstacle(shape, k_pt * 1e3)
 
 

@@ -131,6 +131,8 @@ def build_sim_system(
 
         recorder = Recorder(
             record,
+            # serialising in a worker process keeps the JSON encoder off the loop's GIL
+            writer="process",
             robot=rob,
             scene=sc.to_dict(),
             settings={

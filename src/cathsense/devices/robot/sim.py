@@ -166,6 +166,7 @@ class SimRobot(RobotBackend):
         self._tau_m = self._tau_load.copy()  # start in equilibrium
         self._held = True
         self._fault: str | None = None
+        self._profiling = False  # θ_ref still on its way to the set-point
 
     # -- RobotBackend ----------------------------------------------------------------
     def _open(self) -> None:
@@ -180,11 +181,13 @@ class SimRobot(RobotBackend):
         self._ref_p = self._theta.copy()
         self._fault = None
         self._held = False
+        self._profiling = False
 
     def _command(self, motor_rad: FloatArray) -> None:
         self._sync_clock()
         if not self._held:
             self._ref = motor_rad.copy()
+            self._profiling = True
 
     def _hold(self, reason: str | None) -> None:
         self._sync_clock()
@@ -193,6 +196,7 @@ class SimRobot(RobotBackend):
         if not self._held:
             self._ref = self._theta.copy()
             self._ref_p = self._theta.copy()
+            self._profiling = False
         self._held = True
 
     def read(self) -> MotorState:
@@ -248,11 +252,17 @@ class SimRobot(RobotBackend):
             self._T, self._q = self.plant.tensions(self._theta.copy())
             self._tau_load = np.asarray(self.robot.actuation.torque_from_tension(self._T))
         J = m.inertia_kg_m2
-        step = m.max_speed_rad_s * self.dt_s
-        self._ref_p = self._ref_p + np.clip(self._ref - self._ref_p, -step, step)
+        if self._profiling:  # once θ_ref has arrived it stays (until the next command)
+            step = m.max_speed_rad_s * self.dt_s
+            d = self._ref - self._ref_p
+            if np.abs(d).max() <= step:
+                self._ref_p = self._ref.copy()
+                self._profiling = False
+            else:
+                self._ref_p = self._ref_p + np.clip(d, -step, step)
         ref = self._ref_p
         tau_pd = m.kp_Nm_per_rad * (ref - self._theta) - m.kd_Nm_s_per_rad * self._omega
-        if np.all(np.abs(tau_pd) <= m.torque_limit_Nm):
+        if np.abs(tau_pd).max() <= m.torque_limit_Nm:
             u = (m.kp_Nm_per_rad * ref - self._tau_load) / J
             P, G = self._Phi, self._Gam
             th = P[0, 0] * self._theta + P[0, 1] * self._omega + G[0] * u
