@@ -28,8 +28,12 @@ def _script(duration_s: float) -> str:
         rows += [
             f"{t:.1f},joint,3,90,30,1,0",
             f"{t + 2:.1f},joint,3,90,30,1,0",
+            # disengage as the article's task does, then come back nearly straight and press
+            # again the way the scene started (re-entering from the far side wedges the unit
+            # into the sphere and trips the 60 N tension limit, which latches the safe state)
             f"{t + 5:.1f},joint,3,225,45,1,0",
-            f"{t + 7:.1f},joint,3,225,45,1,0",
+            f"{t + 6:.1f},joint,3,225,5,1,0",
+            f"{t + 7:.1f},joint,3,90,5,1,0",
         ]
         t += 10.0
     return "\n".join(rows) + "\n"

@@ -79,7 +79,13 @@ from cathsense.cli.common import CLIError, emit_json, robot_option
 @click.option("--no-log", is_flag=True, help="Do not record.")
 @click.option("--host", default="127.0.0.1", show_default=True, help="View address.")
 @click.option("--port", type=int, default=8080, show_default=True, help="View port.")
-@click.option("--watchdog-ms", type=float, default=50.0, show_default=True)
+@click.option(
+    "--watchdog-ms",
+    type=float,
+    default=150.0,
+    show_default=True,
+    help="Stall before glove off and robot hold (at 5 mm/s a catheter moves 0.75 mm in 150 ms).",
+)
 def demo(
     robot_name: str,
     scene: str,

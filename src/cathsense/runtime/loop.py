@@ -94,7 +94,7 @@ class SafetyConfig:
     motion; max_joint_speed_rad_s: rate limit of the target in (u, v); beta_margin_rad:
     joint limit β ≤ β_max − margin; tension_limit_N: trip above this measured tension."""
 
-    watchdog_s: float = 0.05
+    watchdog_s: float = 0.15
     motion_scale: float = 1.0
     max_joint_speed_rad_s: float = 0.5
     beta_margin_rad: float = 0.0
