@@ -331,3 +331,34 @@ def test_bad_config_names_the_field() -> None:
         SafetyConfig(watchdog_s=0)
     with pytest.raises(ValueError, match="feedback"):
         LoopConfig(feedback="smell")  # type: ignore[arg-type]
+
+
+def test_runtime_loads_a_calibration_file(tmp_path: Path) -> None:
+    """`calibration_path` gives the loop's estimator the calibrated baseline (and friction)."""
+    from cathsense.estimation.calibration import fit_calibration
+    from cathsense.robot import load_robot
+    from cathsense.statics import QuasiStaticModel
+
+    robot = load_robot("article-3unit")
+    rng = np.random.default_rng(4)
+    q = np.stack([rng.uniform(-np.pi, np.pi, (60, 3)), rng.uniform(0.05, 1.2, (60, 3))], -1)
+    T = np.stack([QuasiStaticModel(robot).tensions(qk) for qk in q])
+    cal = fit_calibration(robot, q, T, q_from_motor_tension=False)
+    path = tmp_path / "cal.json"
+    cal.save(path)
+    s = build_sim_system(
+        scene="disengage",
+        master="script",
+        script=_script(tmp_path),
+        realtime=False,
+        config=LoopConfig(calibration_path=str(path)),
+    )
+    try:
+        assert s.runtime.estimator.baseline == "calibrated"
+        units = []
+        for _ in range(10):
+            s.runtime.run_for(0.1)
+            units.append(s.runtime.snapshot().estimate.contact_unit)
+        assert 3 in units
+    finally:
+        s.close()

@@ -86,6 +86,12 @@ from cathsense.cli.common import CLIError, emit_json, robot_option
     show_default=True,
     help="Stall before glove off and robot hold (at 5 mm/s a catheter moves 0.75 mm in 150 ms).",
 )
+@click.option(
+    "--calibration",
+    type=click.Path(exists=True, dir_okay=False),
+    default=None,
+    help="A `cathsense calibrate` file: calibrated baseline and friction compensation.",
+)
 def demo(
     robot_name: str,
     scene: str,
@@ -101,6 +107,7 @@ def demo(
     host: str,
     port: int,
     watchdog_ms: float,
+    calibration: str | None,
 ) -> None:
     """Run the simulated robot, master, glove and live view."""
     from cathsense.runtime.loop import LoopConfig, SafetyConfig
@@ -120,6 +127,7 @@ def demo(
             rate_Hz=rate_hz,
             feedback=feedback,  # type: ignore[arg-type]
             safety=SafetyConfig(watchdog_s=watchdog_ms * 1e-3),
+            calibration_path=calibration,
         )
     except ValueError as exc:
         raise CLIError(str(exc)) from None

@@ -108,6 +108,26 @@ class SafetyConfig:
         _positive("tension_limit_N", self.tension_limit_N)
 
 
+def _make_estimator(robot: Robot, config: LoopConfig) -> ContactEstimator:
+    """The loop's estimator: the model baseline, or a calibration file's baseline and
+    friction compensation (``cathsense calibrate``) when ``config.calibration_path`` is set."""
+    est_cfg = EstimatorConfig(
+        tension_noise_N=config.tension_noise_N, solve_point=config.solve_point
+    )
+    if config.calibration_path is None:
+        return ContactEstimator(robot, est_cfg, baseline="model")
+    from cathsense.estimation.calibration import load_calibration
+
+    cal = load_calibration(config.calibration_path)
+    return ContactEstimator(
+        robot,
+        est_cfg,
+        baseline="calibrated",
+        calibration=cal.baseline(robot),
+        friction=cal.friction_compensation(),
+    )
+
+
 def setpoint_model(robot: Robot, pretension_N: float) -> QuasiStaticModel:
     """The model behind the motor set-points, with the loop's pretension policy."""
     return QuasiStaticModel(robot, min_tension=max(robot.cables.min_tension, pretension_N))
@@ -190,6 +210,7 @@ class LoopConfig:
     history_every: int = 10
     history_len: int = 1000
     pretension_N: float = 0.0
+    calibration_path: str | None = None
     pin_cpu0: bool = False
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     render: RenderSettings = field(
@@ -352,13 +373,7 @@ class Runtime:
         self._dt = self.config.period_s
         self._model = setpoint_model(robot, self.config.pretension_N)
         self._setpoint_map = _SetpointMap.build(robot, self._model)
-        self.estimator = ContactEstimator(
-            robot,
-            EstimatorConfig(
-                tension_noise_N=self.config.tension_noise_N, solve_point=self.config.solve_point
-            ),
-            baseline="model",
-        )
+        self.estimator = _make_estimator(robot, self.config)
         self._beta_lim = np.maximum(robot.beta_max - self.config.safety.beta_margin_rad, 0.0)
         # θ, T → uv is linear (PHYSICS.md §2 with stretch): precompute the two maps; they
         # equal joints_from_motor_angles to rounding (tested).
