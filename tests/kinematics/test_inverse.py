@@ -136,3 +136,14 @@ def test_bad_target_is_rejected() -> None:
         inverse(ROBOT3, [0.0, math.nan, 0.1])
     with pytest.raises(ValueError, match="direction"):
         inverse(ROBOT3, [0.0, 0.0, 0.1], direction=[0.0, 0.0, 0.0])
+
+
+def test_ik_reaches_a_target_with_units_on_their_joint_limits():
+    """Regression: two units folded to 89.5° (β_max 90°), the third straight — the
+    projected step alone stalls on the limit; the active-set step moves along it."""
+    robot = load_robot("article-3unit")
+    q = np.array([[0.0, 1.5625], [0.0, 1.5625], [0.0, 0.0]])
+    target = tip_pose(robot, q)[:3, 3]
+    res = inverse(robot, target)
+    assert bool(res.reached) and float(res.residual_m) <= IK_POS_M
+    assert np.all(res.q[:, 1] <= robot.beta_max + 1e-12)

@@ -98,6 +98,30 @@ def _solve_lm(
         cand = _project(uv + step.reshape(uv.shape), beta_max)
         e_new, T_new = _error(robot, cand, target, direction, w)
         err_new = np.linalg.norm(e_new, axis=-1)
+        at_limit = np.hypot(uv[..., 0], uv[..., 1]) >= beta_max * (1.0 - 1e-9)  # (B, N)
+        if at_limit.any():
+            # active set: a unit on its limit may only move along it; try that step too
+            # and keep the better of the two (the free step may also leave the limit)
+            r_hat = uv / np.maximum(np.hypot(uv[..., 0], uv[..., 1]), 1e-300)[..., None]
+            P = np.eye(2) - np.where(at_limit[..., None, None], 1.0, 0.0) * np.einsum(
+                "bni,bnj->bnij", r_hat, r_hat
+            )
+            B_, N_ = uv.shape[:2]
+            Pb = np.zeros((B_, 2 * N_, 2 * N_))
+            for i in range(N_):
+                Pb[:, 2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = P[:, i]
+            Jt = np.einsum("bij,bjk->bik", J, Pb)
+            JJt_t = np.einsum("bij,bkj->bik", Jt, Jt)
+            A_t = JJt_t + mu[:, None, None] * np.eye(m)
+            step_t = np.einsum("bji,bj->bi", Jt, np.linalg.solve(A_t, e[..., None])[..., 0])
+            cand_t = _project(uv + step_t.reshape(uv.shape), beta_max)
+            e_t, T_t = _error(robot, cand_t, target, direction, w)
+            err_t = np.linalg.norm(e_t, axis=-1)
+            use_t = err_t < err_new
+            cand = np.where(use_t[:, None, None], cand_t, cand)
+            e_new = np.where(use_t[:, None], e_t, e_new)
+            T_new = np.where(use_t[:, None, None], T_t, T_new)
+            err_new = np.where(use_t, err_t, err_new)
         better = (err_new < err) & active
         uv = np.where(better[:, None, None], cand, uv)
         e = np.where(better[:, None], e_new, e)
