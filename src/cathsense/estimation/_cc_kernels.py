@@ -81,24 +81,12 @@ def moment_solve(
     weights: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, bool]:
     """Pure moment ⊥ z_(c−1) at unit c's end disk: (torque_local (2,), torque_base (3,), ok)."""
-    _, GN = load_sensitivity(frames, uv, L, c, 1.0, form, nodes, weights)
-    A = np.empty((2, 2))
-    for r in range(2):
-        for k in range(2):
-            acc = 0.0
-            for j in range(3):
-                acc += GN[c, r, j] * frames[c, j, k]
-            A[r, k] = -acc  # ΔM_c = S_c = −Q_c
-    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
     n_loc = np.zeros(2)
     n_base = np.zeros(3)
-    if abs(det) < 1e-300:
-        return n_loc, n_base, False
-    n_loc[0] = (A[1, 1] * dM_c[0] - A[0, 1] * dM_c[1]) / det
-    n_loc[1] = (-A[1, 0] * dM_c[0] + A[0, 0] * dM_c[1]) / det
-    for j in range(3):
-        n_base[j] = frames[c, j, 0] * n_loc[0] + frames[c, j, 1] * n_loc[1]
-    return n_loc, n_base, True
+    T_s = np.empty((4, 4))
+    T_sub = np.empty((4, 4))
+    ok = moment_solve_into(frames, uv, L, c, dM_c, form, nodes, weights, T_s, T_sub, n_loc, n_base)
+    return n_loc, n_base, ok
 
 
 @njit(cache=True)
@@ -483,9 +471,4 @@ def moment_from_q(
     for i in range(c + 1):
         unit_transform_uv(uv[i, 0], uv[i, 1], L[i], T_i)
         _compose(frames[i], T_i, frames[i + 1])
-    T_s = np.empty((4, 4))
-    T_sub = np.empty((4, 4))
-    n_loc = np.zeros(2)
-    n_base = np.zeros(3)
-    ok = moment_solve_into(frames, uv, L, c, dM_c, form, nodes, weights, T_s, T_sub, n_loc, n_base)
-    return n_loc, n_base, ok
+    return moment_solve(frames, uv, L, c, dM_c, form, nodes, weights)
