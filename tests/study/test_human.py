@@ -210,9 +210,7 @@ def test_real_time_trial_with_the_view_times_from_the_loop_start(tmp_path: Path)
     st = _study(small_text(), tmp_path)
 
     def press(m: TrialMonitor) -> None:
-        # end once the loop and the plant are both running (a cold numba cache in a fresh
-        # clone can delay the plant worker's first answer past 0.3 s)
-        if m.t_s >= 0.3 and m.ticks > 0 and m.answers > 0:
+        if m.t_s >= 0.3:
             m.end.press("test")
 
     runner = RuntimeTrials(

@@ -373,11 +373,16 @@ class RuntimeTrials:
             if self.terminal_end:
                 key = TerminalEndKey(end)
             script_master = self.master == "script"
-            # the trial's clock starts with the loop (not before the view was up)
-            monitor.t0 = rt.clock()
-            rec.write("/trial/event", monitor.t0, {"event": "start", "trial": trial})
+            # the trial's clock starts with the loop's first tick (not before the view was up,
+            # nor while a cold start delays the loop's first slot)
+            started = False
 
             def until() -> bool:
+                nonlocal started
+                if not started:
+                    started = True
+                    monitor.t0 = rt.clock()
+                    rec.write("/trial/event", monitor.t0, {"event": "start", "trial": trial})
                 monitor.sample()
                 if script_master and getattr(system.master, "finished", False):
                     end.press("script")
