@@ -259,7 +259,10 @@ def test_glove_link_down_trips_after_the_watchdog_time() -> None:
         down: dict[str, float] = {}
 
         def send(cmd: Any) -> bool:
-            if time.monotonic() - start > 0.2 and cmd != ALL_OFF:
+            # the link is down for every command (all-off too, which would otherwise reset
+            # the timer whenever the unit cue pulses off) until the loop has tripped; the
+            # safe state's all-off then goes through so it can be checked
+            if time.monotonic() - start > 0.2 and s.runtime.fault is None:
                 down.setdefault("t", time.monotonic())
                 return False
             return real_send(cmd)
@@ -268,7 +271,10 @@ def test_glove_link_down_trips_after_the_watchdog_time() -> None:
         start = time.monotonic()
         s.runtime.run_for(0.6)
         assert s.runtime.fault is not None and "glove lost" in s.runtime.fault
-        assert s.runtime.trip_wall_s - down["t"] <= 0.05 + 0.03
+        assert s.runtime.trip_wall_s - down["t"] <= 0.05 + 0.03, (
+            s.runtime.fault,
+            s.runtime.summary()["loop"],
+        )
         assert s.backend.read().held
     finally:
         s.close()

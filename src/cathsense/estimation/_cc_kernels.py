@@ -44,32 +44,6 @@ def sample_status(q: np.ndarray, T: np.ndarray, beta_max: np.ndarray) -> int:
 
 
 @njit(cache=True)
-def measured_moments(T: np.ndarray, r: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    """M_i = r_i Σ_j T_ij (−sin φ_ij, cos φ_ij); T (N, 3) → (N, 2)."""
-    n = T.shape[0]
-    M = np.zeros((n, 2))
-    for i in range(n):
-        for j in range(3):
-            M[i, 0] -= r[i] * T[i, j] * math.sin(phi[i, j])
-            M[i, 1] += r[i] * T[i, j] * math.cos(phi[i, j])
-    return M
-
-
-@njit(cache=True)
-def free_model_moments(uv: np.ndarray, K_over_L: np.ndarray) -> np.ndarray:
-    """Free-space M_i = S_i − S_(i+1), S_i = (K_i/L_i)(−v_i, u_i); uv (N, 2) → (N, 2)."""
-    n = uv.shape[0]
-    M = np.empty((n, 2))
-    for i in range(n):
-        M[i, 0] = -K_over_L[i] * uv[i, 1]
-        M[i, 1] = K_over_L[i] * uv[i, 0]
-        if i + 1 < n:
-            M[i, 0] += K_over_L[i + 1] * uv[i + 1, 1]
-            M[i, 1] -= K_over_L[i + 1] * uv[i + 1, 0]
-    return M
-
-
-@njit(cache=True)
 def moment_solve(
     frames: np.ndarray,
     uv: np.ndarray,
@@ -283,6 +257,50 @@ def point_solve(
 
 
 @njit(cache=True)
+def delta_into(
+    q: np.ndarray,
+    T: np.ndarray,
+    r: np.ndarray,
+    phi: np.ndarray,
+    K_over_L: np.ndarray,
+    baseline: np.ndarray,
+    use_model: bool,
+    inv_var: np.ndarray,
+    uv: np.ndarray,
+    dM: np.ndarray,
+    chi2: np.ndarray,
+) -> None:
+    """ΔM (N, 2), χ² (N,) and uv (N, 2) of one valid sample, written in place (no allocation,
+    so the batch loop can write straight into its output rows).
+
+    use_model: the baseline is the free-space model at q; else ``baseline`` (N, 2).
+    """
+    n = q.shape[0]
+    for i in range(n):
+        uv[i, 0] = q[i, 1] * math.cos(q[i, 0])
+        uv[i, 1] = q[i, 1] * math.sin(q[i, 0])
+    for i in range(n):
+        mx = 0.0
+        my = 0.0
+        for j in range(3):
+            mx -= r[i] * T[i, j] * math.sin(phi[i, j])
+            my += r[i] * T[i, j] * math.cos(phi[i, j])
+        if use_model:
+            # free-space M_i = S_i − S_(i+1), S_i = (K_i/L_i)(−v_i, u_i)
+            bx = -K_over_L[i] * uv[i, 1]
+            by = K_over_L[i] * uv[i, 0]
+            if i + 1 < n:
+                bx += K_over_L[i + 1] * uv[i + 1, 1]
+                by -= K_over_L[i + 1] * uv[i + 1, 0]
+        else:
+            bx = baseline[i, 0]
+            by = baseline[i, 1]
+        dM[i, 0] = mx - bx
+        dM[i, 1] = my - by
+        chi2[i] = (dM[i, 0] ** 2 + dM[i, 1] ** 2) * inv_var[i]
+
+
+@njit(cache=True)
 def step(
     q: np.ndarray,
     T: np.ndarray,
@@ -294,26 +312,14 @@ def step(
     use_model: bool,
     inv_var: np.ndarray,
 ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-    """One sample's (status, ΔM (N, 2), χ² (N,), uv (N, 2)).
-
-    use_model: baseline is the free-space model at q; else ``baseline`` (N, 2).
-    """
+    """One sample's (status, ΔM (N, 2), χ² (N,), uv (N, 2)); zeros when invalid."""
     n = q.shape[0]
     dM = np.zeros((n, 2))
     chi2 = np.zeros(n)
     uv = np.zeros((n, 2))
     status = sample_status(q, T, beta_max)
-    if status != STATUS_OK:
-        return status, dM, chi2, uv
-    for i in range(n):
-        uv[i, 0] = q[i, 1] * math.cos(q[i, 0])
-        uv[i, 1] = q[i, 1] * math.sin(q[i, 0])
-    M = measured_moments(T, r, phi)
-    B = free_model_moments(uv, K_over_L) if use_model else baseline
-    for i in range(n):
-        dM[i, 0] = M[i, 0] - B[i, 0]
-        dM[i, 1] = M[i, 1] - B[i, 1]
-        chi2[i] = (dM[i, 0] ** 2 + dM[i, 1] ** 2) * inv_var[i]
+    if status == STATUS_OK:
+        delta_into(q, T, r, phi, K_over_L, baseline, use_model, inv_var, uv, dM, chi2)
     return status, dM, chi2, uv
 
 
@@ -385,27 +391,9 @@ def batch(
                 sig_std[k] = sig_std[k - 1]
                 t_orig[k] = t_orig[k - 1]
             continue
-        for i in range(n):
-            uv[i, 0] = q[k, i, 1] * math.cos(q[k, i, 0])
-            uv[i, 1] = q[k, i, 1] * math.sin(q[k, i, 0])
-        for i in range(n):
-            mx = 0.0
-            my = 0.0
-            for j in range(3):
-                mx -= r[i] * T[k, i, j] * math.sin(phi[i, j])
-                my += r[i] * T[k, i, j] * math.cos(phi[i, j])
-            if use_model:
-                bx = -K_over_L[i] * uv[i, 1]
-                by = K_over_L[i] * uv[i, 0]
-                if i + 1 < n:
-                    bx += K_over_L[i + 1] * uv[i + 1, 1]
-                    by -= K_over_L[i + 1] * uv[i + 1, 0]
-            else:
-                bx = baseline[k, i, 0]
-                by = baseline[k, i, 1]
-            dM_out[k, i, 0] = mx - bx
-            dM_out[k, i, 1] = my - by
-            chi2[i] = ((mx - bx) ** 2 + (my - by) ** 2) * inv_var[i]
+        delta_into(
+            q[k], T[k], r, phi, K_over_L, baseline[k], use_model, inv_var, uv, dM_out[k], chi2
+        )
         valid[k] = True
         have_last = True
         raw = 0

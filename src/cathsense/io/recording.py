@@ -232,6 +232,23 @@ def to_jsonable(obj: Any) -> Any:
     return str(obj)
 
 
+def estimate_payload(est: Any) -> dict[str, Any]:
+    """A contact estimate (``cathsense.estimation.ContactEstimate``) as ``/estimate`` records it."""
+    out: dict[str, Any] = {
+        "contact_unit": int(est.contact_unit),
+        "valid": bool(est.valid),
+        "torque_base_Nm": est.torque_base,
+        "torque_local_Nm": est.torque_local,
+        "dM_Nm": est.dM,
+        "observable": bool(est.observable),
+    }
+    if est.observable:
+        out["force_base_N"] = est.force_base
+        out["contact_s"] = est.contact_s
+        out["torque_origin_base_Nm"] = est.torque_origin_base
+    return out
+
+
 def _versions() -> dict[str, str]:
     from importlib.metadata import PackageNotFoundError, version
 

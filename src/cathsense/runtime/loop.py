@@ -54,6 +54,7 @@ from cathsense.devices.glove.base import GloveDevice
 from cathsense.devices.master.base import MasterDevice, MasterInput
 from cathsense.devices.robot.base import MotorState, RobotBackend
 from cathsense.estimation import ContactEstimate, ContactEstimator, EstimatorConfig
+from cathsense.io.recording import estimate_payload
 from cathsense.kinematics import (
     cable_stretch,
     forward,
@@ -726,7 +727,7 @@ class Runtime:
         if rec is not None:
             rec.motor_state(state)
             rec.tensions(t, tensions)
-            rec.estimate(t, _estimate_payload(est))
+            rec.estimate(t, estimate_payload(est))
         k = self._tick
         if k % cfg.history_every == 0:
             h = (k // cfg.history_every) % cfg.history_len
@@ -1013,22 +1014,6 @@ def _render_torque(est: ContactEstimate) -> FloatArray:
     if est.observable and est.torque_origin_base is not None:
         return est.torque_origin_base
     return est.torque_base
-
-
-def _estimate_payload(est: ContactEstimate) -> dict[str, Any]:
-    out: dict[str, Any] = {
-        "contact_unit": int(est.contact_unit),
-        "valid": bool(est.valid),
-        "torque_base_Nm": est.torque_base,
-        "torque_local_Nm": est.torque_local,
-        "dM_Nm": est.dM,
-        "observable": bool(est.observable),
-    }
-    if est.observable:
-        out["force_base_N"] = est.force_base
-        out["contact_s"] = est.contact_s
-        out["torque_origin_base_Nm"] = est.torque_origin_base
-    return out
 
 
 def _changed(prev: MasterInput | None, inp: MasterInput) -> bool:

@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 
 from cathsense.devices.master.base import MasterInput
 from cathsense.estimation import ContactEstimator, EstimatorConfig
+from cathsense.io.recording import estimate_payload
 from cathsense.kinematics import arc_points, forward, motor_angles, q_from_uv, uv_from_q
 from cathsense.render import (
     ALL_OFF,
@@ -163,23 +164,6 @@ def apply_master(
     if beta > bmax:
         uv[unit] *= bmax / beta
     out: FloatArray = q_from_uv(uv)
-    return out
-
-
-def estimate_payload(est: Any) -> dict[str, Any]:
-    """The estimator's output as the runtime records it on ``/estimate``."""
-    out: dict[str, Any] = {
-        "contact_unit": int(est.contact_unit),
-        "valid": bool(est.valid),
-        "torque_base_Nm": est.torque_base,
-        "torque_local_Nm": est.torque_local,
-        "dM_Nm": est.dM,
-        "observable": bool(est.observable),
-    }
-    if est.observable:
-        out["force_base_N"] = est.force_base
-        out["contact_s"] = est.contact_s
-        out["torque_origin_base_Nm"] = est.torque_origin_base
     return out
 
 
