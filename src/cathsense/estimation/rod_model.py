@@ -1,0 +1,176 @@
+"""The estimator's nonlinear rod model: what the cables read under a load, with torsion.
+
+PHYSICS.md §4b's observation equation assumes the cross-section frames do not twist.
+A NiTi backbone is soft in torsion (G·J ≈ 0.75·E·I), and a load with a component
+along the backbone twists it: the load's moment is then seen in rotated material
+frames, the arc leaves its plane, and the shape stops being a circle. At 10–60 N·mm
+on a 40 mm unit these effects are of the order of the load itself, and nonlinear.
+
+This model solves the rod instead of assuming its shape: a Kirchhoff rod with
+piecewise-constant strain (``elements_per_unit`` elements per unit, exact exponential
+poses, 2-point Gauss averaging), bending K = E·I, torsion G·J plus the stiffening
+Σ T r² of the tensioned cables, the cables' moment constant in each unit's material
+frame (PHYSICS.md §3–4), and each unit held by its cables. Without loads it is exactly
+the constant-curvature model. It is written from PHYSICS.md and shares no code with
+the Cosserat reference in :mod:`cathsense.sim` (a different formulation: strain
+unknowns and Newton's method, no shooting, no shear or extension, cables lumped).
+
+``hold``:
+- ``"cables"`` (default): the cable lengths are held, as a position-controlled robot
+  holds them; the joint variables fix each unit's integrated material curvature.
+- ``"end-disk"``: each end disk's axis is held at (α_i, β_i) relative to its base
+  disk — the reference simulator's ``joints`` hold. The two agree without torsion.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cathsense.estimation import _rod_kernels as rk
+from cathsense.robot import Robot
+from cathsense.statics.loads import PointLoad
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+HOLDS = {"cables": 0, "end-disk": 1}
+
+
+class RodSolveError(RuntimeError):
+    """The rod model found no equilibrium (a load far outside the model's range)."""
+
+
+@dataclass(frozen=True)
+class RodState:
+    """One solve of the rod model.
+
+    carried_Nm: (N, 2) λ_i = Σ_{k≥i} M_k, the cables' bending moment in unit i.
+    moments_Nm: (N, 2) every unit's own driving moment M_i (PHYSICS.md §4).
+    T_0_i: (N+1, 4, 4) base and end-disk poses of every unit, frame {0}.
+    load_points_m: (n_loads, 3) where the loads act, frame {0}.
+    twist_rad: (N,) each unit's twist, base to end disk.
+    iterations: Newton passes.
+    """
+
+    carried_Nm: FloatArray
+    moments_Nm: FloatArray
+    T_0_i: FloatArray
+    load_points_m: FloatArray
+    twist_rad: FloatArray
+    iterations: int
+    z: FloatArray
+
+
+@dataclass(frozen=True)
+class _Mesh:
+    el_unit: IntArray
+    el_h: FloatArray
+    unit_first: IntArray
+    ld_node: IntArray
+
+
+class RodModel:
+    """Solves the rod for held joint variables and given point loads (see module doc)."""
+
+    def __init__(self, robot: Robot, elements_per_unit: int = 8, hold: str = "cables") -> None:
+        if hold not in HOLDS:
+            raise ValueError(f"hold: expected one of {sorted(HOLDS)}, got {hold!r}")
+        if elements_per_unit < 2:
+            raise ValueError(f"elements_per_unit: expected ≥ 2, got {elements_per_unit}")
+        self.robot = robot
+        self.n = int(elements_per_unit)
+        self.hold = hold
+        self._K = np.array(
+            [[u.bending_stiffness, u.bending_stiffness, u.torsional_stiffness] for u in robot.units]
+        )
+        self._free: dict[tuple[int, tuple[float, ...]], FloatArray] = {}
+
+    @property
+    def name(self) -> str:
+        return "rod" if self.hold == "cables" else "rod-end-disk"
+
+    def _mesh(self, loads: Sequence[PointLoad]) -> _Mesh:
+        """n elements per unit, or per piece where loads cut a unit (σ-independent count)."""
+        el_unit: list[int] = []
+        el_h: list[float] = []
+        first = [0]
+        node_of: dict[tuple[int, float], int] = {}
+        for i, L in enumerate(self.robot.lengths):
+            cuts = sorted({0.0, 1.0, *(ld.sigma for ld in loads if ld.unit == i)})
+            for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+                for _ in range(self.n):
+                    el_unit.append(i)
+                    el_h.append((b - a) * float(L) / self.n)
+                node_of[(i, b)] = len(el_h)
+            node_of[(i, 0.0)] = first[-1]
+            first.append(len(el_h))
+        ld_node = np.array([node_of[(ld.unit, ld.sigma)] for ld in loads], dtype=np.int64)
+        return _Mesh(
+            np.array(el_unit, dtype=np.int64),
+            np.array(el_h),
+            np.array(first, dtype=np.int64),
+            ld_node,
+        )
+
+    def _b(self, q: FloatArray) -> FloatArray:
+        return np.stack([-q[:, 1] * np.sin(q[:, 0]), q[:, 1] * np.cos(q[:, 0])], axis=1)
+
+    def free_carried(self, q: FloatArray) -> FloatArray:
+        """λ (N, 2) without loads: exactly K_i b_i / L_i (constant curvature, no twist)."""
+        return self._K[:, :1] * self._b(np.asarray(q, float)) / self.robot.lengths[:, None]
+
+    def solve(
+        self,
+        q: FloatArray,
+        tensions: FloatArray,
+        loads: Sequence[PointLoad],
+        z0: FloatArray | None = None,
+    ) -> RodState:
+        """Equilibrium at joint variables q (N, 2) rad under ``loads`` (frame {0}).
+
+        tensions (N, 3) N enter only through the cables' torsional stiffening Σ T r².
+        z0: a previous state's ``z`` with the same mesh (warm start).
+        """
+        q = np.asarray(q, float)
+        N = self.robot.n_units
+        mesh = self._mesh(loads)
+        ne = mesh.el_h.size
+        b = self._b(q)
+        T = np.asarray(tensions, float).sum(axis=1) * self.robot.hole_radii**2
+        tau = np.flip(np.cumsum(np.flip(T)))  # unit i: every cable of units ≥ i crosses it
+        L = self.robot.lengths
+        scale = np.concatenate(
+            [np.repeat(1.0 / L[mesh.el_unit], 3), np.repeat(self._K[:, 0] / L, 2)]
+        )
+        if z0 is not None and z0.size == 3 * ne + 2 * N:
+            z = np.array(z0, dtype=float)
+        else:
+            u = np.zeros((ne, 3))
+            u[:, :2] = (b / L[:, None])[mesh.el_unit]
+            z = np.concatenate([u.ravel(), self.free_carried(q).ravel()])
+        F = np.array([ld.force for ld in loads], dtype=float).reshape(-1, 3)
+        M = np.array([ld.moment for ld in loads], dtype=float).reshape(-1, 3)
+        it = rk.newton(
+            z, scale, mesh.el_unit, mesh.el_h, mesh.unit_first, self._K, tau, b,
+            mesh.ld_node, F, M, HOLDS[self.hold], 40, 1e-11,
+        )  # fmt: skip
+        if it < 0 or not np.all(np.isfinite(z)):
+            raise RodSolveError("rod model: no equilibrium found for these loads")
+        pts, Rn, pn = rk.load_points(z, mesh.el_h, mesh.ld_node)
+        T_0_i = np.zeros((N + 1, 4, 4))
+        T_0_i[:, 3, 3] = 1.0
+        T_0_i[:, :3, :3] = Rn[mesh.unit_first]
+        T_0_i[:, :3, 3] = pn[mesh.unit_first]
+        twist = np.array(
+            [
+                float(np.sum(mesh.el_h[e0:e1] * z[3 * e0 + 2 : 3 * e1 : 3]))
+                for e0, e1 in zip(mesh.unit_first[:-1], mesh.unit_first[1:], strict=True)
+            ]
+        )
+        lam = z[3 * ne :].reshape(N, 2).copy()
+        own = lam.copy()
+        own[:-1] -= lam[1:]
+        return RodState(lam, own, T_0_i, pts, twist, int(it), z)
