@@ -74,7 +74,9 @@ def nodes(z, el_h, Rn, pn):  # type: ignore[no-untyped-def]
     for e in range(ne):
         exp_pose(z[3 * e], z[3 * e + 1], z[3 * e + 2], el_h[e], Re, pe)
         for a in range(3):
-            pn[e + 1, a] = pn[e, a] + Rn[e, a, 0] * pe[0] + Rn[e, a, 1] * pe[1] + Rn[e, a, 2] * pe[2]
+            pn[e + 1, a] = (
+                pn[e, a] + Rn[e, a, 0] * pe[0] + Rn[e, a, 1] * pe[1] + Rn[e, a, 2] * pe[2]
+            )
             for c in range(3):
                 Rn[e + 1, a, c] = (
                     Rn[e, a, 0] * Re[0, c] + Rn[e, a, 1] * Re[1, c] + Rn[e, a, 2] * Re[2, c]
@@ -185,7 +187,9 @@ def newton(  # type: ignore[no-untyped-def]
         for _ in range(12):  # backtrack until the residual falls
             for k in range(n):
                 zt[k] = z[k] + t * step[k]
-            residual(zt, el_unit, el_h, unit_first, K, tau, b, ld_node, ld_F, ld_N, hold, Rn, pn, rp)
+            residual(
+                zt, el_unit, el_h, unit_first, K, tau, b, ld_node, ld_F, ld_N, hold, Rn, pn, rp
+            )
             nt = np.sum(rp * rp)
             if nt < norm or t < 1e-3:
                 break

@@ -24,6 +24,7 @@ unknowns and Newton's method, no shooting, no shear or extension, cables lumped)
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -100,7 +101,7 @@ class RodModel:
         node_of: dict[tuple[int, float], int] = {}
         for i, L in enumerate(self.robot.lengths):
             cuts = sorted({0.0, 1.0, *(ld.sigma for ld in loads if ld.unit == i)})
-            for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            for a, b in itertools.pairwise(cuts):
                 for _ in range(self.n):
                     el_unit.append(i)
                     el_h.append((b - a) * float(L) / self.n)
@@ -167,7 +168,7 @@ class RodModel:
         twist = np.array(
             [
                 float(np.sum(mesh.el_h[e0:e1] * z[3 * e0 + 2 : 3 * e1 : 3]))
-                for e0, e1 in zip(mesh.unit_first[:-1], mesh.unit_first[1:], strict=True)
+                for e0, e1 in itertools.pairwise(mesh.unit_first)
             ]
         )
         lam = z[3 * ne :].reshape(N, 2).copy()

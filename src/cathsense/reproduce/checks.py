@@ -3,15 +3,16 @@
 Every check compares the fast model or the estimator with an independent
 reference solve; nothing here is fitted to the cases. Each function returns a
 JSON-ready dict: ``max_error_pct``, ``cases`` (inputs, truth, estimate) and any
-extra summaries. Estimators are run with three observation models:
+extra summaries.
+
+C and D hold each unit's cable lengths, as a position-controlled robot does
+(PHYSICS.md §4; :mod:`cathsense.reproduce.holds`). Their estimators:
 
 - ``eq19``: the article's bare −ΔM_c (eq. 19), mapped to frame {0};
-- ``cc-mean``: our constant-curvature mean-form model (independent of the rod);
-- ``cc-twist`` (moment checks): an experimental nonlinear refinement with backbone
-  torsion (:mod:`cathsense.estimation.twist_model`), also independent of the rod;
-- ``cosserat``: the rod linearised about the held configuration (torsion-aware,
-  PHYSICS.md §4b). It shares the reference's physics, so its errors measure the
-  linearisation only; ``cc-mean`` is the headline figure.
+- ``cc-mean``: the linear constant-curvature mean-form solve (no torsion);
+- ``rod`` (scored): the same hypotheses on the estimator's nonlinear rod model with
+  torsion (:mod:`cathsense.estimation.rod_model`), written from PHYSICS.md and
+  sharing no code with the reference.
 """
 
 from __future__ import annotations
@@ -28,16 +29,16 @@ from cathsense.estimation import (
     ConstantCurvatureObservation,
     ContactEstimator,
     EstimatorConfig,
-    ObservationModel,
     bind_observation,
     dM_noise_std,
     solve_force_at_point,
 )
-from cathsense.estimation.twist_solve import refine_moment
+from cathsense.estimation.rod_model import RodModel
+from cathsense.estimation.rod_solve import refine_estimate
 from cathsense.kinematics import forward, joints_from_motor_angles, motor_angles, uv_from_q
+from cathsense.reproduce.holds import solve_cables_held
 from cathsense.robot import Robot
-from cathsense.sim import PointLoad, SimOptions, Simulator
-from cathsense.sim.linearise import CosseratObservationModel
+from cathsense.sim import PointLoad, SimOptions, SimResult, Simulator
 from cathsense.statics import QuasiStaticModel, driving_moments, motor_torques_from_tensions
 from cathsense.statics._mean_kernels import point_pose
 
@@ -45,7 +46,8 @@ FloatArray = NDArray[np.float64]
 Progress = Callable[[int], None]
 NMM = 1e-3  # N·m per N·mm
 
-MODELS = ("cc-mean", "cosserat")
+MODELS = ("rod", "cc-mean")
+HEADLINE = "rod"  # the scored model; cc-mean and eq. 19 are reported beside it
 
 
 def _pct(err: float, ref: float) -> float:
@@ -112,21 +114,10 @@ def check_B(robot: Robot, options: SimOptions, progress: Progress = _noop) -> di
 
 # --- shared estimation helpers -----------------------------------------------------------
 
-
-def _observation(robot: Robot, name: str, options: SimOptions) -> ObservationModel:
-    if name == "cc-mean":
-        return ConstantCurvatureObservation(robot)
-    return CosseratObservationModel(robot, options)
-
-
-def _estimate(
-    robot: Robot, obs: ObservationModel, q: FloatArray, T_free: FloatArray, T_load: FloatArray
-) -> Any:
-    est = ContactEstimator(
-        robot, EstimatorConfig(debounce=1, tension_noise_N=1e-6), observation=obs, baseline="tare"
-    )
-    est.tare(T_free)
-    return est.update(q, T_load)
+# The estimator's tension noise model in C and D (1 mN): the reference's data are
+# noise-free, and this sets only the significance test and the solves' weights.
+CD_TENSION_NOISE_N = 1e-3
+ROD_ELEMENTS = 8
 
 
 def _eq19(robot: Robot, q: FloatArray, dM: FloatArray, c: int) -> FloatArray:
@@ -155,6 +146,43 @@ def _normal_force_dir(
     return d, pose[:3, 3].copy()
 
 
+class _Bench:
+    """One configuration q held by its cables on the reference, and the estimators on it.
+
+    ``estimates(load)`` solves the reference with the load, and returns the change of the
+    driving moments and the estimates: ``cc-mean`` (the linear constant-curvature solve,
+    tare baseline) and ``rod`` (the same hypotheses on the nonlinear rod model).
+    With ``hold="end-disk"`` the reference's own ``joints`` hold is used instead, and the
+    rod model is told so.
+    """
+
+    def __init__(self, robot: Robot, sim: Simulator, q: FloatArray, hold: str = "cables") -> None:
+        self.robot, self.sim, self.q, self.hold = robot, sim, q, hold
+        self.free = self._solve(())
+        self.rod = RodModel(robot, ROD_ELEMENTS, hold=hold)
+        self.std = dM_noise_std(robot, CD_TENSION_NOISE_N)
+
+    def _solve(self, loads: tuple[PointLoad, ...]) -> SimResult:
+        if self.hold == "cables":
+            return solve_cables_held(self.sim, self.q, loads)
+        return self.sim.solve_joints(self.q, loads=loads)
+
+    def estimates(self, load: PointLoad) -> tuple[SimResult, FloatArray, dict[str, Any]]:
+        res = self._solve((load,))
+        dM = driving_moments(self.robot, res.tensions_N) - driving_moments(
+            self.robot, self.free.tensions_N
+        )
+        est = ContactEstimator(
+            self.robot,
+            EstimatorConfig(debounce=1, tension_noise_N=CD_TENSION_NOISE_N),
+            baseline="tare",
+        )
+        est.tare(self.free.tensions_N)
+        lin = est.update(self.q, res.tensions_N)
+        rod = refine_estimate(self.rod, lin, self.q, res.tensions_N, self.std)
+        return res, dM, {"cc-mean": lin, "rod": rod}
+
+
 def _moment_cases(
     robot: Robot,
     options: SimOptions,
@@ -163,22 +191,26 @@ def _moment_cases(
     magnitudes_Nmm: list[float],
     directions: tuple[str, ...],
     progress: Progress,
+    end_disk: bool = False,
 ) -> list[dict[str, Any]]:
+    """Pure moments at unit c's end disk, scored as the article's contact torque.
+
+    end_disk: also rerun every case on the reference's ``joints`` hold (end disks held)
+    with the rod model told so (``rod-end-disk``): the model is right for either hold.
+    """
     sim = Simulator(robot, options)
     cases = []
     for k, q in enumerate(configs):
         c = unit_of(k)
-        free = sim.solve_joints(q)
-        models = {m: _observation(robot, m, options) for m in MODELS}
+        bench = _Bench(robot, sim, q)
+        other = _Bench(robot, sim, q, hold="end-disk") if end_disk else None
         for dname, d in _moment_dirs(robot, q, c).items():
             if dname not in directions:
                 continue
             for mag in magnitudes_Nmm:
                 N = mag * NMM * d
-                res = sim.solve_joints(q, loads=(PointLoad(c, 1.0, moment=N),))
-                dM = driving_moments(robot, res.tensions_N) - driving_moments(
-                    robot, free.tensions_N
-                )
+                load = PointLoad(c, 1.0, moment=N)
+                _, dM, ests = bench.estimates(load)
                 case: dict[str, Any] = {
                     "q_deg": np.degrees(q).tolist(),
                     "unit": c + 1,
@@ -189,20 +221,15 @@ def _moment_cases(
                 est19 = _eq19(robot, q, dM, c)
                 case["eq19_Nmm"] = (est19 / NMM).tolist()
                 case["eq19_error_pct"] = _pct(float(np.linalg.norm(est19 - N)), mag * NMM)
-                for m, obs in models.items():
-                    e = _estimate(robot, obs, q, free.tensions_N, res.tensions_N)
+                if other is not None:
+                    _, _, o = other.estimates(load)
+                    ests["rod-end-disk"] = o["rod"]
+                for m, e in ests.items():
                     case[f"{m}_unit"] = e.contact_unit
                     case[f"{m}_Nmm"] = (e.torque_base / NMM).tolist()
                     case[f"{m}_error_pct"] = _pct(
                         float(np.linalg.norm(e.torque_base - N)), mag * NMM
                     )
-                    if m == "cc-mean":
-                        # the experimental nonlinear torsion model, started from cc-mean
-                        std = dM_noise_std(robot, 1e-3)
-                        tw = refine_moment(robot, q, res.tensions_N, e.dM, c, e.torque_local, std)
-                        case["cc-twist_Nmm"] = (tw.torque_base / NMM).tolist()
-                        err = float(np.linalg.norm(tw.torque_base - N))
-                        case["cc-twist_error_pct"] = _pct(err, mag * NMM)
                 case["distal_unchanged"] = _distal_unchanged(dM, c)
                 cases.append(case)
                 progress(1)
@@ -218,23 +245,20 @@ def _force_cases(
     sigmas: tuple[float, ...],
     progress: Progress,
 ) -> list[dict[str, Any]]:
+    """Point forces normal to the backbone at σ, at angles 0, 0.7, 1.4 rad in the section."""
     sim = Simulator(robot, options)
     cases = []
     for k, q in enumerate(configs):
         c = unit_of(k)
-        free = sim.solve_joints(q)
-        models = {m: _observation(robot, m, options) for m in MODELS}
+        bench = _Bench(robot, sim, q)
         o_c = forward(robot, q)[c, :3, 3]
         for n_s, sigma in enumerate(sigmas):
             d, p = _normal_force_dir(robot, q, c, sigma, angle=0.7 * n_s)
             lever = float(np.linalg.norm(np.cross(p - o_c, d)))
             for tau in torques_Nmm:
                 F = tau * NMM / lever * d
-                res = sim.solve_joints(q, loads=(PointLoad(c, sigma, force=F),))
+                res, dM, ests = bench.estimates(PointLoad(c, sigma, force=F))
                 truth = res.loads[0].torque_about_unit_base_Nm[c]
-                dM = driving_moments(robot, res.tensions_N) - driving_moments(
-                    robot, free.tensions_N
-                )
                 tn = float(np.linalg.norm(truth))
                 case: dict[str, Any] = {
                     "q_deg": np.degrees(q).tolist(),
@@ -247,8 +271,7 @@ def _force_cases(
                 }
                 est19 = _eq19(robot, q, dM, c)
                 case["eq19_error_pct"] = _pct(float(np.linalg.norm(est19 - truth)), tn)
-                for m, obs in models.items():
-                    e = _estimate(robot, obs, q, free.tensions_N, res.tensions_N)
+                for m, e in ests.items():
                     case[f"{m}_unit"] = e.contact_unit
                     case[f"{m}_article_Nmm"] = (e.torque_base / NMM).tolist()
                     case[f"{m}_article_error_pct"] = _pct(
@@ -313,12 +336,15 @@ def _c_configs() -> list[FloatArray]:
 def check_C_moment(robot: Robot, options: SimOptions, progress: Progress = _noop) -> dict[str, Any]:
     cases = _moment_cases(
         robot, options, _c_configs(), lambda k: 0, C_MAGNITUDES_NMM,
-        ("bending-axis", "bending-plane", "between"), progress,
+        ("bending-axis", "bending-plane", "between"), progress, end_disk=True,
     )  # fmt: skip
-    keys = ["cc-mean_error_pct", "cc-twist_error_pct", "cosserat_error_pct", "eq19_error_pct"]
+    keys = ["rod_error_pct", "cc-mean_error_pct", "eq19_error_pct", "rod-end-disk_error_pct"]
     return {
-        "max_error_pct": _max(cases, "cc-mean_error_pct"),
+        "max_error_pct": _max(cases, f"{HEADLINE}_error_pct"),
+        "model": HEADLINE,
+        "hold": "cables",
         "by_model": _summary(cases, keys),
+        "by_direction": _by_direction(cases, f"{HEADLINE}_error_pct"),
         "cases": cases,
     }
 
@@ -327,9 +353,11 @@ def check_C_force(robot: Robot, options: SimOptions, progress: Progress = _noop)
     cases = _force_cases(
         robot, options, _c_configs(), lambda k: 0, C_MAGNITUDES_NMM, (0.33, 0.67, 1.0), progress
     )
-    keys = ["cc-mean_article_error_pct", "cosserat_article_error_pct", "eq19_error_pct"]
+    keys = ["rod_article_error_pct", "cc-mean_article_error_pct", "eq19_error_pct"]
     return {
-        "max_error_pct": _max(cases, "cc-mean_article_error_pct"),
+        "max_error_pct": _max(cases, f"{HEADLINE}_article_error_pct"),
+        "model": HEADLINE,
+        "hold": "cables",
         "by_model": _summary(cases, keys),
         "observable": False,
         "finding": finding_mean_form(robot, options),
@@ -373,10 +401,12 @@ def check_D_moment(robot: Robot, options: SimOptions, progress: Progress = _noop
         ("bending-axis", "between"), progress,
     )  # fmt: skip
     return {
-        "max_error_pct": _per_unit(cases, "cc-mean_error_pct"),
-        "by_model": {m: _per_unit(cases, f"{m}_error_pct") for m in (*MODELS, "cc-twist", "eq19")},
-        "by_direction": _by_direction(cases, "cc-mean_error_pct"),
-        "identified_pct": _identified(cases, "cc-mean"),
+        "max_error_pct": _per_unit(cases, f"{HEADLINE}_error_pct"),
+        "model": HEADLINE,
+        "hold": "cables",
+        "by_model": {m: _per_unit(cases, f"{m}_error_pct") for m in (*MODELS, "eq19")},
+        "by_direction": _by_direction(cases, f"{HEADLINE}_error_pct"),
+        "identified_pct": _identified(cases, HEADLINE),
         "distal_unchanged": all(c["distal_unchanged"] for c in cases),
         "cases": cases,
     }
@@ -388,17 +418,20 @@ def check_D_force(robot: Robot, options: SimOptions, progress: Progress = _noop)
         robot, options, configs, lambda k: units[k], D_MAGNITUDES_NMM, (0.4, 0.8), progress
     )
     obs = [c for c in cases if c["unit"] >= 2]
+    h = HEADLINE
     return {
-        "max_error_pct": _per_unit(cases, "cc-mean_torque_error_pct")
-        | {"1": _max([c for c in cases if c["unit"] == 1], "cc-mean_article_error_pct")},
-        "torque_error_pct": _max(obs, "cc-mean_torque_error_pct"),
+        "max_error_pct": _per_unit(cases, f"{h}_torque_error_pct")
+        | {"1": _max([c for c in cases if c["unit"] == 1], f"{h}_article_error_pct")},
+        "model": h,
+        "hold": "cables",
+        "torque_error_pct": _max(obs, f"{h}_torque_error_pct"),
         "by_direction": {
-            "torque": _by_direction(obs, "cc-mean_torque_error_pct"),
-            "point": _by_direction(obs, "cc-mean_point_error_pct"),
-            "force": _by_direction(obs, "cc-mean_force_error_pct"),
+            "torque": _by_direction(obs, f"{h}_torque_error_pct"),
+            "point": _by_direction(obs, f"{h}_point_error_pct"),
+            "force": _by_direction(obs, f"{h}_force_error_pct"),
         },
-        "point_error_pct_of_length": _max(obs, "cc-mean_point_error_pct"),
-        "force_error_pct": _max(obs, "cc-mean_force_error_pct"),
+        "point_error_pct_of_length": _max(obs, f"{h}_point_error_pct"),
+        "force_error_pct": _max(obs, f"{h}_force_error_pct"),
         "by_model": {
             m: {
                 "torque_error_pct": _max(obs, f"{m}_torque_error_pct"),
@@ -410,8 +443,9 @@ def check_D_force(robot: Robot, options: SimOptions, progress: Progress = _noop)
             }
             for m in MODELS
         },
-        "identified_pct": _identified(cases, "cc-mean"),
+        "identified_pct": _identified(cases, h),
         "distal_unchanged": all(c["distal_unchanged"] for c in cases),
+        "observable_pct": 100.0 * float(np.mean([c.get(f"{h}_observable", False) for c in obs])),
         "cases": cases,
     }
 
@@ -509,35 +543,43 @@ def check_E(
 
 
 def finding_mean_form(robot: Robot, options: SimOptions) -> dict[str, Any]:
-    """PHYSICS.md §4's finding, measured on the reference rod.
+    """PHYSICS.md §4's finding, measured on the reference rod with the cables held.
 
     A straight unit held at its joint variables, a perpendicular force at fraction σ:
     the change of the cable moment over the base-origin torque is σ/2 (mean form),
     where the article's eq. 19 assumes 1. Also a pure moment ⊥ z in the bending
-    plane at β = 30°: the fraction the cables read.
+    plane at β = 30°: the fraction the cables read with the cables held, and with
+    the end disk held instead (the reference's ``joints`` hold).
     """
     sim = Simulator(robot, options)
     q0 = np.array([[0.0, 1e-9]])
-    free = sim.solve_joints(q0)
+    free = solve_cables_held(sim, q0)
     rows = []
     for sigma in (0.25, 0.5, 0.75, 1.0):
         F = np.array([0.1, 0.0, 0.0])
-        res = sim.solve_joints(q0, loads=(PointLoad(0, sigma, force=F),))
+        res = solve_cables_held(sim, q0, (PointLoad(0, sigma, force=F),))
         dM = driving_moments(robot, res.tensions_N) - driving_moments(robot, free.tensions_N)
         base = float(np.linalg.norm(res.loads[0].torque_about_unit_base_Nm[0]))
         rows.append(
             {"sigma": sigma, "ratio": float(np.linalg.norm(dM[0])) / base, "mean_form": sigma / 2}
         )
     q30 = np.radians(np.array([[0.0, 30.0]]))
-    free30 = sim.solve_joints(q30)
     N = 0.005 * np.array([1.0, 0.0, 0.0])  # ⊥ z_0, in the bending plane of α = 0
-    res = sim.solve_joints(q30, loads=(PointLoad(0, 1.0, moment=N),))
-    dM = driving_moments(robot, res.tensions_N) - driving_moments(robot, free30.tensions_N)
-    read = float(np.linalg.norm(_eq19(robot, q30, dM, 0))) / float(np.linalg.norm(N))
+    read = {}
+    for hold in ("cables", "end-disk"):
+        solve = (
+            (lambda loads: solve_cables_held(sim, q30, loads))
+            if hold == "cables"
+            else (lambda loads: sim.solve_joints(q30, loads=loads))
+        )
+        dM = driving_moments(robot, solve((PointLoad(0, 1.0, moment=N),)).tensions_N)
+        dM = dM - driving_moments(robot, solve(()).tensions_N)
+        read[hold] = float(np.linalg.norm(_eq19(robot, q30, dM, 0))) / float(np.linalg.norm(N))
     cc = ConstantCurvatureObservation(robot).sensitivity(q30, 0, 1.0).apply(np.zeros(3), N)
     cc_read = float(np.linalg.norm(cc[0])) / float(np.linalg.norm(N))
     return {
         "point_force_ratio": rows,
-        "in_plane_moment_read": read,
+        "in_plane_moment_read": read["cables"],
+        "in_plane_moment_read_end_disk_held": read["end-disk"],
         "in_plane_moment_cc_mean": cc_read,
     }

@@ -6,9 +6,9 @@ reference's ``joints`` hold holds something else, each end disk's axis relative 
 base disk. The two agree until the backbone twists, and a NiTi backbone twists under
 every load with a component along it (by 15–30° at 60 N·mm). So C and D hold the
 cables, and this module does it on top of the reference's ``tensions`` hold, which is
-left untouched: a quasi-Newton search over every unit's driving moment (the common
-mode by the same pretension policy as the ``joints`` hold) until each cable's path
-length inside the robot gives back the held joint variables.
+left untouched: a quasi-Newton search over the end-disk targets of the reference's
+``joints`` hold (its pretension policy unchanged) until each cable's path length inside
+the robot gives back the held joint variables.
 """
 
 from __future__ import annotations
@@ -16,10 +16,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from cathsense.kinematics import uv_from_pulls, uv_from_q
+from cathsense.kinematics import q_from_uv, uv_from_pulls, uv_from_q
 from cathsense.robot import Robot
 from cathsense.sim import PointLoad, SimResult, Simulator
-from cathsense.statics import QuasiStaticModel, tensions_from_moments
 
 FloatArray = NDArray[np.float64]
 
@@ -38,36 +37,28 @@ def solve_cables_held(
     sim: Simulator,
     q: FloatArray,
     loads: tuple[PointLoad, ...] = (),
-    M0: FloatArray | None = None,
     tol_rad: float = 1e-10,
     max_iter: int = 40,
 ) -> SimResult:
     """Reference equilibrium with every cable's length held at joint variables q (N, 2).
 
-    M0 (N, 2): a starting guess of the driving moments (default: free space).
+    Searches the end-disk joint variables q' of the reference's ``joints`` hold whose
+    cable lengths encode q: without torsion q' = q, so the search starts there, with
+    the identity as its Jacobian, refined by Broyden's rule.
     """
-    robot = sim.robot
-    n = robot.n_units
-    target = uv_from_q(q)
-    M = QuasiStaticModel(robot).moments(q) if M0 is None else np.array(M0, float)
-    # Jacobian d(uv)/dM of free space, (2N, 2N): a unit bends by the moments of every
-    # cable crossing it, κ_i = Σ_{k≥i} M_k / K_i; refined by Broyden's rule
-    J = np.zeros((2 * n, 2 * n))
-    k = robot.lengths / robot.bending_stiffness
-    for i in range(n):
-        for j in range(i, n):
-            # M = (M_x, M_y) about (x, y); uv = β(cos α, sin α) = L/K·(M_y, −M_x)
-            J[2 * i, 2 * j + 1] = k[i]
-            J[2 * i + 1, 2 * j] = -k[i]
-    res = sim.solve_tensions(tensions_from_moments(robot, M), loads=loads)
-    r = (held_uv(robot, res) - target).ravel()
+    n = sim.robot.n_units
+    target = uv_from_q(q).ravel()
+    x = target.copy()
+    J = np.eye(2 * n)
+    res = sim.solve_joints(q_from_uv(x.reshape(n, 2)), loads=loads)
+    r = held_uv(sim.robot, res).ravel() - target
     for _ in range(max_iter):
         if float(np.max(np.abs(r))) < tol_rad:
             return res
         step = -np.linalg.solve(J, r)
-        M = M + step.reshape(n, 2)
-        res = sim.solve_tensions(tensions_from_moments(robot, M), loads=loads)
-        r_new = (held_uv(robot, res) - target).ravel()
+        x = x + step
+        res = sim.solve_joints(q_from_uv(x.reshape(n, 2)), loads=loads)
+        r_new = held_uv(sim.robot, res).ravel() - target
         J += np.outer(r_new - r - J @ step, step) / float(step @ step)
         r = r_new
     raise HoldError(f"cable-length hold: |Δuv| = {float(np.max(np.abs(r))):.3g} rad left")

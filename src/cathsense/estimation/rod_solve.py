@@ -1,0 +1,223 @@
+"""Contact hypotheses solved on the nonlinear rod model (:mod:`.rod_model`).
+
+The linear estimate (constant-curvature observation, PHYSICS.md §4b) starts a
+Levenberg–Marquardt solve of the same hypotheses, with the rod model as the
+observation equation: ΔM_k(w) = M_k(rod, q, w) − M_k(rod, q, 0) for the units
+k ≤ c that the contact changes, weighted by ΔM's noise.
+
+- pure moment N ⊥ z_(c−1) at unit c's end disk (2 unknowns, the article's torque);
+- a point force normal to the backbone at σ of unit c (3 unknowns, c ≥ 2), which
+  gives the torque about o_(c−1) in the rod's loaded shape;
+- a force at a known σ (2 unknowns, e.g. a bench fixture).
+
+Milliseconds per estimate (0.3–1 ms per rod solve, a few dozen solves): for
+offline analysis, or at a reduced rate beside the 1 kHz linear estimator.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cathsense.estimation.estimator import ContactEstimate
+from cathsense.estimation.rod_model import RodModel, RodSolveError
+from cathsense.kinematics import forward, uv_from_q
+from cathsense.robot import Robot
+from cathsense.statics._mean_kernels import point_pose
+from cathsense.statics.loads import PointLoad
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RodEstimate:
+    """torque_base (3,): the pure moment, or the torque about o_(c−1) of the force;
+    force_base (3,) (zeros for a moment), sigma (1.0 for a moment); cost: χ² at the
+    solution; converged: the solve met its step tolerance."""
+
+    torque_base: FloatArray
+    force_base: FloatArray
+    sigma: float
+    cost: float
+    iterations: int
+    converged: bool
+
+
+def _levenberg_marquardt(
+    resid: Callable[[FloatArray], FloatArray],
+    x0: FloatArray,
+    scale: FloatArray,
+    lower: FloatArray,
+    upper: FloatArray,
+    max_iter: int = 30,
+) -> tuple[FloatArray, float, int, bool]:
+    """Minimise |resid(x)|² from x0, forward-difference Jacobian, steps clipped to bounds."""
+    x = x0.copy()
+    r = resid(x)
+    lam = 1e-4
+    for it in range(1, max_iter + 1):
+        J = np.empty((r.size, x.size))
+        for k in range(x.size):
+            h = 1e-6 * scale[k]
+            xp = x.copy()
+            xp[k] = xp[k] + h if xp[k] + h <= upper[k] else xp[k] - h
+            J[:, k] = (resid(xp) - r) / (xp[k] - x[k])
+        A = J.T @ J
+        g = J.T @ r
+        for _ in range(12):
+            step = -np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-300), g)
+            x_new = np.clip(x + step, lower, upper)
+            try:
+                r_new = resid(x_new)
+            except RodSolveError:  # a step past the model's range: shorten it
+                lam *= 10.0
+                continue
+            if r_new @ r_new <= r @ r:
+                lam = max(lam / 10.0, 1e-12)
+                break
+            lam *= 10.0
+        else:
+            return x, float(r @ r), it, True  # no descent left: a minimum to tolerance
+        done = bool(np.all(np.abs(x_new - x) <= 1e-9 * scale))
+        x, r = x_new, r_new
+        if done:
+            return x, float(r @ r), it, True
+    return x, float(r @ r), max_iter, False
+
+
+class _Observer:
+    """ΔM (N, 2) of the rod model at fixed q and tensions, warm-started solve to solve."""
+
+    def __init__(self, model: RodModel, q: FloatArray, tensions: FloatArray) -> None:
+        self.model, self.q, self.T = model, q, tensions
+        self.free = model.free_carried(q)
+        self.free[:-1] -= self.free[1:].copy()
+        self._z: FloatArray | None = None
+
+    def __call__(self, load: PointLoad) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(ΔM (N, 2), load point (3,), o_i for every unit base (N+1, 3))."""
+        st = self.model.solve(self.q, self.T, [load], self._z)
+        self._z = st.z
+        return st.moments_Nm - self.free, st.load_points_m[0], st.T_0_i[:, :3, 3]
+
+
+def _frame(robot: Robot, q: FloatArray, unit: int, sigma: float) -> FloatArray:
+    """The constant-curvature cross-section frame (4, 4) at σ of unit (frame {0})."""
+    pose = np.empty((4, 4))
+    uv = np.ascontiguousarray(uv_from_q(q))
+    point_pose(forward(robot, q), uv, robot.lengths, unit, sigma, pose)
+    return pose
+
+
+def solve_moment(
+    model: RodModel,
+    q: FloatArray,
+    tensions: FloatArray,
+    dM: FloatArray,
+    unit: int,
+    dM_std: FloatArray,
+    torque0_base: FloatArray,
+) -> RodEstimate:
+    """Pure moment ⊥ z_(c−1) at the end disk of ``unit`` (0-based) from ΔM (N, 2).
+
+    dM_std (N,): ΔM's noise per unit; torque0_base (3,): the starting estimate.
+    """
+    obs = _Observer(model, q, tensions)
+    R = forward(model.robot, q)[unit, :3, :2]
+    w = 1.0 / np.asarray(dM_std, float)[: unit + 1, None]
+
+    def resid(n: FloatArray) -> FloatArray:
+        d, _, _ = obs(PointLoad(unit, 1.0, moment=R @ n))
+        return ((d[: unit + 1] - dM[: unit + 1]) * w).ravel()
+
+    n0 = R.T @ np.asarray(torque0_base, float)
+    s = max(float(np.linalg.norm(n0)), 1e-6)
+    big = np.full(2, np.inf)
+    n, cost, it, ok = _levenberg_marquardt(resid, n0, np.full(2, s), -big, big)
+    return RodEstimate(R @ n, np.zeros(3), 1.0, cost, it, ok)
+
+
+def solve_force(
+    model: RodModel,
+    q: FloatArray,
+    tensions: FloatArray,
+    dM: FloatArray,
+    unit: int,
+    dM_std: FloatArray,
+    force0_base: FloatArray,
+    sigma0: float,
+    sigma_known: bool = False,
+) -> RodEstimate:
+    """A force normal to the backbone at σ of ``unit`` (0-based), from ΔM (N, 2).
+
+    σ is solved for (start sigma0) unless ``sigma_known``. The normal plane is that of
+    the unloaded constant-curvature shape at q, as the estimator knows it.
+    """
+    obs = _Observer(model, q, tensions)
+    w = 1.0 / np.asarray(dM_std, float)[: unit + 1, None]
+
+    def basis(sigma: float) -> FloatArray:
+        return _frame(model.robot, q, unit, sigma)[:3, :2]
+
+    def load(x: FloatArray) -> PointLoad:
+        sigma = sigma0 if sigma_known else float(x[2])
+        return PointLoad(unit, sigma, force=basis(sigma) @ x[:2])
+
+    def resid(x: FloatArray) -> FloatArray:
+        d, _, _ = obs(load(x))
+        return ((d[: unit + 1] - dM[: unit + 1]) * w).ravel()
+
+    f0 = basis(sigma0).T @ np.asarray(force0_base, float)
+    s = max(float(np.linalg.norm(f0)), 1e-6)
+    if sigma_known:
+        x0, sc = f0.copy(), np.array([s, s])
+        lo, hi = np.full(2, -np.inf), np.full(2, np.inf)
+    else:
+        x0, sc = np.array([f0[0], f0[1], sigma0]), np.array([s, s, 1.0])
+        lo = np.array([-np.inf, -np.inf, 0.02])
+        hi = np.array([np.inf, np.inf, 1.0])
+    x, cost, it, ok = _levenberg_marquardt(resid, x0, sc, lo, hi)
+    ld = load(x)
+    _, p, o = obs(ld)
+    torque = np.cross(p - o[unit], ld.force)
+    return RodEstimate(torque, ld.force, ld.sigma, cost, it, ok)
+
+
+def refine_estimate(
+    model: RodModel, est: ContactEstimate, q: FloatArray, tensions: FloatArray, dM_std: FloatArray
+) -> ContactEstimate:
+    """The linear estimate ``est`` re-solved on the rod model (same hypotheses).
+
+    Keeps the linear values where the rod solve fails (never a NaN).
+    """
+    c = est.contact_unit - 1
+    if c < 0 or not est.valid:
+        return est
+    q = np.asarray(q, float)
+    T = np.asarray(tensions, float)
+    try:
+        mom = solve_moment(model, q, T, est.dM, c, dM_std, est.torque_base)
+    except (RodSolveError, np.linalg.LinAlgError):
+        return est
+    R = forward(model.robot, q)[c, :3, :2]
+    out = replace(est, torque_base=mom.torque_base, torque_local=R.T @ mom.torque_base)
+    if est.observable and est.force_base is not None and est.contact_s is not None:
+        try:
+            fo = solve_force(model, q, T, est.dM, c, dM_std, est.force_base, est.contact_s)
+            out = replace(
+                out,
+                force_base=fo.force_base,
+                contact_s=fo.sigma,
+                torque_origin_base=fo.torque_base,
+            )
+        except (RodSolveError, np.linalg.LinAlgError):
+            pass  # the force hypothesis keeps its linear solution
+    finite = all(
+        v is None or bool(np.all(np.isfinite(v)))
+        for v in (out.torque_base, out.force_base, out.torque_origin_base)
+    )
+    return out if finite and math.isfinite(out.contact_s or 0.0) else est
