@@ -81,3 +81,29 @@ def test_reproduce_cli_bad_check_is_one_line(tmp_path):
         timeout=60,
     )
     assert res.returncode != 0 and "unknown check" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_reproduce_c_and_d_meet_their_targets(tmp_path):
+    """The headline claims: C and D scored on the rod model, with the cables held."""
+    out = tmp_path / "cd"
+    res = subprocess.run(
+        [sys.executable, "-m", "cathsense.cli.main", "reproduce", "--checks", "C,D",
+         "--out", str(out), "--jobs", "2"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    results = json.loads((out / "results.json").read_text())
+    assert set(results) == {"C-moment", "C-force", "D-moment", "D-force"}
+    for key in ("C-moment", "D-moment", "D-force"):
+        assert results[key]["passed"] is True, (key, results[key]["max_error_pct"])
+        assert results[key]["hold"] == "cables" and results[key]["model"] == "rod"
+    assert results["D-moment"]["identified_pct"] == 100.0
+    assert results["D-force"]["identified_pct"] == 100.0
+    assert results["D-moment"]["distal_unchanged"] and results["D-force"]["distal_unchanged"]
+    # the non-twisting linear model really is worse on the same data (the test can fail)
+    assert results["C-moment"]["by_model"]["cc-mean_error_pct"] > 5.0
+    assert results["C-force"]["observable"] is False
+    report = (out / "report.md").read_text()
+    assert "**The hold.**" in report and "| D-force |" in report

@@ -41,12 +41,21 @@ def fig_B(r: dict[str, Any], out: Path) -> Path:
 
 
 def _est_vs_ref(ax: Any, cases: list[dict[str, Any]], truth: str, keys: dict[str, str]) -> None:
-    ref = [float(np.linalg.norm(c[truth])) for c in cases]
-    for label, k in keys.items():
-        est = [float(np.linalg.norm(c[k])) for c in cases if k in c]
-        if est:
-            ax.plot(ref[: len(est)], est, "o", ms=4, label=label)
-    lim = max(ref) * 1.1 if ref else 1.0
+    """Each estimate's component along the reference torque, and its off-axis part (hollow),
+    against the reference's magnitude: a rotated estimate shows as a hollow marker above 0."""
+    ref_all = [float(np.linalg.norm(c[truth])) for c in cases]
+    for n, (label, k) in enumerate(keys.items()):
+        pairs = [(np.asarray(c[truth], float), np.asarray(c[k], float)) for c in cases if k in c]
+        if not pairs:
+            continue
+        ref = np.array([float(np.linalg.norm(t)) for t, _ in pairs])
+        along = np.array([float(e @ t) / max(float(np.linalg.norm(t)), 1e-30) for t, e in pairs])
+        off = np.array([float(np.linalg.norm(e - a * t / max(float(np.linalg.norm(t)), 1e-30)))
+                        for (t, e), a in zip(pairs, along, strict=True)])  # fmt: skip
+        (line,) = ax.plot(ref, along, "o", ms=4, label=f"{label} (along)")
+        ax.plot(ref, off, "o", ms=4, mfc="none", color=line.get_color(),
+                label=f"{label} (off-axis)" if n == 0 else None)  # fmt: skip
+    lim = max(ref_all) * 1.1 if ref_all else 1.0
     ax.plot([0, lim], [0, lim], "k--", lw=0.8)
     ax.set(xlabel="reference torque (N·mm)", ylabel="estimated torque (N·mm)")
     ax.legend(fontsize=7)
@@ -62,7 +71,7 @@ def fig_C(moment: dict[str, Any] | None, force: dict[str, Any] | None, out: Path
             axes[1],
             moment["cases"],
             "applied_Nmm",
-            {"cc-mean": "cc-mean_Nmm", "cosserat": "cosserat_Nmm", "eq. 19": "eq19_Nmm"},
+            {"rod": "rod_Nmm", "cc-mean": "cc-mean_Nmm", "eq. 19": "eq19_Nmm"},
         )
         axes[1].set_title("C-moment")
     if force:
@@ -70,7 +79,7 @@ def fig_C(moment: dict[str, Any] | None, force: dict[str, Any] | None, out: Path
             axes[2],
             force["cases"],
             "truth_torque_origin_Nmm",
-            {"article's torque (cc-mean)": "cc-mean_article_Nmm"},
+            {"article's torque (rod)": "rod_article_Nmm"},
         )
         axes[2].set_title("C-force: torque about o_0 not observable")
     return _save(fig, out / "C_contact.png")
@@ -97,18 +106,21 @@ def fig_D(moment: dict[str, Any] | None, force: dict[str, Any] | None, out: Path
             axes[1, 0],
             moment["cases"],
             "applied_Nmm",
-            {"cc-mean": "cc-mean_Nmm", "eq. 19": "eq19_Nmm"},
+            {"rod": "rod_Nmm", "cc-mean": "cc-mean_Nmm", "eq. 19": "eq19_Nmm"},
         )
         axes[1, 0].set_title("D-moment")
     if force:
         obs = [c for c in force["cases"] if c["unit"] >= 2]
         _est_vs_ref(
-            axes[1, 1], obs, "truth_torque_origin_Nmm", {"cc-mean": "cc-mean_torque_origin_Nmm"}
+            axes[1, 1],
+            obs,
+            "truth_torque_origin_Nmm",
+            {"rod": "rod_torque_origin_Nmm", "cc-mean": "cc-mean_torque_origin_Nmm"},
         )
         axes[1, 1].set_title("D-force: torque about o_(c−1), c ≥ 2")
         axes[1, 2].plot(
             [c["sigma"] for c in obs],
-            [c["sigma"] + c.get("cc-mean_point_error_pct", 0) / 100 for c in obs],
+            [c["sigma"] + c.get("rod_point_error_pct", 0) / 100 for c in obs],
             "o",
         )
         axes[1, 2].set(

@@ -39,17 +39,17 @@ def _sentence(key: str, r: dict[str, Any]) -> str:
     if key == "C-moment":
         return (
             "Pure end-disk moments ⊥ z_0 (about the bending axis, in the bending plane, between), "
-            "10–60 N·mm, five configurations. About the bending axis every model is exact; moments "
-            "with a component along the backbone twist the NiTi rod (G·J ≈ 0.75·E·I), and the twist "
-            "rotates the large bending moment the cables already carry. That coupling is neither in "
-            "eq. 19 nor in the non-twisting mean form, and it is strongly nonlinear at these loads: "
-            f"eq. 19 max {_f(bm.get('eq19_error_pct'))} %, cc-mean {_f(bm.get('cc-mean_error_pct'))} %, "
-            f"linearised rod {_f(bm.get('cosserat_error_pct'))} %, experimental nonlinear torsion model "
-            f"(cc-twist) {_f(bm.get('cc-twist_error_pct'))} %. We miss the 1 % target; the gap is "
-            "torsion, as PHYSICS.md §4b predicts. The twist itself is modelled well (cc-twist's end-disk "
-            "twist agrees with the rod's within a few per cent), but at 10–60 N·mm the loads are of the "
-            "order of the bending moments the cables already hold, the shape leaves the circular arc, "
-            "and near-torsional moments (the bending-plane direction at large β) are barely observable."
+            "10–60 N·mm, five configurations, the cables held. Scored: the article's contact torque "
+            "solved on our rod model with torsion (`rod`), max "
+            f"{_f(bm.get('rod_error_pct'))} %. Beside it, on the same data: the linear non-twisting "
+            f"mean form (`cc-mean`) {_f(bm.get('cc-mean_error_pct'))} % and eq. 19's bare −ΔM_c "
+            f"{_f(bm.get('eq19_error_pct'))} %. A moment with a component along the backbone "
+            "twists the NiTi backbone (G·J ≈ 0.75·E·I): the moment is seen in rotated material "
+            "frames, the arc leaves its plane and stops being a circle. About the bending axis every "
+            "model is exact; the other directions need the rod. The same model, told that the end "
+            "disk is held instead (the reference's `joints` hold), matches that hold too "
+            f"(`rod-end-disk`, {_f(bm.get('rod-end-disk_error_pct'))} %; its worst case is the "
+            "near-torsional bending-plane moment at β = 80°, where |ΔM| is a fifth of the load)."
         )
     if key == "C-force":
         fnd = r.get("finding", {})
@@ -67,22 +67,25 @@ def _sentence(key: str, r: dict[str, Any]) -> str:
     if key == "D-moment":
         return (
             "Three units, D1–D3 (the moving unit 0→60°, the others at 30°, α = 0), pure moments at "
-            f"the contacted unit's end disk. Contact unit identified in {_f(r['identified_pct'], 0)} % "
-            f"of cases; units distal of the contact unchanged: {r['distal_unchanged']}. "
-            "Moments about the bending axis are exact; the 45° ones twist the proximal units, which "
-            "turns every distal frame about the backbone (tens of degrees at 60 N·mm), so the cables of "
-            "unit c read the moment in a rotated frame. cc-twist models that rotation; by model (max %): "
-            f"{_dirs(r.get('by_model', {}))}."
+            "the contacted unit's end disk, the cables held. Contact unit identified in "
+            f"{_f(r['identified_pct'], 0)} % of cases; units distal of the contact unchanged: "
+            f"{r['distal_unchanged']}. Moments about the bending axis are exact for every model; the "
+            "45° ones twist the contacted and the proximal units, which the non-twisting models miss. "
+            f"By model (max %): {_dirs(r.get('by_model', {}))}."
         )
     if key == "D-force":
+        bm = r.get("by_model", {})
+        cc = bm.get("cc-mean", {})
         return (
-            "Point forces on the contacted unit. For units 2 and 3 the estimator solves force and "
-            f"point from all proximal units: torque about o_(c−1) max {_f(r['torque_error_pct'])} %, "
-            f"point within {_f(r['point_error_pct_of_length'])} % of the unit length, force magnitude "
-            f"{_f(r['force_error_pct'])} %. Forces with a component out of the bending plane twist the "
-            "units proximal of the contact, which the constant-curvature observation model neglects. "
-            "For unit 1 only the article's contact torque exists; its error against the true torque "
-            f"is {_f(r['max_error_pct'].get('1'))} %."
+            "Point forces on the contacted unit, in and out of the bending plane, the cables held. "
+            "For units 2 and 3 the estimator solves force and point from all proximal units, on the "
+            f"rod model: torque about o_(c−1) max {_f(r['torque_error_pct'])} %, point within "
+            f"{_f(r['point_error_pct_of_length'])} % of the unit length, force magnitude "
+            f"{_f(r['force_error_pct'])} %. The linear non-twisting solve on the same data: torque "
+            f"{_f(cc.get('torque_error_pct'))} %, point {_f(cc.get('point_error_pct_of_length'))} %, "
+            f"force {_f(cc.get('force_error_pct'))} %. For unit 1 only the article's contact torque "
+            f"exists; its error against the true torque is {_f(r['max_error_pct'].get('1'))} % "
+            "(the σ/2 effect), and the estimator reports the torque about o_0 as not observable."
         )
     if key == "E":
         return (
@@ -107,10 +110,21 @@ def render_report(results: dict[str, Any], elapsed_s: float) -> str:
     lines = [
         "# cathsense reproduce: the article's checks against the Cosserat reference",
         "",
-        "Every figure compares the fast model or the estimator (constant-curvature mean form, "
-        "`cc-mean`, independent of the reference) with the Cosserat-rod reference simulator. "
-        "Where the torsion-aware linearised rod (`cosserat`) is shown, it shares the reference's "
-        "physics: its error measures linearisation only.",
+        "Every figure compares the fast model or the estimator with the Cosserat-rod reference "
+        "simulator. A and B score the constant-curvature model; E scores the linear estimator "
+        "(`cc-mean`); C and D score the estimator's hypotheses solved on its rod model with "
+        "torsion (`rod`, `cathsense.estimation.rod_model`), a Kirchhoff rod written from "
+        "PHYSICS.md that shares no code with the reference (strain unknowns and Newton's method, "
+        "no shooting, no shear or extension, the cables lumped into constant material-frame "
+        "moments and a torsional stiffening Σ T r²).",
+        "",
+        "**The hold.** C and D hold each unit's cable lengths, as a position-controlled robot "
+        "does (PHYSICS.md §4), on the reference's `tensions` hold (`cathsense.reproduce.holds`). "
+        "The reference's `joints` hold holds each end disk's axis instead. Without torsion the two "
+        "are the same; with it they are not: in D a 60 N·mm force out of the bending plane moves "
+        "the end-disk joint variables by up to 35° at held cable lengths. Scoring a cable-reading "
+        "estimator against end-disk-held data would score the hold, not the estimator; the earlier "
+        "version of this report did that and read 19–73 % errors as torsion.",
         "",
         "| check | ours (max error %) | article % | target % | met |",
         "|---|---|---|---|---|",
@@ -124,7 +138,8 @@ def render_report(results: dict[str, Any], elapsed_s: float) -> str:
     for key, r in results.items():
         lines += [f"## {key}", "", _sentence(key, r), ""]
         if r.get("by_direction"):
-            lines += ["By load direction (cc-mean, max error %): " + _dirs(r["by_direction"]), ""]
+            model = r.get("model", "cc-mean")
+            lines += [f"By load direction ({model}, max error %): " + _dirs(r["by_direction"]), ""]
     if "C-force" in results:
         fnd = results["C-force"].get("finding", {})
         lines += [
@@ -142,9 +157,12 @@ def render_report(results: dict[str, Any], elapsed_s: float) -> str:
         lines += [
             "",
             f"A pure moment ⊥ z_0 in the bending plane at β = 30° is read as "
-            f"{fnd.get('in_plane_moment_read', float('nan')):.3f} of itself by eq. 19 "
-            f"(non-twisting mean form: {fnd.get('in_plane_moment_cc_mean', float('nan')):.3f}); "
-            "the difference is the backbone's twist.",
+            f"{fnd.get('in_plane_moment_read', float('nan')):.3f} of itself by eq. 19 with the "
+            f"cables held (non-twisting mean form: {fnd.get('in_plane_moment_cc_mean', float('nan')):.3f}), "
+            f"and as {fnd.get('in_plane_moment_read_end_disk_held', float('nan')):.3f} with the end "
+            "disk held: PHYSICS.md §4b's 0.896 is the end-disk hold's figure. With the cables held, "
+            "one unit's twist barely changes what its own cables read; it matters through the shape "
+            "(out-of-plane moments at large β) and through the proximal units of a multi-unit robot.",
             "",
         ]
     return "\n".join(lines)
