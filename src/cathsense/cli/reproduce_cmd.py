@@ -22,7 +22,7 @@ from cathsense.robot import load_robot
     "--out", "out_dir", default="reproduce-out", show_default=True, type=click.Path(path_type=Path)
 )
 @click.option(
-    "--checks", "checks", default="A,B,C,D,E,H", show_default=True, help="Comma-separated checks."
+    "--checks", "checks", default="A,B,C,D,E,H,R", show_default=True, help="Comma-separated checks."
 )
 @click.option(
     "--jobs", default=2, show_default=True, type=click.IntRange(1, 64), help="Worker processes."

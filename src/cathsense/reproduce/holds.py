@@ -13,14 +13,20 @@ the robot gives back the held joint variables.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from numpy.typing import NDArray
 
 from cathsense.kinematics import q_from_uv, uv_from_pulls, uv_from_q
 from cathsense.robot import Robot
 from cathsense.sim import PointLoad, SimResult, Simulator
+from cathsense.sim.results import ConvergenceError
 
 FloatArray = NDArray[np.float64]
+
+
+MAX_STEP_RAD = 0.2
 
 
 class HoldError(RuntimeError):
@@ -33,31 +39,56 @@ def held_uv(robot: Robot, res: SimResult) -> FloatArray:
     return np.asarray(uv_from_pulls(robot, straight - res.cable_path_m))
 
 
+def _joints(sim: Simulator, uv: FloatArray, loads: tuple[PointLoad, ...]) -> SimResult:
+    """The reference's joints hold at end-disk (u, v). Where the warm start fails, the
+    loads are ramped up from the free shape, each step warm from the last (the
+    reference's own cold continuation ramps the actuation too, and can miss a branch)."""
+    q = q_from_uv(uv)
+    try:
+        return sim.solve_joints(q, loads=loads)
+    except ConvergenceError:
+        sim.solve_joints(q, warm=False)
+        res = None
+        for t in (0.25, 0.5, 0.75, 1.0):
+            scaled = tuple(replace(ld, force=ld.force * t, moment=ld.moment * t) for ld in loads)
+            res = sim.solve_joints(q, loads=scaled)
+        assert res is not None
+        return res
+
+
 def solve_cables_held(
     sim: Simulator,
     q: FloatArray,
     loads: tuple[PointLoad, ...] = (),
-    tol_rad: float = 1e-10,
+    tol_rad: float = 1e-7,
     max_iter: int = 40,
 ) -> SimResult:
     """Reference equilibrium with every cable's length held at joint variables q (N, 2).
 
     Searches the end-disk joint variables q' of the reference's ``joints`` hold whose
     cable lengths encode q: without torsion q' = q, so the search starts there, with
-    the identity as its Jacobian, refined by Broyden's rule.
+    the identity as its Jacobian, refined by Broyden's rule. tol_rad: the (u, v)
+    residual accepted; even in free space the reference's path lengths encode its
+    end-disk q only to ~2e-8 rad (shear and extension), a floor a secant must not chase
+    (1e-7 rad changes ΔM by ~1e-5 N·mm).
     """
     n = sim.robot.n_units
     target = uv_from_q(q).ravel()
     x = target.copy()
     J = np.eye(2 * n)
-    res = sim.solve_joints(q_from_uv(x.reshape(n, 2)), loads=loads)
+    res = _joints(sim, x.reshape(n, 2), loads)
     r = held_uv(sim.robot, res).ravel() - target
-    for _ in range(max_iter):
+    for _ in range(max_iter + 1):
         if float(np.max(np.abs(r))) < tol_rad:
             return res
+        if _ == max_iter:
+            break
         step = -np.linalg.solve(J, r)
+        big = float(np.max(np.abs(step)))
+        if big > MAX_STEP_RAD:  # a secant gone astray must not throw the target past a limit
+            step *= MAX_STEP_RAD / big
         x = x + step
-        res = sim.solve_joints(q_from_uv(x.reshape(n, 2)), loads=loads)
+        res = _joints(sim, x.reshape(n, 2), loads)
         r_new = held_uv(sim.robot, res).ravel() - target
         J += np.outer(r_new - r - J @ step, step) / float(step @ step)
         r = r_new

@@ -97,6 +97,24 @@ def _sentence(key: str, r: dict[str, Any]) -> str:
         )
     if key == "H":
         return _sentence_h(r)
+    if key == "R":
+        rod, cc = bm.get("rod", {}), bm.get("cc-mean", {})
+        return (
+            f"Not in the article: {len(r.get('cases', []))} random contacts on the three-unit "
+            "robot (seed " + str(r.get("seed")) + "), every unit bent out of every plane (α "
+            "uniform, β 5–60°), pure moments ⊥ z_(c−1) in random directions or point forces at "
+            "random σ ∈ [0.2, 1] and angle, 10–60 N·mm, the cables held. It shows the rod-model "
+            "estimate away from the cases C and D report. Rod (max %): moment "
+            f"{_f(rod.get('moment_error_pct'))}, torque about o_(c−1) "
+            f"{_f(rod.get('torque_error_pct'))}, point {_f(rod.get('point_error_pct_of_length'))} "
+            f"% of L, force {_f(rod.get('force_error_pct'))}; unit identified in "
+            f"{_f(r.get('identified_pct'), 0)} %. The linear non-twisting solve on the same data: "
+            f"moment {_f(cc.get('moment_error_pct'))}, torque {_f(cc.get('torque_error_pct'))}, "
+            f"point {_f(cc.get('point_error_pct_of_length'))}, force "
+            f"{_f(cc.get('force_error_pct'))}. The reference found no equilibrium in "
+            f"{r.get('reference_failed', 0)} case(s); they are kept in `cases` with the "
+            "reference's message, and not scored. Target: D-moment's 2 %, for every scored case."
+        )
     return ""
 
 

@@ -10,7 +10,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from cathsense.reproduce import check_h, checks
+from cathsense.reproduce import check_h, check_r, checks
 from cathsense.robot import Robot, load_robot
 from cathsense.sim import SimOptions
 
@@ -30,6 +30,7 @@ CHECKS: dict[str, tuple[Callable[..., dict[str, Any]], str, Any, Any, int]] = {
     "D-force": (checks.check_D_force, "article-3unit", None, 3.0, 90),
     "E": (checks.check_E, "article-1unit", 4.81, 3.0, 39),
     "H": (check_h.check_H, "article-1unit", None, check_h.H_TARGET_PCT, 60),
+    "R": (check_r.check_R, "article-3unit", None, check_r.R_TARGET_PCT, 40),
 }
 GROUPS = {
     "A": ["A"],
@@ -38,6 +39,7 @@ GROUPS = {
     "D": ["D-moment", "D-force"],
     "E": ["E"],
     "H": ["H"],
+    "R": ["R"],
 }
 D_FORCE_POINT_TARGET_PCT = 5.0
 D_FORCE_FORCE_TARGET_PCT = 5.0
@@ -52,7 +54,7 @@ def select(checks: str) -> list[str]:
         elif name in CHECKS:
             out.append(name)
         else:
-            raise ValueError(f"--checks: unknown check {name!r} (choose from A, B, C, D, E, H)")
+            raise ValueError(f"--checks: unknown check {name!r} (choose from A, B, C, D, E, H, R)")
     return list(dict.fromkeys(out))
 
 
@@ -79,6 +81,8 @@ def score(key: str, res: dict[str, Any]) -> dict[str, Any]:
             and res["identified_pct"] == 100.0
             and res["distal_unchanged"]
         )
+    elif key == "R":
+        res["passed"] = bool(err is not None and err <= target and res["identified_pct"] == 100.0)
     elif key == "D-force":
         res["target_pct"] = {
             "torque_origin": target,

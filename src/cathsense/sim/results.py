@@ -25,8 +25,13 @@ class ConvergenceError(SimulationError):
         super().__init__(
             f"{hold} solve did not converge: residual {residual:.3e} after {iterations} iterations"
         )
+        self.hold = hold
         self.residual = residual
         self.iterations = iterations
+
+    def __reduce__(self):  # type: ignore[no-untyped-def]
+        # picklable with its arguments, so a worker process can report it
+        return (type(self), (self.hold, self.residual, self.iterations))
 
 
 class ImpossibleRequestError(SimulationError):
