@@ -171,6 +171,11 @@ class RodModel:
                 for e0, e1 in itertools.pairwise(mesh.unit_first)
             ]
         )
+        # a unit twisted by more than half a turn, or curled beyond a full circle, is no
+        # catheter: the load is outside the model's range (Newton can still converge there)
+        curl = np.max(np.linalg.norm(z[: 3 * ne].reshape(ne, 3)[:, :2], axis=1) * L[mesh.el_unit])
+        if np.max(np.abs(twist)) > np.pi or curl > 2.0 * np.pi:
+            raise RodSolveError("rod model: the load is outside the model's range")
         lam = z[3 * ne :].reshape(N, 2).copy()
         own = lam.copy()
         own[:-1] -= lam[1:]

@@ -82,7 +82,11 @@ def _levenberg_marquardt(
             lam *= 10.0
         else:
             return x, float(r @ r), it, True  # no descent left: a minimum to tolerance
-        done = bool(np.all(np.abs(x_new - x) <= 1e-9 * scale))
+        # converged: the step is negligible, or the cost has stopped falling (a hypothesis
+        # that does not fit the load ends here, at its best fit, instead of at max_iter)
+        done = bool(np.all(np.abs(x_new - x) <= 1e-9 * scale)) or bool(
+            r @ r - r_new @ r_new <= 1e-10 * (r @ r)
+        )
         x, r = x_new, r_new
         if done:
             return x, float(r @ r), it, True
