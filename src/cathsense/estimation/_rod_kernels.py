@@ -156,12 +156,16 @@ def residual(  # type: ignore[no-untyped-def]
 
 @njit(cache=True)
 def newton(  # type: ignore[no-untyped-def]
-    z, scale, el_unit, el_h, unit_first, K, tau, b, ld_node, ld_F, ld_N, hold, max_iter, tol
-):
+    z, scale, el_unit, el_h, unit_first, K, tau, b, ld_node, ld_F, ld_N, hold, max_iter, tol,
+    Jinv, have_J,
+):  # fmt: skip
     """Solve residual(z) = 0 in place by damped Newton (forward-difference Jacobian).
 
     scale (n,): each unknown's natural size (steps and the stopping test are relative to
-    it). Returns the pass count, or −1 when it did not converge in max_iter passes.
+    it). Jinv (n, n): the inverse Jacobian, reused when ``have_J`` (a chord step from the
+    last solve's, which suits warm starts: a solve near the last one then costs a few
+    residuals instead of n per pass) and rebuilt when it stops contracting; on return it
+    holds the last one built. Returns the pass count, or −1 when it did not converge.
     """
     n = z.size
     ne = el_h.size
@@ -171,18 +175,31 @@ def newton(  # type: ignore[no-untyped-def]
     rp = np.empty(n)
     J = np.empty((n, n))
     zt = np.empty(n)
+    step = np.empty(n)
     residual(z, el_unit, el_h, unit_first, K, tau, b, ld_node, ld_F, ld_N, hold, Rn, pn, r)
     norm = np.sum(r * r)
-    for it in range(max_iter):
-        for k in range(n):
-            h = 1e-7 * scale[k]
-            old = z[k]
-            z[k] = old + h
-            residual(z, el_unit, el_h, unit_first, K, tau, b, ld_node, ld_F, ld_N, hold, Rn, pn, rp)
-            z[k] = old
-            for a in range(n):
-                J[a, k] = (rp[a] - r[a]) / h
-        step = np.linalg.solve(J, -r)
+    fresh = not have_J
+    it = 0
+    while it < max_iter:
+        built = False
+        if fresh:
+            for k in range(n):
+                h = 1e-7 * scale[k]
+                old = z[k]
+                z[k] = old + h
+                residual(
+                    z, el_unit, el_h, unit_first, K, tau, b, ld_node, ld_F, ld_N, hold, Rn, pn, rp
+                )
+                z[k] = old
+                for a in range(n):
+                    J[a, k] = (rp[a] - r[a]) / h
+            Jinv[:, :] = np.linalg.inv(J)
+            fresh, built = False, True
+        for a in range(n):
+            acc = 0.0
+            for k in range(n):
+                acc -= Jinv[a, k] * r[k]
+            step[a] = acc
         t = 1.0
         for _ in range(12):  # backtrack until the residual falls
             for k in range(n):
@@ -191,17 +208,23 @@ def newton(  # type: ignore[no-untyped-def]
                 zt, el_unit, el_h, unit_first, K, tau, b, ld_node, ld_F, ld_N, hold, Rn, pn, rp
             )
             nt = np.sum(rp * rp)
-            if nt < norm or t < 1e-3:
+            if nt < norm or t < 1e-3 or not built:
                 break
             t *= 0.5
+        if not built and not nt < norm:
+            fresh = True  # a stale Jacobian that does not descend: rebuild, same pass
+            continue
+        it += 1
         big = 0.0
         for k in range(n):
             big = max(big, abs(t * step[k]) / scale[k])
             z[k] = zt[k]
             r[k] = rp[k]
-        norm = np.sum(r * r)
+        if nt > 0.01 * norm:
+            fresh = True  # contracting too slowly for a chord step: a new Jacobian next
+        norm = nt
         if big < tol:
-            return it + 1
+            return it
     return -1
 
 

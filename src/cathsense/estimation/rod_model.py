@@ -54,6 +54,7 @@ class RodState:
     load_points_m: (n_loads, 3) where the loads act, frame {0}.
     twist_rad: (N,) each unit's twist, base to end disk.
     iterations: Newton passes.
+    z, jacobian_inv: the solver's unknowns and inverse Jacobian, for a warm start.
     """
 
     carried_Nm: FloatArray
@@ -63,6 +64,7 @@ class RodState:
     twist_rad: FloatArray
     iterations: int
     z: FloatArray
+    jacobian_inv: FloatArray
 
 
 @dataclass(frozen=True)
@@ -129,11 +131,13 @@ class RodModel:
         tensions: FloatArray,
         loads: Sequence[PointLoad],
         z0: FloatArray | None = None,
+        jacobian_inv: FloatArray | None = None,
     ) -> RodState:
         """Equilibrium at joint variables q (N, 2) rad under ``loads`` (frame {0}).
 
         tensions (N, 3) N enter only through the cables' torsional stiffening Σ T r².
-        z0: a previous state's ``z`` with the same mesh (warm start).
+        z0, jacobian_inv: a previous state's ``z`` and ``jacobian_inv`` with the same mesh
+        (warm start; the Jacobian is reused for chord steps while they contract).
         """
         q = np.asarray(q, float)
         N = self.robot.n_units
@@ -154,9 +158,12 @@ class RodModel:
             z = np.concatenate([u.ravel(), self.free_carried(q).ravel()])
         F = np.array([ld.force for ld in loads], dtype=float).reshape(-1, 3)
         M = np.array([ld.moment for ld in loads], dtype=float).reshape(-1, 3)
+        n = z.size
+        have = jacobian_inv is not None and jacobian_inv.shape == (n, n) and z0 is not None
+        Jinv = np.array(jacobian_inv, dtype=float) if have else np.empty((n, n))
         it = rk.newton(
             z, scale, mesh.el_unit, mesh.el_h, mesh.unit_first, self._K, tau, b,
-            mesh.ld_node, F, M, HOLDS[self.hold], 40, 1e-11,
+            mesh.ld_node, F, M, HOLDS[self.hold], 40, 1e-11, Jinv, have,
         )  # fmt: skip
         if it < 0 or not np.all(np.isfinite(z)):
             raise RodSolveError("rod model: no equilibrium found for these loads")
@@ -179,4 +186,4 @@ class RodModel:
         lam = z[3 * ne :].reshape(N, 2).copy()
         own = lam.copy()
         own[:-1] -= lam[1:]
-        return RodState(lam, own, T_0_i, pts, twist, int(it), z)
+        return RodState(lam, own, T_0_i, pts, twist, int(it), z, Jinv)

@@ -101,11 +101,12 @@ class _Observer:
         self.free = model.free_carried(q)
         self.free[:-1] -= self.free[1:].copy()
         self._z: FloatArray | None = None
+        self._Jinv: FloatArray | None = None
 
     def __call__(self, load: PointLoad) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(ΔM (N, 2), load point (3,), o_i for every unit base (N+1, 3))."""
-        st = self.model.solve(self.q, self.T, [load], self._z)
-        self._z = st.z
+        st = self.model.solve(self.q, self.T, [load], self._z, self._Jinv)
+        self._z, self._Jinv = st.z, st.jacobian_inv
         return st.moments_Nm - self.free, st.load_points_m[0], st.T_0_i[:, :3, 3]
 
 
