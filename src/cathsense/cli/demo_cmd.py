@@ -92,6 +92,15 @@ from cathsense.cli.common import CLIError, emit_json, robot_option
     default=None,
     help="A `cathsense calibrate` file: calibrated baseline and friction compensation.",
 )
+@click.option(
+    "--refine",
+    type=click.Choice(["none", "rod"]),
+    default="none",
+    show_default=True,
+    help="rod: re-solve the contact estimate on the rod model with torsion in a worker "
+    "process and correct the rendered torque with it (use with --plant cosserat or a real "
+    "robot; docs/estimation.md).",
+)
 def demo(
     robot_name: str,
     scene: str,
@@ -108,6 +117,7 @@ def demo(
     port: int,
     watchdog_ms: float,
     calibration: str | None,
+    refine: str,
 ) -> None:
     """Run the simulated robot, master, glove and live view."""
     from cathsense.runtime.loop import LoopConfig, SafetyConfig
@@ -128,6 +138,8 @@ def demo(
             feedback=feedback,  # type: ignore[arg-type]
             safety=SafetyConfig(watchdog_s=watchdog_ms * 1e-3),
             calibration_path=calibration,
+            refine=refine,
+            solve_point=refine == "rod",
         )
     except ValueError as exc:
         raise CLIError(str(exc)) from None

@@ -232,8 +232,11 @@ def to_jsonable(obj: Any) -> Any:
     return str(obj)
 
 
-def estimate_payload(est: Any) -> dict[str, Any]:
-    """A contact estimate (``cathsense.estimation.ContactEstimate``) as ``/estimate`` records it."""
+def estimate_payload(est: Any, rendered_Nm: Any = None) -> dict[str, Any]:
+    """A contact estimate (``cathsense.estimation.ContactEstimate``) as ``/estimate`` records it.
+
+    rendered_Nm (3,): the torque the feedback rendered, where it differs in kind from the
+    estimate's (the rod-model correction of the runtime's refiner)."""
     out: dict[str, Any] = {
         "contact_unit": int(est.contact_unit),
         "valid": bool(est.valid),
@@ -246,6 +249,8 @@ def estimate_payload(est: Any) -> dict[str, Any]:
         out["force_base_N"] = est.force_base
         out["contact_s"] = est.contact_s
         out["torque_origin_base_Nm"] = est.torque_origin_base
+    if rendered_Nm is not None:
+        out["rendered_torque_Nm"] = rendered_Nm
     return out
 
 

@@ -76,6 +76,7 @@ from cathsense.render import (
 )
 from cathsense.render import step as render_step
 from cathsense.robot import Robot
+from cathsense.runtime.refiner import Refiner, render_torque
 from cathsense.statics import QuasiStaticModel
 from cathsense.statics.quasistatic import cumulative_to_unit
 
@@ -195,6 +196,9 @@ class LoopConfig:
     (the demo's Cosserat plant uses 5 N);
     pin_cpu0: in real time, keep the loop thread on CPU 0 (the plant and recorder
     workers stay off it); helps on a quiet machine, hurts when other work loads CPU 0.
+    refine: "rod" re-solves the estimate on the rod model in a worker process and corrects
+    the rendered torque with it (cathsense.runtime.refiner), at most refine_rate_Hz times
+    per second, each correction used for refine_max_age_s.
     """
 
     rate_Hz: float = 1000.0
@@ -213,6 +217,9 @@ class LoopConfig:
     pretension_N: float = 0.0
     calibration_path: str | None = None
     pin_cpu0: bool = False
+    refine: str = "none"
+    refine_max_age_s: float = 0.25
+    refine_rate_Hz: float = 10.0
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     render: RenderSettings = field(
         default_factory=lambda: RenderSettings(
@@ -229,6 +236,12 @@ class LoopConfig:
         _positive("spin_s", self.spin_s, zero_ok=True)
         _positive("torque_feedback_gain", self.torque_feedback_gain, zero_ok=True)
         _positive("master_max_torque_Nm", self.master_max_torque_Nm)
+        if self.refine not in ("none", "rod"):
+            raise ValueError(f"refine: expected 'none' or 'rod', got {self.refine!r}")
+        if not self.refine_rate_Hz > 0:
+            raise ValueError(f"refine_rate_Hz: must be > 0, got {self.refine_rate_Hz}")
+        if not self.refine_max_age_s > 0:
+            raise ValueError(f"refine_max_age_s: must be > 0, got {self.refine_max_age_s}")
         if self.feedback not in FEEDBACK_MODES:
             raise ValueError(f"feedback: expected one of {FEEDBACK_MODES}, got {self.feedback!r}")
         if self.history_every < 1 or self.history_len < 2:
@@ -375,6 +388,16 @@ class Runtime:
         self._model = setpoint_model(robot, self.config.pretension_N)
         self._setpoint_map = _SetpointMap.build(robot, self._model)
         self.estimator = _make_estimator(robot, self.config)
+        self.refiner: Refiner | None = None
+        self.refined_ticks = 0
+        if self.config.refine == "rod":
+            src = robot.source if os.path.isfile(robot.source) else robot.name
+            self.refiner = Refiner(
+                src,
+                self.config.tension_noise_N,
+                max_age_s=self.config.refine_max_age_s,
+                rate_Hz=self.config.refine_rate_Hz,
+            )
         self._beta_lim = np.maximum(robot.beta_max - self.config.safety.beta_margin_rad, 0.0)
         # θ, T → uv is linear (PHYSICS.md §2 with stretch): precompute the two maps; they
         # equal joints_from_motor_angles to rounding (tested).
@@ -505,6 +528,16 @@ class Runtime:
             },
             "trips": [{"t_s": t, "reason": r} for t, r in self.trips],
             "fault": self.fault,
+            "refine": None
+            if self.refiner is None
+            else {
+                "model": cfg.refine,
+                "refinements": self.refiner.count,
+                "corrected_ticks": self.refined_ticks,
+                "last_compute_ms": None
+                if self.refiner.latest is None
+                else 1e3 * self.refiner.latest.compute_s,
+            },
         }
 
     # -- running -----------------------------------------------------------------------------
@@ -542,6 +575,8 @@ class Runtime:
         self.stop()
         with contextlib.suppress(Exception):
             self.backend.hold(None)
+        if self.refiner is not None:
+            self.refiner.close()
 
     def _run(self, duration_s: float, until: Callable[[], bool] | None) -> None:
         cfg = self.config
@@ -703,7 +738,13 @@ class Runtime:
             if mag > self.max_torque_Nm[c - 1]:
                 self.max_torque_Nm[c - 1] = mag
         # render
-        torque = _render_torque(est)
+        torque = render_torque(est)
+        if self.refiner is not None and c:
+            self.refiner.submit(t, q_meas, tensions, est)
+            corrected = self.refiner.correct(t, c, torque)
+            if corrected is not None:
+                torque = corrected
+                self.refined_ticks += 1
         units = [UnitTorque(c, torque, True)] if c else []
         self._render_state, cmd = render_step(cfg.render, self._render_state, units, t)
         if self.fault is not None or cfg.feedback in ("torque", "none"):
@@ -727,7 +768,9 @@ class Runtime:
         if rec is not None:
             rec.motor_state(state)
             rec.tensions(t, tensions)
-            rec.estimate(t, estimate_payload(est))
+            rec.estimate(
+                t, estimate_payload(est, torque if self.refiner is not None and c else None)
+            )
         k = self._tick
         if k % cfg.history_every == 0:
             h = (k // cfg.history_every) % cfg.history_len
@@ -1006,14 +1049,6 @@ def _q_of(uv: FloatArray) -> FloatArray:
 def _uv(joint: tuple[float, float]) -> FloatArray:
     a, b = joint
     return np.array([b * math.cos(a), b * math.sin(a)])
-
-
-def _render_torque(est: ContactEstimate) -> FloatArray:
-    """The torque the operator feels: the true torque where observable, else the
-    article's (PHYSICS.md §4b, 'For the glove')."""
-    if est.observable and est.torque_origin_base is not None:
-        return est.torque_origin_base
-    return est.torque_base
 
 
 def _changed(prev: MasterInput | None, inp: MasterInput) -> bool:
