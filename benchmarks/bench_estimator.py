@@ -14,16 +14,11 @@ from cathsense.estimation import ContactEstimator, EstimatorConfig, estimate_bat
 from cathsense.kinematics import forward
 from cathsense.robot import load_robot
 from cathsense.statics import PointLoad, QuasiStaticModel, tensions_from_moments
+from timing import median_s
 
 
 def _median_us(fn, n: int = 5000) -> float:
-    fn()
-    ts = np.empty(n)
-    for k in range(n):
-        t0 = time.perf_counter()
-        fn()
-        ts[k] = time.perf_counter() - t0
-    return float(np.median(ts) * 1e6)
+    return median_s(fn, n) * 1e6
 
 
 def main() -> None:

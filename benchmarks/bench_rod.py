@@ -15,7 +15,6 @@ from one run.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from functools import partial
 
@@ -32,6 +31,7 @@ from cathsense.sim import PointLoad, SimOptions, Simulator
 from cathsense.statics import PointLoad as RodLoad
 from cathsense.statics import QuasiStaticModel
 from cathsense.statics._mean_kernels import point_pose
+from timing import median_s
 
 FloatArray = NDArray[np.float64]
 NMM = 1e-3  # N·m per N·mm
@@ -45,13 +45,7 @@ CONFIGS: dict[str, FloatArray] = {
 
 
 def _median_ms(fn: Callable[[], object], n: int) -> float:
-    fn()
-    ts = np.empty(n)
-    for k in range(n):
-        t0 = time.perf_counter()
-        fn()
-        ts[k] = time.perf_counter() - t0
-    return float(np.median(ts) * 1e3)
+    return median_s(fn, n) * 1e3
 
 
 def _plane_moment(robot: Robot, q: FloatArray, c: int, mag_Nmm: float) -> FloatArray:
