@@ -210,13 +210,15 @@ def _moment_cases(
             for mag in magnitudes_Nmm:
                 N = mag * NMM * d
                 load = PointLoad(c, 1.0, moment=N)
-                _, dM, ests = bench.estimates(load)
+                res, dM, ests = bench.estimates(load)
                 case: dict[str, Any] = {
                     "q_deg": np.degrees(q).tolist(),
                     "unit": c + 1,
                     "direction": dname,
                     "applied_Nmm": (N / NMM).tolist(),
                     "dM_Nmm": (dM / NMM).tolist(),
+                    "tensions_free_N": bench.free.tensions_N.tolist(),
+                    "tensions_N": res.tensions_N.tolist(),
                 }
                 est19 = _eq19(robot, q, dM, c)
                 case["eq19_Nmm"] = (est19 / NMM).tolist()
@@ -268,6 +270,8 @@ def _force_cases(
                     "force_N": F.tolist(),
                     "truth_torque_origin_Nmm": (truth / NMM).tolist(),
                     "dM_Nmm": (dM / NMM).tolist(),
+                    "tensions_free_N": bench.free.tensions_N.tolist(),
+                    "tensions_N": res.tensions_N.tolist(),
                 }
                 est19 = _eq19(robot, q, dM, c)
                 case["eq19_error_pct"] = _pct(float(np.linalg.norm(est19 - truth)), tn)

@@ -64,9 +64,25 @@ def _est_vs_ref(ax: Any, cases: list[dict[str, Any]], truth: str, keys: dict[str
 def fig_C(moment: dict[str, Any] | None, force: dict[str, Any] | None, out: Path) -> Path:
     fig, axes = plt.subplots(1, 3, figsize=(13, 4))
     if moment:
-        c0 = [c for c in moment["cases"] if c["direction"] == "bending-axis"]
-        axes[0].bar(range(len(c0)), [abs(c["dM_Nmm"][0][1]) for c in c0])
-        axes[0].set(title="C: |ΔM| per case (bending axis)", xlabel="case", ylabel="N·mm")
+        # the driving forces of the first configuration under its "between" moments
+        q0 = moment["cases"][0]["q_deg"]
+        ramp = [c for c in moment["cases"] if c["q_deg"] == q0 and c["direction"] == "between"]
+        if ramp and "tensions_N" in ramp[0]:
+            mags = [0.0] + [float(np.linalg.norm(c["applied_Nmm"])) for c in ramp]
+            for j in range(3):
+                free = ramp[0]["tensions_free_N"][0][j]
+                (ln,) = axes[0].plot(
+                    mags, [free] + [c["tensions_N"][0][j] for c in ramp], "o-", ms=3,
+                    label=f"cable {j + 1}",
+                )  # fmt: skip
+                axes[0].axhline(free, color=ln.get_color(), ls=":", lw=0.8)
+            axes[0].set(
+                title=f"C: driving forces, q = ({q0[0][0]:.0f}°, {q0[0][1]:.0f}°) "
+                "(dotted: no contact)",
+                xlabel="end-disk moment (N·mm)",
+                ylabel="cable tension (N)",
+            )
+            axes[0].legend(fontsize=7)
         _est_vs_ref(
             axes[1],
             moment["cases"],
@@ -88,18 +104,30 @@ def fig_C(moment: dict[str, Any] | None, force: dict[str, Any] | None, out: Path
 def fig_D(moment: dict[str, Any] | None, force: dict[str, Any] | None, out: Path) -> Path:
     fig, axes = plt.subplots(2, 3, figsize=(14, 8))
     src = moment or force
-    if src:
+    if src and "tensions_N" in src["cases"][0]:
+        top = max(
+            float(np.linalg.norm(c.get("applied_Nmm", c.get("force_N")))) for c in src["cases"]
+        )
         for p, unit in enumerate((3, 2, 1)):
-            cases = [c for c in src["cases"] if c["unit"] == unit]
+            # the largest load of the phase, one direction: every unit's driving force
+            # (its largest cable tension) against the moving unit's β, with and without
+            cases = [
+                c for c in src["cases"]
+                if c["unit"] == unit and c.get("direction", "between") == "between"
+                and np.isclose(float(np.linalg.norm(c.get("applied_Nmm", c.get("force_N")))), top)
+            ]  # fmt: skip
             ax = axes[0, p]
+            beta = [c["q_deg"][unit - 1][1] for c in cases]
             for u in range(3):
-                ax.plot(
-                    [np.linalg.norm(c["dM_Nmm"][u]) for c in cases],
-                    "o-",
-                    ms=3,
-                    label=f"unit {u + 1}",
-                )
-            ax.set(title=f"D{p + 1}: contact on unit {unit}", xlabel="case", ylabel="|ΔM| (N·mm)")
+                (ln,) = ax.plot(beta, [max(c["tensions_N"][u]) for c in cases], "o-", ms=3,
+                                label=f"unit {u + 1}")  # fmt: skip
+                ax.plot(beta, [max(c["tensions_free_N"][u]) for c in cases], ":",
+                        color=ln.get_color())  # fmt: skip
+            ax.set(
+                title=f"D{p + 1}: contact on unit {unit}, {top:.0f} N·mm (dotted: none)",
+                xlabel=f"β of unit {unit} (deg)",
+                ylabel="driving force (N)",
+            )
             ax.legend(fontsize=7)
     if moment:
         _est_vs_ref(
