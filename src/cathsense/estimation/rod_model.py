@@ -27,17 +27,30 @@ from __future__ import annotations
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from cathsense.estimation import _rod_kernels as rk
 from cathsense.robot import Robot
-from cathsense.statics.loads import PointLoad
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 HOLDS = {"cables": 0, "end-disk": 1}
+
+
+class PointLoadLike(Protocol):
+    """A point load (``cathsense.statics.PointLoad`` or ``cathsense.sim.PointLoad``)."""
+
+    @property
+    def unit(self) -> int: ...
+    @property
+    def sigma(self) -> float: ...
+    @property
+    def force(self) -> FloatArray: ...
+    @property
+    def moment(self) -> FloatArray: ...
 
 
 class RodSolveError(RuntimeError):
@@ -95,7 +108,7 @@ class RodModel:
     def name(self) -> str:
         return "rod" if self.hold == "cables" else "rod-end-disk"
 
-    def _mesh(self, loads: Sequence[PointLoad]) -> _Mesh:
+    def _mesh(self, loads: Sequence[PointLoadLike]) -> _Mesh:
         """n elements per unit, or per piece where loads cut a unit (σ-independent count)."""
         el_unit: list[int] = []
         el_h: list[float] = []
@@ -129,7 +142,7 @@ class RodModel:
         self,
         q: FloatArray,
         tensions: FloatArray,
-        loads: Sequence[PointLoad],
+        loads: Sequence[PointLoadLike],
         z0: FloatArray | None = None,
         jacobian_inv: FloatArray | None = None,
     ) -> RodState:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import multiprocessing as mp
 import os
 import time
 from collections.abc import Callable
@@ -101,6 +102,37 @@ def score(key: str, res: dict[str, Any]) -> dict[str, Any]:
     return res
 
 
+def warm_kernels() -> float:
+    """Compile (or load from numba's cache) the kernels every check uses, in this process.
+
+    Run before the worker pool forks: the workers inherit the compiled code instead of
+    each compiling it again (on a fresh install that is ~25 s of compilation per worker,
+    and two workers on two cores would both pay it). Returns the seconds it took.
+    """
+    from dataclasses import replace
+
+    import numpy as np
+
+    from cathsense.estimation import ContactEstimator, EstimatorConfig
+    from cathsense.estimation.rod_model import RodModel
+    from cathsense.kinematics import motor_angles
+    from cathsense.sim import PointLoad, Simulator
+
+    t0 = time.perf_counter()
+    robot = load_robot("article-1unit")
+    q = np.radians(np.array([[30.0, 30.0]]))
+    load = PointLoad(0, 1.0, moment=np.array([0.01, 0.0, 0.0]))
+    res = Simulator(robot, SimOptions()).solve_joints(q, loads=(load,))
+    Simulator(robot, replace(SimOptions(), tendon_path="disks")).solve_joints(q)
+    theta = motor_angles(robot, q, res.tensions_N)
+    Simulator(
+        robot, replace(SimOptions(), friction_mu_static=0.1, friction_mu_kinetic=0.1)
+    ).solve_motors(theta)
+    RodModel(robot).solve(q, res.tensions_N, [load])
+    ContactEstimator(robot, EstimatorConfig(debounce=1)).update(q, res.tensions_N)
+    return time.perf_counter() - t0
+
+
 def run_checks(
     keys: list[str],
     robot: Robot | None,
@@ -118,9 +150,13 @@ def run_checks(
             results[key] = score(key, res)
             on_done(key, dt)
     else:
+        warm_kernels()
         # the slowest checks first, so two workers finish together
         order = sorted(keys, key=lambda k: -CHECKS[k][4])
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        # fork where there is fork: the workers inherit the kernels compiled above
+        methods = mp.get_all_start_methods()
+        ctx = mp.get_context("fork" if "fork" in methods else None)
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
             futures = [pool.submit(_run_one, k, name) for k in order]
             for fut in futures:
                 key, res, dt = fut.result()
