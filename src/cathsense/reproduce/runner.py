@@ -121,15 +121,24 @@ def warm_kernels() -> float:
     t0 = time.perf_counter()
     robot = load_robot("article-1unit")
     q = np.radians(np.array([[30.0, 30.0]]))
-    load = PointLoad(0, 1.0, moment=np.array([0.01, 0.0, 0.0]))
-    res = Simulator(robot, SimOptions()).solve_joints(q, loads=(load,))
+    res = Simulator(robot, SimOptions()).solve_joints(q)
     Simulator(robot, replace(SimOptions(), tendon_path="disks")).solve_joints(q)
-    theta = motor_angles(robot, q, res.tensions_N)
-    Simulator(
-        robot, replace(SimOptions(), friction_mu_static=0.1, friction_mu_kinetic=0.1)
-    ).solve_motors(theta)
-    RodModel(robot).solve(q, res.tensions_N, [load])
-    ContactEstimator(robot, EstimatorConfig(debounce=1)).update(q, res.tensions_N)
+    theta = motor_angles(robot, q, res.tensions_N + 5.0)  # taut under friction
+    mu = replace(SimOptions(), friction_mu_static=0.1, friction_mu_kinetic=0.1)
+    Simulator(robot, mu).solve_motors(theta)
+    # a contact on unit 3 of three: the estimator's moment and point solves, the rod
+    robot3 = load_robot("article-3unit")
+    q3 = np.radians(np.array([[0.0, 30.0], [90.0, 30.0], [0.0, 30.0]]))
+    sim3 = Simulator(robot3, SimOptions())
+    free = sim3.solve_joints(q3)
+    load = PointLoad(2, 0.6, force=np.array([0.0, 0.5, 0.0]))
+    res3 = sim3.solve_joints(q3, loads=(load,))
+    est = ContactEstimator(
+        robot3, EstimatorConfig(debounce=1, tension_noise_N=1e-3), baseline="tare"
+    )
+    est.tare(free.tensions_N)
+    est.update(q3, res3.tensions_N)
+    RodModel(robot3).solve(q3, res3.tensions_N, [load])
     return time.perf_counter() - t0
 
 
