@@ -60,10 +60,15 @@ def select(checks: str) -> list[str]:
 
 
 def _run_one(key: str, robot_name: str | None) -> tuple[str, dict[str, Any], float]:
+    from threadpoolctl import threadpool_limits
+
     fn, default, *_ = CHECKS[key]
     robot = load_robot(robot_name or default)
     t0 = time.perf_counter()
-    res = fn(robot, SimOptions())
+    # the checks' matrices are small (≤ 120²): BLAS threads only contend, and two workers
+    # on two cores each starting a BLAS pool ran the whole set 2.2× slower
+    with threadpool_limits(limits=1):
+        res = fn(robot, SimOptions())
     res["robot"] = robot.name
     return key, res, time.perf_counter() - t0
 
@@ -159,7 +164,10 @@ def run_checks(
             results[key] = score(key, res)
             on_done(key, dt)
     else:
-        warm_kernels()
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1):
+            warm_kernels()
         # the slowest checks first, so two workers finish together
         order = sorted(keys, key=lambda k: -CHECKS[k][4])
         # fork where there is fork: the workers inherit the kernels compiled above

@@ -76,6 +76,8 @@ def _worker(conn: Any, robot_source: str, tension_noise_N: float, elements: int)
     """Worker process: refine every request (newest first) until told to stop."""
     import time
 
+    from threadpoolctl import threadpool_limits
+
     from cathsense.estimation import ContactEstimate, dM_noise_std
     from cathsense.estimation.rod_model import RodModel
     from cathsense.estimation.rod_solve import refine_estimate
@@ -83,6 +85,7 @@ def _worker(conn: Any, robot_source: str, tension_noise_N: float, elements: int)
 
     with contextlib.suppress(OSError, AttributeError):
         os.nice(19)  # the loop and the plant come first on a shared machine
+    threadpool_limits(limits=1)  # small matrices: a BLAS pool would only contend
     robot = load_robot(robot_source)
     model = RodModel(robot, elements)
     std = dM_noise_std(robot, tension_noise_N)
