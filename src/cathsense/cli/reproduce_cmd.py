@@ -41,6 +41,8 @@ def reproduce(robot_name: str | None, out_dir: Path, checks: str, jobs: int) -> 
             bar.set_postfix_str(f"{key} {dt:.1f}s")
             bar.update(1)
 
+        # numba compiles the kernels on a fresh install (cached after): say why it waits
+        bar.set_postfix_str("loading kernels (compiled on the first run, ~30 s)")
         results = run_checks(keys, robot, jobs, done)
     elapsed = time.perf_counter() - t0
     path = write_results(results, out_dir)
