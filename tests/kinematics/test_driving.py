@@ -111,11 +111,25 @@ def test_cable_stretch_is_hookean_over_the_routed_length() -> None:
     EA = ROBOT3.cables.youngs_modulus * math.pi / 4 * ROBOT3.cables.diameter**2
     expected = 10.0 * np.array([0.19, 0.23, 0.27])[:, None] / EA * np.ones((1, 3))
     np.testing.assert_allclose(cable_stretch(ROBOT3, T), expected, rtol=EXACT)
-    # the motor takes up the stretch on top of the geometric pull
+    # the motor takes up the stretch of the cable it has not wound: at q = 0 the wound
+    # length w satisfies (ℓ_free − w)·(1 + T/EA) = ℓ_free
     q = np.zeros((3, 2))
+    e = 10.0 / EA
+    wound = np.array([0.19, 0.23, 0.27])[:, None] * e / (1.0 + e) * np.ones((1, 3))
     np.testing.assert_allclose(
-        motor_angles(ROBOT3, q, T), expected / ROBOT3.actuation.drum_radius, rtol=EXACT
+        motor_angles(ROBOT3, q, T), wound / ROBOT3.actuation.drum_radius, rtol=EXACT
     )
+
+
+def test_stretched_free_span_spans_the_path() -> None:
+    """(ℓ_free − w)(1 + T/EA) + s = ℓ_free: the unwound cable, stretched, reaches the end disk."""
+    q = np.array([[0.3, 0.9], [1.0, 0.5], [-1.0, 0.6]])
+    T = np.array([[3.0, 20.0, 7.0], [1.0, 2.0, 30.0], [5.0, 5.0, 5.0]])
+    s = cable_pulls(ROBOT3, q)
+    w = motor_angles(ROBOT3, q, T) * ROBOT3.actuation.pull_per_rad
+    EA = ROBOT3.cables.axial_stiffness
+    free = cable_free_lengths(ROBOT3)[:, None]
+    np.testing.assert_allclose((free - w) * (1.0 + T / EA) + s, free * np.ones((1, 3)), rtol=EXACT)
 
 
 def test_common_mode_is_not_bending() -> None:

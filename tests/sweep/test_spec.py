@@ -21,6 +21,7 @@ def test_three_line_file_is_valid_with_documented_defaults(tmp_path: Path) -> No
     d = DEFAULTS[("model_error", "youngs_modulus_rel")]
     assert (spec.youngs_modulus_rel.a, spec.youngs_modulus_rel.b) == (d["low"], d["high"])
     assert spec.estimator_baseline == DEFAULTS[("estimator", "baseline")]
+    assert (spec.reference_hold, spec.estimator_observation) == ("cables", "cc")
     assert spec.friction_mu.kind == "constant"
     # the joint range is capped by the robot's limit
     assert spec.beta_deg.hi == pytest.approx(math.degrees(spec.robot.beta_max.min()))
@@ -30,6 +31,14 @@ def test_every_documented_default_is_in_docs() -> None:
     doc = (Path(__file__).parents[2] / "docs" / "sweep.md").read_text()
     for table, key in DEFAULTS:
         assert key in doc, f"{table}.{key} undocumented"
+
+
+@pytest.mark.parametrize("hold", ["cables", "end-disk"])
+@pytest.mark.parametrize("observation", ["cc", "cosserat", "rod"])
+def test_reference_hold_and_observation_are_parsed(hold: str, observation: str) -> None:
+    text = MINIMAL + f"[reference]\nhold = '{hold}'\n[estimator]\nobservation = '{observation}'\n"
+    spec = parse_sweep(text)
+    assert (spec.reference_hold, spec.estimator_observation) == (hold, observation)
 
 
 def test_distributions_sample_within_their_bounds() -> None:
@@ -89,6 +98,11 @@ def test_distributions_sample_within_their_bounds() -> None:
         (MINIMAL + "[contact]\nkind = 'pinch'\n", "f.toml:5", "contact.kind"),
         (MINIMAL + "[estimator]\nbaseline = 'calibrated'\n", "f.toml:5", "estimator.baseline"),
         (MINIMAL + "[estimator]\ntension_noise_N = 0\n", "f.toml:5", "estimator.tension_noise_N"),
+        (MINIMAL + "[estimator]\nobservation = 'rods'\n", "f.toml:5", "estimator.observation"),
+        (MINIMAL + "[reference]\nhold = 'joints'\n", "f.toml:5", "reference.hold"),
+        (MINIMAL + "[reference]\nhold = 1\n", "f.toml:5", "reference.hold"),
+        (MINIMAL + "[reference]\nholds = 'cables'\n", "f.toml:5", "reference.holds"),
+        (MINIMAL + "reference = 'cables'\n", "f.toml:4", "reference"),
         (MINIMAL + "[run]\nchunk = 0\n", "f.toml:5", "run.chunk"),
         (MINIMAL + "[contact\n", "f.toml:4", "invalid TOML"),
     ],
@@ -112,6 +126,11 @@ def test_distributions_sample_within_their_bounds() -> None:
         "bad-kind",
         "bad-baseline",
         "estimator-noise-zero",
+        "bad-observation",
+        "bad-hold",
+        "hold-not-a-string",
+        "unknown-reference-key",
+        "reference-not-a-table",
         "chunk-zero",
         "toml-syntax",
     ],

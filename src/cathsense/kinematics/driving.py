@@ -93,28 +93,34 @@ def backbone_compression(robot: Robot, tensions: ArrayLike) -> FloatArray:
 def motor_angles_from_pulls(
     robot: Robot, pulls: ArrayLike, tensions: ArrayLike | None = None, compression: bool = False
 ) -> FloatArray:
-    """Motor angles θ_ij = G·(s_ij + stretch)/ρ (rad); (..., N, 3) → (..., N, 3).
+    """Motor angles θ_ij = G·w_ij/ρ (rad) of the wound length w; (..., N, 3) → (..., N, 3).
 
     With ``tensions`` the motor also takes up each cable's elastic stretch, and with
-    ``compression`` the backbone's axial compression under them.
+    ``compression`` the backbone's axial compression under them. The stretch is that of
+    the cable still unwound, ℓ_free − w (a motor that reels in shortens the free span):
+    s = w − (ℓ_free − w)·T/(E·A), exact for a Hookean cable of uniform tension.
     """
     s = np.asarray(pulls, dtype=float)
-    if tensions is not None:
-        s = s + cable_stretch(robot, tensions)
-        if compression:
-            s = s + backbone_compression(robot, tensions)
-    return s / robot.actuation.pull_per_rad
+    if tensions is None:
+        return s / robot.actuation.pull_per_rad
+    if compression:
+        s = s + backbone_compression(robot, tensions)
+    e = np.asarray(tensions, dtype=float) / robot.cables.axial_stiffness
+    wound = (s + cable_free_lengths(robot)[:, None] * e) / (1.0 + e)
+    return wound / robot.actuation.pull_per_rad
 
 
 def pulls_from_motor_angles(
     robot: Robot, motor_rad: ArrayLike, tensions: ArrayLike | None = None, compression: bool = False
 ) -> FloatArray:
     """Inverse of :func:`motor_angles_from_pulls`; (..., N, 3) → (..., N, 3)."""
-    s = np.asarray(motor_rad, dtype=float) * robot.actuation.pull_per_rad
-    if tensions is not None:
-        s = s - cable_stretch(robot, tensions)
-        if compression:
-            s = s - backbone_compression(robot, tensions)
+    wound = np.asarray(motor_rad, dtype=float) * robot.actuation.pull_per_rad
+    if tensions is None:
+        return wound
+    e = np.asarray(tensions, dtype=float) / robot.cables.axial_stiffness
+    s = wound - (cable_free_lengths(robot)[:, None] - wound) * e
+    if compression:
+        s = s - backbone_compression(robot, tensions)
     return s
 
 

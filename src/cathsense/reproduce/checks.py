@@ -34,7 +34,7 @@ from cathsense.estimation import (
     solve_force_at_point,
 )
 from cathsense.estimation.rod_model import RodModel
-from cathsense.estimation.rod_solve import refine_estimate
+from cathsense.estimation.rod_solve import refine_estimate, solve_force
 from cathsense.kinematics import forward, joints_from_motor_angles, motor_angles, uv_from_q
 from cathsense.reproduce.holds import solve_cables_held
 from cathsense.robot import Robot
@@ -477,6 +477,7 @@ def check_E(
     model = QuasiStaticModel(robot)
     pre = QuasiStaticModel(robot, min_tension=E_PRETENSION_N)
     cc = ConstantCurvatureObservation(robot)
+    rod = RodModel(robot, ROD_ELEMENTS)
     phases: list[dict[str, Any]] = []
     for (a_deg, b_deg), sigma in E_PHASES:
         q0 = np.radians(np.array([[a_deg, b_deg]]))
@@ -504,41 +505,49 @@ def check_E(
             known = solve_force_at_point(sens, frames, uv, robot.lengths, dM, c, sigma, std)
             est = ContactEstimator(robot, EstimatorConfig(debounce=1, tension_noise_N=noise_N))
             e = est.update(q_est, T_est)
+            cc_known = known.torque_origin_base
+            if tau > 0:  # the same known-point hypothesis on the rod model, from the linear one
+                known_rod = solve_force(
+                    rod, q_est, T_est, dM, c, std, known.force_base, sigma, sigma_known=True
+                ).torque_base
+            else:
+                known_rod = cc_known
             row = {
                 "applied_Nmm": float(tau),
                 "truth_torque_origin_Nmm": (truth / NMM).tolist(),
-                "known_point_Nmm": (known.torque_origin_base / NMM).tolist(),
+                "known_point_Nmm": (known_rod / NMM).tolist(),
+                "cc-mean_known_point_Nmm": (cc_known / NMM).tolist(),
                 "article_Nmm": (e.torque_base / NMM).tolist(),
                 "contact_unit": e.contact_unit,
             }
             if tau > 0:
                 tn = float(np.linalg.norm(truth))
-                row["known_point_error_pct"] = _pct(
-                    float(np.linalg.norm(known.torque_origin_base - truth)), tn
+                row["known_point_error_pct"] = _pct(float(np.linalg.norm(known_rod - truth)), tn)
+                row["cc-mean_known_point_error_pct"] = _pct(
+                    float(np.linalg.norm(cc_known - truth)), tn
                 )
                 row["article_error_pct"] = _pct(float(np.linalg.norm(e.torque_base - truth)), tn)
             rows.append(row)
             progress(1)
         phases.append({"q_deg": [a_deg, b_deg], "sigma": sigma, "rows": rows})
+
     # errors are scored relative to the full-scale 60 N·mm over the ramp, as a bench would,
     # and relative to the reading itself at the top of the ramp
-    per_phase = []
-    for ph in phases:
-        r = [x for x in ph["rows"] if x["applied_Nmm"] > 0]
-        fs = max(float(np.linalg.norm(x["truth_torque_origin_Nmm"])) for x in r)
-        per_phase.append(
-            max(
-                float(
-                    np.linalg.norm(np.subtract(x["known_point_Nmm"], x["truth_torque_origin_Nmm"]))
-                )
-                / fs
-                * 100
-                for x in r
-            )
-        )
+    def per_phase(key: str) -> list[float]:
+        out = []
+        for ph in phases:
+            r = [x for x in ph["rows"] if x["applied_Nmm"] > 0]
+            fs = max(float(np.linalg.norm(x["truth_torque_origin_Nmm"])) for x in r)
+            err = [np.linalg.norm(np.subtract(x[key], x["truth_torque_origin_Nmm"])) for x in r]
+            out.append(float(max(err)) / fs * 100)
+        return out
+
+    rod_phases = per_phase("known_point_Nmm")
     return {
-        "max_error_pct": max(per_phase),
-        "per_phase_pct_full_scale": per_phase,
+        "max_error_pct": max(rod_phases),
+        "model": HEADLINE,
+        "per_phase_pct_full_scale": rod_phases,
+        "cc-mean_per_phase_pct_full_scale": per_phase("cc-mean_known_point_Nmm"),
         "article_error_pct": max(
             x.get("article_error_pct", 0.0) for ph in phases for x in ph["rows"]
         ),

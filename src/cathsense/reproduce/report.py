@@ -88,12 +88,16 @@ def _sentence(key: str, r: dict[str, Any]) -> str:
             "(the σ/2 effect), and the estimator reports the torque about o_0 as not observable."
         )
     if key == "E":
+        cc = r.get("cc-mean_per_phase_pct_full_scale", [])
         return (
             "Motors hold with elastic cables, 0.5 % tension noise through the motor model, model "
             "baseline, a point-force ramp to 60 N·mm in three phases. With the contact point known "
             "(the bench fixture's position) the single unit's torque about o_0 is observable; that "
-            "error is scored against full scale. The article's contact torque on the same data errs "
-            f"by up to {_f(r.get('article_error_pct'), 1)} % (the σ/2 effect)."
+            "error is scored against full scale, on the rod model (per phase "
+            f"{', '.join(_f(x) for x in r.get('per_phase_pct_full_scale', []))} %; the linear "
+            f"solve on the same data: {', '.join(_f(x) for x in cc)} %). The article's contact "
+            f"torque on the same data errs by up to {_f(r.get('article_error_pct'), 1)} % "
+            "(the σ/2 effect)."
         )
     if key == "H":
         return _sentence_h(r)

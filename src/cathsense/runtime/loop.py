@@ -158,6 +158,7 @@ class _SetpointMap:
         diff = (2.0 / (3.0 * robot.hole_radii))[:, None] * np.einsum("njc,...nc->...nj", dirs, M)
         self._D = diff.reshape(2 * n, 3 * n).T
         self._c = cable_stretch(robot, np.ones((n, 3))) / ppr
+        self._e = 1.0 / robot.cables.axial_stiffness  # strain per N of tension
         self._t_min = robot.cables.min_tension if model.min_tension is None else model.min_tension
         self._n = n
         self._uv = np.empty((n, 2))
@@ -174,7 +175,8 @@ class _SetpointMap:
         x = uv.reshape(-1)
         d = (self._D @ x).reshape(self._n, 3)
         T = d - d.min(axis=1, keepdims=True) + self._t_min
-        theta: FloatArray = (self._P @ x).reshape(self._n, 3) + self._c * T
+        # the wound length w solves s = w − (ℓ_free − w)·T/EA (kinematics.driving)
+        theta: FloatArray = ((self._P @ x).reshape(self._n, 3) + self._c * T) / (1.0 + self._e * T)
         return theta
 
 
@@ -406,6 +408,7 @@ class Runtime:
             uv_from_pulls(robot, pulls_from_motor_angles(robot, basis)).reshape(3 * n, 2 * n).T
         )
         self._A_T = uv_from_pulls(robot, cable_stretch(robot, basis)).reshape(3 * n, 2 * n).T
+        self._e = 1.0 / robot.cables.axial_stiffness
         self._t_from_tau = (
             robot.actuation.efficiency * robot.actuation.gear_ratio / (robot.actuation.drum_radius)
         )
@@ -796,11 +799,10 @@ class Runtime:
 
     def _measured_q(self, state: MotorState) -> tuple[FloatArray, FloatArray]:
         """(q (N, 2), tensions (N, 3)) from a motor sample: T = η·G·τ/ρ, and q from the
-        motor angles less the cables' stretch under T."""
+        motor angles less the stretch of the unwound cables under T (kinematics.driving)."""
         T = state.torque_Nm * self._t_from_tau
-        uv = (self._A_theta @ state.position_rad.ravel() - self._A_T @ T.ravel()).reshape(
-            self._n, 2
-        )
+        theta = state.position_rad * (1.0 + self._e * T)
+        uv = (self._A_theta @ theta.ravel() - self._A_T @ T.ravel()).reshape(self._n, 2)
         return _q_of(uv), T
 
     def _check_robot(self, state: MotorState, t: float) -> None:

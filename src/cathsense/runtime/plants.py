@@ -117,6 +117,9 @@ class QuasiStaticPlant:
         self.max_step_rad = 0.05
         self._last: tuple[FloatArray, FloatArray] | None = None
         self._J = np.eye(2 * robot.n_units)
+        self._ppr = robot.actuation.pull_per_rad
+        self._EA = robot.cables.axial_stiffness
+        self._T_last = np.zeros((robot.n_units, 3))
         n = robot.n_units
         basis = np.eye(3 * n).reshape(3 * n, n, 3)
         cols = uv_from_pulls(robot, pulls_from_motor_angles(robot, basis))  # (3N, N, 2)
@@ -164,6 +167,10 @@ class QuasiStaticPlant:
         # Solved by Broyden's method with the residual r(uv) = L·θ − h(uv) − uv, its
         # Jacobian (independent of θ) carried across calls.
         base = (self._L @ theta.ravel()).reshape(n, 2)
+        # the unwound cable is ℓ_free − w long, so it stretches w·T/EA less than the
+        # straight-robot length would (kinematics.driving): with the last call's tensions
+        # (exact at rest, a step behind in a transient; it is ~1 % of the stretch)
+        base = base + uv_from_pulls(self.robot, theta * self._ppr * self._T_last / self._EA)
         if self._uv is None:
             self._uv = base.copy()
             h0, _, _ = self._h(self._uv)
@@ -207,6 +214,7 @@ class QuasiStaticPlant:
         if not (np.all(np.isfinite(uv)) and np.all(np.isfinite(T))):
             raise FloatingPointError("quasi-static plant: non-finite state")
         self._uv = uv
+        self._T_last = T
         self._loads = loads
         self.evaluations += 1
         with self._lock:

@@ -5,7 +5,10 @@ order, and its simulator solve starts cold, so a case's row depends only on (spe
 not on the worker, the chunking or the executor.
 
 The reference simulator is reached through :func:`simulate_contact` only, so swapping
-the simulator (or adding friction once it supports it) is one change.
+the simulator (or adding friction once it supports it) is one change. It holds what the
+sweep's ``[reference] hold`` says: the cable lengths (default; what a position-controlled
+robot holds, :func:`cathsense.reproduce.holds.solve_cables_held`) or each end disk's axis
+(the simulator's own ``joints`` hold). The two differ once the backbone twists.
 """
 
 from __future__ import annotations
@@ -17,7 +20,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cathsense.estimation import ContactEstimator, EstimatorConfig, ObservationModel
+from cathsense.estimation import (
+    ContactEstimate,
+    ContactEstimator,
+    EstimatorConfig,
+    ObservationModel,
+    dM_noise_std,
+)
+from cathsense.estimation.rod_model import RodModel
 from cathsense.kinematics import arc_points, forward
 from cathsense.robot import Robot
 from cathsense.sweep.spec import SweepSpec
@@ -46,18 +56,32 @@ def simulate_contact(
     force_N: FloatArray,
     moment_Nm: FloatArray,
     tare: bool,
+    hold: str = "cables",
 ) -> Truth:
-    """Adapter to the reference simulator: joints held at q (N, 2), one point load on
-    ``unit`` (0-based) at arc fraction sigma, force/moment (3,) in {0}. Raises
-    cathsense.sim.SimulationError when the solve fails."""
+    """Adapter to the reference simulator: q (N, 2) held, one point load on ``unit``
+    (0-based) at arc fraction sigma, force/moment (3,) in {0}.
+
+    hold: ``"cables"`` holds every cable's length at q (both solves), ``"end-disk"`` each
+    end disk's axis (``Simulator.solve_joints``). Raises cathsense.sim.SimulationError
+    when a solve fails, cathsense.reproduce.holds.HoldError when the cable hold does not
+    converge."""
     from cathsense.sim import PointLoad, Simulator
 
     sim = Simulator(robot)
     load = PointLoad(unit, sigma, force=force_N, moment=moment_Nm)
     # free solve first (its constant-curvature guess is nearly exact), then the loaded solve
     # warm from it: 30 vs 36 ms a case and fewer non-converged solves than a cold loaded solve
-    free = sim.solve_joints(q, warm=False)
-    res = sim.solve_joints(q, loads=(load,), warm=True)
+    if hold == "cables":
+        from cathsense.reproduce.holds import solve_cables_held
+
+        # a fresh simulator has nothing to warm from: the first solve is cold
+        free = solve_cables_held(sim, q)
+        res = solve_cables_held(sim, q, (load,))
+    elif hold == "end-disk":
+        free = sim.solve_joints(q, warm=False)
+        res = sim.solve_joints(q, loads=(load,), warm=True)
+    else:
+        raise ValueError(f"hold: expected 'cables' or 'end-disk', got {hold!r}")
     rep = res.loads[0]
     tare_T = free.tensions_N if tare else None
     return Truth(
@@ -99,6 +123,8 @@ def columns(n_units: int) -> list[str]:
         "mu",
         "mu_applied",
         "kind",
+        "hold",
+        "observation",
         "unit_true",
         "sigma_true",
         "torque_true_Nmm",
@@ -117,11 +143,29 @@ def columns(n_units: int) -> list[str]:
     ]
 
 
-_ESTIMATORS: dict[tuple[Any, ...], ContactEstimator] = {}
+@dataclass(frozen=True)
+class _Scorer:
+    """The estimator of a spec, and for ``observation = "rod"`` the rod model that re-solves
+    its hypotheses with ΔM's noise std (N,)."""
+
+    estimator: ContactEstimator
+    rod: RodModel | None
+    dM_std: FloatArray
+
+    def estimate(self, q: FloatArray, tensions: FloatArray) -> ContactEstimate:
+        e = self.estimator.update(q, tensions)
+        if self.rod is None:
+            return e
+        from cathsense.estimation.rod_solve import refine_estimate
+
+        return refine_estimate(self.rod, e, q, tensions, self.dM_std)
 
 
-def _estimator(spec: SweepSpec) -> ContactEstimator:
-    """One estimator per worker process and spec (reset per case; it holds no case state)."""
+_SCORERS: dict[tuple[Any, ...], _Scorer] = {}
+
+
+def _scorer(spec: SweepSpec) -> _Scorer:
+    """One scorer per worker process and spec (reset per case; it holds no case state)."""
     key = (
         spec.robot,
         spec.estimator_noise_N,
@@ -129,8 +173,8 @@ def _estimator(spec: SweepSpec) -> ContactEstimator:
         spec.estimator_baseline,
         spec.estimator_observation,
     )
-    est = _ESTIMATORS.get(key)
-    if est is None:
+    sc = _SCORERS.get(key)
+    if sc is None:
         obs: ObservationModel | None = None
         if spec.estimator_observation == "cosserat":
             from cathsense.sim.linearise import CosseratObservationModel
@@ -143,9 +187,13 @@ def _estimator(spec: SweepSpec) -> ContactEstimator:
             debounce=1,
         )
         est = ContactEstimator(spec.robot, cfg, observation=obs, baseline=spec.estimator_baseline)
-        _ESTIMATORS.clear()
-        _ESTIMATORS[key] = est
-    return est
+        # "rod": the linear constant-curvature estimate, re-solved on the rod model of the
+        # NOMINAL robot (cables held, as the robot holds them), so model errors still apply
+        rod = RodModel(spec.robot) if spec.estimator_observation == "rod" else None
+        sc = _Scorer(est, rod, dM_noise_std(spec.robot, spec.estimator_noise_N))
+        _SCORERS.clear()
+        _SCORERS[key] = sc
+    return sc
 
 
 def _norm(v: FloatArray) -> float:
@@ -175,6 +223,7 @@ def run_case(spec: SweepSpec, k: int) -> dict[str, Any]:
     row: dict[str, Any] = dict.fromkeys(columns(n), math.nan)
     row.update(case=k, status="ok", message="", noise_N=noise, mu=mu)
     row.update(mu_applied=FRICTION_APPLIED, kind=spec.contact_kind, unit_true=unit + 1)
+    row.update(hold=spec.reference_hold, observation=spec.estimator_observation)
     row.update(sigma_true=sigma, torque_true_Nmm=torque_Nmm, angle_deg=math.degrees(angle))
     for i in range(n):
         row[f"dE_rel_{i + 1}"] = float(dE[i])
@@ -202,23 +251,33 @@ def run_case(spec: SweepSpec, k: int) -> dict[str, Any]:
         R = frames[unit][:3, :3]  # frame {c−1}: the moment lies ⊥ z_(c−1)
         moment = tau * (math.cos(angle) * R[:, 0] + math.sin(angle) * R[:, 1])
 
+    from cathsense.reproduce.holds import HoldError
     from cathsense.sim import SimulationError
 
     try:
         truth = simulate_contact(
-            true_robot, q, unit, sigma, force, moment, spec.estimator_baseline == "tare"
+            true_robot,
+            q,
+            unit,
+            sigma,
+            force,
+            moment,
+            spec.estimator_baseline == "tare",
+            spec.reference_hold,
         )
-    except SimulationError as exc:
+    except (SimulationError, HoldError, np.linalg.LinAlgError) as exc:
+        # a singular secant Jacobian is a cable hold that failed too
         row.update(status="sim_failed", message=str(exc).replace("\n", " "))
         return row
     # cables only pull: a reading cannot go below zero
     T_meas = np.maximum(truth.tensions_N + noise * e_T, 0.0)
-    est = _estimator(spec)
+    sc = _scorer(spec)
+    est = sc.estimator
     est.reset()
     if spec.estimator_baseline == "tare":
         assert truth.tare_tensions_N is not None
         est.tare(np.maximum(truth.tare_tensions_N + noise * e_tare, 0.0))
-    e = est.update(q, T_meas)
+    e = sc.estimate(q, T_meas)
     row.update(unit_est=e.contact_unit, unit_ok=e.contact_unit == unit + 1)
     row.update(observable=bool(e.observable), chi2_max=float(np.max(e.chi2)))
     if spec.contact_kind == "moment":

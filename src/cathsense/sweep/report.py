@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,6 +30,19 @@ ERRORS = {
     "point_err_mm": "contact point error (mm)",
 }
 N_BINS = 5
+# what the reference held, and what the estimator observed with (the columns "hold" and
+# "observation"; results written before they existed were all end-disk, cc or cosserat)
+HOLDS = {
+    "cables": "each unit's cable lengths held at q, as a position-controlled robot holds them",
+    "end-disk": "each end disk's axis held at q (the simulator's joints hold; it is not "
+    "what a robot holds once the backbone twists)",
+}
+OBSERVATIONS = {
+    "cc": "linear, constant curvature",
+    "cosserat": "linearised Cosserat rod",
+    "rod": "the linear constant-curvature estimate re-solved on the nonlinear rod model "
+    "(torsion) of the nominal robot",
+}
 # model and sensor errors (what a lab gets wrong); the other factors are operating conditions
 ERROR_FACTORS = {
     "tension noise (N)",
@@ -102,6 +116,22 @@ def binned(x: FloatArray, y: FloatArray, bins: int = N_BINS) -> list[dict[str, f
     return out
 
 
+def _setting(res: dict[str, np.ndarray], column: str, missing: str) -> str:
+    """The value of a per-sweep text column (values joined if several, ``missing`` if absent)."""
+    if column not in res or res[column].size == 0:
+        return missing
+    return ", ".join(sorted({str(v) for v in res[column]}))
+
+
+def failure_kinds(messages: np.ndarray) -> dict[str, int]:
+    """Failure messages with their numbers replaced by #, counted, most frequent first."""
+    counts: dict[str, int] = {}
+    for m in messages:
+        kind = re.sub(r"[-+]?\d+(\.\d*)?(e[-+]?\d+)?", "#", str(m)) or "(no message)"
+        counts[kind] = counts.get(kind, 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
 def _quantiles(v: FloatArray) -> dict[str, float]:
     v = v[np.isfinite(v)]
     if v.size == 0:
@@ -125,8 +155,11 @@ def analyse(res: dict[str, np.ndarray]) -> Report:
     unit_ok = np.where(ok, res["unit_ok"], np.nan)
     summary: dict[str, Any] = {
         "cases": n,
+        "hold": _setting(res, "hold", "end-disk"),
+        "observation": _setting(res, "observation", "not recorded"),
         "ok": int(ok.sum()),
         "sim_failed": int((~ok).sum()),
+        "failures": failure_kinds(res["message"][~ok]) if "message" in res else {},
         "identification_rate": float(np.nanmean(unit_ok)) if ok.any() else math.nan,
         "observable_rate": float(np.mean(res["observable"][ok] > 0)) if ok.any() else math.nan,
         "friction_applied": bool(np.any(res["mu_applied"] > 0)),
@@ -243,8 +276,15 @@ def _fmt(v: Any, digits: int = 3) -> str:
 def _markdown(rep: Report, title: str, run_info: str) -> str:
     s = rep.summary
     lines = [f"# Robustness sweep: {title}", ""] + ([run_info, ""] if run_info else [])
+    hold = s.get("hold", "end-disk")
+    obs = s.get("observation", "not recorded")
     lines += [
+        f"- reference hold: **{hold}**"
+        + (f" ({HOLDS[hold]})" if hold in HOLDS else "")
+        + f"; observation model: **{obs}**"
+        + (f" ({OBSERVATIONS[obs]})" if obs in OBSERVATIONS else ""),
         f"- cases: {s['cases']}, simulated: {s['ok']}, simulator failed: {s['sim_failed']}",
+        *(f"  - {count}× {kind}" for kind, count in s.get("failures", {}).items()),
         f"- contacted unit identified: {_fmt(s['identification_rate'])} of simulated cases "
         + "("
         + ", ".join(f"unit {u}: {_fmt(v)}" for u, v in s["identification_by_unit"].items())

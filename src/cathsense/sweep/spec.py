@@ -90,7 +90,8 @@ class SweepSpec:
     estimator_noise_N: float
     estimator_false_alarm: float
     estimator_baseline: Literal["model", "tare"]
-    estimator_observation: Literal["cc", "cosserat"]
+    estimator_observation: Literal["cc", "cosserat", "rod"]
+    reference_hold: Literal["cables", "end-disk"]
     chunk: int
     source: str = field(default="<string>", compare=False)
     text: str = field(default="", compare=False, repr=False)
@@ -115,6 +116,7 @@ DEFAULTS: dict[tuple[str, str], Any] = {
     ("estimator", "false_alarm"): 1e-7,
     ("estimator", "baseline"): "model",
     ("estimator", "observation"): "cc",
+    ("reference", "hold"): "cables",
     ("run", "chunk"): 100,
 }
 # Valid ranges of sampled fields (a distribution is clipped to them; uniform/choice bounds
@@ -131,7 +133,20 @@ RANGES: dict[tuple[str, str], tuple[float, float]] = {
     ("joints", "alpha_deg"): (-math.inf, math.inf),
     ("joints", "beta_deg"): (0.0, math.inf),  # the upper bound is the robot's beta_max
 }
-TABLES = {"noise", "model_error", "friction", "contact", "joints", "estimator", "run"}
+TABLES = {
+    "noise",
+    "model_error",
+    "friction",
+    "contact",
+    "joints",
+    "estimator",
+    "reference",
+    "run",
+}
+OBSERVATIONS = ("cc", "cosserat", "rod")
+# what the reference simulator holds: the cable lengths (as a position-controlled robot
+# does, cathsense.reproduce.holds) or each end disk's axis (its own ``joints`` hold)
+HOLDS = ("cables", "end-disk")
 TOP_KEYS = {"robot", "cases", "seed", *TABLES}
 MAX_CASES = 100_000_000
 
@@ -278,8 +293,9 @@ def parse_sweep(text: str, source: str = "<string>", base_dir: Path | None = Non
             ctx, ("estimator", "baseline"), get("estimator", "baseline"), ("model", "tare")
         ),
         estimator_observation=_choice_str(
-            ctx, ("estimator", "observation"), get("estimator", "observation"), ("cc", "cosserat")
+            ctx, ("estimator", "observation"), get("estimator", "observation"), OBSERVATIONS
         ),
+        reference_hold=_choice_str(ctx, ("reference", "hold"), get("reference", "hold"), HOLDS),
         chunk=chunk,
         source=source,
         text=text,
