@@ -183,6 +183,9 @@ def test_partly_compensated_unit_can_be_worse_than_none():
     assert np.any(errs[:, 2] > 1.5 * errs[:, 0])
 
 
+REREAD_COMMON_MODE_RAD = 5e-6
+
+
 def test_reread_joints_matches_rereading_the_motor_angles():
     from cathsense.kinematics import joints_from_motor_angles, motor_angles
 
@@ -192,10 +195,13 @@ def test_reread_joints_matches_rereading_the_motor_angles():
     T_e = T_m * rng.uniform(0.8, 1.2, T_m.shape)
     theta = motor_angles(R3, q, T_m) + rng.normal(0, 1e-3, T_m.shape)  # any motor angles
     q_m = joints_from_motor_angles(R3, theta, T_m)
+    # exact but for the motor angles' common mode, which the joint reading drops and which
+    # enters the stretch only as common mode × ΔT/EA: the 1e-3 rad motor noise here is a
+    # 5 µm common mode, × ΔT/EA ≈ 1e-3, over r = 2.5 mm: ~2e-6 rad
     np.testing.assert_allclose(
         reread_joints(R3, q_m, T_m, T_e),
         joints_from_motor_angles(R3, theta, stretch_tension(R3, T_m, T_e)),
-        atol=1e-12,
+        atol=REREAD_COMMON_MODE_RAD,
     )
 
 

@@ -115,17 +115,18 @@ def test_loop_with_refiner_renders_and_records_the_corrected_torque(tmp_path: Pa
         master="web",
         realtime=False,
         record=log,
-        config=LoopConfig(refine="rod", solve_point=True),
+        # the loop's clock is virtual and runs ahead of the worker's wall time: a long
+        # max age, so a refinement that comes back late still applies
+        config=LoopConfig(refine="rod", solve_point=True, refine_max_age_s=60.0),
     )
     try:
         ref = s.runtime.refiner
         assert ref is not None
         _wait(lambda: (ref._drain(), ref.ready)[1])
-        for _ in range(40):
+        t0 = time.monotonic()
+        while s.runtime.refined_ticks <= 50 and time.monotonic() - t0 < READY_S:
             s.runtime.run_for(0.02)
-            time.sleep(0.02)  # wall time for the worker (the loop's clock is virtual)
-            if s.runtime.refined_ticks > 50:
-                break
+            time.sleep(0.02)  # wall time for the worker
         summary = s.runtime.summary()
     finally:
         s.close()

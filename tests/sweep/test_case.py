@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from cathsense.robot import load_robot
 from cathsense.sweep.case import columns, perturbed_robot, run_case, run_cases
@@ -15,6 +16,18 @@ NO_ERRORS = (
     "[model_error]\nyoungs_modulus_rel = 0.0\nhole_radius_rel = 0.0\nlength_rel = 0.0\n"
     "[noise]\ntension_N = 0.0\n"
 )
+# A moment about x_(c−1) on units bent about y (α = 0): the loaded end disk has turned by
+# β from frame {c−1}, so the moment has a component along the backbone there and twists
+# the NiTi backbone (check D's case). The constant-curvature model ignores torsion; the
+# rod model does not.
+TWISTING_MOMENT = NO_ERRORS + (
+    "[contact]\nkind = 'moment'\nunit = 3\nangle_deg = 0.0\ntorque_Nmm = 40.0\n"
+    "[joints]\nalpha_deg = 0.0\nbeta_deg = {dist = 'uniform', low = 20.0, high = 50.0}\n"
+)
+# the rod model against the cable-held reference: check D measures ≤ 0.1 % for moments;
+# the constant-curvature model errs by 10–80 % there (docs/estimation.md)
+ROD_REL = 0.01
+CC_TWIST_REL = 0.05
 
 
 def _same(a: dict, b: dict) -> bool:
@@ -61,10 +74,13 @@ def test_exact_model_identifies_every_unit_and_estimates_the_torque() -> None:
     assert np.median(art) > 0.3
 
 
-def test_planar_in_plane_moment_is_recovered_exactly() -> None:
+@pytest.mark.parametrize("hold", ["cables", "end-disk"])
+def test_planar_in_plane_moment_is_recovered_exactly(hold: str) -> None:
     # α = 0 everywhere and the moment about the bending axis y: eq. 19 is exact (§4b), so
-    # only the rod's shear/extension compliance separates estimate and truth
+    # only the rod's shear/extension compliance separates estimate and truth. Nothing
+    # twists, so holding the cables or the end disks is the same.
     extra = NO_ERRORS + "[contact]\nkind = 'moment'\nangle_deg = 90.0\n[joints]\nalpha_deg = 0.0\n"
+    extra += f"[reference]\nhold = '{hold}'\n"
     rows = [r for r in run_cases(small_spec(cases=6, extra=extra), 0, 6) if r["status"] == "ok"]
     assert len(rows) >= 5 and all(r["unit_ok"] and r["sigma_true"] == 1.0 for r in rows)
     assert all(r["torque_err_rel"] == r["article_torque_err_rel"] for r in rows)
@@ -95,3 +111,48 @@ def test_friction_is_recorded_but_not_applied() -> None:
     assert all(r["mu"] == 0.3 and r["mu_applied"] is False for r in rows)
     # μ is drawn in the fixed order, so the remaining draws and results are unchanged
     assert [r["torque_est_Nmm"] for r in rows] == [r["torque_est_Nmm"] for r in free]
+
+
+def test_rod_observation_recovers_a_twisting_moment_that_cc_misses() -> None:
+    cases = 3
+    cc = run_cases(small_spec(cases=cases, extra=TWISTING_MOMENT), 0, cases)
+    rod_extra = TWISTING_MOMENT + "[estimator]\nobservation = 'rod'\n"
+    rod = run_cases(small_spec(cases=cases, extra=rod_extra), 0, cases)
+    for a, b in zip(cc, rod, strict=True):
+        assert a["status"] == b["status"] == "ok", (a["message"], b["message"])
+        assert a["unit_ok"] and b["unit_ok"]
+        assert (a["observation"], b["observation"]) == ("cc", "rod")
+        assert a["hold"] == b["hold"] == "cables"
+        assert b["torque_err_rel"] < ROD_REL < CC_TWIST_REL < a["torque_err_rel"]
+
+
+def test_end_disk_hold_gives_other_rows_from_the_same_draws() -> None:
+    cases = 3
+    cables = run_cases(small_spec(cases=cases, extra=TWISTING_MOMENT), 0, cases)
+    extra = TWISTING_MOMENT + "[reference]\nhold = 'end-disk'\n"
+    end_disk = run_cases(small_spec(cases=cases, extra=extra), 0, cases)
+    sampled = [c for c in columns(3) if c.startswith(("dE_", "dr_", "dL_", "alpha_", "beta_"))]
+    for a, b in zip(cables, end_disk, strict=True):
+        assert (a["status"], b["status"]) == ("ok", "ok")
+        assert (a["hold"], b["hold"]) == ("cables", "end-disk")
+        assert all(a[c] == b[c] for c in sampled)
+        # the same load, held differently: another truth, another reading
+        assert a["torque_est_Nmm"] != b["torque_est_Nmm"]
+        assert abs(a["torque_err_rel"] - b["torque_err_rel"]) > CC_TWIST_REL
+
+
+def test_a_cable_hold_that_fails_is_a_simulator_failure(monkeypatch: pytest.MonkeyPatch) -> None:
+    from cathsense.reproduce import holds
+
+    def fail(*args: object, **kwargs: object) -> None:
+        raise holds.HoldError("cable-length hold: |Δuv| = 0.3 rad left")
+
+    monkeypatch.setattr(holds, "solve_cables_held", fail)
+    row = run_case(small_spec(cases=1), 0)
+    assert row["status"] == "sim_failed"
+    assert row["message"] == "cable-length hold: |Δuv| = 0.3 rad left"
+    assert math.isnan(row["torque_err_rel"]) and row["unit_est"] == 0
+    # the end-disk hold does not go through it
+    assert (
+        run_case(small_spec(cases=1, extra="[reference]\nhold = 'end-disk'\n"), 0)["status"] == "ok"
+    )

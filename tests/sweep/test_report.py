@@ -24,6 +24,9 @@ def _synthetic(n: int, seed: int) -> dict[str, np.ndarray]:
     for c in columns(3):
         res[c] = rng.uniform(-0.05, 0.05, n)
     res["status"] = np.array(["ok"] * n, dtype=object)
+    res["message"] = np.array([""] * n, dtype=object)
+    res["hold"] = np.array(["cables"] * n, dtype=object)
+    res["observation"] = np.array(["cc"] * n, dtype=object)
     res["mu"] = np.zeros(n)
     res["mu_applied"] = np.zeros(n)
     res["unit_true"] = rng.integers(1, 4, n).astype(float)
@@ -61,6 +64,26 @@ def test_bins_cover_every_finite_pair_once(n: int, seed: int) -> None:
     assert all(e["x_lo"] <= e["x_mid"] <= e["x_hi"] for e in b)
 
 
+def test_failures_are_counted_by_kind_and_settings_reported() -> None:
+    res = _synthetic(10, 1)
+    res["status"][:3] = "sim_failed"
+    res["message"][:3] = [
+        "joints solve did not converge: residual 2.49e+00 after 7 iterations",
+        "joints solve did not converge: residual 0.937 after 8 iterations",
+        "cable-length hold: |Δuv| = 3e-05 rad left",
+    ]
+    s = analyse(res).summary
+    assert (s["hold"], s["observation"], s["sim_failed"]) == ("cables", "cc", 3)
+    assert s["failures"] == {
+        "joints solve did not converge: residual # after # iterations": 2,
+        "cable-length hold: |Δuv| = # rad left": 1,
+    }
+    # results written before the columns existed: the end-disk hold was the only one
+    del res["hold"], res["observation"]
+    s = analyse(res).summary
+    assert (s["hold"], s["observation"]) == ("end-disk", "not recorded")
+
+
 def test_spearman_is_rank_based_and_nan_safe() -> None:
     x = np.linspace(0, 1, 20)
     assert spearman(x, np.exp(10 * x)) == 1.0
@@ -70,15 +93,19 @@ def test_spearman_is_rank_based_and_nan_safe() -> None:
 
 
 def test_report_files_from_a_real_sweep(tmp_path: Path) -> None:
-    run = run_sweep(small_spec(cases=16), tmp_path, SerialExecutor(), progress=False)
+    spec = small_spec(cases=16, extra="[reference]\nhold = 'end-disk'\n")
+    run = run_sweep(spec, tmp_path, SerialExecutor(), progress=False)
     rep = write_report(run.results, tmp_path, title="t")
     for f in ("report.md", "report.json", *rep.figures):
         assert (tmp_path / f).stat().st_size > 0
     assert len(rep.figures) == 4
     md = (tmp_path / "report.md").read_text()
     assert "not applied" in md and "Sensitivity ranking" in md
+    assert "reference hold: **end-disk**" in md and "observation model: **cc**" in md
     blob = json.loads((tmp_path / "report.json").read_text())
     s = blob["summary"]
     assert s["ok"] + s["sim_failed"] == 16
+    assert sum(s["failures"].values()) == s["sim_failed"]
+    assert (s["hold"], s["observation"]) == ("end-disk", "cc")
     idents = [b["mean"] * b["count"] for b in blob["identification_vs_torque"]]
     assert math.isclose(sum(idents) / s["ok"], s["identification_rate"])

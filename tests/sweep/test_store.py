@@ -63,6 +63,8 @@ def test_a_different_sweep_in_the_same_directory_is_refused(tmp_path: Path) -> N
     ResultStore(tmp_path, small_spec(seed=1))  # same sweep: fine
     with pytest.raises(ValueError, match="different sweep"):
         ResultStore(tmp_path, small_spec(seed=2))
+    with pytest.raises(ValueError, match="different sweep"):  # the hold changes every result
+        ResultStore(tmp_path, small_spec(seed=1, extra="[reference]\nhold = 'end-disk'\n"))
 
 
 def test_partial_writes_are_discarded_and_rows_must_match_the_chunk(tmp_path: Path) -> None:

@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cathsense.kinematics import cable_pulls, joints_from_pulls
-from cathsense.kinematics.driving import cable_stretch
+from cathsense.kinematics.driving import cable_free_lengths
 from cathsense.robot import Robot
 
 FloatArray = NDArray[np.float64]
@@ -174,17 +174,20 @@ def reread_joints(
     """q read from motor angles with T_motor, re-read with both segments' stretch, (..., N, 2).
 
     q (..., N, 2) as the runtime reads it (motor angles and the motor-side tensions);
-    tensions (..., N, 3). Same result as re-reading the motor angles with
-    :func:`stretch_tension`, without them: the reading is linear in the pulls and ignores
-    their common mode, so the motor angles are recovered from q and T_motor exactly.
+    tensions (..., N, 3). The same as re-reading the motor angles with
+    :func:`stretch_tension`, without them: the wound length w follows from the pulls and
+    T_motor (kinematics.driving: s = w − (ℓ_free − w)·T/EA), up to the pulls' common mode,
+    which the joint reading drops; that enters only as common mode × ΔT/EA/r (a 5 µm
+    common mode at ΔT = 4 N: 2e-6 rad, a change of ΔM of 1e-4 N·mm).
     """
     Tm = np.asarray(tension_motor_N, dtype=float)
     Ts = stretch_tension(robot, Tm, tension_end_N)
     s = cable_pulls(robot, np.asarray(q, dtype=float))
-    return np.asarray(
-        joints_from_pulls(robot, s + cable_stretch(robot, Tm) - cable_stretch(robot, Ts)),
-        dtype=np.float64,
-    )
+    free = cable_free_lengths(robot)[:, None]
+    e_m = Tm / robot.cables.axial_stiffness
+    e_s = Ts / robot.cables.axial_stiffness
+    wound = (s + free * e_m) / (1.0 + e_m)
+    return np.asarray(joints_from_pulls(robot, wound * (1.0 + e_s) - free * e_s), dtype=np.float64)
 
 
 def stick_travel_m(
