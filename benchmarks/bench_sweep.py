@@ -1,11 +1,14 @@
 """Sweep throughput: cases/s at 1 and 2 local workers and on a 2-worker Dask LocalCluster.
 
-    .venv/bin/python benchmarks/bench_sweep.py [--cases 600] [--full]
+    .venv/bin/python benchmarks/bench_sweep.py [--cases 600] [--rod-cases 100] [--full]
 
 Each executor first runs a small warm-up sweep (numba kernels loaded, pools started), then
-the timed sweep of --cases cases of the 3-unit robot with the default sweep file. --full
-also times the issue's target: 10 000 cases on 2 local workers (≤ 10 min, ≥ 17 cases/s).
-Figures are measured in this one run; the machine's other load shows in them.
+the timed sweep of the 3-unit robot. Timed: the default sweep file (the reference holds the
+cables, constant-curvature observation) with --cases cases at 1 and 2 local workers and on
+Dask; ``observation = "rod"`` with --rod-cases cases at 1 and 2 local workers; and, for
+comparison, the end-disk hold (the sweep's default before the cable hold) at 2 workers.
+--full also times the issue's target: 10 000 default cases on 2 local workers (≤ 10 min,
+≥ 17 cases/s). Figures are measured in this one run; the machine's other load shows in them.
 """
 
 from __future__ import annotations
@@ -22,35 +25,48 @@ from cathsense.sweep.runner import run_sweep
 from cathsense.sweep.spec import parse_sweep
 
 TARGET = 10_000 / 600  # cases/s for 10 000 cases in 10 minutes
+ROD = "[estimator]\nobservation = 'rod'\n"
+END_DISK = "[reference]\nhold = 'end-disk'\n"
 
 
-def spec_text(cases: int, seed: int, chunk: int = 50) -> str:
-    return f'robot = "article-3unit"\ncases = {cases}\nseed = {seed}\n[run]\nchunk = {chunk}\n'
+def spec_text(cases: int, seed: int, chunk: int = 50, extra: str = "") -> str:
+    head = f'robot = "article-3unit"\ncases = {cases}\nseed = {seed}\n'
+    return f"{head}{extra}[run]\nchunk = {chunk}\n"
 
 
-def timed(make: Callable[[], Executor], cases: int, root: Path, label: str) -> float:
+def timed(
+    make: Callable[[], Executor],
+    cases: int,
+    root: Path,
+    label: str,
+    extra: str = "",
+    chunk: int = 50,
+) -> float:
     ex = make()
     try:
-        run_sweep(parse_sweep(spec_text(100, 99, 25)), root / f"{label}-warm", ex, progress=False)
+        warm = parse_sweep(spec_text(max(4 * ex.workers, cases // 6), 99, 4, extra))
+        run_sweep(warm, root / f"{label}-warm", ex, progress=False)
         t0 = time.perf_counter()
-        run = run_sweep(parse_sweep(spec_text(cases, 1)), root / label, ex, progress=False)
+        spec = parse_sweep(spec_text(cases, 1, chunk, extra))
+        run = run_sweep(spec, root / label, ex, progress=False)
         dt = time.perf_counter() - t0
     finally:
         ex.close()
     rate = run.computed / dt
-    print(f"{label:28s} {run.computed:6d} cases {dt:8.1f} s {rate:7.1f} cases/s", flush=True)
+    print(f"{label:36s} {run.computed:6d} cases {dt:8.1f} s {rate:7.1f} cases/s", flush=True)
     return rate
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--cases", type=int, default=600)
+    ap.add_argument("--rod-cases", type=int, default=100)
     ap.add_argument("--full", action="store_true", help="also 10 000 cases on 2 local workers")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        r1 = timed(lambda: ProcessExecutor(1), args.cases, root, "local, 1 worker")
-        r2 = timed(lambda: ProcessExecutor(2), args.cases, root, "local, 2 workers")
+        r1 = timed(lambda: ProcessExecutor(1), args.cases, root, "cables, cc: local, 1 worker")
+        r2 = timed(lambda: ProcessExecutor(2), args.cases, root, "cables, cc: local, 2 workers")
         print(f"local scaling 2/1 workers: {r2 / r1:.2f}x")
         if importlib.util.find_spec("distributed") is not None:
             from dask.distributed import LocalCluster
@@ -62,14 +78,22 @@ def main() -> None:
                     lambda: DaskExecutor(cluster.scheduler_address),
                     args.cases,
                     root,
-                    "dask LocalCluster, 2 workers",
+                    "cables, cc: dask LocalCluster, 2 w.",
                 )
             print(f"dask / local at 2 workers: {rd / r2:.2f}x")
         else:
             print("dask LocalCluster: skipped (dask[distributed] not installed)")
+        n = args.rod_cases
+        rr1 = timed(lambda: ProcessExecutor(1), n, root, "cables, rod: local, 1 worker", ROD, 10)
+        rr2 = timed(lambda: ProcessExecutor(2), n, root, "cables, rod: local, 2 workers", ROD, 10)
+        print(f"rod local scaling 2/1 workers: {rr2 / rr1:.2f}x")
+        re2 = timed(
+            lambda: ProcessExecutor(2), args.cases, root, "end-disk, cc: local, 2 workers", END_DISK
+        )
+        print(f"cable hold / end-disk hold at 2 workers: {r2 / re2:.2f}x")
         print(
-            f"target: >= {TARGET:.1f} cases/s; 10 000 cases at 2 local workers ≈ "
-            f"{10_000 / r2 / 60:.1f} min (projected)"
+            f"target (default sweep): >= {TARGET:.1f} cases/s; 10 000 cases at 2 local "
+            f"workers ≈ {10_000 / r2 / 60:.1f} min (projected)"
         )
         if args.full:
             t0 = time.perf_counter()

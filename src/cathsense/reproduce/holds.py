@@ -21,12 +21,13 @@ from numpy.typing import NDArray
 from cathsense.kinematics import q_from_uv, uv_from_pulls, uv_from_q
 from cathsense.robot import Robot
 from cathsense.sim import PointLoad, SimResult, Simulator
-from cathsense.sim.results import ConvergenceError
+from cathsense.sim.results import ConvergenceError, ImpossibleRequestError
 
 FloatArray = NDArray[np.float64]
 
 
 MAX_STEP_RAD = 0.2
+FAR_BRANCH_RAD = 1.5  # > any twist-induced gap seen (0.6 rad at 60 N·mm in D)
 
 
 class HoldError(RuntimeError):
@@ -40,20 +41,24 @@ def held_uv(robot: Robot, res: SimResult) -> FloatArray:
 
 
 def _joints(sim: Simulator, uv: FloatArray, loads: tuple[PointLoad, ...]) -> SimResult:
-    """The reference's joints hold at end-disk (u, v). Where the warm start fails, the
-    loads are ramped up from the free shape, each step warm from the last (the
-    reference's own cold continuation ramps the actuation too, and can miss a branch)."""
+    """The reference's joints hold at end-disk (u, v). Where the warm start fails or lands
+    on a far branch, the loads are ramped up from the free shape, each step warm from the
+    last (the reference's own cold continuation ramps the actuation too, and can miss a
+    branch)."""
     q = q_from_uv(uv)
     try:
-        return sim.solve_joints(q, loads=loads)
+        res = sim.solve_joints(q, loads=loads)
+        # a warm start can land on a far branch (cables decoding to a unit wound round
+        # several times): twist moves the decoded joints by tenths of a radian, not this
+        if float(np.max(np.abs(held_uv(sim.robot, res) - uv))) < FAR_BRANCH_RAD:
+            return res
     except ConvergenceError:
-        sim.solve_joints(q, warm=False)
-        res = None
-        for t in (0.25, 0.5, 0.75, 1.0):
-            scaled = tuple(replace(ld, force=ld.force * t, moment=ld.moment * t) for ld in loads)
-            res = sim.solve_joints(q, loads=scaled)
-        assert res is not None
-        return res
+        pass
+    ramped = sim.solve_joints(q, warm=False)
+    for t in (0.25, 0.5, 0.75, 1.0):
+        scaled = tuple(replace(ld, force=ld.force * t, moment=ld.moment * t) for ld in loads)
+        ramped = sim.solve_joints(q, loads=scaled)
+    return ramped
 
 
 def solve_cables_held(
@@ -72,6 +77,16 @@ def solve_cables_held(
     end-disk q only to ~2e-8 rad (shear and extension), a floor a secant must not chase
     (1e-7 rad changes ΔM by ~1e-5 N·mm).
     """
+    try:
+        return _search(sim, q, loads, tol_rad, max_iter)
+    except (ImpossibleRequestError, np.linalg.LinAlgError) as exc:
+        # the search left the joint range, or its secant collapsed: no held equilibrium found
+        raise HoldError(f"cable-length hold: {exc}") from exc
+
+
+def _search(
+    sim: Simulator, q: FloatArray, loads: tuple[PointLoad, ...], tol_rad: float, max_iter: int
+) -> SimResult:
     n = sim.robot.n_units
     target = uv_from_q(q).ravel()
     x = target.copy()

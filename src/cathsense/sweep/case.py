@@ -74,7 +74,8 @@ def simulate_contact(
     if hold == "cables":
         from cathsense.reproduce.holds import solve_cables_held
 
-        # a fresh simulator has nothing to warm from: the first solve is cold
+        # a fresh simulator has nothing to warm from, so the free solve is cold; free, the
+        # cable lengths encode the end-disk q to ~2e-8 rad, so it is one joints solve
         free = solve_cables_held(sim, q)
         res = solve_cables_held(sim, q, (load,))
     elif hold == "end-disk":

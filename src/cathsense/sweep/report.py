@@ -32,12 +32,12 @@ ERRORS = {
 N_BINS = 5
 # what the reference held, and what the estimator observed with (the columns "hold" and
 # "observation"; results written before they existed were all end-disk, cc or cosserat)
-HOLDS = {
+HOLD_TEXT = {
     "cables": "each unit's cable lengths held at q, as a position-controlled robot holds them",
     "end-disk": "each end disk's axis held at q (the simulator's joints hold; it is not "
     "what a robot holds once the backbone twists)",
 }
-OBSERVATIONS = {
+OBSERVATION_TEXT = {
     "cc": "linear, constant curvature",
     "cosserat": "linearised Cosserat rod",
     "rod": "the linear constant-curvature estimate re-solved on the nonlinear rod model "
@@ -280,9 +280,9 @@ def _markdown(rep: Report, title: str, run_info: str) -> str:
     obs = s.get("observation", "not recorded")
     lines += [
         f"- reference hold: **{hold}**"
-        + (f" ({HOLDS[hold]})" if hold in HOLDS else "")
+        + (f" ({HOLD_TEXT[hold]})" if hold in HOLD_TEXT else "")
         + f"; observation model: **{obs}**"
-        + (f" ({OBSERVATIONS[obs]})" if obs in OBSERVATIONS else ""),
+        + (f" ({OBSERVATION_TEXT[obs]})" if obs in OBSERVATION_TEXT else ""),
         f"- cases: {s['cases']}, simulated: {s['ok']}, simulator failed: {s['sim_failed']}",
         *(f"  - {count}× {kind}" for kind, count in s.get("failures", {}).items()),
         f"- contacted unit identified: {_fmt(s['identification_rate'])} of simulated cases "
