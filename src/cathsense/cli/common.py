@@ -26,6 +26,17 @@ robot_option = click.option(
 )
 
 
+def refine_option(help_text: str) -> Any:
+    """``--refine none|rod``: re-solve contact estimates on the rod model (docs/estimation.md)."""
+    return click.option(
+        "--refine",
+        type=click.Choice(["none", "rod"]),
+        default="none",
+        show_default=True,
+        help=help_text,
+    )
+
+
 def get_robot(name: str) -> Robot:
     return load_robot(name)
 

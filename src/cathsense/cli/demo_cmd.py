@@ -17,7 +17,7 @@ from typing import Any
 
 import click
 
-from cathsense.cli.common import CLIError, emit_json, robot_option
+from cathsense.cli.common import CLIError, emit_json, refine_option, robot_option
 
 
 @click.command()
@@ -92,14 +92,10 @@ from cathsense.cli.common import CLIError, emit_json, robot_option
     default=None,
     help="A `cathsense calibrate` file: calibrated baseline and friction compensation.",
 )
-@click.option(
-    "--refine",
-    type=click.Choice(["none", "rod"]),
-    default="none",
-    show_default=True,
-    help="rod: re-solve the contact estimate on the rod model with torsion in a worker "
+@refine_option(
+    "rod: re-solve the contact estimate on the rod model with torsion in a worker "
     "process and correct the rendered torque with it (use with --plant cosserat or a real "
-    "robot; docs/estimation.md).",
+    "robot; docs/estimation.md)."
 )
 def demo(
     robot_name: str,

@@ -12,7 +12,7 @@ import click
 import numpy as np
 from numpy.typing import NDArray
 
-from cathsense.cli.common import CLIError, emit_json, get_robot, robot_option
+from cathsense.cli.common import CLIError, emit_json, get_robot, refine_option, robot_option
 from cathsense.estimation import (
     BatchEstimate,
     ConstantCurvatureObservation,
@@ -201,15 +201,11 @@ def _read(path: Path) -> str:
     help="Observation model: constant-curvature mean form (eq. 17), the article's base form, "
     "or the linearised Cosserat rod (torsion-aware; ~10 ms per new configuration).",
 )
-@click.option(
-    "--refine",
-    type=click.Choice(["none", "rod"]),
-    default="none",
-    show_default=True,
-    help="Re-solve every in-contact sample on the nonlinear rod model (models backbone "
+@refine_option(
+    "Re-solve every in-contact sample on the nonlinear rod model (models backbone "
     "torsion, PHYSICS.md §4b; assumes the cable lengths are held, i.e. position control). "
     "Slow: ~0.1–0.25 s per refined sample with the force-and-point solve (3 units), "
-    "~5–15 ms for the moment alone (--no-point or a contact on unit 1).",
+    "~5–15 ms for the moment alone (--no-point or a contact on unit 1)."
 )
 @click.option(
     "--refine-every",

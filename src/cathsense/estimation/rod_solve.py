@@ -109,6 +109,14 @@ class _Observer:
         self._z, self._Jinv = st.z, st.jacobian_inv
         return st.moments_Nm - self.free, st.load_points_m[0], st.T_0_i[:, :3, 3]
 
+    def residual(
+        self, load: PointLoad, dM: FloatArray, unit: int, dM_std: FloatArray
+    ) -> FloatArray:
+        """The weighted misfit of ΔM over the units 1…c the contact changes, (2(c+1),)."""
+        d, _, _ = self(load)
+        w = 1.0 / np.asarray(dM_std, float)[: unit + 1, None]
+        return np.asarray(((d[: unit + 1] - dM[: unit + 1]) * w).ravel())
+
 
 def _frame(robot: Robot, q: FloatArray, unit: int, sigma: float) -> FloatArray:
     """The constant-curvature cross-section frame (4, 4) at σ of unit (frame {0})."""
@@ -133,11 +141,9 @@ def solve_moment(
     """
     obs = _Observer(model, q, tensions)
     R = forward(model.robot, q)[unit, :3, :2]
-    w = 1.0 / np.asarray(dM_std, float)[: unit + 1, None]
 
     def resid(n: FloatArray) -> FloatArray:
-        d, _, _ = obs(PointLoad(unit, 1.0, moment=R @ n))
-        return ((d[: unit + 1] - dM[: unit + 1]) * w).ravel()
+        return obs.residual(PointLoad(unit, 1.0, moment=R @ n), dM, unit, dM_std)
 
     n0 = R.T @ np.asarray(torque0_base, float)
     s = max(float(np.linalg.norm(n0)), 1e-6)
@@ -163,7 +169,6 @@ def solve_force(
     the unloaded constant-curvature shape at q, as the estimator knows it.
     """
     obs = _Observer(model, q, tensions)
-    w = 1.0 / np.asarray(dM_std, float)[: unit + 1, None]
 
     def basis(sigma: float) -> FloatArray:
         return _frame(model.robot, q, unit, sigma)[:3, :2]
@@ -173,8 +178,7 @@ def solve_force(
         return PointLoad(unit, sigma, force=basis(sigma) @ x[:2])
 
     def resid(x: FloatArray) -> FloatArray:
-        d, _, _ = obs(load(x))
-        return ((d[: unit + 1] - dM[: unit + 1]) * w).ravel()
+        return obs.residual(load(x), dM, unit, dM_std)
 
     f0 = basis(sigma0).T @ np.asarray(force0_base, float)
     s = max(float(np.linalg.norm(f0)), 1e-6)
