@@ -81,10 +81,10 @@ def test_worker_refines_like_refine_estimate_and_the_correction_applies() -> Non
     assert np.linalg.norm(e.torque_base - N) > 0.03 * np.linalg.norm(N)  # the linear miss
     ref = Refiner("article-1unit", 1e-3, max_age_s=0.5)
     try:
-        _wait(lambda: (ref._drain(), ref.ready)[1])
+        _wait(lambda: (ref.poll(), ref.ready)[1])
         assert ref.submit(1.0, q, T, e)
         assert not ref.submit(1.0, q, T, e)  # busy: one request at a time
-        _wait(lambda: (ref._drain(), ref.latest is not None)[1])
+        _wait(lambda: (ref.poll(), ref.latest is not None)[1])
         lat = ref.latest
         assert lat is not None and lat.unit == 1 and lat.compute_s > 0
         np.testing.assert_allclose(lat.refined_Nm, render_torque(direct), rtol=SOLVER)
@@ -122,7 +122,7 @@ def test_loop_with_refiner_renders_and_records_the_corrected_torque(tmp_path: Pa
     try:
         ref = s.runtime.refiner
         assert ref is not None
-        _wait(lambda: (ref._drain(), ref.ready)[1])
+        _wait(lambda: (ref.poll(), ref.ready)[1])
         t0 = time.monotonic()
         while s.runtime.refined_ticks <= 50 and time.monotonic() - t0 < READY_S:
             s.runtime.run_for(0.02)

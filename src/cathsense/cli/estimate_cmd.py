@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -16,11 +14,9 @@ from cathsense.cli.common import CLIError, emit_json, get_robot, refine_option, 
 from cathsense.estimation import (
     BatchEstimate,
     ConstantCurvatureObservation,
-    ContactEstimate,
     ContactEstimator,
     EstimatorConfig,
     ObservationModel,
-    dM_noise_std,
     estimate_batch,
 )
 from cathsense.estimation.calibration import (
@@ -30,8 +26,7 @@ from cathsense.estimation.calibration import (
 )
 from cathsense.estimation.friction import FrictionCompensation
 from cathsense.estimation.logcsv import EstimatorInput, format_output, parse_input
-from cathsense.estimation.rod_model import RodModel
-from cathsense.estimation.rod_solve import refine_estimate
+from cathsense.estimation.rod_stream import StreamRefiner
 from cathsense.robot import Robot
 
 FloatArray = NDArray[np.float64]
@@ -46,104 +41,8 @@ def observation_model(robot: Robot, name: str) -> ObservationModel:
     return ConstantCurvatureObservation(robot, form="base" if name == "cc-base" else "mean")
 
 
-class _RodRefiner:
-    """Re-solves in-contact estimates on the rod model, every ``every``-th one.
-
-    Between two refinements the last refined solution (torques, force, σ) is held on
-    each in-contact sample, while dM, χ², validity and the contacted unit stay the
-    sample's own. A change of the contacted unit (or of ``observable``) refines at once;
-    a sample out of contact restarts the cadence. Where the last refinement failed
-    (``refine_estimate`` kept the linear values), the samples until the next one report
-    their own linear values. An invalid sample repeats the last valid output, as the
-    streaming estimator holds its last valid estimate.
-    """
-
-    def __init__(self, robot: Robot, tension_noise_N: float, every: int) -> None:
-        self.model = RodModel(robot)
-        self.std = dM_noise_std(robot, tension_noise_N)
-        self.every = every
-        self.refined = 0  # rod solves that replaced the linear values
-        self.failed = 0  # rod solves that kept them
-        self._held: ContactEstimate | None = None  # the last refinement's result
-        self._held_ok = False
-        self._since = 0  # in-contact samples since the last refinement
-        self._last: ContactEstimate | None = None  # the last valid sample's output
-
-    def __call__(self, e: ContactEstimate, q: FloatArray, tensions: FloatArray) -> ContactEstimate:
-        if not e.valid:
-            return e if self._last is None else replace(self._last, t_s=e.t_s, valid=False)
-        out = self._step(e, q, tensions)
-        self._last = out
-        return out
-
-    def _step(self, e: ContactEstimate, q: FloatArray, tensions: FloatArray) -> ContactEstimate:
-        if e.contact_unit == 0:
-            self._held = None
-            return e
-        h = self._held
-        same = h is not None and (h.contact_unit, h.observable) == (e.contact_unit, e.observable)
-        if h is not None and same and self._since + 1 < self.every:
-            self._since += 1
-            if not self._held_ok:
-                return e
-            return replace(
-                e,
-                torque_local=h.torque_local,
-                torque_base=h.torque_base,
-                force_base=h.force_base,
-                contact_s=h.contact_s,
-                contact_s_std=h.contact_s_std,
-                torque_origin_base=h.torque_origin_base,
-            )
-        r = refine_estimate(self.model, e, q, tensions, self.std)
-        self._held, self._held_ok, self._since = r, r is not e, 0
-        if r is e:
-            self.failed += 1
-        else:
-            self.refined += 1
-        return r
-
-
-def _to_batch(
-    estimates: Sequence[ContactEstimate], t_s: FloatArray, n_units: int, friction: bool
-) -> BatchEstimate:
-    """Per-sample estimates as a :class:`BatchEstimate` (NaN where not observable;
-    ``friction_uncertain`` only with friction compensation, as in estimate_batch)."""
-    n_t = len(estimates)
-    out = BatchEstimate(
-        t_s=np.asarray(t_s, dtype=float).copy(),
-        valid=np.array([e.valid for e in estimates], dtype=bool),
-        contact_unit=np.array([e.contact_unit for e in estimates], dtype=np.int64),
-        dM=np.zeros((n_t, n_units, 2)),
-        torque_local=np.zeros((n_t, 2)),
-        torque_base=np.zeros((n_t, 3)),
-        observable=np.array([e.observable for e in estimates], dtype=bool),
-        force_base=np.full((n_t, 3), np.nan),
-        contact_s=np.full(n_t, np.nan),
-        contact_s_std=np.full(n_t, np.nan),
-        torque_origin_base=np.full((n_t, 3), np.nan),
-        friction_uncertain=(
-            np.array([e.friction_uncertain for e in estimates], dtype=bool) if friction else None
-        ),
-    )
-    for k, e in enumerate(estimates):
-        out.dM[k] = e.dM
-        out.torque_local[k] = e.torque_local
-        out.torque_base[k] = e.torque_base
-        if e.observable:
-            if e.force_base is not None:
-                out.force_base[k] = e.force_base
-            if e.contact_s is not None:
-                out.contact_s[k] = e.contact_s
-            if e.contact_s_std is not None:
-                out.contact_s_std[k] = e.contact_s_std
-            if e.torque_origin_base is not None:
-                out.torque_origin_base[k] = e.torque_origin_base
-    return out
-
-
 def _estimate_refined(
-    est: ContactEstimator, data: EstimatorInput, refiner: _RodRefiner, friction: bool
+    est: ContactEstimator, data: EstimatorInput, refiner: StreamRefiner, friction: bool
 ) -> BatchEstimate:
     """The streaming estimator over the log, every in-contact sample through ``refiner``.
 
@@ -154,7 +53,7 @@ def _estimate_refined(
     for k in range(data.t_s.shape[0]):
         q, T = data.q[k], data.tensions[k]
         estimates.append(refiner(est.update(q, T, float(data.t_s[k])), q, T))
-    return _to_batch(estimates, data.t_s, est.robot.n_units, friction)
+    return BatchEstimate.from_estimates(estimates, est.robot.n_units, friction)
 
 
 def _read(path: Path) -> str:
@@ -204,8 +103,8 @@ def _read(path: Path) -> str:
 @refine_option(
     "Re-solve every in-contact sample on the nonlinear rod model (models backbone "
     "torsion, PHYSICS.md §4b; assumes the cable lengths are held, i.e. position control). "
-    "Slow: ~0.1–0.25 s per refined sample with the force-and-point solve (3 units), "
-    "~5–15 ms for the moment alone (--no-point or a contact on unit 1)."
+    "Slow: 30–80 ms per refined sample with the force-and-point solve (3 units), "
+    "~10 ms for the moment alone (--no-point or a contact on unit 1)."
 )
 @click.option(
     "--refine-every",
@@ -213,7 +112,7 @@ def _read(path: Path) -> str:
     default=1,
     show_default=True,
     help="With --refine rod: refine only every N-th in-contact sample and hold the last "
-    "refined values in between (a refined sample takes up to ~0.25 s).",
+    "refined values in between (a refined sample takes up to ~80 ms).",
 )
 def estimate(
     robot_name: str,
@@ -235,7 +134,7 @@ def estimate(
     nonlinear rod model, which models the backbone's torsion (PHYSICS.md §4b) and
     assumes the cable lengths are held (a position-controlled robot). The output
     columns are the same; their values are the refined ones. A refined sample takes
-    ~0.1–0.25 s (force-and-point solve, 3 units), so this is for offline analysis;
+    30–80 ms (force-and-point solve, 3 units), so this is for offline analysis;
     --refine-every N solves only every N-th in-contact sample and holds the refined
     values in between.
     """
@@ -273,7 +172,7 @@ def estimate(
         est.tare(tare)
     refiner = None
     if refine == "rod":
-        refiner = _RodRefiner(robot, tension_noise_n, refine_every)
+        refiner = StreamRefiner(robot, tension_noise_n, refine_every)
         result = _estimate_refined(est, data, refiner, friction is not None)
     else:
         result = estimate_batch(est, data.t_s, data.q, data.tensions)

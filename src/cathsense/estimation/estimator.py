@@ -13,7 +13,7 @@ invalid and the last valid estimate is held; no NaN is ever returned.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
@@ -382,6 +382,43 @@ class BatchEstimate:
     torque_origin_base: FloatArray
     friction_uncertain: NDArray[np.bool_] | None = None  # (T,), only with friction
 
+    @classmethod
+    def from_estimates(
+        cls, estimates: Sequence[ContactEstimate], n_units: int, friction: bool
+    ) -> BatchEstimate:
+        """Per-sample estimates (T of them) as arrays; ``friction_uncertain`` only with
+        ``friction`` (compensation on)."""
+        n_t = len(estimates)
+        out = cls(
+            t_s=np.array([e.t_s for e in estimates], dtype=float),
+            valid=np.array([e.valid for e in estimates], dtype=bool),
+            contact_unit=np.array([e.contact_unit for e in estimates], dtype=np.int64),
+            dM=np.zeros((n_t, n_units, 2)),
+            torque_local=np.zeros((n_t, 2)),
+            torque_base=np.zeros((n_t, 3)),
+            observable=np.array([e.observable for e in estimates], dtype=bool),
+            force_base=np.full((n_t, 3), np.nan),
+            contact_s=np.full(n_t, np.nan),
+            contact_s_std=np.full(n_t, np.nan),
+            torque_origin_base=np.full((n_t, 3), np.nan),
+            friction_uncertain=(
+                np.array([e.friction_uncertain for e in estimates], dtype=bool)
+                if friction
+                else None
+            ),
+        )
+        for k, e in enumerate(estimates):
+            out.dM[k] = e.dM
+            out.torque_local[k] = e.torque_local
+            out.torque_base[k] = e.torque_base
+            if e.observable:
+                assert e.force_base is not None and e.torque_origin_base is not None
+                out.force_base[k] = e.force_base
+                out.contact_s[k] = e.contact_s
+                out.contact_s_std[k] = e.contact_s_std
+                out.torque_origin_base[k] = e.torque_origin_base
+        return out
+
 
 def estimate_batch(
     estimator: ContactEstimator, t_s: ArrayLike, q: ArrayLike, tensions: ArrayLike
@@ -411,35 +448,7 @@ def estimate_batch(
 def _batch_streaming(
     estimator: ContactEstimator, t: FloatArray, qa: FloatArray, T: FloatArray
 ) -> BatchEstimate:
-    n_t, n = t.shape[0], estimator.robot.n_units
-    out = BatchEstimate(
-        t_s=t.copy(),
-        valid=np.zeros(n_t, dtype=bool),
-        contact_unit=np.zeros(n_t, dtype=np.int64),
-        dM=np.zeros((n_t, n, 2)),
-        torque_local=np.zeros((n_t, 2)),
-        torque_base=np.zeros((n_t, 3)),
-        observable=np.zeros(n_t, dtype=bool),
-        force_base=np.full((n_t, 3), np.nan),
-        contact_s=np.full(n_t, np.nan),
-        contact_s_std=np.full(n_t, np.nan),
-        torque_origin_base=np.full((n_t, 3), np.nan),
-        friction_uncertain=None if estimator._friction is None else np.zeros(n_t, dtype=bool),
+    estimates = [estimator.update(qa[k], T[k], float(t[k])) for k in range(t.shape[0])]
+    return BatchEstimate.from_estimates(
+        estimates, estimator.robot.n_units, estimator._friction is not None
     )
-    for k in range(n_t):
-        e = estimator.update(qa[k], T[k], float(t[k]))
-        out.valid[k] = e.valid
-        out.contact_unit[k] = e.contact_unit
-        out.dM[k] = e.dM
-        out.torque_local[k] = e.torque_local
-        out.torque_base[k] = e.torque_base
-        out.observable[k] = e.observable
-        if out.friction_uncertain is not None:
-            out.friction_uncertain[k] = e.friction_uncertain
-        if e.observable:
-            assert e.force_base is not None and e.torque_origin_base is not None
-            out.force_base[k] = e.force_base
-            out.contact_s[k] = e.contact_s
-            out.contact_s_std[k] = e.contact_s_std
-            out.torque_origin_base[k] = e.torque_origin_base
-    return out

@@ -102,7 +102,6 @@ class RodModel:
         self._K = np.array(
             [[u.bending_stiffness, u.bending_stiffness, u.torsional_stiffness] for u in robot.units]
         )
-        self._free: dict[tuple[int, tuple[float, ...]], FloatArray] = {}
 
     @property
     def name(self) -> str:

@@ -25,9 +25,7 @@ from numpy.typing import NDArray
 
 from cathsense.estimation.estimator import ContactEstimate
 from cathsense.estimation.rod_model import RodModel, RodSolveError
-from cathsense.kinematics import forward, uv_from_q
-from cathsense.robot import Robot
-from cathsense.statics._mean_kernels import point_pose
+from cathsense.kinematics import arc_points, forward
 from cathsense.statics.loads import PointLoad
 
 FloatArray = NDArray[np.float64]
@@ -118,14 +116,6 @@ class _Observer:
         return np.asarray(((d[: unit + 1] - dM[: unit + 1]) * w).ravel())
 
 
-def _frame(robot: Robot, q: FloatArray, unit: int, sigma: float) -> FloatArray:
-    """The constant-curvature cross-section frame (4, 4) at σ of unit (frame {0})."""
-    pose = np.empty((4, 4))
-    uv = np.ascontiguousarray(uv_from_q(q))
-    point_pose(forward(robot, q), uv, robot.lengths, unit, sigma, pose)
-    return pose
-
-
 def solve_moment(
     model: RodModel,
     q: FloatArray,
@@ -171,7 +161,7 @@ def solve_force(
     obs = _Observer(model, q, tensions)
 
     def basis(sigma: float) -> FloatArray:
-        return _frame(model.robot, q, unit, sigma)[:3, :2]
+        return arc_points(model.robot, q, unit, [sigma])[0, :3, :2]
 
     def load(x: FloatArray) -> PointLoad:
         sigma = sigma0 if sigma_known else float(x[2])

@@ -35,12 +35,11 @@ from cathsense.estimation import (
 )
 from cathsense.estimation.rod_model import RodModel
 from cathsense.estimation.rod_solve import refine_estimate, solve_force
-from cathsense.kinematics import forward, joints_from_motor_angles, motor_angles, uv_from_q
+from cathsense.kinematics import arc_points, forward, joints_from_motor_angles, motor_angles
 from cathsense.reproduce.holds import solve_cables_held
 from cathsense.robot import Robot
 from cathsense.sim import PointLoad, SimOptions, SimResult, Simulator
 from cathsense.statics import QuasiStaticModel, driving_moments, motor_torques_from_tensions
-from cathsense.statics._mean_kernels import point_pose
 
 FloatArray = NDArray[np.float64]
 Progress = Callable[[int], None]
@@ -139,9 +138,7 @@ def _normal_force_dir(
     robot: Robot, q: FloatArray, c: int, sigma: float, angle: float
 ) -> tuple[FloatArray, FloatArray]:
     """Unit force direction ⟂ backbone at σ (angle in the cross-section), and the point (3,)."""
-    frames = forward(robot, q)
-    pose = np.empty((4, 4))
-    point_pose(frames, np.ascontiguousarray(uv_from_q(q)), robot.lengths, c, sigma, pose)
+    pose = arc_points(robot, q, c, [sigma])[0]
     d = pose[:3, :2] @ np.array([math.cos(angle), math.sin(angle)])
     return d, pose[:3, 3].copy()
 

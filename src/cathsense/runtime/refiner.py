@@ -144,7 +144,7 @@ class Refiner:
         self._R = np.eye(3)
         self._s = 1.0
 
-    def _drain(self) -> None:
+    def poll(self) -> None:
         try:
             while self._conn.poll():
                 msg = self._conn.recv()
@@ -161,7 +161,7 @@ class Refiner:
 
     def submit(self, t_s: float, q: FloatArray, tensions: FloatArray, est: Any) -> bool:
         """Hand an in-contact sample to the worker if it is idle; True if it was taken."""
-        self._drain()
+        self.poll()
         if not self.ready or self.busy or not est.contact_unit:
             return False
         if t_s - self._last_submit < self.min_interval_s:
