@@ -46,6 +46,7 @@ from cathsense.kinematics import (
 from cathsense.robot import Robot
 from cathsense.runtime.scene import Scene, SceneObstacle, penetration
 from cathsense.statics import PointLoad, QuasiStaticModel
+from cathsense.util.worker import start_method, start_worker
 
 if TYPE_CHECKING:
     from cathsense.sim import SimResult
@@ -317,20 +318,6 @@ class CosseratCore:
         return self._view
 
 
-def _stay_out_of_the_way() -> None:
-    """Lower this process's priority and keep it off CPU 0 where the loop runs: a woken
-    plant must not preempt the 1 kHz loop (waking it is a pipe write from the loop)."""
-    import os
-
-    try:
-        os.nice(5)
-        cpus = sorted(os.sched_getaffinity(0))
-        if len(cpus) > 1:
-            os.sched_setaffinity(0, cpus[1:])
-    except (AttributeError, OSError):  # not Linux, or not allowed: run anyway
-        pass
-
-
 _CORES = {"quasistatic": QuasiStaticPlant, "cosserat": CosseratCore}
 
 
@@ -352,7 +339,6 @@ def _worker(
     request and the answer go through shared memory under sequence counters (no system
     call and no pickling on the loop's side), the view through the pipe when asked for.
     """
-    _stay_out_of_the_way()
     try:
         plant = _CORES[kind](robot, **options)
     except Exception as exc:
@@ -439,7 +425,7 @@ class ProcessPlant:
         )
         # fork: no re-import of the caller's __main__ (spawn needs an import guard there);
         # build the plant before starting threads of your own (the system builder does)
-        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        ctx = mp.get_context(start_method("fork"))
         n3 = 3 * robot.n_units
         shared = None
         if not blocking:
@@ -452,15 +438,10 @@ class ProcessPlant:
                 np.frombuffer(a, dtype=d) for a, d in zip(shared, "qdd", strict=True)
             )
         self._shared = shared is not None
-        self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(  # type: ignore[attr-defined]
-            target=_worker,
-            args=(child, kind, robot, options, shared),
-            name=f"cathsense-{kind}-plant",
-            daemon=True,
+        self._worker = start_worker(
+            _worker, (kind, robot, options, shared), name=f"cathsense-{kind}-plant"
         )
-        self._proc.start()
-        child.close()
+        self._conn = self._worker.conn
         self._T: FloatArray | None = None
         self._q: FloatArray | None = None
         self._view: PlantView | None = None
@@ -542,13 +523,7 @@ class ProcessPlant:
         return self._view
 
     def close(self) -> None:
-        if self._proc.is_alive():
-            with contextlib.suppress(BrokenPipeError, OSError):
-                self._conn.send(None)
-            self._proc.join(timeout=2.0)
-            if self._proc.is_alive():
-                self._proc.terminate()
-        self._conn.close()
+        self._worker.close()
 
 
 class CosseratPlant(ProcessPlant):
