@@ -83,6 +83,9 @@ from cathsense.statics.quasistatic import cumulative_to_unit
 FloatArray = NDArray[np.float64]
 Feedback = Literal["vibrotactile", "torque", "both", "none"]
 FEEDBACK_MODES: tuple[str, ...] = ("vibrotactile", "torque", "both", "none")
+# After a reset the held motor angles' remainder fades at this rate: 20 µrad per 1 ms tick
+# is k_p·δ ≈ 2 mN·m of the sim drive's position loop (≈ 0.4 N of cable tension).
+RESET_OFFSET_RATE_RAD_S = 0.02
 
 
 def _positive(name: str, v: float, zero_ok: bool = False) -> None:
@@ -436,6 +439,7 @@ class Runtime:
         self._setpoint_theta: FloatArray | None = None
         self._setpoint_q_obj: FloatArray | None = None
         self._setpoint_finite = True
+        self._sp_offset: FloatArray | None = None  # set-point offset (N, 3) after a reset
         self._robot_t_last: float | None = None
         self._robot_t_changed = 0.0
         self._last_tick_done = time.monotonic()
@@ -900,6 +904,12 @@ class Runtime:
         if not finite:
             self._trip(t, "set-point: non-finite motor angle (not sent)")
             return
+        off = self._sp_offset
+        if off is not None:  # after a reset: fade the held angles' remainder out
+            theta = theta + off
+            step = RESET_OFFSET_RATE_RAD_S * self._dt
+            off = off - np.clip(off, -step, step)
+            self._sp_offset = off if np.any(off) else None
         with self._dev_lock:
             self.backend.command(theta)
 
@@ -977,15 +987,54 @@ class Runtime:
         with self._dev_lock:
             self.backend.enable()
             state = self.backend.read()
-        # hold where the robot is now: the set-point stays the present motor angles until
-        # the operator moves; targets restart from the measured configuration
-        q, _ = self._measured_q(state)
+        # Hold where the robot is: the motors keep their present angles θ. The command
+        # that resumes from there is the q whose set-point is θ (not the measured q: in
+        # contact the robot is deflected, and θ_sp(q_measured) lies tens of mrad away, a
+        # step the drive's position loop answers with a saturated torque, i.e. a ~90 N
+        # pull). What θ_sp cannot reach (each unit's common mode) becomes a set-point
+        # offset that fades at a rate the drive follows without a transient.
+        theta = state.position_rad
+        if not np.all(np.isfinite(theta)):
+            self._trip(t, "reset: non-finite motor angles (robot still held)")
+            return
+        q_meas, _ = self._measured_q(state)
+        q = self._command_for(theta, q_meas)
         self.q_target, self._q_cmd = q.copy(), q.copy()
         self._anchor = None
         self._target_done = False
-        self._setpoint_q, self._setpoint_theta = q.copy(), state.position_rad.copy()
-        self._setpoint_finite = bool(np.all(np.isfinite(self._setpoint_theta)))
+        th_q = self._theta_for(q)
+        self._setpoint_q, self._setpoint_theta = q.copy(), th_q
+        self._setpoint_finite = bool(np.all(np.isfinite(th_q)))
         self._setpoint_q_obj = None
+        self._sp_offset = theta - th_q if self._setpoint_finite else None
+
+    def _theta_for(self, q: FloatArray) -> FloatArray:
+        """The set-point θ (N, 3) for the command q (N, 2)."""
+        sp = self._setpoint_map
+        return motor_angles(self.robot, q, self._model.tensions(q)) if sp is None else sp(q)
+
+    def _command_for(self, theta: FloatArray, q0: FloatArray) -> FloatArray:
+        """The command q (N, 2) whose set-point is closest to θ (N, 3) in least squares
+        (Gauss–Newton in (u, v) from q0; θ_sp is nearly linear there, so a few steps)."""
+        uv = _uv_of(q0).ravel()
+        n2 = uv.size
+        eps = 1e-6
+        for _ in range(8):
+            th = self._theta_for(_q_of(uv.reshape(-1, 2))).ravel()
+            r = theta.ravel() - th
+            J = np.empty((th.size, n2))
+            for k in range(n2):
+                d = uv.copy()
+                d[k] += eps
+                J[:, k] = (self._theta_for(_q_of(d.reshape(-1, 2))).ravel() - th) / eps
+            step, *_ = np.linalg.lstsq(J, r, rcond=None)
+            if not np.all(np.isfinite(step)):
+                break
+            uv = uv + step
+            if float(np.max(np.abs(step))) < 1e-12:
+                break
+        q = _q_of(self._limit_uv(uv.reshape(-1, 2)))
+        return q if np.all(np.isfinite(q)) else q0.copy()
 
     def _snapshot(
         self,
