@@ -4,14 +4,24 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# The versions CI last passed with (pip-compile from pyproject.toml; `make lock` refreshes
+# it). `pip install cathsense` itself keeps the version ranges of pyproject.toml.
+LOCK := requirements.lock
 
-.PHONY: run test lint bench clean venv chromium
+.PHONY: run test lint bench clean venv chromium lock
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(LOCK)
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[all,dev]'
+	$(BIN)/python -m pip install -q -c $(LOCK) -e '.[all,dev]'
 	touch $(STAMP)
+
+# Re-resolve every dependency (all extras and dev) to its newest allowed version.
+lock:
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q pip-tools
+	$(BIN)/pip-compile -q --strip-extras --extra all --extra dev --extra dask \
+	  --no-emit-index-url --no-emit-find-links --unsafe-package cathsense --output-file $(LOCK) --upgrade pyproject.toml
 
 venv: $(STAMP)
 
