@@ -18,6 +18,7 @@ from typing import Any
 import click
 
 from cathsense.cli.common import CLIError, emit_json, refine_option, robot_option
+from cathsense.cli.signals import Terminated, terminate_as_interrupt
 
 
 @click.command()
@@ -139,20 +140,35 @@ def demo(
         )
     except ValueError as exc:
         raise CLIError(str(exc)) from None
-    record = None if no_log else log_path
-    try:
-        system = build_sim_system(
-            robot=robot_name,
-            scene=scene,
-            plant=plant,
-            master="script" if script_path else "web",
-            script=script_path,
-            config=replace(cfg),
-            realtime=not virtual_time,
-            record=record,
-        )
-    except (SceneFileError, ValueError, OSError) as exc:
-        raise CLIError(str(exc)) from None
+    # from here on SIGTERM shuts down as Ctrl-C does (the workers also exit with us)
+    with terminate_as_interrupt():
+        record = None if no_log else log_path
+        try:
+            system = build_sim_system(
+                robot=robot_name,
+                scene=scene,
+                plant=plant,
+                master="script" if script_path else "web",
+                script=script_path,
+                config=replace(cfg),
+                realtime=not virtual_time,
+                record=record,
+            )
+        except (SceneFileError, ValueError, OSError) as exc:
+            raise CLIError(str(exc)) from None
+        _serve(system, plant, headless, duration, record, host, port)
+
+
+def _serve(
+    system: Any,
+    plant: str,
+    headless: bool,
+    duration: float | None,
+    record: str | None,
+    host: str,
+    port: int,
+) -> None:
+    """Run the demo until its end, Ctrl-C or SIGTERM; always shut down safely."""
     rt = system.runtime
     try:
         if headless:
@@ -160,7 +176,7 @@ def demo(
             if length is None:
                 length = float(getattr(system.master, "duration_s", 0.0)) + 0.5
             t0 = time.monotonic()
-            rt.run_for(length)
+            rt.run_for(length)  # SIGTERM or Ctrl-C: the finally below shuts down
             wall = time.monotonic() - t0
             out: dict[str, Any] = {
                 "scene": system.scene.name,
@@ -190,6 +206,8 @@ def demo(
             end = None if duration is None else time.monotonic() + duration
             while end is None or time.monotonic() < end:
                 time.sleep(0.2)
+        except Terminated:
+            raise
         except KeyboardInterrupt:
             pass
         finally:

@@ -60,7 +60,12 @@ def main(argv: list[str] | None = None) -> Any:
 
     try:
         return cli.main(args=argv, standalone_mode=False)
-    except click.exceptions.Abort:
+    except click.exceptions.Abort as exc:
+        from cathsense.cli.signals import Terminated
+
+        if isinstance(exc.__cause__, Terminated):
+            click.echo("Terminated.", err=True)
+            sys.exit(Terminated.exit_code)
         click.echo("Aborted.", err=True)
         sys.exit(130)
     except click.ClickException as exc:
