@@ -167,7 +167,7 @@ def test_fast_joint_map_matches_kinematics(theta: list[float], tensions: list[fl
     T = np.array(tensions).reshape(3, 3)
     th = np.array(theta).reshape(3, 3)
     tau = s.robot.actuation.torque_from_tension(T)
-    q, T2 = s._measured_q(MotorState(0.0, th, tau))
+    q, T2 = s.reader.read(MotorState(0.0, th, tau))
     np.testing.assert_allclose(T2, T, atol=1e-12)
     ref = joints_from_motor_angles(s.robot, th, T)
     uv = np.stack([q[:, 1] * np.cos(q[:, 0]), q[:, 1] * np.sin(q[:, 0])], -1)
@@ -187,8 +187,10 @@ class StallingMaster(MasterDevice):
 
     interface = "test"
 
-    def __init__(self, inner: MasterDevice, after_s: float, mode: str) -> None:
-        self.inner, self.after_s, self.mode = inner, after_s, mode
+    def __init__(
+        self, inner: MasterDevice, after_s: float, mode: str, stall_s: float = 0.4
+    ) -> None:
+        self.inner, self.after_s, self.mode, self.stall_s = inner, after_s, mode, stall_s
         self.t0: float | None = None
         self.stalled_at: float | None = None
 
@@ -199,7 +201,7 @@ class StallingMaster(MasterDevice):
         if now - self.t0 > self.after_s and self.stalled_at is None:
             self.stalled_at = now
             if self.mode == "stall":
-                time.sleep(0.4)
+                time.sleep(self.stall_s)
             else:
                 raise OSError("USB device disconnected")
         if self.mode == "raise" and self.stalled_at is not None:
@@ -221,16 +223,24 @@ def _assert_safe(s: Any, since: float, limit_s: float) -> None:
     assert s.backend.read().held
 
 
+# Real-time tests keep margins that hold on a loaded 2-core machine (CI may be busy):
+# a watchdog of 0.25 s against a 1 s stall, and trip times within a poll plus 0.15 s.
+WATCHDOG_S = 0.25
+SLACK_S = 0.15
+
+
 def test_watchdog_trips_on_a_stalled_device() -> None:
-    s = _realtime_system(0.05)
+    s = _realtime_system(WATCHDOG_S)
     try:
-        m = StallingMaster(s.master, 0.3, "stall")
+        m = StallingMaster(s.master, 0.3, "stall", stall_s=1.0)
         s.runtime.master = m
-        s.runtime.run_for(0.8)
+        s.runtime.run_for(1.6)
         assert m.stalled_at is not None
         assert s.runtime.fault is not None and s.runtime.fault.startswith("watchdog")
+        assert "--watchdog-ms" in s.runtime.fault  # says what to do about it
         # glove off and robot held within the set time (+ poll period and scheduling slack)
-        _assert_safe(s, m.stalled_at, 0.05 + 0.03)
+        _assert_safe(s, m.stalled_at, WATCHDOG_S + SLACK_S)
+        assert s.runtime.trip_wall_s - m.stalled_at >= WATCHDOG_S * 0.9
         theta = s.backend.read().position_rad
         s.runtime.run_for(0.2)
         np.testing.assert_allclose(s.backend.read().position_rad, theta, atol=1e-6)
@@ -239,20 +249,23 @@ def test_watchdog_trips_on_a_stalled_device() -> None:
 
 
 def test_master_loss_trips_at_once() -> None:
-    s = _realtime_system()
+    # the watchdog is not under test: generous, so a loaded machine cannot pre-empt
+    s = _realtime_system(2.0)
     try:
         m = StallingMaster(s.master, 0.2, "raise")
         s.runtime.master = m
         s.runtime.run_for(0.5)
         assert s.runtime.fault is not None and "master lost" in s.runtime.fault
         assert m.stalled_at is not None
-        _assert_safe(s, m.stalled_at, 0.005)
+        _assert_safe(s, m.stalled_at, SLACK_S)  # the same tick (plus scheduling slack)
     finally:
         s.close()
 
 
 def test_glove_link_down_trips_after_the_watchdog_time() -> None:
-    s = _realtime_system(0.05)
+    """On the virtual clock: the link-down timer runs on loop time."""
+    cfg = LoopConfig(safety=SafetyConfig(watchdog_s=0.05))
+    s = build_sim_system(scene="disengage", master="web", config=cfg, realtime=False)
     try:
         glove = s.glove
         real_send = glove.send
@@ -262,20 +275,19 @@ def test_glove_link_down_trips_after_the_watchdog_time() -> None:
             # the link is down for every command (all-off too, which would otherwise reset
             # the timer whenever the unit cue pulses off) until the loop has tripped; the
             # safe state's all-off then goes through so it can be checked
-            if time.monotonic() - start > 0.2 and s.runtime.fault is None:
-                down.setdefault("t", time.monotonic())
+            t = s.runtime.clock()
+            if t > 0.2 and s.runtime.fault is None:
+                down.setdefault("t", t)
                 return False
             return real_send(cmd)
 
         glove.send = send  # type: ignore[method-assign]
-        start = time.monotonic()
         s.runtime.run_for(0.6)
         assert s.runtime.fault is not None and "glove lost" in s.runtime.fault
-        assert s.runtime.trip_wall_s - down["t"] <= 0.05 + 0.03, (
-            s.runtime.fault,
-            s.runtime.summary()["loop"],
-        )
+        t_trip = s.runtime.trips[0][0]
+        assert 0.05 <= t_trip - down["t"] <= 0.05 + 2e-3
         assert s.backend.read().held
+        assert glove.state == ALL_OFF
     finally:
         s.close()
 

@@ -23,9 +23,10 @@ from cathsense.devices.master.web import WebMaster, WebMasterState
 from cathsense.devices.robot.sim import SimRobot
 from cathsense.kinematics import motor_angles
 from cathsense.robot import DEFAULT_ROBOT, Robot, load_robot
-from cathsense.runtime.loop import LoopConfig, Runtime, setpoint_model
+from cathsense.runtime.loop import LoopConfig, Runtime
 from cathsense.runtime.plants import ProcessPlant
 from cathsense.runtime.scene import Scene, load_scene
+from cathsense.runtime.targets import setpoint_model
 
 PLANT_RATES_HZ = {"kinematic": 1000.0, "quasistatic": 200.0, "cosserat": 100.0}
 
@@ -149,7 +150,7 @@ def build_sim_system(
             },
         )
     try:
-        rt = Runtime(rob, backend, dev, glove, cfg, recorder=recorder, start_q=q0)
+        rt = Runtime(rob, backend, dev, glove, cfg, recorder=recorder, start_q=q0).open()
     except Exception:
         backend.close()
         if recorder is not None:

@@ -1,0 +1,153 @@
+"""The loop's clock and its statistics: the fixed slot grid, histograms, CPU pinning.
+
+Ticks are scheduled on a fixed grid t0 + k·Δt (sleep, then a short spin); a tick that
+starts more than ``late_threshold_s`` after its slot is late; whole missed slots are
+skipped, not queued. Period error, lateness, compute time and the latency from the torque
+sample to the glove command go into histograms (1 µs bins).
+
+Without real time the loop runs on a virtual clock: :class:`VirtualClock` is advanced by
+Δt per tick and nothing sleeps, so headless runs and tests go faster than real time and
+their timing figures describe compute only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+class Hist:
+    """Cumulative histogram with 1 µs bins up to ``max_s`` (last bin: overflow)."""
+
+    def __init__(self, max_s: float = 0.05) -> None:
+        self.counts = np.zeros(int(max_s * 1e6) + 1, dtype=np.int64)
+        self.n = 0
+        self.max = 0.0
+
+    def add(self, x_s: float) -> None:
+        k = int(x_s * 1e6)
+        self.counts[min(max(k, 0), len(self.counts) - 1)] += 1
+        self.n += 1
+        if x_s > self.max:
+            self.max = x_s
+
+    def quantile(self, p: float) -> float:
+        if self.n == 0:
+            return 0.0
+        c = np.cumsum(self.counts)
+        return (int(np.searchsorted(c, p * self.n)) + 0.5) * 1e-6
+
+    def fraction_below(self, x_s: float) -> float:
+        if self.n == 0:
+            return 1.0
+        k = min(int(x_s * 1e6), len(self.counts))
+        return float(self.counts[:k].sum()) / self.n
+
+    def summary(self) -> dict[str, float]:
+        return {
+            "median_ms": self.quantile(0.5) * 1e3,
+            "p99_ms": self.quantile(0.99) * 1e3,
+            "max_ms": self.max * 1e3,
+        }
+
+
+@dataclass
+class LoopStats:
+    """Timing of the loop so far (histograms of the whole run)."""
+
+    ticks: int = 0
+    late: int = 0
+    skipped: int = 0
+    period_error: Hist = field(default_factory=Hist)
+    lateness: Hist = field(default_factory=Hist)
+    compute: Hist = field(default_factory=Hist)
+    latency: Hist = field(default_factory=Hist)
+
+    def summary(self, period_s: float, late_threshold_s: float) -> dict[str, Any]:
+        return {
+            "ticks": self.ticks,
+            "rate_Hz": 1.0 / period_s,
+            "late_ticks": self.late,
+            "late_fraction": self.late / self.ticks if self.ticks else 0.0,
+            "skipped_slots": self.skipped,
+            "within_1ms_fraction": self.lateness.fraction_below(1e-3),
+            "period_error_ms": self.period_error.summary(),
+            "lateness_ms": self.lateness.summary(),
+            "compute_ms": self.compute.summary(),
+            "torque_to_glove_latency_ms": self.latency.summary(),
+            "late_threshold_ms": late_threshold_s * 1e3,
+        }
+
+
+class VirtualClock:
+    """Loop time that only moves when the loop sets it (no sleeping)."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def wait_until(slot: float, spin_s: float) -> None:
+    """Sleep until ``spin_s`` before ``slot`` (monotonic), then yield until it."""
+    while True:
+        left = slot - time.monotonic()
+        if left <= 0:
+            return
+        if left > spin_s:
+            time.sleep(left - spin_s)
+        else:  # the last stretch: yield the GIL but do not sleep (sleep overshoots ~60 µs)
+            time.sleep(0)
+
+
+@contextlib.contextmanager
+def realtime_thread(pin_cpu0: bool) -> Iterator[None]:
+    """For the loop thread in real time: other Python threads (view, watchdog) must hand
+    the GIL over within a tick; optionally keep this thread on CPU 0, where the workers
+    never run (they keep off it: cathsense.util.worker)."""
+    old_switch = sys.getswitchinterval()
+    sys.setswitchinterval(min(old_switch, 1e-4))
+    old_cpus = pin_to_cpu0() if pin_cpu0 else None
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old_switch)
+        unpin(old_cpus)
+
+
+def pin_to_cpu0() -> set[int] | None:
+    """Keep the calling thread (Linux: only it) on CPU 0; returns the previous set, or
+    None where not possible."""
+    try:
+        old = os.sched_getaffinity(0)
+        if len(old) > 1 and 0 in old:
+            os.sched_setaffinity(0, {0})
+            return old
+    except (AttributeError, OSError):
+        pass
+    return None
+
+
+def unpin(cpus: set[int] | None) -> None:
+    if cpus is not None:
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, cpus)
+
+
+__all__ = [
+    "Hist",
+    "LoopStats",
+    "VirtualClock",
+    "pin_to_cpu0",
+    "realtime_thread",
+    "unpin",
+    "wait_until",
+]
