@@ -10,10 +10,11 @@ from typing import Any
 import click
 import numpy as np
 
+from cathsense.errors import CathsenseError
 from cathsense.robot import DEFAULT_ROBOT, Robot, load_robot
 
 
-class CLIError(Exception):
+class CLIError(CathsenseError):
     """A user error reported on one line, exit status 2."""
 
 

@@ -10,6 +10,8 @@ none).
 
 from __future__ import annotations
 
+import math
+import os
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -120,6 +122,16 @@ def demo(
     from cathsense.runtime.scene import SceneFileError
     from cathsense.runtime.system import build_sim_system
 
+    # every input is checked before anything starts (no worker, no file, no port)
+    for option, value in (("--watchdog-ms", watchdog_ms), ("--rate", rate_hz)):
+        if not (math.isfinite(value) and value > 0):
+            raise CLIError(f"{option}: must be finite and > 0 (got {value:g})")
+    if not no_log:
+        folder = Path(log_path).parent
+        if not folder.is_dir():
+            raise CLIError(f"--log: {log_path}: no such directory {str(folder)!r}")
+        if not os.access(folder, os.W_OK):
+            raise CLIError(f"--log: {log_path}: directory {str(folder)!r} is not writable")
     if virtual_time and not headless:
         raise CLIError("--virtual-time: only with --headless")
     if headless and script_path is None and duration is None:

@@ -24,8 +24,14 @@ from cathsense.estimation.calibration import (
     fit_calibration,
     load_calibration,
 )
+from cathsense.estimation.estimator import check_sample
 from cathsense.estimation.friction import FrictionCompensation
-from cathsense.estimation.logcsv import EstimatorInput, format_output, parse_input
+from cathsense.estimation.logcsv import (
+    EstimatorInput,
+    describe_invalid,
+    format_output,
+    parse_input,
+)
 from cathsense.estimation.rod_stream import StreamRefiner
 from cathsense.robot import Robot
 
@@ -56,6 +62,26 @@ def _estimate_refined(
     return BatchEstimate.from_estimates(estimates, est.robot.n_units, friction)
 
 
+def _check_invalid(
+    data: EstimatorInput, valid: NDArray[np.bool_], robot: Robot, source: str
+) -> None:
+    """No valid sample: an error. Some invalid: one warning line naming the first one's cell.
+
+    ``valid`` (T,) is the estimator's verdict per sample (its ``check_sample`` policy).
+    """
+    bad = np.flatnonzero(~valid)
+    if bad.size == 0:
+        return
+    first = describe_invalid(data, int(bad[0]), robot, source)
+    if bad.size == valid.shape[0]:
+        raise CLIError(f"{first}: every one of the {bad.size} samples is invalid")
+    click.echo(
+        f"warning: {first}: {bad.size} of {valid.shape[0]} samples invalid, the estimate "
+        "is held over them",
+        err=True,
+    )
+
+
 def _read(path: Path) -> str:
     try:
         return path.read_text(encoding="utf-8")
@@ -81,7 +107,10 @@ def _read(path: Path) -> str:
     "--tare-rows", type=int, default=100, show_default=True, help="Contact-free rows for tare."
 )
 @click.option(
-    "--calibration", type=click.Path(path_type=Path), default=None, help="Calibration JSON."
+    "--calibration",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    help="Calibration JSON (`cathsense calibrate`); implies --baseline calibrated.",
 )
 @click.option(
     "--tension-noise-n",
@@ -140,6 +169,14 @@ def estimate(
     """
     if refine == "none" and refine_every != 1:
         raise CLIError(f"--refine-every {refine_every}: needs --refine rod")
+    if calibration is not None:
+        given = click.get_current_context().get_parameter_source("baseline")
+        if given is click.core.ParameterSource.DEFAULT:
+            baseline = "calibrated"  # the file is the calibrated baseline
+        elif baseline != "calibrated":
+            raise CLIError(f"--calibration: only with --baseline calibrated (got {baseline})")
+    if not (math.isfinite(tension_noise_n) and tension_noise_n > 0):
+        raise CLIError(f"--tension-noise-n: must be finite and > 0 (got {tension_noise_n})")
     robot = get_robot(robot_name)
     data = parse_input(_read(in_path), robot, source=str(in_path))
     config = EstimatorConfig(tension_noise_N=tension_noise_n, solve_point=not no_point)
@@ -176,6 +213,7 @@ def estimate(
         result = _estimate_refined(est, data, refiner, friction is not None)
     else:
         result = estimate_batch(est, data.t_s, data.q, data.tensions)
+    _check_invalid(data, result.valid, robot, str(in_path))
     try:
         out_path.write_text(format_output(result), encoding="utf-8")
     except OSError as exc:
@@ -242,7 +280,11 @@ def calibrate(
     if not (math.isfinite(shaft_wrap_deg) and shaft_wrap_deg >= 0):
         raise CLIError(f"--shaft-wrap-deg: must be finite and >= 0, got {shaft_wrap_deg}")
     data = parse_input(_read(in_path), robot, source=str(in_path))
-    ok = np.all(np.isfinite(data.q), axis=(1, 2)) & np.all(np.isfinite(data.tensions), axis=(1, 2))
+    # the estimator's sample policy: a sample it would hold over is no calibration data
+    ok = np.array(
+        [check_sample(robot, q, T) is None for q, T in zip(data.q, data.tensions, strict=True)]
+    )
+    _check_invalid(data, ok, robot, str(in_path))
     try:
         cal = fit_calibration(
             robot,

@@ -3,7 +3,8 @@
 The JSON shapes are a contract other tools call (issue 2):
 
 - fk     → {"frames": [{"position_m", "rotation"}, ...one per unit end disk...], "tip": {...}}
-- ik     → {"q": [[alpha, beta], ...], "reached": bool, "residual_m": float}
+- ik     → {"q": [[alpha, beta], ...], "reached": bool, "residual_m": float}; exit status 2
+           when the target is not reached (the JSON then gives the closest q found)
 - cables → {"pull_m": N×3, "motor_rad": N×3}; with --from-pull → {"q": N×2, "common_mode_m": N}
 
 Angles are radians unless ``--deg`` is given (input and output alike).
@@ -11,6 +12,7 @@ Angles are radians unless ``--deg`` is given (input and output alike).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import click
@@ -81,7 +83,12 @@ def fk(robot_name: str, q_text: str | None, deg: bool) -> None:
 )
 @deg_option
 def ik(robot_name: str, target_text: str, direction_text: str | None, deg: bool) -> None:
-    """Inverse kinematics (damped least squares within joint limits) to a tip position."""
+    """Inverse kinematics (damped least squares within joint limits) to a tip position.
+
+    Prints {"q", "reached", "residual_m"}. When the target is not reached (outside the
+    workspace or the joint limits) the JSON still gives the closest q found, with
+    "reached": false, one error line goes to stderr and the exit status is 2.
+    """
     from cathsense.kinematics import inverse
 
     robot = get_robot(robot_name)
@@ -99,6 +106,11 @@ def ik(robot_name: str, target_text: str, direction_text: str | None, deg: bool)
             "residual_m": float(res.residual_m),
         }
     )
+    if not res.reached:
+        raise CLIError(
+            f"--target-m: not reached, the closest tip is {res.residual_m * 1e3:.3f} mm away "
+            '(the JSON gives that q, with "reached": false)'
+        )
 
 
 def _parse_pulls(text: str, robot: Robot) -> FloatArray:
@@ -108,6 +120,16 @@ def _parse_pulls(text: str, robot: Robot) -> FloatArray:
             f"--from-pull: {s.shape[0]} units given, robot '{robot.name}' has {robot.n_units}"
         )
     return s
+
+
+def _check_beta(q: FloatArray, robot: Robot) -> None:
+    """Pulls that bend a unit beyond its joint limit are refused, naming the row (unit)."""
+    for i, (beta, bmax) in enumerate(zip(q[:, 1], robot.beta_max, strict=True), start=1):
+        if beta > bmax + 1e-12:
+            raise CLIError(
+                f"--from-pull: row {i} (unit {i}) gives beta={math.degrees(beta):.3f} deg, "
+                f"beyond the joint limit {math.degrees(bmax):.3f} deg"
+            )
 
 
 @click.command()
@@ -131,6 +153,7 @@ def cables(robot_name: str, q_text: str | None, pull_text: str | None, deg: bool
     if pull_text is not None:
         s = _parse_pulls(pull_text, robot)
         q = joints_from_pulls(robot, s)
+        _check_beta(q, robot)
         emit_json({"q": _q_out(q, deg), "common_mode_m": common_mode(s).tolist()})
         return
     q = parse_q(_require_q(q_text), robot, deg)

@@ -55,8 +55,15 @@ def cli() -> None:
 
 
 def main(argv: list[str] | None = None) -> Any:
-    """Entry point: click errors print one line; unexpected errors never show a traceback."""
-    from cathsense.cli.common import CLIError
+    """Entry point: every expected error prints one line and exits 2; a bug says it is one.
+
+    Expected errors are click's usage errors, any :class:`~cathsense.errors.CathsenseError`
+    (a bad file or value, a device that failed, a solve that did not converge; the CLI's
+    own :class:`~cathsense.cli.common.CLIError` is one) and ``OSError`` (a path, port or
+    permission the user named). Anything else is a bug in cathsense: one line with the
+    exception's type, exit 1, and ``CATHSENSE_DEBUG=1`` re-raises it with its traceback.
+    """
+    from cathsense.errors import CathsenseError
 
     try:
         return cli.main(args=argv, standalone_mode=False)
@@ -66,19 +73,21 @@ def main(argv: list[str] | None = None) -> Any:
     except click.ClickException as exc:
         click.echo(f"error: {exc.format_message()}", err=True)
         sys.exit(exc.exit_code)
-    except CLIError as exc:
-        click.echo(f"error: {exc}", err=True)
-        sys.exit(2)
-    except (ValueError, OSError) as exc:
+    except (CathsenseError, OSError) as exc:
+        if os.environ.get("CATHSENSE_DEBUG"):
+            raise
         click.echo(f"error: {exc}", err=True)
         sys.exit(2)
     except KeyboardInterrupt:
         sys.exit(130)
-    except Exception as exc:  # a bug or a device failure: one line, never a traceback
+    except Exception as exc:  # a bug: one line, never a traceback unless asked for
         if os.environ.get("CATHSENSE_DEBUG"):
             raise
         name = type(exc).__name__
-        click.echo(f"error: {name}: {exc} (CATHSENSE_DEBUG=1 shows details)", err=True)
+        click.echo(
+            f"error: {name}: {exc} (a bug in cathsense; CATHSENSE_DEBUG=1 shows details)",
+            err=True,
+        )
         sys.exit(1)
 
 

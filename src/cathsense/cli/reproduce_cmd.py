@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 from tqdm import tqdm
 
-from cathsense.cli.common import emit_json
+from cathsense.cli.common import CLIError, emit_json
 from cathsense.reproduce.runner import CHECKS, run_checks, select, write_results
 from cathsense.robot import load_robot
 
@@ -32,7 +32,10 @@ def reproduce(robot_name: str | None, out_dir: Path, checks: str, jobs: int) -> 
     from cathsense.reproduce.figures import write_figures
     from cathsense.reproduce.report import render_report
 
-    keys = select(checks)
+    try:
+        keys = select(checks)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
     robot = load_robot(robot_name) if robot_name else None
     t0 = time.perf_counter()
     with tqdm(total=len(keys), desc="reproduce", unit="check", file=sys.stderr) as bar:
@@ -60,6 +63,8 @@ def reproduce(robot_name: str | None, out_dir: Path, checks: str, jobs: int) -> 
                     "max_error_pct": r["max_error_pct"],
                     "article_pct": CHECKS[k][2],
                     "passed": r["passed"],
+                    "scored": r["scored"],
+                    **({"not_scored": r["not_scored"]} if "not_scored" in r else {}),
                 }
                 for k, r in results.items()
             },

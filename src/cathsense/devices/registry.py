@@ -18,10 +18,12 @@ from __future__ import annotations
 import importlib
 from typing import Any, Generic, TypeVar, cast
 
+from cathsense.errors import CathsenseError
+
 T = TypeVar("T")
 
 
-class MissingExtraError(ImportError):
+class MissingExtraError(CathsenseError, ImportError):
     """An optional dependency of a backend is not installed; the message names the extra."""
 
 

@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from cathsense.errors import CathsenseError
 from cathsense.estimation.friction import (
     STICK,
     CapstanFriction,
@@ -70,7 +71,7 @@ MIN_BEND_RAD = math.radians(5.0)  # a unit never bent further has no identifiabl
 MAX_SCALE_STD = 0.05
 
 
-class CalibrationError(ValueError):
+class CalibrationError(CathsenseError, ValueError):
     """A calibration cannot be fitted or loaded; the message says why."""
 
 

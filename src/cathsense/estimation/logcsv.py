@@ -3,6 +3,15 @@
 This module parses and formats text only; it lives beside the estimator because
 the column names are part of the estimator's contract (issue 3). File access is
 left to the caller (the CLI).
+
+What is an error and what is an invalid sample: a log that cannot be read as a time
+series is an error naming the line and the column (a missing column, a row with more
+or fewer cells than the header, text that is not a number, an empty or non-finite
+``t_s``, time going backwards). A sample the estimator cannot use is kept and marked
+invalid, and the estimate is held over it, exactly as the live loop does (an empty or
+``nan`` cell, ``inf``, a negative tension, β beyond its joint limit:
+:func:`cathsense.estimation.estimator.check_sample`); :func:`describe_invalid` says
+which cell made it so.
 """
 
 from __future__ import annotations
@@ -17,7 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from cathsense.estimation.estimator import BatchEstimate
+from cathsense.errors import CathsenseError
+from cathsense.estimation.estimator import BatchEstimate, check_sample
 from cathsense.kinematics import joints_from_motor_angles
 from cathsense.robot import Robot
 from cathsense.statics import tensions_from_motor_torques
@@ -25,17 +35,25 @@ from cathsense.statics import tensions_from_motor_torques
 FloatArray = NDArray[np.float64]
 
 
-class LogFormatError(ValueError):
+class LogFormatError(CathsenseError, ValueError):
     """A malformed log; the message names the file, the row and the column."""
 
 
 @dataclass(frozen=True)
 class EstimatorInput:
-    """t_s (T,), q (T, N, 2) rad, tensions (T, N, 3) N."""
+    """t_s (T,), q (T, N, 2) rad, tensions (T, N, 3) N.
+
+    From :func:`parse_input` also: ``line`` (T,) each sample's line in the file,
+    ``columns`` the input columns read (``input_columns`` order) and ``cells`` (T, C)
+    their values (NaN where empty), so that a sample can be traced to its cells.
+    """
 
     t_s: FloatArray
     q: FloatArray
     tensions: FloatArray
+    line: NDArray[np.int64] | None = None
+    columns: tuple[str, ...] = ()
+    cells: FloatArray | None = None
 
 
 _UNIT_COL = re.compile(r"^(?:alpha|beta|motor_angle|tension|motor_torque)_u(\d+)_")
@@ -79,23 +97,41 @@ def parse_input(text: str, robot: Robot, source: str = "<log>") -> EstimatorInpu
             raise LogFormatError(f"{source}: line 1: missing column '{col}'")
     idx = [header.index(c) for c in need]
     rows: list[list[float]] = []
+    lines: list[int] = []
+    t_prev, line_prev = -math.inf, 0
     for line_no, row in enumerate(reader, start=2):
         if not row or all(not c.strip() for c in row):
             continue
+        where = f"{source}: line {line_no} (row {line_no - 1})"
+        if len(row) != len(header):
+            if len(row) < len(header):
+                raise LogFormatError(
+                    f"{where}, column '{header[len(row)]}': missing: the row has "
+                    f"{len(row)} cells, the header {len(header)}"
+                )
+            raise LogFormatError(f"{where}: {len(row)} cells, the header has {len(header)}")
         vals = []
         for col, k in zip(need, idx, strict=True):
-            cell = row[k].strip() if k < len(row) else ""
+            cell = row[k].strip()
             if cell == "" or cell.lower() == "nan":
                 vals.append(math.nan)
                 continue
             try:
                 vals.append(float(cell))
             except ValueError:
-                raise LogFormatError(
-                    f"{source}: line {line_no} (row {line_no - 1}), column '{col}': "
-                    f"not a number: {cell!r}"
-                ) from None
+                raise LogFormatError(f"{where}, column '{col}': not a number: {cell!r}") from None
+        t_row = vals[0]
+        if not math.isfinite(t_row):
+            what = "empty" if row[idx[0]].strip() == "" else f"not a finite time: {row[idx[0]]!r}"
+            raise LogFormatError(f"{where}, column 't_s': {what} (every sample needs its time)")
+        if t_row < t_prev:
+            raise LogFormatError(
+                f"{where}, column 't_s': time goes backwards ({t_row!r} s after {t_prev!r} s "
+                f"on line {line_prev})"
+            )
+        t_prev, line_prev = t_row, line_no
         rows.append(vals)
+        lines.append(line_no)
     if not rows:
         raise LogFormatError(f"{source}: no data rows")
     data = np.array(rows)
@@ -108,7 +144,47 @@ def parse_input(text: str, robot: Robot, source: str = "<log>") -> EstimatorInpu
     else:
         with np.errstate(invalid="ignore"):
             q = joints_from_motor_angles(robot, a.reshape(-1, n, 3), tensions)
-    return EstimatorInput(t, q, tensions)
+    return EstimatorInput(t, q, tensions, np.array(lines, dtype=np.int64), tuple(need), data)
+
+
+def describe_invalid(data: EstimatorInput, k: int, robot: Robot, source: str = "<log>") -> str:
+    """Why sample ``k`` is invalid, naming its line and the cell: "LOG: line 7 (row 6),
+    column 'tension_u2_c1_N': negative tension (-0.4 N)". "" if the sample is valid."""
+    q, T = data.q[k], data.tensions[k]
+    reason = check_sample(robot, q, T)
+    if reason is None:
+        return ""
+    line = int(data.line[k]) if data.line is not None else k + 2
+    where = f"{source}: line {line} (row {line - 1})"
+    cols = data.columns or tuple(input_columns(robot.n_units))
+    cells = data.cells[k] if data.cells is not None else np.full(len(cols), np.nan)
+    joints = "alpha_u1_rad" in cols
+    has_tension = "tension_u1_c1_N" in cols
+
+    def tension_col(i: int, j: int) -> str:
+        return f"tension_u{i}_c{j}_N" if has_tension else f"motor_torque_u{i}_c{j}_Nm"
+
+    def beta_col(i: int) -> str:
+        return f"beta_u{i}_rad" if joints else f"motor_angle_u{i}_c1…3_rad"
+
+    if reason == "non-finite value":
+        for col, v in zip(cols, cells, strict=True):
+            if not math.isfinite(v):
+                what = "empty or nan" if math.isnan(v) else f"not finite ({v!r})"
+                return f"{where}, column '{col}': {what}"
+        i = int(np.flatnonzero(~np.all(np.isfinite(q), axis=1))[0]) + 1
+        return f"{where}, column '{beta_col(i)}': no joint variables for these motor angles"
+    if reason == "negative tension":
+        i, j = (int(x) + 1 for x in np.argwhere(T < 0)[0])
+        return f"{where}, column '{tension_col(i, j)}': negative tension ({T[i - 1, j - 1]!r} N)"
+    if reason == "bending angle beyond its limit":
+        beta = q[:, 1]
+        i = int(np.flatnonzero((beta < -1e-9) | (beta > robot.beta_max + 1e-9))[0]) + 1
+        return (
+            f"{where}, column '{beta_col(i)}': beta {math.degrees(beta[i - 1]):.3f} deg outside "
+            f"[0, {math.degrees(robot.beta_max[i - 1]):.3f}] deg (the joint limit)"
+        )
+    return f"{where}: {reason}"  # pragma: no cover - check_sample's reasons are all above
 
 
 def output_columns(n_units: int) -> list[str]:

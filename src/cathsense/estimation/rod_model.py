@@ -32,6 +32,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from cathsense.errors import CathsenseError
 from cathsense.estimation import _rod_kernels as rk
 from cathsense.robot import Robot
 
@@ -53,7 +54,7 @@ class PointLoadLike(Protocol):
     def moment(self) -> FloatArray: ...
 
 
-class RodSolveError(RuntimeError):
+class RodSolveError(CathsenseError, RuntimeError):
     """The rod model found no equilibrium (a load far outside the model's range)."""
 
 

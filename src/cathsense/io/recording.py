@@ -64,11 +64,12 @@ from typing import IO, Any
 
 import numpy as np
 
+from cathsense.errors import CathsenseError
 from cathsense.robot import Robot, parse_robot, robot_to_dict
 from cathsense.util.closing import Closeable
 
 
-class RecordingError(RuntimeError):
+class RecordingError(CathsenseError, RuntimeError):
     """A recording could not be written or read; the message names the file."""
 
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cathsense.errors import CathsenseError
 from cathsense.render.actuators import PROFILES, get_profile
 from cathsense.render.layout import MOTOR_NAMES
 from cathsense.render.vibrotactile import Calibration, MotorCalibration, RenderSettings
@@ -36,7 +37,7 @@ MOTOR_KEYS = ("threshold_Nmm", "gain")
 DEFAULT_SATURATION_NMM = 100.0
 
 
-class CalibrationFileError(ValueError):
+class CalibrationFileError(CathsenseError, ValueError):
     """A calibration profile is malformed; the message names file, line and field."""
 
 

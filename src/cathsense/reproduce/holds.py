@@ -18,6 +18,7 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
+from cathsense.errors import CathsenseError
 from cathsense.kinematics import q_from_uv, uv_from_pulls, uv_from_q
 from cathsense.robot import Robot
 from cathsense.sim import PointLoad, SimResult, Simulator
@@ -30,7 +31,7 @@ MAX_STEP_RAD = 0.2
 FAR_BRANCH_RAD = 1.5  # > any twist-induced gap seen (0.6 rad at 60 N·mm in D)
 
 
-class HoldError(RuntimeError):
+class HoldError(CathsenseError, RuntimeError):
     """The cable-length hold did not converge."""
 
 

@@ -24,7 +24,25 @@ def _dirs(d: dict[str, Any]) -> str:
 
 
 def _verdict(p: Any) -> str:
-    return {True: "yes", False: "**no**", None: "n/a"}[p]
+    return {True: "yes", False: "**no**", None: "not scored"}[p]
+
+
+def _ours(r: dict[str, Any]) -> str:
+    """The max-error cell; a figure that is not scored (not observable) says so."""
+    err, scored = r["max_error_pct"], r.get("scored", True)
+    if isinstance(err, dict) and isinstance(scored, dict):
+        return " / ".join(
+            f"u{k}: {_f(v)}" + ("" if scored.get(k, True) else " (not scored)")
+            for k, v in err.items()
+        )
+    return _f(err) + ("" if scored is not False else " (not scored)")
+
+
+def _met(r: dict[str, Any]) -> str:
+    scored = r.get("scored", True)
+    skipped = [k for k, v in scored.items() if not v] if isinstance(scored, dict) else []
+    note = f" ({', '.join('u' + k for k in skipped)} not scored)" if skipped else ""
+    return _verdict(r.get("passed")) + note
 
 
 def _sentence(key: str, r: dict[str, Any]) -> str:
@@ -85,7 +103,8 @@ def _sentence(key: str, r: dict[str, Any]) -> str:
             f"{_f(cc.get('torque_error_pct'))} %, point {_f(cc.get('point_error_pct_of_length'))} %, "
             f"force {_f(cc.get('force_error_pct'))} %. For unit 1 only the article's contact torque "
             f"exists; its error against the true torque is {_f(r['max_error_pct'].get('1'))} % "
-            "(the σ/2 effect), and the estimator reports the torque about o_0 as not observable."
+            "(the σ/2 effect), and the estimator reports the torque about o_0 as not observable: "
+            "that figure is reported, not scored."
         )
     if key == "E":
         cc = r.get("cc-mean_per_phase_pct_full_scale", [])
@@ -153,10 +172,17 @@ def render_report(results: dict[str, Any], elapsed_s: float) -> str:
     ]
     for key, r in results.items():
         lines.append(
-            f"| {key} | {_f(r['max_error_pct'])} | {_f(r.get('article_pct'))} | "
-            f"{_f(r.get('target_pct'))} | {_verdict(r.get('passed'))} |"
+            f"| {key} | {_ours(r)} | {_f(r.get('article_pct'))} | "
+            f"{_f(r.get('target_pct'))} | {_met(r)} |"
         )
-    lines += ["", f"Run time {elapsed_s:.1f} s.", ""]
+    lines += [""]
+    if any(r.get("not_scored") for r in results.values()):
+        lines += [
+            "A figure marked *not scored* is of a quantity the robot cannot observe: it is "
+            "reported for the record and counts for nothing in *met*.",
+            "",
+        ]
+    lines += [f"Run time {elapsed_s:.1f} s.", ""]
     for key, r in results.items():
         lines += [f"## {key}", "", _sentence(key, r), ""]
         if r.get("by_direction"):

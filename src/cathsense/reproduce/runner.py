@@ -44,6 +44,12 @@ GROUPS = {
 }
 D_FORCE_POINT_TARGET_PCT = 5.0
 D_FORCE_FORCE_TARGET_PCT = 5.0
+# figures reported beside the scored ones but never scored: the quantity is not observable
+NOT_OBSERVABLE = (
+    "not observable: one unit cannot see the torque about o_0 (two equations, three "
+    "unknowns); the figure is the article's contact torque against the true torque about "
+    "o_0 (the σ/2 effect), reported, not scored"
+)
 
 
 def select(checks: str) -> list[str]:
@@ -74,13 +80,21 @@ def _run_one(key: str, robot_name: str | None) -> tuple[str, dict[str, Any], flo
 
 
 def score(key: str, res: dict[str, Any]) -> dict[str, Any]:
-    """Attach article_pct, target_pct and passed to a check's result."""
+    """Attach article_pct, target_pct, scored and passed to a check's result.
+
+    ``scored`` has the shape of ``max_error_pct`` (a bool, or a bool per unit): a figure
+    of a quantity that is not observable is reported but not scored, ``not_scored`` says
+    why, and ``passed`` counts only scored figures (None when none is).
+    """
     _, _, article, target, _ = CHECKS[key]
     res["article_pct"] = article
     res["target_pct"] = target
     err = res["max_error_pct"]
+    res["scored"] = {u: True for u in err} if isinstance(err, dict) else True
     if key == "C-force":
-        res["passed"] = None  # not observable with one unit: reported, not scored
+        res["scored"] = False
+        res["not_scored"] = NOT_OBSERVABLE
+        res["passed"] = None
     elif key == "D-moment":
         res["passed"] = bool(
             all(v is not None and v <= target for v in err.values())
@@ -90,6 +104,9 @@ def score(key: str, res: dict[str, Any]) -> dict[str, Any]:
     elif key == "R":
         res["passed"] = bool(err is not None and err <= target and res["identified_pct"] == 100.0)
     elif key == "D-force":
+        # a contact on unit 1: its figure is C-force's, the article's torque, not scored
+        res["scored"]["1"] = False
+        res["not_scored"] = NOT_OBSERVABLE
         res["target_pct"] = {
             "torque_origin": target,
             "point_pct_of_length": D_FORCE_POINT_TARGET_PCT,

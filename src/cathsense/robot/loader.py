@@ -13,6 +13,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from cathsense.errors import CathsenseError
 from cathsense.robot.description import Actuation, Cables, Gravity, Robot, Unit
 from cathsense.util.toml_lines import TomlContext, field_name, read_text
 
@@ -20,7 +21,7 @@ BUILTIN_NAMES = ("article-3unit", "article-1unit")
 DEFAULT_ROBOT = "article-3unit"
 
 
-class RobotFileError(ValueError):
+class RobotFileError(CathsenseError, ValueError):
     """A robot description is malformed; the message names file, line and field."""
 
 

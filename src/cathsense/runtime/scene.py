@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cathsense.errors import CathsenseError
 from cathsense.kinematics import arc_points
 from cathsense.robot import Robot
 from cathsense.sim.loads import CylinderWall, Plane, Sphere
@@ -51,7 +52,7 @@ BUILTIN_SCENES = ("disengage", "free", "vessel")
 OBSTACLE_TYPES = ("sphere", "plane", "cylinder")
 
 
-class SceneFileError(ValueError):
+class SceneFileError(CathsenseError, ValueError):
     """A scene file is malformed; the message names file, line and field."""
 
 

@@ -8,13 +8,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from cathsense.errors import CathsenseError
+
 if TYPE_CHECKING:
     from cathsense.sim.friction import FrictionState
 
 FloatArray = NDArray[np.float64]
 
 
-class SimulationError(ValueError):
+class SimulationError(CathsenseError, ValueError):
     """Base class of the simulator's errors (a ValueError, so CLIs print one line)."""
 
 

@@ -50,6 +50,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cathsense.errors import CathsenseError
 from cathsense.util.toml_lines import TomlContext, fraction, non_negative, positive, read_text
 
 CONDITIONS = ("torque", "vibrotactile")
@@ -57,7 +58,7 @@ SUBJECT_ID = re.compile(r"^[A-Z]{1,3}[0-9]{1,4}$")
 ACTUATORS = ("ERM", "LRA", "voice-coil")
 
 
-class StudyFileError(ValueError):
+class StudyFileError(CathsenseError, ValueError):
     """A study definition is malformed; the message names file, line and field."""
 
 

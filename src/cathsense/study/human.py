@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cathsense.errors import CathsenseError
 from cathsense.kinematics import forward
 from cathsense.robot import Robot
 from cathsense.study.definition import Scene, StudyDefinition
@@ -58,7 +59,7 @@ FloatArray = NDArray[np.float64]
 NO_TORQUE_MASTERS = ("web", "script", "gamepad", "spacemouse")
 
 
-class TrialAbortedError(RuntimeError):
+class TrialAbortedError(CathsenseError, RuntimeError):
     """A safety trip ended the trial; nothing was recorded (the log is kept)."""
 
 

@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cathsense.devices.master.base import MasterInput
+from cathsense.errors import CathsenseError
 from cathsense.estimation import ContactEstimator, EstimatorConfig
 from cathsense.io.recording import estimate_payload
 from cathsense.kinematics import arc_points, forward, motor_angles, q_from_uv, uv_from_q
@@ -63,11 +64,11 @@ FloatArray = NDArray[np.float64]
 LOG_FORMAT = "mcap"  # per-trial logs through cathsense.io.recording (old folders: "jsonl")
 
 
-class RestRefusedError(RuntimeError):
+class RestRefusedError(CathsenseError, RuntimeError):
     """The next stage would start before the protocol's rest is over."""
 
 
-class ChecklistRefusedError(RuntimeError):
+class ChecklistRefusedError(CathsenseError, RuntimeError):
     """The experimenter did not confirm a checklist item."""
 
 

@@ -28,13 +28,15 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from cathsense.errors import CathsenseError
+
 RECORDS = "records.jsonl"
 DEFINITION = "study.toml"
 LOGS = "logs"
 KINDS = ("stage_start", "trial", "stage_end", "tlx", "rest_override", "repair")
 
 
-class StoreCorruptError(ValueError):
+class StoreCorruptError(CathsenseError, ValueError):
     """The records file has a corrupt or partial line; the message names file and line."""
 
     def __init__(self, message: str, line: int, partial_last: bool) -> None:

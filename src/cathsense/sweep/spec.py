@@ -21,13 +21,14 @@ from typing import Any, Literal
 
 import numpy as np
 
+from cathsense.errors import CathsenseError
 from cathsense.robot import Robot, load_robot
 from cathsense.util.toml_lines import TomlContext, read_text
 
 DistKind = Literal["constant", "uniform", "normal", "loguniform", "choice"]
 
 
-class SweepFileError(ValueError):
+class SweepFileError(CathsenseError, ValueError):
     """A sweep file that cannot be used; the message names file:line: field."""
 
 

@@ -6,11 +6,12 @@ from abc import abstractmethod
 from typing import Any
 
 from cathsense.devices.glove.protocol import Telemetry
+from cathsense.errors import CathsenseError
 from cathsense.render.vibrotactile import ALL_OFF, GloveCommand
 from cathsense.util.closing import Closeable
 
 
-class GloveError(RuntimeError):
+class GloveError(CathsenseError, RuntimeError):
     """A glove device could not be opened, or failed in a way the caller must know about."""
 
 

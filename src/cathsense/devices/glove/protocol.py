@@ -22,6 +22,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 
+from cathsense.errors import CathsenseError
+
 PROTOCOL_VERSION: tuple[int, int] = (1, 0)
 N_CHANNELS = 6
 MAX_FRAME_BYTES = 32  # encoded, including both 0x00 delimiters
@@ -70,7 +72,7 @@ _COMMAND = struct.Struct("<" + "HB" * N_CHANNELS)
 _TELEMETRY = struct.Struct("<HIBH" + "B" * N_CHANNELS)
 
 
-class ProtocolError(ValueError):
+class ProtocolError(CathsenseError, ValueError):
     """A frame or payload that cannot be encoded or decoded; the message names the field."""
 
 

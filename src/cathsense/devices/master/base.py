@@ -27,13 +27,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from cathsense.devices.registry import MissingExtraError as MissingExtraError
 from cathsense.devices.registry import import_extra as _import_extra
+from cathsense.errors import CathsenseError
 from cathsense.util.closing import Openable
 
 FloatArray = NDArray[np.float64]
 Mode = Literal["joint", "task"]
 
 
-class MasterError(RuntimeError):
+class MasterError(CathsenseError, RuntimeError):
     """A master device could not be opened or failed; the message names the device."""
 
 

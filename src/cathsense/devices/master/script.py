@@ -39,9 +39,10 @@ from pathlib import Path
 import numpy as np
 
 from cathsense.devices.master.base import MasterDevice, MasterInput, Mode
+from cathsense.errors import CathsenseError
 
 
-class ScriptError(ValueError):
+class ScriptError(CathsenseError, ValueError):
     """A malformed script file; the message names file, line and column."""
 
 

@@ -35,12 +35,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cathsense.devices.registry import MissingExtraError as MissingExtraError
+from cathsense.errors import CathsenseError
 from cathsense.util.closing import Openable
 
 FloatArray = NDArray[np.float64]
 
 
-class RobotBackendError(RuntimeError):
+class RobotBackendError(CathsenseError, RuntimeError):
     """A robot backend could not be opened or enabled, or was used out of order."""
 
 
