@@ -118,10 +118,25 @@ def test_ik_with_direction(capsys: pytest.CaptureFixture[str]) -> None:
     assert np.linalg.norm(T_ik[:3, 2] - T[:3, 2]) <= 1e-5
 
 
-def test_ik_unreachable(capsys: pytest.CaptureFixture[str]) -> None:
-    data = run_json(capsys, "ik", "--target-m", "0,0,0.2")
+def test_ik_unreachable_exits_2_with_the_closest_q(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = run_cli(capsys, "ik", "--target-m", "0,0,0.2")
+    assert code == 2
+    data = json.loads(out)  # the JSON contract holds: the closest q, reached false
     assert data["reached"] is False
     assert data["residual_m"] == pytest.approx(0.2 - ROBOT3.total_length, abs=IK_POS_M)
+    assert np.array(data["q"]).shape == (3, 2)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: --target-m: not reached"), err
+    assert f"{data['residual_m'] * 1e3:.3f} mm" in lines[0]
+
+
+def test_cables_from_pull_beyond_the_joint_limit(capsys: pytest.CaptureFixture[str]) -> None:
+    q = np.radians([[0.0, 30.0], [0.0, 95.0], [0.0, 30.0]])  # unit 2 past its 90° limit
+    assert q[1, 1] > ROBOT3.beta_max[1]
+    text = ";".join(",".join(repr(float(x)) for x in row) for row in cable_pulls(ROBOT3, q))
+    code, out, err = run_cli(capsys, "cables", "--from-pull", text)
+    assert_one_line_error(code, out, err, "--from-pull: row 2 (unit 2)", "95.000 deg", "90.000")
+    assert code == 2
 
 
 # --- cables --------------------------------------------------------------------------------

@@ -173,3 +173,182 @@ def test_estimate_model_option(tmp_path, model):
     assert rows[-1]["contact_unit"] == "3"
     tau = np.array([float(rows[-1][f"torque_base_{a}_Nm"]) for a in "xyz"])
     np.testing.assert_allclose(tau, 0.03 * forward(R3, Q)[2, :3, 1], atol=1e-6)
+
+
+# --- bad input: each class exits 2 on one line naming line and column, writes no output ---
+
+
+def _in_process(capsys, *args):
+    from cathsense.cli.main import main
+
+    try:
+        main(list(args))
+        code = 0
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _estimate_mutated(tmp_path, capsys, mutate, *extra):
+    """Write the 20-row log, apply ``mutate`` to its cells (a list of rows), run estimate."""
+    log, out = tmp_path / "log.csv", tmp_path / "o.csv"
+    _write_log(log)
+    rows = [line.split(",") for line in log.read_text().splitlines()]
+    mutate(rows)
+    log.write_text("\n".join(",".join(r) for r in rows) + "\n")
+    code, stdout, err = _in_process(capsys, "estimate", "--in", str(log), "--out", str(out), *extra)
+    return code, stdout, err, log, out
+
+
+def _assert_input_error(code, stdout, err, out, *needles):
+    assert code == 2, err
+    assert stdout == "" and "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    assert not out.exists()
+
+
+def _col(rows, name):
+    return rows[0].index(name)
+
+
+def test_short_row_names_line_and_first_missing_column(tmp_path, capsys):
+    def cut(rows):
+        rows[6] = rows[6][:-2]  # line 7 lost its last two cells
+
+    code, stdout, err, log, out = _estimate_mutated(tmp_path, capsys, cut)
+    _assert_input_error(
+        code, stdout, err, out, f"{log}: line 7 (row 6), column 'tension_u3_c2_N': missing",
+        "the row has 14 cells, the header 16",
+    )  # fmt: skip
+
+
+def test_long_row_names_line(tmp_path, capsys):
+    def add(rows):
+        rows[3].append("1.0")
+
+    code, stdout, err, log, out = _estimate_mutated(tmp_path, capsys, add)
+    _assert_input_error(
+        code, stdout, err, out, f"{log}: line 4 (row 3): 17 cells, the header has 16"
+    )
+
+
+@pytest.mark.parametrize(
+    ("cell", "what"),
+    [("", "empty"), ("nan", "not a finite time: 'nan'"), ("inf", "not a finite time: 'inf'")],
+)
+def test_time_must_be_a_finite_number(tmp_path, capsys, cell, what):
+    def poke(rows):
+        rows[5][_col(rows, "t_s")] = cell
+
+    code, stdout, err, log, out = _estimate_mutated(tmp_path, capsys, poke)
+    _assert_input_error(code, stdout, err, out, f"{log}: line 6 (row 5), column 't_s': {what}")
+
+
+def test_time_going_backwards(tmp_path, capsys):
+    def swap(rows):
+        rows[8][0], rows[9][0] = rows[9][0], rows[8][0]
+
+    code, stdout, err, log, out = _estimate_mutated(tmp_path, capsys, swap)
+    _assert_input_error(
+        code, stdout, err, out,
+        f"{log}: line 10 (row 9), column 't_s': time goes backwards",
+        "(0.007 s after 0.008 s on line 9)",
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("cell", "what"), [("inf", "not finite (inf)"), ("-0.5", "negative tension (-0.5 N)")]
+)
+def test_unusable_tension_is_an_invalid_sample_held_and_named(tmp_path, capsys, cell, what):
+    """inf or negative tension: the estimator's check_sample policy, the same as the live loop."""
+
+    def poke(rows):
+        rows[12][_col(rows, "tension_u2_c1_N")] = cell
+
+    code, stdout, err, log, out = _estimate_mutated(tmp_path, capsys, poke)
+    assert code == 0, err
+    lines = err.strip().splitlines()
+    assert lines == [
+        f"warning: {log}: line 13 (row 12), column 'tension_u2_c1_N': {what}: 1 of 20 samples "
+        "invalid, the estimate is held over them"
+    ]
+    rows = list(csv.DictReader(out.open()))
+    assert [r["valid"] for r in rows].count("0") == 1 and rows[11]["valid"] == "0"
+    assert rows[11]["torque_base_x_Nm"] == rows[10]["torque_base_x_Nm"]  # held
+    import json
+
+    assert json.loads(stdout)["invalid_rows"] == 1
+
+
+def test_every_row_invalid_is_an_error(tmp_path, capsys):
+    def blank(rows):
+        for r in rows[1:]:
+            r[_col(rows, "beta_u1_rad")] = "2.0"  # 115°, beyond the 90° joint limit
+
+    code, stdout, err, log, out = _estimate_mutated(tmp_path, capsys, blank)
+    _assert_input_error(
+        code, stdout, err, out,
+        f"{log}: line 2 (row 1), column 'beta_u1_rad': beta 114.592 deg outside [0, 90.000] deg",
+        "every one of the 20 samples is invalid",
+    )  # fmt: skip
+
+
+def _free_log(path, rows=60, seed=5):
+    """A contact-free sweep with a 3 % stiffness error, every unit bent, random planes."""
+    rng = np.random.default_rng(seed)
+    model = QuasiStaticModel(R3)
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(input_columns(3))
+        for k in range(rows):
+            q = np.stack([rng.uniform(-np.pi, np.pi, 3), rng.uniform(0.05, 1.2, 3)], -1)
+            w.writerow([k * 0.01, *q.reshape(-1), *(model.tensions(q) * 1.03).reshape(-1)])
+
+
+def test_calibration_file_implies_the_baseline_or_is_refused(tmp_path, capsys):
+    free = tmp_path / "free.csv"
+    _free_log(free)
+    cal = tmp_path / "cal.json"
+    assert _in_process(capsys, "calibrate", "--in", str(free), "--out", str(cal))[0] == 0
+    base = ("estimate", "--in", str(free), "--calibration", str(cal), "--out")
+    implied, explicit = tmp_path / "implied.csv", tmp_path / "explicit.csv"
+    assert _in_process(capsys, *base, str(implied))[0] == 0
+    assert _in_process(capsys, *base, str(explicit), "--baseline", "calibrated")[0] == 0
+    assert implied.read_text() == explicit.read_text()
+    default = tmp_path / "model.csv"
+    assert _in_process(capsys, "estimate", "--in", str(free), "--out", str(default))[0] == 0
+    assert implied.read_text() != default.read_text()  # the file was used, not ignored
+    refused = tmp_path / "refused.csv"
+    code, stdout, err = _in_process(capsys, *base, str(refused), "--baseline", "tare")
+    _assert_input_error(
+        code, stdout, err, refused, "--calibration: only with --baseline calibrated (got tare)"
+    )
+    missing = tmp_path / "missing.csv"
+    code, stdout, err = _in_process(
+        capsys, "estimate", "--in", str(free), "--out", str(missing),
+        "--calibration", str(tmp_path / "nope.json"),
+    )  # fmt: skip
+    _assert_input_error(code, stdout, err, missing, "--calibration", "nope.json", "does not exist")
+
+
+def test_calibrate_skips_invalid_samples_and_says_so(tmp_path, capsys):
+    import json
+
+    log = tmp_path / "free.csv"
+    _free_log(log)
+    rows = [line.split(",") for line in log.read_text().splitlines()]
+    rows[3][_col(rows, "tension_u1_c3_N")] = "-1.0"
+    log.write_text("\n".join(",".join(r) for r in rows) + "\n")
+    code, stdout, err = _in_process(
+        capsys, "calibrate", "--in", str(log), "--out", str(tmp_path / "c.json")
+    )
+    assert code == 0, err
+    assert err.startswith(
+        f"warning: {log}: line 4 (row 3), column 'tension_u1_c3_N': negative tension (-1.0 N): "
+        "1 of 60 samples invalid"
+    ), err
+    assert json.loads(stdout)["samples"] == 59

@@ -63,7 +63,11 @@ def _estimate_refined(
 
 
 def _check_invalid(
-    data: EstimatorInput, valid: NDArray[np.bool_], robot: Robot, source: str
+    data: EstimatorInput,
+    valid: NDArray[np.bool_],
+    robot: Robot,
+    source: str,
+    fate: str = "the estimate is held over them",
 ) -> None:
     """No valid sample: an error. Some invalid: one warning line naming the first one's cell.
 
@@ -76,8 +80,7 @@ def _check_invalid(
     if bad.size == valid.shape[0]:
         raise CLIError(f"{first}: every one of the {bad.size} samples is invalid")
     click.echo(
-        f"warning: {first}: {bad.size} of {valid.shape[0]} samples invalid, the estimate "
-        "is held over them",
+        f"warning: {first}: {bad.size} of {valid.shape[0]} samples invalid, {fate}",
         err=True,
     )
 
@@ -284,7 +287,7 @@ def calibrate(
     ok = np.array(
         [check_sample(robot, q, T) is None for q, T in zip(data.q, data.tensions, strict=True)]
     )
-    _check_invalid(data, ok, robot, str(in_path))
+    _check_invalid(data, ok, robot, str(in_path), "left out of the fit")
     try:
         cal = fit_calibration(
             robot,

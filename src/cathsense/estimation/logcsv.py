@@ -170,13 +170,14 @@ def describe_invalid(data: EstimatorInput, k: int, robot: Robot, source: str = "
     if reason == "non-finite value":
         for col, v in zip(cols, cells, strict=True):
             if not math.isfinite(v):
-                what = "empty or nan" if math.isnan(v) else f"not finite ({v!r})"
+                what = "empty or nan" if math.isnan(v) else f"not finite ({float(v)!r})"
                 return f"{where}, column '{col}': {what}"
         i = int(np.flatnonzero(~np.all(np.isfinite(q), axis=1))[0]) + 1
         return f"{where}, column '{beta_col(i)}': no joint variables for these motor angles"
     if reason == "negative tension":
         i, j = (int(x) + 1 for x in np.argwhere(T < 0)[0])
-        return f"{where}, column '{tension_col(i, j)}': negative tension ({T[i - 1, j - 1]!r} N)"
+        value = float(T[i - 1, j - 1])
+        return f"{where}, column '{tension_col(i, j)}': negative tension ({value!r} N)"
     if reason == "bending angle beyond its limit":
         beta = q[:, 1]
         i = int(np.flatnonzero((beta < -1e-9) | (beta > robot.beta_max + 1e-9))[0]) + 1
