@@ -8,7 +8,8 @@ catch a builtin, also from that builtin (as python-can's ``CanError`` family doe
          +-- input files and values (also ValueError): RobotFileError, SceneFileError,
          |   SweepFileError, StudyFileError, LogFormatError, CalibrationError,
          |   CalibrationFileError, ScriptError, ProtocolError, StoreCorruptError,
-         |   SimulationError (ConvergenceError, ImpossibleRequestError), CLIError
+         |   SimulationError (ConvergenceError, ImpossibleRequestError)
+         +-- CLIError: a bad command-line argument (cathsense.cli.common)
          +-- devices and I/O at run time (also RuntimeError): RobotBackendError, GloveError,
          |   MasterError, RecordingError
          +-- solvers (also RuntimeError): RodSolveError, HoldError
