@@ -68,6 +68,8 @@ def test_every_exception_class_derives_from_cathsense_error() -> None:
     assert len(found) >= 25, found  # the census of issue 19, so the scan cannot find nothing
     for module, name in found:
         cls = getattr(importlib.import_module(module), name)
+        if not issubclass(cls, Exception):
+            continue  # a signal as KeyboardInterrupt (cli.signals.Terminated) is no error
         assert issubclass(cls, CathsenseError), f"{module}.{name} does not derive from it"
 
 

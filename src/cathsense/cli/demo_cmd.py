@@ -171,6 +171,14 @@ def demo(
         _serve(system, plant, headless, duration, record, host, port)
 
 
+def _report_trips(rt: Any, seen: int) -> int:
+    """Print the trips since the ``seen`` first ones on the terminal; the new count."""
+    trips = rt.trips
+    for t, reason in trips[seen:]:
+        click.echo(f"FAULT at t = {t:.3f} s: {reason}. Reset in the view resumes.", err=True)
+    return len(trips)
+
+
 def _serve(
     system: Any,
     plant: str,
@@ -216,8 +224,10 @@ def _serve(
             click.echo(f"recording to {record}")
         try:
             end = None if duration is None else time.monotonic() + duration
+            seen = 0
             while end is None or time.monotonic() < end:
                 time.sleep(0.2)
+                seen = _report_trips(rt, seen)
         except Terminated:
             raise
         except KeyboardInterrupt:
