@@ -21,6 +21,7 @@ from functools import partial
 import numpy as np
 from numpy.typing import NDArray
 
+from cathsense._kernels.mean import point_pose
 from cathsense.estimation import ContactEstimate, ContactEstimator, EstimatorConfig, dM_noise_std
 from cathsense.estimation.rod_model import RodModel, RodState
 from cathsense.estimation.rod_solve import refine_estimate
@@ -30,7 +31,6 @@ from cathsense.robot import Robot, load_robot
 from cathsense.sim import PointLoad, SimOptions, Simulator
 from cathsense.statics import PointLoad as RodLoad
 from cathsense.statics import QuasiStaticModel
-from cathsense.statics._mean_kernels import point_pose
 from timing import median_s
 
 FloatArray = NDArray[np.float64]

@@ -119,7 +119,7 @@ def main() -> None:
         sim_check = Simulator(ROBOT, SimOptions(steps_per_unit=400))
         prob = sim_check._problem(0, load(), (), Tg=T)
         Y = sim_check.states(prob)
-        f, _ = sim_check._funcs(prob, Y)
+        f, _ = sim_check.kernel_funcs(prob, Y)
         f(x)
         err = float(np.linalg.norm(Y[-1, 0:3] - ref.tip_position_m))
         print(f"  scipy rtol {rtol:.0e}: {dt:8.1f} ms, tip error {err:.2e} m")

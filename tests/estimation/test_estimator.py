@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from cathsense._kernels.mean import point_pose
 from cathsense.estimation import ContactEstimator, EstimatorConfig, check_sample
 from cathsense.kinematics import forward
 from cathsense.statics import PointLoad, QuasiStaticModel, driving_moments
-from cathsense.statics._mean_kernels import point_pose
 from tests.estimation.conftest import random_q
 from tests.tolerances import SOLVER
 

@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
+from cathsense._kernels.mean import point_pose
 from cathsense.estimation import ContactEstimate, ContactEstimator, EstimatorConfig, dM_noise_std
 from cathsense.estimation.rod_model import RodModel, RodSolveError
 from cathsense.estimation.rod_solve import refine_estimate, solve_force, solve_moment
@@ -18,7 +19,6 @@ from cathsense.robot import Robot
 from cathsense.sim import PointLoad as SimLoad
 from cathsense.sim import SimOptions, Simulator
 from cathsense.statics import QuasiStaticModel, driving_moments
-from cathsense.statics._mean_kernels import point_pose
 from cathsense.statics.loads import PointLoad
 from tests.tolerances import SOLVER
 

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
+from cathsense._kernels.mean import point_pose
 from cathsense.kinematics import forward, uv_from_q
 from cathsense.reproduce.holds import HoldError, held_uv, solve_cables_held
 from cathsense.robot import Robot, load_robot
 from cathsense.sim import PointLoad, SimOptions, Simulator
-from cathsense.statics._mean_kernels import point_pose
 from tests.tolerances import SIM_REL
 
 FloatArray = NDArray[np.float64]

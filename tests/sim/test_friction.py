@@ -8,7 +8,8 @@ import pytest
 from cathsense.kinematics import cable_pulls
 from cathsense.robot import Robot
 from cathsense.sim import PointLoad, SimOptions, Simulator
-from cathsense.sim.friction import FrictionState, wrap_angles
+from cathsense.sim.friction import wrap_angles
+from cathsense.sim.results import FrictionState
 from tests.tolerances import EXACT, SOLVER
 
 MU = 0.2

@@ -14,8 +14,8 @@ import math
 import numpy as np
 from numba import njit
 
-from cathsense.kinematics._kernels import _compose, unit_transform_uv
-from cathsense.statics._mean_kernels import load_sensitivity, point_pose
+from cathsense._kernels.kinematics import compose, unit_transform_uv
+from cathsense._kernels.mean import load_sensitivity, point_pose
 
 STATUS_OK = 0
 STATUS_SHAPE = 1
@@ -89,7 +89,7 @@ def moment_solve_into(
             wk = 1.0
         else:
             unit_transform_uv(nodes[k] * uv[c, 0], nodes[k] * uv[c, 1], nodes[k] * L[c], T_sub)
-            _compose(frames[c], T_sub, T_s)
+            compose(frames[c], T_sub, T_s)
             wk = weights[k]
         for r in range(2):
             for j in range(3):
@@ -419,7 +419,7 @@ def batch(
         frames[0] = T_0
         for i in range(c + 1):
             unit_transform_uv(uv[i, 0], uv[i, 1], L[i], T_i)
-            _compose(frames[i], T_i, frames[i + 1])
+            compose(frames[i], T_i, frames[i + 1])
         if not moment_solve_into(
             frames, uv, L, c, dM_out[k, c], form, nodes, weights, T_i, T_sub, t_loc[k], t_base[k]
         ):
@@ -458,5 +458,5 @@ def moment_from_q(
     T_i = np.empty((4, 4))
     for i in range(c + 1):
         unit_transform_uv(uv[i, 0], uv[i, 1], L[i], T_i)
-        _compose(frames[i], T_i, frames[i + 1])
+        compose(frames[i], T_i, frames[i + 1])
     return moment_solve(frames, uv, L, c, dM_c, form, nodes, weights)

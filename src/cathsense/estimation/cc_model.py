@@ -11,10 +11,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from cathsense._kernels import mean as mk
 from cathsense.estimation.observation import LoadSensitivity
 from cathsense.kinematics import forward, uv_from_q
 from cathsense.robot import Robot
-from cathsense.statics import _mean_kernels as mk
 from cathsense.statics.quasistatic import GL_NODES, GL_WEIGHTS, LoadForm, form_code
 
 FloatArray = NDArray[np.float64]

@@ -20,12 +20,12 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from cathsense._kernels import kinematics as kk
 from cathsense.estimation import _cc_kernels as ck
 from cathsense.estimation.cc_model import ConstantCurvatureObservation
 from cathsense.estimation.friction import FrictionCompensation, FrictionState
 from cathsense.estimation.observation import LoadSensitivity, ObservationModel
 from cathsense.estimation.solve import solve_point_force, solve_pure_moment
-from cathsense.kinematics import _kernels as kk
 from cathsense.robot import Robot
 from cathsense.statics import QuasiStaticModel, driving_moments
 from cathsense.statics.quasistatic import GL_NODES, GL_WEIGHTS, form_code

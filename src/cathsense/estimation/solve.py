@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from cathsense._kernels.mean import point_pose
 from cathsense.estimation.observation import LoadSensitivity
-from cathsense.statics._mean_kernels import point_pose
 
 FloatArray = NDArray[np.float64]
 SensFn = Callable[[int, float], LoadSensitivity]

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cathsense.kinematics import _kernels
+from cathsense._kernels import kinematics as _kernels
 from cathsense.robot import Robot
 
 FloatArray = NDArray[np.float64]

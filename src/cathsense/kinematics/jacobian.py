@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cathsense.kinematics import _kernels
+from cathsense._kernels import kinematics as _kernels
 from cathsense.kinematics.forward import forward_uv, uv_from_q
 from cathsense.robot import Robot
 

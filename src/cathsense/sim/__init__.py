@@ -3,11 +3,11 @@
 Stands in for the article's FEM (PHYSICS.md §6). Pure core: numpy/numba only, no I/O.
 """
 
-from cathsense.sim.friction import FrictionState
 from cathsense.sim.loads import CylinderWall, Plane, PointLoad, Sphere
 from cathsense.sim.model import SimOptions
 from cathsense.sim.results import (
     ConvergenceError,
+    FrictionState,
     ImpossibleRequestError,
     LoadReport,
     SimResult,

@@ -36,38 +36,20 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
-from cathsense.sim.results import SimResult, SimulationError
-
-if TYPE_CHECKING:
-    from cathsense.sim.solve import Problem, Simulator
+from cathsense.sim.model import SimOptions
+from cathsense.sim.problem import Problem
+from cathsense.sim.results import FrictionState, SimResult, SimulationError
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+# one motors-hold solve of a problem: (problem, initial guess, warm start) -> result
+RunFn = Callable[[Problem, Callable[[], FloatArray], bool], SimResult]
 MAX_ROUNDS = 12
 SWITCH_RTOL = 1e-9
-
-
-@dataclass(frozen=True)
-class FrictionState:
-    """The cables' friction state after a motors-hold solve, for the next one.
-
-    tension_end_N, tension_motor_N (N, 3); wrap_rad (N, 3) the wrap angles Θ_ij; mode (N, 3):
-    +1 sliding towards the motor, −1 sliding away, 0 stuck; unstretched_inside_m (N, 3) λ, the
-    unstretched cable length inside the robot (the slip is its change); slip_m (N, 3) the
-    change of λ over this solve (> 0: drawn into the robot).
-    """
-
-    tension_end_N: FloatArray
-    tension_motor_N: FloatArray
-    wrap_rad: FloatArray
-    mode: IntArray
-    unstretched_inside_m: FloatArray
-    slip_m: FloatArray
 
 
 def wrap_angles(q: FloatArray, shaft_wrap_rad: float) -> FloatArray:
@@ -77,15 +59,14 @@ def wrap_angles(q: FloatArray, shaft_wrap_rad: float) -> FloatArray:
 
 
 def split_cable(
-    sim: Simulator, prob: Problem, res: SimResult, mode: IntArray, lam_prev: FloatArray
+    cable: CableParams, prob: Problem, res: SimResult, mode: IntArray, lam_prev: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(λ inside (N, 3), motor-side tensions (N, 3), wrap angles (N, 3)) of a solved hold.
 
     Stuck cables keep λ_prev exactly (the solve held it); sliding ones take λ from the solved
     path and end tension, and their motor side from the capstan ratio.
     """
-    EA, routed = sim.kp.sc[3], sim.kp.sc[4]
-    opt = sim.options
+    EA, routed, opt = cable.axial_stiffness_N, cable.routed_length_m, cable.options
     wrap = wrap_angles(res.q, opt.shaft_wrap_rad)
     free = prob.mot[:, :, 0]
     T = res.tensions_N
@@ -124,15 +105,27 @@ def next_modes(
     return new
 
 
+@dataclass(frozen=True)
+class CableParams:
+    """What the friction policy needs of the robot's cables: EA (N), the motor-side routed
+    length ℓ_routed (m), the simulator's options (wrap of the shaft, μ_s, μ_k)."""
+
+    axial_stiffness_N: float
+    routed_length_m: float
+    options: SimOptions
+
+
 def solve_with_friction(
-    sim: Simulator,
+    run: RunFn,
+    cable: CableParams,
+    n_units: int,
     prob: Problem,
     guess: Callable[[], FloatArray],
     warm: bool,
     previous: FrictionState | None,
 ) -> SimResult:
     """The motors hold with capstan friction: the active-set loop of the module docstring."""
-    N = sim.robot.n_units
+    N = n_units
     if previous is None:
         mode = np.ones((N, 3), dtype=np.int64)
         lam_prev = np.full((N, 3), np.nan)
@@ -150,15 +143,21 @@ def solve_with_friction(
         mot[:, :, 1] = mode
         mot[:, :, 2] = np.nan_to_num(lam_prev, nan=1.0)  # read by stuck cables only
         step = dataclasses.replace(prob, mot=mot)
-        res = sim._run(step, guess, warm)
-        lam, T_motor, wrap = split_cable(sim, step, res, mode, lam_prev)
+        res = run(step, guess, warm)
+        lam, T_motor, wrap = split_cable(cable, step, res, mode, lam_prev)
         if previous is None:
             slip = np.zeros((N, 3))
             new = mode  # no history: the cables were just reeled in
         else:
             slip = lam - lam_prev
             new = next_modes(
-                mode, res.tensions_N, T_motor, wrap, slip, slip_tol, sim.options.friction_mu_static
+                mode,
+                res.tensions_N,
+                T_motor,
+                wrap,
+                slip,
+                slip_tol,
+                cable.options.friction_mu_static,
             )
         if np.array_equal(new, mode):
             state = FrictionState(res.tensions_N.copy(), T_motor, wrap, mode.copy(), lam, slip)

@@ -21,10 +21,11 @@ from cathsense.estimation.observation import LoadSensitivity
 from cathsense.robot import Robot
 from cathsense.sim.loads import PointLoad
 from cathsense.sim.model import SimOptions
+from cathsense.sim.problem import Problem
 from cathsense.sim.results import SimResult, SimulationError
 from cathsense.sim.rod import NB, rk4_step
 from cathsense.sim.shoot import joint_uv, tensions_from_x
-from cathsense.sim.solve import Problem, Simulator
+from cathsense.sim.solve import Simulator
 
 FloatArray = NDArray[np.float64]
 
@@ -132,7 +133,7 @@ class Linearisation:
         fs, Lt = float(kp.sc[0]), float(kp.sc[1])
         self.T = tensions_from_x(x, 1, prob.up, kp.phi, prob.Tg, kp.sc)
         Y = sim.states(prob)
-        f, jac = sim._funcs(prob, Y)
+        f, jac = sim.kernel_funcs(prob, Y)
         self.Jx = jac(x, True, 1e-5)
         f(x)  # after the Jacobian, which shoots through the same buffer
         self.Y = Y
@@ -196,7 +197,8 @@ def linearise(sim: Simulator, q: FloatArray, loads: tuple[PointLoad, ...] = ()) 
     res = sim.solve_joints(q, loads)
     prob = sim.last_problem
     assert prob is not None
-    x = sim._warm[1][0]
+    x = sim.warm_solution("joints")
+    assert x is not None
     return Linearisation(sim, res, prob, x)
 
 

@@ -3,20 +3,19 @@
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
 from cathsense.kinematics import joints_from_rotation
+from cathsense.robot import Robot
+from cathsense.sim.problem import KernelParams, Problem
 from cathsense.sim.results import ContactReport, ContactState, LoadReport, SimResult
 from cathsense.sim.rod import contact_force, contact_normal, friction_force, solve_uv
 from cathsense.sim.shoot import tensions_from_x
 from cathsense.statics import driving_moments
-
-if TYPE_CHECKING:
-    from cathsense.sim.solve import Problem, Simulator
 
 FloatArray = NDArray[np.float64]
 
@@ -111,9 +110,9 @@ def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 def build_result(
-    sim: Simulator, prob: Problem, x: FloatArray, Y: FloatArray, out: Any
+    robot: Robot, kp: KernelParams, prob: Problem, x: FloatArray, Y: FloatArray, out: Any
 ) -> SimResult:
-    robot, kp, g = sim.robot, sim.kp, prob.grid
+    g = prob.grid
     N = robot.n_units
     T = tensions_from_x(x, prob.mode, prob.up, kp.phi, prob.Tg, kp.sc)
     R = Y[:, 3:12].reshape(-1, 3, 3)

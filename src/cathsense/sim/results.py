@@ -3,17 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from cathsense.errors import CathsenseError
 
-if TYPE_CHECKING:
-    from cathsense.sim.friction import FrictionState
-
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 
 class SimulationError(CathsenseError, ValueError):
@@ -87,6 +84,24 @@ class ContactState:
 
     s_m: FloatArray
     anchors_m: FloatArray
+
+
+@dataclass(frozen=True)
+class FrictionState:
+    """The cables' friction state after a motors-hold solve, for the next one.
+
+    tension_end_N, tension_motor_N (N, 3); wrap_rad (N, 3) the wrap angles Θ_ij; mode (N, 3):
+    +1 sliding towards the motor, −1 sliding away, 0 stuck; unstretched_inside_m (N, 3) λ, the
+    unstretched cable length inside the robot (the slip is its change); slip_m (N, 3) the
+    change of λ over this solve (> 0: drawn into the robot).
+    """
+
+    tension_end_N: FloatArray
+    tension_motor_N: FloatArray
+    wrap_rad: FloatArray
+    mode: IntArray
+    unstretched_inside_m: FloatArray
+    slip_m: FloatArray
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,13 +22,15 @@ from numpy.typing import NDArray
 from cathsense.kinematics import arc_points, cable_pulls, forward, joints_from_pulls
 from cathsense.robot import Robot
 from cathsense.sim import model as mdl
-from cathsense.sim.friction import FrictionState, solve_with_friction
-from cathsense.sim.loads import Grid, Obstacle, PointLoad, build_grid, obstacle_rows, pack_loads
+from cathsense.sim.friction import CableParams, solve_with_friction
+from cathsense.sim.loads import Obstacle, PointLoad, build_grid, obstacle_rows, pack_loads
 from cathsense.sim.newton import NewtonOutcome, newton_broyden
 from cathsense.sim.post import build_result, node_weights
+from cathsense.sim.problem import MODES, Problem, kernel_params
 from cathsense.sim.results import (
     ContactState,
     ConvergenceError,
+    FrictionState,
     ImpossibleRequestError,
     SimResult,
 )
@@ -37,26 +39,6 @@ from cathsense.sim.shoot import jacobian, residual
 from cathsense.statics import QuasiStaticModel, joints_from_tensions
 
 FloatArray = NDArray[np.float64]
-MODES = {"tensions": 0, "joints": 1, "motors": 2}
-
-
-@dataclass(frozen=True)
-class Problem:
-    """Everything one shooting residual needs (kernel arrays)."""
-
-    mode: int
-    up: FloatArray
-    Tg: FloatArray
-    target: FloatArray
-    mot: FloatArray
-    grid: Grid
-    obs: FloatArray
-    lloc: NDArray[np.int64]
-    lflt: FloatArray
-    loads: tuple[PointLoad, ...]
-    obstacles: tuple[Obstacle, ...]
-    # (K+1, 4) obstacle-friction anchors and node weights (cathsense.sim.rod); (0, 4): none
-    fric: FloatArray = field(default_factory=lambda: np.zeros((0, 4)))
 
 
 PreviousContact = SimResult | ContactState | None
@@ -68,7 +50,7 @@ class Simulator:
     def __init__(self, robot: Robot, options: mdl.SimOptions | None = None) -> None:
         self.robot = robot
         self.options = options or mdl.SimOptions()
-        self.kp = mdl.kernel_params(robot, self.options)
+        self.kp = kernel_params(robot, self.options)
         self._warm: dict[int, tuple[FloatArray, FloatArray]] = {}
         self.last_problem: Problem | None = None
 
@@ -166,7 +148,10 @@ class Simulator:
             return x0
 
         if self.options.friction:
-            res = solve_with_friction(self, prob, guess, warm, previous)
+            cable = CableParams(float(self.kp.sc[3]), float(self.kp.sc[4]), self.options)
+            res = solve_with_friction(
+                self._run, cable, self.robot.n_units, prob, guess, warm, previous
+            )
         else:
             res = self._run(prob, guess, warm)
         neg = np.argwhere(res.tensions_N < 0.0)
@@ -307,7 +292,8 @@ class Simulator:
             x[6:] = M.reshape(-1) / (fs * Lt)
         return x
 
-    def _funcs(self, prob: Problem, Y: FloatArray):  # type: ignore[no-untyped-def]
+    def kernel_funcs(self, prob: Problem, Y: FloatArray):  # type: ignore[no-untyped-def]
+        """(residual f(x), Jacobian jac(x)) of ``prob``, shooting through the states Y."""
         kp, g = self.kp, prob.grid
         # fmt: off
         args = (prob.mode, prob.up, kp.phi, kp.rm, prob.Tg, prob.target, prob.mot, kp.sc, g.s,
@@ -326,13 +312,19 @@ class Simulator:
 
         return f, jac
 
+    def warm_solution(self, mode: str) -> FloatArray | None:
+        """The last converged unknowns x of the hold ``mode`` ("tensions", "joints",
+        "motors"), or None."""
+        w = self._warm.get(MODES[mode])
+        return None if w is None else w[0].copy()
+
     def states(self, prob: Problem) -> FloatArray:
         extra = 6 if prob.grid.dnode.size else 0  # a span's cable resultant (disks.py)
         return np.empty((prob.grid.s.size, NB + 3 * self.robot.n_units + extra))
 
     def _run(self, prob: Problem, guess: Callable[[], FloatArray], warm: bool) -> SimResult:
         Y = self.states(prob)
-        f, jac = self._funcs(prob, Y)
+        f, jac = self.kernel_funcs(prob, Y)
         opt = self.options
         cold = not (warm and prob.mode in self._warm)
         if not cold:
@@ -356,7 +348,7 @@ class Simulator:
             f(out.x)  # the FD shots went through Y: leave it at the solution again
         self._warm[prob.mode] = (out.x.copy(), out.J.copy())
         self.last_problem = prob
-        return build_result(self, prob, out.x, Y, out)
+        return build_result(self.robot, self.kp, prob, out.x, Y, out)
 
     def _continuation(self, prob: Problem, x0: FloatArray, Y: FloatArray) -> NewtonOutcome | None:
         """Ramp loads and actuation from a tenth to full, each step warm from the last."""
@@ -364,7 +356,7 @@ class Simulator:
         out = None
         for t in np.linspace(0.1, 1.0, 10):
             step = replace(prob, lflt=prob.lflt * t, Tg=prob.Tg * t, target=prob.target * t)
-            f, jac = self._funcs(step, Y)
+            f, jac = self.kernel_funcs(step, Y)
             out = newton_broyden(f, jac, x, J, self.options.tol, self.options.max_iter)
             if not out.converged:
                 return None

@@ -19,9 +19,9 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from cathsense._kernels import mean as mk
 from cathsense.kinematics import forward, uv_from_q
 from cathsense.robot import Robot
-from cathsense.statics import _mean_kernels as mk
 from cathsense.statics.cables import driving_moments, tensions_from_moments
 from cathsense.statics.loads import PointLoad, gravity_loads
 

@@ -61,7 +61,7 @@ def unit_transform_uv(u: float, v: float, L: float, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def _compose(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
+def compose(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
     """out = A·B for homogeneous (4, 4) transforms (last row fixed)."""
     for r in range(3):
         a0 = A[r, 0]
@@ -90,7 +90,7 @@ def forward_uv(uv: np.ndarray, L: np.ndarray, T_0: np.ndarray) -> np.ndarray:
         out[b, 0] = T_0
         for i in range(N):
             unit_transform_uv(uv[b, i, 0], uv[b, i, 1], L[i], T_i)
-            _compose(out[b, i], T_i, out[b, i + 1])
+            compose(out[b, i], T_i, out[b, i + 1])
     return out
 
 
@@ -149,5 +149,5 @@ def forward_q(q: np.ndarray, L: np.ndarray, T_0: np.ndarray) -> np.ndarray:
             a = q[b, i, 0]
             beta = q[b, i, 1]
             unit_transform_uv(beta * math.cos(a), beta * math.sin(a), L[i], T_i)
-            _compose(out[b, i], T_i, out[b, i + 1])
+            compose(out[b, i], T_i, out[b, i + 1])
     return out

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from cathsense.kinematics._kernels import _compose, unit_transform_uv
+from cathsense._kernels.kinematics import compose, unit_transform_uv
 
 FORM_MEAN = 0
 FORM_BASE = 1
@@ -29,7 +29,7 @@ def point_pose(
     """Pose (4, 4) in frame {0} of the cross-section at fraction σ of unit c."""
     T_sub = np.empty((4, 4))
     unit_transform_uv(sigma * uv[c, 0], sigma * uv[c, 1], sigma * L[c], T_sub)
-    _compose(frames[c], T_sub, out)
+    compose(frames[c], T_sub, out)
 
 
 @njit(cache=True)
@@ -74,7 +74,7 @@ def load_sensitivity(
             else:
                 tau = nodes[k] * frac
                 unit_transform_uv(tau * uv[i, 0], tau * uv[i, 1], tau * L[i], T_sub)
-                _compose(frames[i], T_sub, T_s)
+                compose(frames[i], T_sub, T_s)
                 w = weights[k] * frac
             a0 = pc0 - T_s[0, 3]
             a1 = pc1 - T_s[1, 3]
