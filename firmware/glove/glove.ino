@@ -1,7 +1,10 @@
 // cathsense reference glove firmware: six vibrotactile channels on an ESP32 (Arduino core 3.x).
 //
-// Implements docs/glove-protocol.md (codec in glove_protocol.c, shared byte for byte with
-// the Python host and tested on the host). Select the driver at compile time:
+// Implements docs/glove-protocol.md. The protocol (codec glove_protocol.c, device behaviour
+// glove_core.c) is portable C shared with the Cortex-M board layer in mps2/, which
+// tests/glove/test_firmware_qemu.py builds with gcc-arm-none-eabi and runs under QEMU;
+// this sketch is only the ESP32 board layer: clock, UART and motor drivers.
+// Select the driver at compile time:
 //   -DGLOVE_DRIVER_ERM        PWM-driven ERM motors (through a MOSFET/driver per channel)
 //   -DGLOVE_DRIVER_LRA        DRV2605L LRA drivers, one per channel behind a TCA9548A mux
 //   -DGLOVE_DRIVER_VOICECOIL  voice-coil tactors: PWM carrier -> RC low-pass -> amplifier
@@ -10,28 +13,23 @@
 // version matches.
 #include <Arduino.h>
 
-#include "glove_protocol.h"
+#include "glove_core.h"
 
 #if !defined(GLOVE_DRIVER_ERM) && !defined(GLOVE_DRIVER_LRA) && !defined(GLOVE_DRIVER_VOICECOIL)
 #define GLOVE_DRIVER_ERM
 #endif
 
 static const uint32_t BAUD = 1000000;
-static const uint32_t WATCHDOG_MS = 100;
 // Channel order is the host's MOTOR_NAMES: palm_centre, index_fingertip, little_finger_root,
 // thumb_root, middle_finger_root, thenar_eminence.
 static const uint8_t PINS[GLOVE_CHANNELS] = {25, 26, 27, 14, 12, 13};
 
-static glove_decoder_t decoder;
-static uint8_t amp[GLOVE_CHANNELS];      // applied amplitude 0..255
-static uint16_t freq_dHz[GLOVE_CHANNELS];  // applied frequency, 0.1 Hz
-static bool ready = false, watchdog = false, rejected = false;
-static uint32_t last_valid_ms = 0;
-static uint16_t tx_seq = 0;
+static glove_core_t core;
 
 // ---------------------------------------------------------------------------------------
 #if defined(GLOVE_DRIVER_ERM)
 static const uint8_t ACTUATOR = GLOVE_ACT_ERM;
+static const uint16_t MAX_FREQ_DHZ = 0;  // the frequency is ignored: nothing to refuse
 // ERMs take a DC level: PWM at 20 kHz (inaudible), 8-bit duty = amplitude. The frequency
 // field is ignored: an ERM's frequency follows its voltage.
 static void driver_begin() {
@@ -46,6 +44,7 @@ static void driver_tick() {}
 #elif defined(GLOVE_DRIVER_LRA)
 #include <Wire.h>
 static const uint8_t ACTUATOR = GLOVE_ACT_LRA;
+static const uint16_t MAX_FREQ_DHZ = 0;  // the frequency is ignored: nothing to refuse
 static const uint8_t TCA9548A = 0x70, DRV2605L = 0x5A;
 // DRV2605L registers (datasheet SLOS854): MODE, RTP input, library, feedback, control 3.
 static const uint8_t R_MODE = 0x01, R_RTP = 0x02, R_LIB = 0x03, R_FEEDBACK = 0x1A,
@@ -86,6 +85,7 @@ static void driver_tick() {}
 
 #elif defined(GLOVE_DRIVER_VOICECOIL)
 static const uint8_t ACTUATOR = GLOVE_ACT_VOICE_COIL;
+static const uint16_t MAX_FREQ_DHZ = 10000;  // 1000.0 Hz: far below the DDS's 5 kHz Nyquist
 // A 156 kHz, 8-bit PWM carrier per channel; a 10 kHz timer interrupt updates each duty
 // from a phase accumulator (DDS) so the RC low-pass (e.g. 1 kOhm / 10 nF, fc = 16 kHz)
 // leaves a sine of the commanded frequency and amplitude for the audio amplifier.
@@ -120,96 +120,27 @@ static void driver_tick() {}
 #endif
 // ---------------------------------------------------------------------------------------
 
-static void apply_all(const uint16_t *f, const uint8_t *a) {
-    for (int c = 0; c < GLOVE_CHANNELS; c++) {
-        freq_dHz[c] = f[c];
-        amp[c] = a[c];
-        driver_apply(c, f[c], a[c]);
-    }
+static void board_apply(void *, const uint16_t *f_dHz, const uint8_t *a) {
+    for (int c = 0; c < GLOVE_CHANNELS; c++) driver_apply(c, f_dHz[c], a[c]);
 }
 
-static void all_off() {
-    static const uint16_t f0[GLOVE_CHANNELS] = {0};
-    static const uint8_t a0[GLOVE_CHANNELS] = {0};
-    apply_all(f0, a0);
+static size_t board_tx_space(void *) {
+    int n = Serial.availableForWrite();
+    return n > 0 ? (size_t)n : 0;
 }
 
-static void send_frame(uint8_t type, const uint8_t *payload, uint8_t len) {
-    uint8_t out[GLOVE_MAX_FRAME];
-    size_t n = glove_encode_frame(type, tx_seq++, micros(), payload, len, out);
-    if (n && Serial.availableForWrite() >= (int)n) Serial.write(out, n);  // never block
-}
-
-static void send_telemetry(const glove_frame_t *f) {
-    uint8_t p[9 + GLOVE_CHANNELS];
-    uint8_t flags = (ready ? GLOVE_FLAG_READY : 0) | (watchdog ? GLOVE_FLAG_WATCHDOG : 0) |
-                    (rejected ? GLOVE_FLAG_REJECTED : 0);
-    p[0] = (uint8_t)(f->seq & 0xFF);
-    p[1] = (uint8_t)(f->seq >> 8);
-    for (int k = 0; k < 4; k++) p[2 + k] = (uint8_t)(f->timestamp_us >> (8 * k));
-    p[6] = flags;
-    p[7] = (uint8_t)(decoder.crc_errors & 0xFF);
-    p[8] = (uint8_t)(decoder.crc_errors >> 8);
-    for (int c = 0; c < GLOVE_CHANNELS; c++) p[9 + c] = amp[c];
-    send_frame(GLOVE_TELEMETRY, p, sizeof p);
-}
-
-static void handle(const glove_frame_t *f) {
-    last_valid_ms = millis();
-    watchdog = false;
-    rejected = false;
-    switch (f->type) {
-        case GLOVE_HELLO: {
-            ready = f->payload[0] == GLOVE_VERSION_MAJOR;
-            all_off();
-            const uint8_t ack[4] = {GLOVE_VERSION_MAJOR, GLOVE_VERSION_MINOR, GLOVE_CHANNELS,
-                                    ACTUATOR};
-            send_frame(GLOVE_HELLO_ACK, ack, sizeof ack);
-            return;
-        }
-        case GLOVE_COMMAND:
-            if (ready) {
-                uint16_t fq[GLOVE_CHANNELS];
-                uint8_t aq[GLOVE_CHANNELS];
-                for (int c = 0; c < GLOVE_CHANNELS; c++) {
-                    fq[c] = (uint16_t)(f->payload[3 * c] | (f->payload[3 * c + 1] << 8));
-                    aq[c] = f->payload[3 * c + 2];
-                }
-                apply_all(fq, aq);
-            } else {
-                rejected = true;
-            }
-            break;
-        case GLOVE_ALL_OFF:
-            all_off();
-            break;
-        case GLOVE_HEARTBEAT:
-            break;
-        default:
-            rejected = true;  // a device-to-host type
-            break;
-    }
-    send_telemetry(f);
-}
+static void board_tx(void *, const uint8_t *data, size_t len) { Serial.write(data, len); }
 
 void setup() {
     driver_begin();
-    all_off();
-    glove_decoder_init(&decoder);
+    const glove_board_t board = {board_apply, board_tx_space, board_tx, nullptr};
+    glove_core_init(&core, &board, ACTUATOR, MAX_FREQ_DHZ, millis());  // all motors off
     Serial.setRxBufferSize(1024);
     Serial.begin(BAUD);
-    last_valid_ms = millis();
-    watchdog = true;  // nothing valid yet: motors are off
 }
 
 void loop() {
-    glove_frame_t f;
-    while (Serial.available() > 0) {
-        if (glove_decoder_feed(&decoder, (uint8_t)Serial.read(), &f)) handle(&f);
-    }
-    if (!watchdog && millis() - last_valid_ms >= WATCHDOG_MS) {
-        all_off();
-        watchdog = true;
-    }
+    while (Serial.available() > 0) glove_core_rx(&core, (uint8_t)Serial.read(), millis(), micros());
+    glove_core_tick(&core, millis());
     driver_tick();
 }

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import click
@@ -61,9 +60,15 @@ def test_cmd(
     pulse_ms: float,
     gap_ms: float,
 ) -> None:
-    """Pulse each motor in turn and report the device's telemetry as JSON."""
+    """Pulse each motor in turn and report what the device applied, as JSON.
+
+    A motor is ok only when its command was acknowledged (not REJECTED), every reply
+    during the pulse showed it at the commanded level and the others off, no fault,
+    reconnect or watchdog trip interrupted it, and it was off afterwards.
+    """
     from cathsense.devices.glove import GloveError, open_glove
-    from cathsense.render import MOTOR_NAMES, calibration_sequence, get_profile
+    from cathsense.devices.glove.pulse_test import run_pulse_test
+    from cathsense.render import calibration_sequence, get_profile
 
     if sum((port is not None, sim, emulator)) != 1:
         raise CLIError("give exactly one of --port PORT, --sim or --emulator")
@@ -75,39 +80,23 @@ def test_cmd(
     try:
         if emulator:
             from cathsense.devices.glove.emulator import GloveEmulator
+            from cathsense.devices.glove.protocol import actuator_for_profile
 
-            emu = GloveEmulator().start()
+            emu = GloveEmulator(actuator=actuator_for_profile(profile)).start()
             port = emu.port
-        device = open_glove("sim") if sim else open_glove("serial", port=port, baudrate=baudrate)
+        device = (
+            open_glove("sim")
+            if sim
+            else open_glove("serial", port=port, baudrate=baudrate, actuator=profile)
+        )
     except GloveError as exc:
         if emu is not None:
             emu.stop()
-        raise CLIError(str(exc)) from None
-    report: list[dict[str, Any]] = []
+        msg = f"{exc} (--profile {profile})" if "actuator" in str(exc) else str(exc)
+        raise CLIError(msg) from None
     try:
         with device:
-            for p in pulses:
-                device.send(p.command)
-                tel = device.wait_ack(0.5)
-                rtt = getattr(device, "rtt_s", None)
-                time.sleep(p.duration_s)
-                device.all_off()
-                off = device.wait_ack(0.5)
-                applied = tel.amplitudes[p.channel] / 255 if tel is not None else None
-                report.append(
-                    {
-                        "name": MOTOR_NAMES[p.channel],
-                        "commanded_amplitude": p.level,
-                        "frequency_Hz": p.command.frequency_Hz[p.channel],
-                        "acknowledged": tel is not None,
-                        "applied_amplitude": applied,
-                        "others_off": tel is not None
-                        and all(a == 0 for c, a in enumerate(tel.amplitudes) if c != p.channel),
-                        "off_after_pulse": off is not None and not any(off.amplitudes),
-                        "rtt_ms": None if rtt is None or tel is None else round(rtt * 1e3, 3),
-                    }
-                )
-                time.sleep(gap_ms * 1e-3)
+            report = run_pulse_test(device, pulses, gap_ms * 1e-3)
             info = device.info()
             last = device.telemetry()
     except GloveError as exc:
@@ -115,20 +104,17 @@ def test_cmd(
     finally:
         if emu is not None:
             emu.stop()
-    ok = all(
-        r["acknowledged"]
-        and r["others_off"]
-        and r["off_after_pulse"]
-        and abs(r["applied_amplitude"] - r["commanded_amplitude"]) <= 0.5 / 255 + 1e-9
-        for r in report
-    )
+    ok = bool(report) and all(r["ok"] for r in report)
+    stats = info.get("stats", {})
     emit_json(
         {
             "device": info,
             "crc_errors_at_device": None if last is None else last.crc_errors,
+            "host_rx_errors": stats.get("rx_errors"),
             "motors": report,
             "ok": ok,
         }
     )
     if not ok:
-        raise CLIError("glove test failed: some motor was not acknowledged as commanded")
+        bad = ", ".join(r["name"] for r in report if not r["ok"])
+        raise CLIError(f"glove test failed: not applied as commanded: {bad}")

@@ -39,8 +39,11 @@ class GloveDevice(Closeable):
         """The device's latest acknowledgement/state, if it reports one."""
         return None
 
-    def wait_ack(self, timeout_s: float = 0.5) -> Telemetry | None:
-        """Block until the device acknowledges the last frame sent (None on timeout)."""
+    def wait_ack(self, timeout_s: float = 0.5, seq: int | None = None) -> Telemetry | None:
+        """Block until the device answers frame ``seq`` (default the last sent) or a later one.
+
+        None on timeout; a reply with ``.rejected`` set means the frame was refused.
+        """
         return self.telemetry()
 
     @property

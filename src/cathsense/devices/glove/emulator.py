@@ -1,9 +1,16 @@
 """A glove device emulated in Python on a pseudo-terminal (tests and ``glove test --emulator``).
 
-It implements the device side of docs/glove-protocol.md exactly as the firmware
-does: HELLO → HELLO_ACK (ready if the major version matches), COMMAND applied only
-when ready, ALL_OFF, HEARTBEAT, a TELEMETRY reply to each valid host frame, and the
-watchdog that switches all motors off when no valid frame came for 100 ms.
+It implements the device side of docs/glove-protocol.md exactly as the firmware's
+``glove_core.c`` does: HELLO → HELLO_ACK (ready if the major version matches), COMMAND
+applied only when ready and in range, ALL_OFF, HEARTBEAT, a TELEMETRY reply to each
+valid host frame, and the watchdog (started at power-up, fed by every valid frame) that
+switches all motors off after 100 ms of silence and latches WATCHDOG until the next
+HELLO, ALL_OFF or applied COMMAND has been answered.
+
+Fault injection for tests: ``n_channels`` (what HELLO_ACK reports), ``dead_channels``
+(drivers that fail: the device applies, and reports, 0 there), ``corrupt_reply`` (a
+predicate on the host frame; its reply goes out with a bad CRC) and ``inject`` (raw
+bytes to the host).
 
 The host opens ``emulator.port`` with pyserial, so the real serial stack carries
 the bytes. With ``link`` set, the port is a symlink to the pty (as udev's
@@ -19,6 +26,7 @@ import select
 import threading
 import time
 import tty
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,6 +51,8 @@ from cathsense.devices.glove.protocol import (
 )
 
 WATCHDOG_S = 0.1
+#: The reference voice-coil device refuses a COMMAND above 1000.0 Hz on a channel that is on.
+VOICE_COIL_MAX_FREQUENCY_DHZ = 10_000
 
 
 @dataclass(frozen=True)
@@ -64,17 +74,28 @@ class GloveEmulator:
         actuator: Actuator = Actuator.VOICE_COIL,
         version: tuple[int, int] = PROTOCOL_VERSION,
         watchdog_s: float = WATCHDOG_S,
+        n_channels: int = N_CHANNELS,
+        max_frequency_dHz: int | None = None,
+        dead_channels: Collection[int] = (),
+        corrupt_reply: Callable[[Frame], bool] | None = None,
     ) -> None:
         self.link = Path(link) if link is not None else None
         self.actuator = actuator
         self.version = version
         self.watchdog_s = watchdog_s
+        self.n_channels = n_channels
+        if max_frequency_dHz is None and actuator == Actuator.VOICE_COIL:
+            max_frequency_dHz = VOICE_COIL_MAX_FREQUENCY_DHZ
+        self.max_frequency_dHz = max_frequency_dHz
+        self.dead_channels = frozenset(dead_channels)
+        self.corrupt_reply = corrupt_reply
         self.decoder = FrameDecoder()
         self.amplitudes: tuple[int, ...] = (0,) * N_CHANNELS
         self.frequencies_dHz: tuple[int, ...] = (0,) * N_CHANNELS
         self.ready = False
-        self.watchdog_tripped = False
-        self.rejected = False
+        self.watchdog_tripped = False  # the WATCHDOG flag
+        self._armed = True  # the watchdog timer runs
+        self.watchdog_trips = 0
         self.events: list[Event] = []
         self.frames: list[Frame] = []
         self.dropped_tx = 0
@@ -104,6 +125,7 @@ class GloveEmulator:
             os.symlink(self.slave_name, tmp)
             os.replace(tmp, self.link)
         self._running = True
+        self._t0 = self._last_valid = time.monotonic()  # power-up: clock epoch, watchdog starts
         self._thread = threading.Thread(target=self._run, name="glove-emulator", daemon=True)
         self._thread.start()
         return self
@@ -132,56 +154,67 @@ class GloveEmulator:
 
     # --- device behaviour -----------------------------------------------------------------
 
+    def inject(self, data: bytes) -> None:
+        """Write raw bytes to the host (garbage, truncated or foreign frames)."""
+        os.write(self._master, data)
+
     def _apply(self, kind: str, amps: tuple[int, ...], freqs: tuple[int, ...]) -> None:
+        amps = tuple(0 if c in self.dead_channels else a for c, a in enumerate(amps))
         with self._lock:
             self.amplitudes = amps
             self.frequencies_dHz = freqs
             self.events.append(Event(time.monotonic(), kind, amps, freqs))
 
-    def _reply(self, ftype: MsgType, payload: bytes) -> None:
+    def _reply(self, ftype: MsgType, payload: bytes, answering: Frame) -> None:
+        # Timestamps count µs since power-up (start()), as the firmware's micros().
         ts = int((time.monotonic() - self._t0) * 1e6) & 0xFFFFFFFF
         data = encode_frame(Frame(ftype, self._seq, ts, payload))
         self._seq = (self._seq + 1) & 0xFFFF
+        if self.corrupt_reply is not None and self.corrupt_reply(answering):
+            data = data[:-2] + bytes([data[-2] ^ 0x01]) + data[-1:]  # the CRC no longer matches
         try:
             os.write(self._master, data)
         except (BlockingIOError, OSError):
             self.dropped_tx += 1  # like a UART with nobody listening
 
-    def _flags(self) -> int:
-        return (
-            (FLAG_READY if self.ready else 0)
-            | (FLAG_WATCHDOG if self.watchdog_tripped else 0)
-            | (FLAG_REJECTED if self.rejected else 0)
-        )
-
     def _handle(self, f: Frame) -> None:
         self.frames.append(f)
-        self._last_valid = time.monotonic()
-        self.watchdog_tripped = False
-        self.rejected = False
+        self._last_valid = time.monotonic()  # every valid frame feeds it, refused ones too
+        self._armed = True
+        rejected = clears = False
         if f.type == MsgType.HELLO:
             major, _minor = unpack_hello(f.payload)
             self.ready = major == self.version[0]
-            ack = HelloAck(self.version, N_CHANNELS, int(self.actuator))
-            self._reply(MsgType.HELLO_ACK, pack_hello_ack(ack))
+            self.watchdog_tripped = False
             self._apply("hello", (0,) * N_CHANNELS, (0,) * N_CHANNELS)
+            ack = HelloAck(self.version, self.n_channels, int(self.actuator))
+            self._reply(MsgType.HELLO_ACK, pack_hello_ack(ack), f)
             return
         if f.type == MsgType.COMMAND:
-            if self.ready:
-                vals = f.payload
-                freqs = tuple(vals[3 * c] | vals[3 * c + 1] << 8 for c in range(N_CHANNELS))
-                amps = tuple(vals[3 * c + 2] for c in range(N_CHANNELS))
+            vals = f.payload
+            freqs = tuple(vals[3 * c] | vals[3 * c + 1] << 8 for c in range(N_CHANNELS))
+            amps = tuple(vals[3 * c + 2] for c in range(N_CHANNELS))
+            fmax = self.max_frequency_dHz
+            rejected = not self.ready or (
+                fmax is not None and any(a and fq > fmax for a, fq in zip(amps, freqs, strict=True))
+            )
+            if not rejected:  # all six at once, or nothing
                 self._apply("command", amps, freqs)
-            else:
-                self.rejected = True
+                clears = True
         elif f.type == MsgType.ALL_OFF:
             self._apply("all_off", (0,) * N_CHANNELS, (0,) * N_CHANNELS)
+            clears = True
         elif f.type != MsgType.HEARTBEAT:
-            self.rejected = True  # a device-to-host type sent by the host
-        tel = Telemetry(
-            f.seq, f.timestamp_us, self._flags(), self.decoder.crc_errors, self.amplitudes
+            rejected = True  # a device-to-host type sent by the host
+        flags = (
+            (FLAG_READY if self.ready else 0)
+            | (FLAG_WATCHDOG if self.watchdog_tripped else 0)
+            | (FLAG_REJECTED if rejected else 0)
         )
-        self._reply(MsgType.TELEMETRY, pack_telemetry(tel))
+        tel = Telemetry(f.seq, f.timestamp_us, flags, self.decoder.crc_errors, self.amplitudes)
+        self._reply(MsgType.TELEMETRY, pack_telemetry(tel), f)
+        if clears:  # the reply told the host of the trip; now it clears
+            self.watchdog_tripped = False
 
     def _run(self) -> None:
         while self._running:
@@ -200,12 +233,10 @@ class GloveEmulator:
                 for f in self.decoder.feed(data):
                     self._handle(f)
             last = self._last_valid
-            if (
-                last is not None
-                and not self.watchdog_tripped
-                and time.monotonic() - last >= self.watchdog_s
-            ):
+            if last is not None and self._armed and time.monotonic() - last >= self.watchdog_s:
+                self._armed = False
                 self.watchdog_tripped = True
+                self.watchdog_trips += 1
                 if any(self.amplitudes):
                     self._apply("watchdog", (0,) * N_CHANNELS, (0,) * N_CHANNELS)
 

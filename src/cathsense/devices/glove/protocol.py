@@ -8,8 +8,10 @@ and the CRC is CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no f
 XOR; check value 0x29B1 for b"123456789") over every raw byte before it. The leading
 delimiter ends whatever partial frame a receiver holds (after a reset or a lost byte),
 so the next good frame always decodes; empty frames are ignored. Every
-payload has a fixed length per type, and every encoded frame is at most
-``MAX_FRAME_BYTES`` (32) bytes including the delimiter. The firmware's
+payload has a fixed length per type. Sizes (raw → stuffed → on the wire with both
+delimiters): COMMAND 27 → 28 → 30, TELEMETRY 24 → 25 → 27; a receiver keeps at most
+``MAX_STUFFED_BYTES`` (30) stuffed bytes between delimiters (``MAX_FRAME_BYTES`` = 32
+on the wire) and drops a longer run as garbage. The firmware's
 ``glove_protocol.c`` implements the same codec byte for byte (tested on the host).
 """
 
@@ -24,7 +26,8 @@ from enum import IntEnum
 
 PROTOCOL_VERSION: tuple[int, int] = (1, 0)
 N_CHANNELS = 6
-MAX_FRAME_BYTES = 32  # encoded, including both 0x00 delimiters
+MAX_FRAME_BYTES = 32  # longest run a receiver accepts, on the wire with both 0x00 delimiters
+MAX_STUFFED_BYTES = MAX_FRAME_BYTES - 2  # COBS bytes between the delimiters
 HEADER_BYTES = 7  # type, seq, timestamp
 CRC_BYTES = 2
 FREQ_SCALE = 10  # frequency on the wire in units of 0.1 Hz
@@ -53,8 +56,8 @@ class Actuator(IntEnum):
 
 # Telemetry flag bits.
 FLAG_READY = 0x01  # handshake done with a matching major version
-FLAG_WATCHDOG = 0x02  # motors are off because no valid frame came for 100 ms
-FLAG_REJECTED = 0x04  # the last frame was valid but refused (e.g. command before HELLO)
+FLAG_WATCHDOG = 0x02  # the watchdog tripped and no HELLO/ALL_OFF/applied COMMAND came since
+FLAG_REJECTED = 0x04  # the answered frame was valid but refused (not READY, out of range, ...)
 
 PAYLOAD_BYTES: dict[int, int] = {
     MsgType.HELLO: 2,
@@ -68,6 +71,30 @@ PAYLOAD_BYTES: dict[int, int] = {
 _HEADER = struct.Struct("<BHI")
 _COMMAND = struct.Struct("<" + "HB" * N_CHANNELS)
 _TELEMETRY = struct.Struct("<HIBH" + "B" * N_CHANNELS)
+
+
+#: Actuator kind for each render profile name (``--profile``).
+PROFILE_ACTUATOR: dict[str, Actuator] = {
+    "erm": Actuator.ERM,
+    "lra": Actuator.LRA,
+    "voice-coil": Actuator.VOICE_COIL,
+}
+ACTUATOR_PROFILE: dict[int, str] = {int(a): name for name, a in PROFILE_ACTUATOR.items()}
+
+
+def actuator_for_profile(profile: str) -> Actuator:
+    """The Actuator a glove must report for a render profile name (case-insensitive)."""
+    try:
+        return PROFILE_ACTUATOR[profile.lower()]
+    except KeyError:
+        raise ValueError(
+            f"profile: unknown {profile!r}, choose one of {sorted(PROFILE_ACTUATOR)}"
+        ) from None
+
+
+def seq_at_or_after(a: int, b: int) -> bool:
+    """True when 16-bit sequence number ``a`` is ``b`` or up to 32767 frames after it."""
+    return ((a - b) & 0xFFFF) < 0x8000
 
 
 class ProtocolError(ValueError):
@@ -177,16 +204,42 @@ class FrameDecoder:
 
     Bytes are gathered up to each 0x00 delimiter. A run longer than MAX_FRAME_BYTES
     without a delimiter is discarded up to the next delimiter (resynchronisation),
-    as is any frame failing COBS, length, CRC or type checks; the counters say why.
+    as is any frame failing COBS, length, CRC or type checks; the counters say why:
+    ``crc_errors`` (bad CRC), ``truncated`` (shorter than header + CRC, or a payload
+    length other than the type's), ``garbage`` (malformed COBS), ``unknown_type``
+    (good CRC, unknown type) and ``overflows`` (a run too long for any frame).
+    ``framing_errors`` = truncated + garbage + unknown_type, as the firmware counts.
     """
 
     def __init__(self) -> None:
         self._buf = bytearray()
         self._overflow = False
         self.crc_errors = 0
-        self.framing_errors = 0  # COBS, length, type or payload-length failures
+        self.truncated = 0
+        self.garbage = 0
+        self.unknown_type = 0
         self.overflows = 0
         self.frames = 0
+
+    @property
+    def framing_errors(self) -> int:
+        """COBS, length, type or payload-length failures (the firmware's counter)."""
+        return self.truncated + self.garbage + self.unknown_type
+
+    def errors(self) -> dict[str, int]:
+        """Receive errors by kind (frames dropped, nothing answered for them)."""
+        return {
+            "crc": self.crc_errors,
+            "truncated": self.truncated,
+            "garbage": self.garbage,
+            "unknown_type": self.unknown_type,
+            "overflow": self.overflows,
+        }
+
+    def reset(self) -> None:
+        """Drop any partial frame (after reopening a port); the counters are kept."""
+        self._buf.clear()
+        self._overflow = False
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Frame]:
         out: list[Frame] = []
@@ -199,7 +252,7 @@ class FrameDecoder:
                     self._overflow = False
                 continue
             self._buf += chunk
-            if len(self._buf) > MAX_FRAME_BYTES - 2:
+            if len(self._buf) > MAX_STUFFED_BYTES:
                 self._buf.clear()
                 self.overflows += 1
                 if last:
@@ -220,15 +273,18 @@ class FrameDecoder:
         try:
             raw = cobs_decode(encoded)
         except ProtocolError:
-            self.framing_errors += 1
+            self.garbage += 1
             return None
         try:
             frame = parse_raw(raw)
         except ProtocolError as exc:
-            if str(exc).startswith("crc"):
+            kind = str(exc).split(":", 1)[0]
+            if kind == "crc":
                 self.crc_errors += 1
-            else:
-                self.framing_errors += 1
+            elif kind == "type":
+                self.unknown_type += 1
+            else:  # length, payload
+                self.truncated += 1
             return None
         self.frames += 1
         return frame
@@ -267,7 +323,9 @@ def quantise_command(
 ) -> tuple[tuple[int, ...], tuple[int, ...]]:
     """Six frequencies (Hz) and amplitudes (0–1) → wire integers (0.1 Hz, 0..255).
 
-    Non-finite or out-of-range values raise ProtocolError naming the channel: nothing
+    ``q = floor(x * scale + 0.5)`` (round half up) with scale 10 for the frequency and
+    255 for the amplitude. In range means finite with 0 <= f <= 6553.5 Hz and
+    0 <= a <= 1; anything else raises ProtocolError naming the channel, so nothing
     that is not a finite, in-range number is ever put on the wire.
     """
     if len(frequency_Hz) != N_CHANNELS or len(amplitude) != N_CHANNELS:
@@ -284,8 +342,8 @@ def quantise_command(
             raise ProtocolError(f"frequency_Hz[{ch}]: must be finite in [0, {FREQ_MAX_HZ}] ({f})")
         if not (math.isfinite(a) and 0.0 <= a <= 1.0):
             raise ProtocolError(f"amplitude[{ch}]: must be finite in [0, 1] (got {a})")
-        fq.append(round(f * FREQ_SCALE))
-        aq.append(round(a * AMP_MAX))
+        fq.append(min(0xFFFF, math.floor(f * FREQ_SCALE + 0.5)))
+        aq.append(math.floor(a * AMP_MAX + 0.5))
     return tuple(fq), tuple(aq)
 
 
@@ -307,7 +365,7 @@ def unpack_command(payload: bytes) -> tuple[tuple[float, ...], tuple[float, ...]
 class Telemetry:
     """TELEMETRY payload: the device's acknowledgement and state.
 
-    ack_seq: seq of the last valid frame received; echo_timestamp_us: that frame's host
+    ack_seq: seq of the host frame this answers; echo_timestamp_us: that frame's host
     timestamp (the host measures round-trip time with it); flags: FLAG_* bits;
     crc_errors: the device's count of bad-CRC frames (wraps at 65536);
     amplitudes: the six amplitudes actually applied, 0..255.
@@ -326,6 +384,10 @@ class Telemetry:
     @property
     def watchdog(self) -> bool:
         return bool(self.flags & FLAG_WATCHDOG)
+
+    @property
+    def rejected(self) -> bool:
+        return bool(self.flags & FLAG_REJECTED)
 
 
 def pack_telemetry(t: Telemetry) -> bytes:

@@ -7,7 +7,7 @@ from collections.abc import Callable
 from typing import Any
 
 from cathsense.devices.glove.base import GloveDevice, GloveError
-from cathsense.devices.glove.protocol import AMP_MAX, FLAG_READY, Telemetry, quantise_command
+from cathsense.devices.glove.protocol import FLAG_READY, Telemetry, quantise_command
 from cathsense.render.vibrotactile import ALL_OFF, GloveCommand
 
 
@@ -40,8 +40,8 @@ class SimGlove(GloveDevice):
             self.closed = True
 
     def telemetry(self) -> Telemetry:
-        amps = tuple(round(a * AMP_MAX) for a in self.state.amplitude)
+        _, amps = quantise_command(self.state.frequency_Hz, self.state.amplitude)
         return Telemetry(self._seq, 0, FLAG_READY, 0, amps)
 
-    def wait_ack(self, timeout_s: float = 0.5) -> Telemetry:
+    def wait_ack(self, timeout_s: float = 0.5, seq: int | None = None) -> Telemetry:
         return self.telemetry()

@@ -1,0 +1,29 @@
+/* Cortex-M3 start-up for the MPS2 AN385: vector table, .data/.bss set-up, then main(). */
+#include <stdint.h>
+
+extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
+int main(void);
+void SysTick_Handler(void);
+
+void Reset_Handler(void) {
+    uint32_t *src = &_sidata, *dst = &_sdata;
+    while (dst < &_edata) *dst++ = *src++;
+    for (dst = &_sbss; dst < &_ebss;) *dst++ = 0;
+    main();
+    for (;;) {
+    }
+}
+
+static void Fault_Handler(void) {
+    for (;;) { /* a fault stops the firmware: the host sees silence, the motors stay off */
+    }
+}
+
+#define V(f) ((uintptr_t)(f))
+/* Integers, not function pointers: the first entry is the initial stack pointer. */
+__attribute__((section(".isr_vector"), used)) static const uintptr_t vectors[16] = {
+    V(&_estack),      V(Reset_Handler), V(Fault_Handler), V(Fault_Handler),
+    V(Fault_Handler), V(Fault_Handler), V(Fault_Handler), 0,
+    0,                0,                0,                V(Fault_Handler),
+    V(Fault_Handler), 0,                V(Fault_Handler), V(SysTick_Handler),
+};
