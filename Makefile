@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean venv chromium
+.PHONY: run test lint bench clean venv chromium firmware-tools
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -24,7 +24,14 @@ chromium:
 	  (apt-get update -qq && apt-get install -y -qq chromium >/dev/null) || \
 	  echo "chromium not installed: browser tests will be skipped"; }
 
-test: $(STAMP) chromium
+# Cortex-M cross compiler and QEMU for tests/glove/test_firmware_qemu.py (same pattern).
+firmware-tools:
+	@{ command -v arm-none-eabi-gcc && command -v qemu-system-arm; } >/dev/null 2>&1 || \
+	  { [ "$$(id -u)" = 0 ] && (apt-get update -qq && \
+	  apt-get install -y -qq gcc-arm-none-eabi qemu-system-arm >/dev/null) || \
+	  echo "gcc-arm-none-eabi/qemu-system-arm not installed: QEMU firmware test skipped"; }
+
+test: $(STAMP) chromium firmware-tools
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
 	$(BIN)/mypy

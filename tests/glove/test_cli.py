@@ -5,9 +5,12 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
+from cathsense.devices.glove.emulator import GloveEmulator
+from cathsense.devices.glove.protocol import Actuator
 from cathsense.render import MOTOR_NAMES, RenderSettings, get_profile, render_torque
 
 EXPECTED_NAMES = [
@@ -65,6 +68,29 @@ def test_glove_test_pulses_each_motor(mode: str) -> None:
     assert out["ok"] is True
     assert [m["name"] for m in out["motors"]] == EXPECTED_NAMES
     assert all(m["acknowledged"] and m["others_off"] for m in out["motors"])
+    assert all(m["held"] and not m["interrupted"] and m["ok"] for m in out["motors"])
+    if mode == "--emulator":  # the host's own receive errors are reported
+        assert out["host_rx_errors"] == {"crc": 0, "truncated": 0, "unknown_type": 0, "garbage": 0}
+        assert out["device"]["actuator"] == "voice-coil"
+
+
+def test_glove_test_refuses_a_device_of_another_actuator(tmp_path: Path) -> None:
+    with GloveEmulator(tmp_path / "glove", actuator=Actuator.ERM) as emu:
+        r = _cli("glove", "test", "--port", emu.port, "--profile", "LRA", "--pulse-ms", "30")
+    assert r.returncode != 0 and "Traceback" not in r.stderr
+    assert "drives erm actuators, but the profile is lra" in r.stderr
+    assert "--profile LRA" in r.stderr
+
+
+def test_glove_test_fails_when_a_motor_does_not_apply(tmp_path: Path) -> None:
+    with GloveEmulator(tmp_path / "glove", dead_channels={3}) as emu:
+        r = _cli("glove", "test", "--port", emu.port, "--pulse-ms", "30", "--gap-ms", "10")
+    assert r.returncode != 0
+    out = json.loads(r.stdout)
+    assert out["ok"] is False
+    assert [m["ok"] for m in out["motors"]] == [True, True, True, False, True, True]
+    assert out["motors"][3]["applied_at_end"] == 0.0
+    assert "thumb_root" in r.stderr
 
 
 def test_glove_test_needs_one_device() -> None:

@@ -264,9 +264,8 @@ def test_commands_are_applied_held_by_heartbeats_and_off_on_close(qemu: Qemu) ->
         assert g.stats()["rx_errors"] == {
             "crc": 0,
             "truncated": 0,
-            "garbage": 0,
             "unknown_type": 0,
-            "overflow": 0,
+            "garbage": 0,
         }
     finally:
         g.close()

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from cathsense.devices.glove.protocol import (
     MAX_FRAME_BYTES,
+    MAX_STUFFED_BYTES,
     PAYLOAD_BYTES,
     Frame,
     FrameDecoder,
@@ -22,6 +23,8 @@ from cathsense.devices.glove.protocol import (
     encode_frame,
     pack_command,
     pack_telemetry,
+    quantise_command,
+    seq_at_or_after,
     unpack_command,
     unpack_telemetry,
 )
@@ -201,3 +204,69 @@ def test_overlong_garbage_is_discarded_and_counted() -> None:
     assert dec.feed(b"\x01" * 100) == []
     assert dec.feed(b"\x02" * 50 + encode_frame(good)) == [good]
     assert dec.overflows >= 1
+
+
+def test_frame_sizes_raw_stuffed_and_on_the_wire() -> None:
+    # docs/glove-protocol.md, "Sizes": raw → stuffed → on the wire (both delimiters).
+    sizes = {MsgType.COMMAND: (27, 28, 30), MsgType.TELEMETRY: (24, 25, 27)}
+    for t, (raw, stuffed, wire) in sizes.items():
+        w = encode_frame(Frame(t, 0x1234, 0x89ABCDEF, bytes(PAYLOAD_BYTES[t])))
+        assert len(cobs_decode(w[1:-1])) == raw
+        assert len(w) - 2 == stuffed and len(w) == wire <= MAX_FRAME_BYTES
+    assert MAX_STUFFED_BYTES == MAX_FRAME_BYTES - 2 == 30
+
+
+def test_decoder_counts_each_kind_of_receive_error() -> None:
+    good = encode_frame(Frame(MsgType.TELEMETRY, 1, 2, bytes(15)))
+    bad_crc = bytearray(good)
+    bad_crc[-2] ^= 0x40
+    raw = bytes((0x7E, 0, 0, 0, 0, 0, 0))
+    unknown = b"\x00" + cobs_encode(raw + crc16(raw).to_bytes(2, "little")) + b"\x00"
+    raw = bytes((MsgType.HELLO, 0, 0, 0, 0, 0, 0, 1))  # HELLO needs 2 payload bytes
+    short_payload = b"\x00" + cobs_encode(raw + crc16(raw).to_bytes(2, "little")) + b"\x00"
+    dec = FrameDecoder()
+    stream = (
+        bytes(bad_crc)
+        + good[:5]  # truncated: ends at the next frame's leading delimiter
+        + short_payload
+        + b"\x00\x05\x01\x00"  # a COBS block running past the delimiter
+        + unknown
+        + b"\x00"
+        + b"\x11" * 31
+        + b"\x00"  # one byte too long for any frame
+        + good
+    )
+    assert dec.feed(stream) == [Frame(MsgType.TELEMETRY, 1, 2, bytes(15))]
+    assert dec.errors() == {"crc": 1, "truncated": 3, "unknown_type": 1, "garbage": 1}
+    assert dec.framing_errors == 4 and dec.overflows == 1
+    dec.feed(b"\x11\x22")  # a partial frame ...
+    dec.reset()  # ... dropped on reopening; the counters stay
+    assert dec.feed(good) != [] and dec.errors()["crc"] == 1
+
+
+@pytest.mark.parametrize(
+    ("amp", "q"),
+    [(0.0, 0), (1.0, 255), (0.5, 128), (1.5 / 255, 2), (2.5 / 255, 3), (0.4999 / 255, 0)],
+)
+def test_amplitude_maps_half_up_to_0_255(amp: float, q: int) -> None:
+    assert quantise_command((0.0,) * 6, (amp,) * 6)[1] == (q,) * 6
+
+
+def test_frequency_maps_half_up_to_tenths_and_the_range_is_enforced() -> None:
+    assert quantise_command((0.25, 0.35, 6553.5, 0, 100, 0.04), (0,) * 6)[0] == (
+        3,
+        4,
+        65535,
+        0,
+        1000,
+        0,
+    )
+    with pytest.raises(ProtocolError, match=r"frequency_Hz\[2\]"):
+        quantise_command((0, 0, 6553.6, 0, 0, 0), (0,) * 6)
+    with pytest.raises(ProtocolError, match=r"amplitude\[5\]"):
+        quantise_command((0,) * 6, (0, 0, 0, 0, 0, 1.0001))
+
+
+def test_sequence_numbers_compare_across_the_wrap() -> None:
+    assert seq_at_or_after(5, 5) and seq_at_or_after(6, 5) and seq_at_or_after(2, 65530)
+    assert not seq_at_or_after(4, 5) and not seq_at_or_after(65530, 2)

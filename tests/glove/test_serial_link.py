@@ -345,10 +345,10 @@ def test_host_counts_its_receive_errors_by_kind(emu: GloveEmulator) -> None:
         unknown = b"\x00" + cobs_encode(raw + crc16(raw).to_bytes(2, "little")) + b"\x00"
         emu.inject(bytes(bad_crc))
         emu.inject(good[:6] + b"\x00")  # truncated
-        emu.inject(b"\x00\x05\x01\x02\x00")  # malformed COBS
+        emu.inject(b"\x00\x05\x01\x02\x00")  # a COBS block past the delimiter: truncated
         emu.inject(unknown)
-        emu.inject(b"\x00" + bytes(range(1, 60)) + b"\x00")  # too long for any frame
-        want = {"crc": 1, "truncated": 1, "garbage": 1, "unknown_type": 1, "overflow": 1}
+        emu.inject(b"\x00" + bytes(range(1, 60)) + b"\x00")  # garbage: too long for any frame
+        want = {"crc": 1, "truncated": 2, "unknown_type": 1, "garbage": 1}
         assert _until(lambda: g.rx_errors() == want)
         assert g.stats()["rx_errors"] == want
         time.sleep(0.1)

@@ -205,10 +205,11 @@ class FrameDecoder:
     Bytes are gathered up to each 0x00 delimiter. A run longer than MAX_FRAME_BYTES
     without a delimiter is discarded up to the next delimiter (resynchronisation),
     as is any frame failing COBS, length, CRC or type checks; the counters say why:
-    ``crc_errors`` (bad CRC), ``truncated`` (shorter than header + CRC, or a payload
-    length other than the type's), ``garbage`` (malformed COBS), ``unknown_type``
-    (good CRC, unknown type) and ``overflows`` (a run too long for any frame).
-    ``framing_errors`` = truncated + garbage + unknown_type, as the firmware counts.
+    ``crc_errors`` (bad CRC), ``truncated`` (a COBS block running past the delimiter,
+    fewer raw bytes than header + CRC, or a payload length other than the type's: bytes
+    were lost), ``unknown_type`` (good CRC, unknown type) and ``overflows`` (garbage:
+    a run too long for any frame). ``framing_errors`` = truncated + unknown_type, the
+    firmware's counter.
     """
 
     def __init__(self) -> None:
@@ -216,7 +217,6 @@ class FrameDecoder:
         self._overflow = False
         self.crc_errors = 0
         self.truncated = 0
-        self.garbage = 0
         self.unknown_type = 0
         self.overflows = 0
         self.frames = 0
@@ -224,16 +224,15 @@ class FrameDecoder:
     @property
     def framing_errors(self) -> int:
         """COBS, length, type or payload-length failures (the firmware's counter)."""
-        return self.truncated + self.garbage + self.unknown_type
+        return self.truncated + self.unknown_type
 
     def errors(self) -> dict[str, int]:
         """Receive errors by kind (frames dropped, nothing answered for them)."""
         return {
             "crc": self.crc_errors,
             "truncated": self.truncated,
-            "garbage": self.garbage,
             "unknown_type": self.unknown_type,
-            "overflow": self.overflows,
+            "garbage": self.overflows,
         }
 
     def reset(self) -> None:
@@ -272,8 +271,8 @@ class FrameDecoder:
     def _decode(self, encoded: bytes) -> Frame | None:
         try:
             raw = cobs_decode(encoded)
-        except ProtocolError:
-            self.garbage += 1
+        except ProtocolError:  # a block runs past the delimiter: the frame was cut short
+            self.truncated += 1
             return None
         try:
             frame = parse_raw(raw)
