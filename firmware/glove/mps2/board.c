@@ -3,7 +3,9 @@
  * UART0 (CMSDK APB UART, 0x40004000) carries the glove link; UART1 (0x40005000) reports
  * every change of the motor outputs as a text line standing in for the PWM hardware:
  *     pwm <t_ms> <a0> .. <a5> <f0_dHz> .. <f5_dHz>\n
- * SysTick on the 25 MHz core clock gives a 1 ms tick. Freestanding: no libc, no heap.
+ * The clock is the CMSDK APB timer 0 (0x40000000), a 32-bit down-counter on the 25 MHz
+ * peripheral clock, read (not interrupt-counted) so that no tick is ever lost, however
+ * late an interrupt would come. Freestanding: no libc, no heap.
  * The protocol itself is glove_core.c, shared with the ESP32 sketch glove.ino.
  */
 #include <stddef.h>
@@ -24,23 +26,38 @@ typedef struct {
 #define UART_CTRL_TXEN 0x1u
 #define UART_CTRL_RXEN 0x2u
 
-#define SYST_CSR (*(volatile uint32_t *)0xE000E010u)
-#define SYST_RVR (*(volatile uint32_t *)0xE000E014u)
-#define SYST_CVR (*(volatile uint32_t *)0xE000E018u)
+typedef struct {
+    volatile uint32_t ctrl, value, reload, intstatus;
+} cmsdk_timer_t;
+#define TIMER0 ((cmsdk_timer_t *)0x40000000u)
+#define TICKS_PER_MS (CPU_HZ / 1000u)
+#define TICKS_PER_US (CPU_HZ / 1000000u)
 
-static volatile uint32_t ticks_ms;
+static uint32_t clock_last; /* counter value at the last update */
+static uint32_t clock_ms;   /* ms since power-up */
+static uint32_t clock_rem;  /* ticks past clock_ms, < TICKS_PER_MS */
 
-void SysTick_Handler(void) { ticks_ms++; }
+/* Advance the clock by the ticks counted down since the last call (wraps every 171 s;
+ * the main loop calls this every few µs). */
+static void clock_update(void) {
+    uint32_t v = TIMER0->value;
+    clock_rem += clock_last - v; /* a down-counter: elapsed = last - now, mod 2^32 */
+    clock_last = v;
+    while (clock_rem >= TICKS_PER_MS) {
+        clock_rem -= TICKS_PER_MS;
+        clock_ms++;
+    }
+}
 
-static uint32_t now_ms(void) { return ticks_ms; }
+static uint32_t now_ms(void) { return clock_ms; }
 
-static uint32_t now_us(void) {
-    uint32_t ms, cvr;
-    do { /* a tick between the two reads would mix epochs: read again */
-        ms = ticks_ms;
-        cvr = SYST_CVR;
-    } while (ms != ticks_ms);
-    return ms * 1000u + (CPU_HZ / 1000u - 1u - cvr) / (CPU_HZ / 1000000u);
+static uint32_t now_us(void) { return clock_ms * 1000u + clock_rem / TICKS_PER_US; }
+
+static void clock_start(void) {
+    TIMER0->reload = 0xFFFFFFFFu;
+    TIMER0->value = 0xFFFFFFFFu;
+    TIMER0->ctrl = 1u; /* enable, no interrupt */
+    clock_last = TIMER0->value;
 }
 
 /* --- freestanding helpers the codec needs (gcc may also emit calls to these) --- */
@@ -117,13 +134,12 @@ int main(void) {
     UART0->ctrl = UART_CTRL_TXEN | UART_CTRL_RXEN;
     UART1->bauddiv = CPU_HZ / 1000000u;
     UART1->ctrl = UART_CTRL_TXEN;
-    SYST_RVR = CPU_HZ / 1000u - 1u;
-    SYST_CVR = 0;
-    SYST_CSR = 0x7u; /* core clock, interrupt, enable */
+    clock_start();
 
     const glove_board_t board = {pwm_apply, link_tx_space, link_tx, NULL};
     glove_core_init(&core, &board, GLOVE_ACT_VOICE_COIL, MAX_FREQ_DHZ, now_ms());
     for (;;) {
+        clock_update();
         while (UART0->state & UART_STATE_RXFULL)
             glove_core_rx(&core, (uint8_t)UART0->data, now_ms(), now_us());
         glove_core_tick(&core, now_ms());

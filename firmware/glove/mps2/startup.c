@@ -1,9 +1,9 @@
-/* Cortex-M3 start-up for the MPS2 AN385: vector table, .data/.bss set-up, then main(). */
+/* Cortex-M3 start-up for the MPS2 AN385: vector table, .data/.bss set-up, then main().
+ * No interrupt is enabled: the firmware polls (see board.c). */
 #include <stdint.h>
 
 extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
 int main(void);
-void SysTick_Handler(void);
 
 void Reset_Handler(void) {
     uint32_t *src = &_sidata, *dst = &_sdata;
@@ -25,5 +25,5 @@ __attribute__((section(".isr_vector"), used)) static const uintptr_t vectors[16]
     V(&_estack),      V(Reset_Handler), V(Fault_Handler), V(Fault_Handler),
     V(Fault_Handler), V(Fault_Handler), V(Fault_Handler), 0,
     0,                0,                0,                V(Fault_Handler),
-    V(Fault_Handler), 0,                V(Fault_Handler), V(SysTick_Handler),
+    V(Fault_Handler), 0,                V(Fault_Handler), V(Fault_Handler),
 };
