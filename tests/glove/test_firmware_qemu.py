@@ -120,7 +120,8 @@ class Qemu:
         except BaseException:
             self.stop()
             raise
-        threading.Thread(target=self._drain, daemon=True).start()
+        self._drainer = threading.Thread(target=self._drain, daemon=True)
+        self._drainer.start()
 
     def _wait_for_pty(self) -> str:
         assert self.proc.stdout is not None
@@ -158,6 +159,9 @@ class Qemu:
         if self.proc.poll() is None:
             self.proc.kill()  # this one process, by its handle
         self.proc.wait(timeout=30)
+        drainer = getattr(self, "_drainer", None)
+        if drainer is not None:
+            drainer.join(timeout=10)  # ends at EOF, now that QEMU is gone
         if self.proc.stdout is not None:
             self.proc.stdout.close()
         if self._fd >= 0:
