@@ -41,6 +41,7 @@ def harness(tmp_path_factory: pytest.TempPathFactory) -> Path:
             str(exe),
             str(FIRMWARE / "test" / "host_vectors.c"),
             str(FIRMWARE / "glove_protocol.c"),
+            str(FIRMWARE / "glove_core.c"),  # built too, so the host's gcc checks it
         ],
         check=True,
         capture_output=True,

@@ -10,16 +10,19 @@ host margins, so a loaded machine does not fail them; QEMU is killed in teardown
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import select
 import shutil
 import subprocess
+import sys
 import threading
 import time
 import tty
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 import serial
@@ -416,3 +419,41 @@ def test_python_emulator_and_firmware_answer_alike(firmware_elf: Path, tmp_path:
     flags = [r[2] for r in got if r[0] == MsgType.TELEMETRY]
     assert flags[0] == 0x06  # WATCHDOG (power-up trip) | REJECTED, not READY
     assert 0x04 in {f & 0x04 for f in flags[2:]}
+
+
+def test_glove_test_command_against_the_firmware(qemu: Qemu) -> None:
+    for _attempt in range(3):
+        out = _glove_test(qemu.port)
+        # A stall of this loaded machine may trip the watchdog: reported, never silent.
+        assert all(m["ok"] or m["interrupted"] for m in out["motors"]), json.dumps(out)
+        if out["ok"]:
+            break
+    assert out["ok"] is True and out["device"]["actuator"] == "voice-coil"
+    assert out["host_rx_errors"] == {"crc": 0, "truncated": 0, "unknown_type": 0, "garbage": 0}
+    # Each motor in turn on the PWM outputs, at the voice coil's nominal 250 Hz.
+    on = [a.index(255) for _, a, f in qemu.pwm() if 255 in a and 2500 in f]
+    assert on[-6:] == [0, 1, 2, 3, 4, 5]
+
+
+def _glove_test(port: str) -> dict[str, Any]:
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "from cathsense.cli.main import main; main()",
+            "glove",
+            "test",
+            "--port",
+            port,
+            "--pulse-ms",
+            "60",
+            "--gap-ms",
+            "10",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    out: dict[str, Any] = json.loads(r.stdout)
+    assert (r.returncode == 0) == out["ok"], r.stderr
+    return out

@@ -5,7 +5,9 @@
  *     pwm <t_ms> <a0> .. <a5> <f0_dHz> .. <f5_dHz>\n
  * The clock is the CMSDK APB timer 0 (0x40000000), a 32-bit down-counter on the 25 MHz
  * peripheral clock, read (not interrupt-counted) so that no tick is ever lost, however
- * late an interrupt would come. Freestanding: no libc, no heap.
+ * late an interrupt would come. Between passes the core sleeps (WFI) until UART0 receives
+ * or sends a byte or timer 1's 1 kHz tick: a busy-polling guest would starve QEMU's
+ * I/O thread and delay the link by tens of ms. Freestanding: no libc, no heap.
  * The protocol itself is glove_core.c, shared with the ESP32 sketch glove.ino.
  */
 #include <stddef.h>
@@ -25,11 +27,22 @@ typedef struct {
 #define UART_STATE_RXFULL 0x2u
 #define UART_CTRL_TXEN 0x1u
 #define UART_CTRL_RXEN 0x2u
+#define UART_CTRL_TXIRQ 0x4u
+#define UART_CTRL_RXIRQ 0x8u
+#define UART_INT_TX 0x1u
+#define UART_INT_RX 0x2u
+#define NVIC_ISER (*(volatile uint32_t *)0xE000E100u)
+#define IRQ_UART0_RX 0 /* mps2-an385: UART0 RX, TX on the next line */
+#define IRQ_UART0_TX 1
+#define IRQ_TIMER1 9
 
 typedef struct {
     volatile uint32_t ctrl, value, reload, intstatus;
 } cmsdk_timer_t;
 #define TIMER0 ((cmsdk_timer_t *)0x40000000u)
+#define TIMER1 ((cmsdk_timer_t *)0x40001000u)
+#define TIMER_CTRL_EN 0x1u
+#define TIMER_CTRL_IRQ 0x8u
 #define TICKS_PER_MS (CPU_HZ / 1000u)
 #define TICKS_PER_US (CPU_HZ / 1000000u)
 
@@ -56,9 +69,17 @@ static uint32_t now_us(void) { return clock_ms * 1000u + clock_rem / TICKS_PER_U
 static void clock_start(void) {
     TIMER0->reload = 0xFFFFFFFFu;
     TIMER0->value = 0xFFFFFFFFu;
-    TIMER0->ctrl = 1u; /* enable, no interrupt */
+    TIMER0->ctrl = TIMER_CTRL_EN; /* no interrupt: the clock is read, not counted */
     clock_last = TIMER0->value;
+    TIMER1->reload = TICKS_PER_MS - 1u; /* the wake-up tick for the watchdog */
+    TIMER1->value = TICKS_PER_MS - 1u;
+    TIMER1->ctrl = TIMER_CTRL_EN | TIMER_CTRL_IRQ;
 }
+
+/* The handlers only acknowledge: their job is to end the WFI in main(). */
+void uart0_rx_irq(void) { UART0->intstatus = UART_INT_RX; }
+void uart0_tx_irq(void) { UART0->intstatus = UART_INT_TX; }
+void timer1_irq(void) { TIMER1->intstatus = 1u; }
 
 /* --- freestanding helpers the codec needs (gcc may also emit calls to these) --- */
 void *memcpy(void *dst, const void *src, size_t n) {
@@ -131,10 +152,11 @@ static glove_core_t core;
 
 int main(void) {
     UART0->bauddiv = CPU_HZ / 1000000u; /* 1 Mbaud on the real board; QEMU ignores the rate */
-    UART0->ctrl = UART_CTRL_TXEN | UART_CTRL_RXEN;
+    UART0->ctrl = UART_CTRL_TXEN | UART_CTRL_RXEN | UART_CTRL_TXIRQ | UART_CTRL_RXIRQ;
     UART1->bauddiv = CPU_HZ / 1000000u;
     UART1->ctrl = UART_CTRL_TXEN;
     clock_start();
+    NVIC_ISER = (1u << IRQ_UART0_RX) | (1u << IRQ_UART0_TX) | (1u << IRQ_TIMER1);
 
     const glove_board_t board = {pwm_apply, link_tx_space, link_tx, NULL};
     glove_core_init(&core, &board, GLOVE_ACT_VOICE_COIL, MAX_FREQ_DHZ, now_ms());
@@ -144,5 +166,8 @@ int main(void) {
             glove_core_rx(&core, (uint8_t)UART0->data, now_ms(), now_us());
         glove_core_tick(&core, now_ms());
         link_tx_pump();
+        /* An interrupt between the checks above and here ends this WFI at once, or
+         * at worst the next 1 ms tick does. */
+        __asm__ volatile("wfi");
     }
 }

@@ -46,6 +46,11 @@ class GloveDevice(Closeable):
         """
         return self.telemetry()
 
+    def replies_since(self, seq: int | None = None) -> list[Telemetry]:
+        """The replies kept (oldest first) that answer frame ``seq`` or a later one."""
+        t = self.telemetry()
+        return [] if t is None else [t]
+
     @property
     def connected(self) -> bool:
         return True

@@ -1,10 +1,11 @@
 """Pulse each motor in turn and report what the device says it applied (``glove test``).
 
 The pulse is timed from the moment its COMMAND is sent, never from its
-acknowledgement: a lost reply does not lengthen it (the next reply, a heartbeat's,
-stands in). During the pulse every reply the device sends is checked: the motor must
-show the commanded level from the first reply to the last, the others must be off,
-and no fault, reconnect or watchdog trip may occur. ``ok`` is true only then.
+acknowledgement: neither a lost nor a late reply lengthens it (a lost one is stood in
+for by the next, a heartbeat's). Every reply to a frame sent during the pulse is
+checked: the motor must show the commanded level from the first reply to the last,
+the others must be off, and no fault, reconnect or watchdog trip may occur. ``ok`` is
+true only then.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from cathsense.devices.glove.base import GloveDevice
-from cathsense.devices.glove.protocol import AMP_MAX, Telemetry, seq_at_or_after
+from cathsense.devices.glove.protocol import AMP_MAX, seq_at_or_after
 from cathsense.render.vibrotactile import MOTOR_NAMES, Pulse
 
 _POLL_S = 0.002
@@ -35,32 +36,38 @@ def _level(q: int | None) -> float | None:
 
 
 def run_pulse(
-    device: GloveDevice, pulse: Pulse, clock: Callable[[], float] = time.monotonic
+    device: GloveDevice,
+    pulse: Pulse,
+    clock: Callable[[], float] = time.monotonic,
+    ack_timeout_s: float = 1.0,
 ) -> dict[str, Any]:
-    """One pulse on ``pulse.channel`` for ``pulse.duration_s``, then all-off; its report."""
+    """One pulse on ``pulse.channel`` for ``pulse.duration_s``, then all-off; its report.
+
+    The all-off goes out ``duration_s`` after the COMMAND whatever the replies do; the
+    replies to the frames sent meanwhile (the COMMAND, heartbeats) are then read from
+    the device's reply log, up to the reply to the all-off (``ack_timeout_s``), so a
+    slow link is judged on what the device said, not on when it said it.
+    """
     ch = pulse.channel
     want = math.floor(pulse.level * AMP_MAX + 0.5)  # the wire quantisation
     before = _counters(device)
     t_on = clock()
     device.send(pulse.command)
     seq: int | None = getattr(device, "last_seq", None)
-    t_end = t_on + pulse.duration_s
-    first = device.wait_ack(max(0.0, t_end - clock()), seq=seq)
-    samples: dict[int, Telemetry] = {}
-    if first is not None:
-        samples[first.ack_seq] = first
-    while (left := t_end - clock()) > 0:
-        t = device.telemetry()
-        if t is not None and (seq is None or seq_at_or_after(t.ack_seq, seq)):
-            samples.setdefault(t.ack_seq, t)
+    while (left := t_on + pulse.duration_s - clock()) > 0:
         time.sleep(min(_POLL_S, left))
     device.all_off()
     t_off = clock()
     off_seq: int | None = getattr(device, "last_seq", None)
-    off = device.wait_ack(0.5, seq=off_seq)
+    off = device.wait_ack(ack_timeout_s, seq=off_seq)
     after = _counters(device)
+    seen = [
+        t
+        for t in device.replies_since(seq)
+        if off_seq is None or not seq_at_or_after(t.ack_seq, off_seq)
+    ]
+    first = seen[0] if seen else None
     rtt = getattr(device, "rtt_s", None)
-    seen = [samples[k] for k in sorted(samples, key=lambda k: (k - (seq or 0)) & 0xFFFF)]
     accepted = [t for t in seen if not t.rejected]
     acknowledged = first is not None and not first.rejected
     last = seen[-1] if seen else None

@@ -117,6 +117,7 @@ class SerialGlove(GloveDevice):
         self._closed = False
         self.hello: HelloAck | None = None
         self._telemetry: Telemetry | None = None
+        self._replies: deque[Telemetry] = deque(maxlen=1024)  # recent TELEMETRY, in order
         # The current command: what the caller last asked for, held across faults.
         self._current_payload: bytes | None = None  # None: all off
         self._current_amps: tuple[int, ...] = _OFF
@@ -286,6 +287,7 @@ class SerialGlove(GloveDevice):
                 self.unexpected += 1
                 return
             self._telemetry = t
+            self._replies.append(t)
             self.rtt_s = ((self._now_us() - t.echo_timestamp_us) & 0xFFFFFFFF) * 1e-6
             if t.rejected:
                 self.rejected += 1
@@ -416,6 +418,11 @@ class SerialGlove(GloveDevice):
                 if left <= 0:
                     return None
                 self._cond.wait(left)
+
+    def replies_since(self, seq: int | None = None) -> list[Telemetry]:
+        """The last 1024 replies at most (oldest first) that answer ``seq`` or a later frame."""
+        with self._lock:
+            return [t for t in self._replies if seq is None or seq_at_or_after(t.ack_seq, seq)]
 
     def close(self) -> None:
         if self._closed:

@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
 from cathsense.devices.glove.base import GloveDevice, GloveError
-from cathsense.devices.glove.protocol import FLAG_READY, Telemetry, quantise_command
+from cathsense.devices.glove.protocol import (
+    FLAG_READY,
+    Telemetry,
+    quantise_command,
+    seq_at_or_after,
+)
 from cathsense.render.vibrotactile import ALL_OFF, GloveCommand
 
 
@@ -22,6 +28,12 @@ class SimGlove(GloveDevice):
         self.history: list[tuple[float, GloveCommand]] = []
         self.closed = False
         self._seq = 0
+        self._replies: deque[Telemetry] = deque(maxlen=256)
+
+    @property
+    def last_seq(self) -> int:
+        """The ack_seq of the reply to the last command (an ideal device answers at once)."""
+        return self._seq
 
     def send(self, command: GloveCommand) -> bool:
         if self.closed:
@@ -32,6 +44,7 @@ class SimGlove(GloveDevice):
         self.state = command
         self.history.append((self._clock(), command))
         self._seq = (self._seq + 1) & 0xFFFF
+        self._replies.append(self.telemetry())
         return True
 
     def close(self) -> None:
@@ -45,3 +58,6 @@ class SimGlove(GloveDevice):
 
     def wait_ack(self, timeout_s: float = 0.5, seq: int | None = None) -> Telemetry:
         return self.telemetry()
+
+    def replies_since(self, seq: int | None = None) -> list[Telemetry]:
+        return [t for t in self._replies if seq is None or seq_at_or_after(t.ack_seq, seq)]
