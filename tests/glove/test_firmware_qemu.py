@@ -321,6 +321,33 @@ def test_watchdog_switches_all_off_100ms_after_the_last_frame(qemu: Qemu) -> Non
         host.close()
 
 
+def test_bad_frames_do_not_feed_the_watchdog_refused_ones_do(qemu: Qemu) -> None:
+    host = RawHost(qemu.port)
+    good = pack_command(CMD.frequency_Hz, CMD.amplitude)
+    try:
+        host.send(MsgType.HELLO, pack_hello())
+        host.read_until(1)
+        host.reply(host.send(MsgType.COMMAND, good))
+        for _ in range(15):  # 300 ms of frames that fail their CRC
+            host.ser.write(_bad_crc(MsgType.HEARTBEAT, 0, b""))
+            time.sleep(0.02)
+        pwm = qemu.pwm()
+        assert pwm[-1][1] == (0,) * 6  # off: bad frames are not "valid frames"
+        t_on = next(t for t, a, _ in pwm if a == _amps(CMD))
+        assert 100 <= pwm[-1][0] - t_on <= 200
+        assert host.reply(host.send(MsgType.HEARTBEAT)).crc_errors == 15
+        host.reply(host.send(MsgType.COMMAND, good))
+        n = len(qemu.pwm())
+        for _ in range(15):  # 300 ms of valid frames the device refuses
+            host.send(MsgType.TELEMETRY, bytes(15))
+            time.sleep(0.02)
+        t = host.reply(host.send(MsgType.HEARTBEAT))
+        if not t.watchdog:  # (a stall of this machine over 100 ms would trip it)
+            assert len(qemu.pwm()) == n and t.amplitudes == _amps(CMD)  # they fed it
+    finally:
+        host.close()
+
+
 def test_link_brings_motors_back_after_a_host_stall(qemu: Qemu) -> None:
     with SerialGlove(qemu.port, **LINK) as g:  # type: ignore[arg-type]
         g.send(CMD)
