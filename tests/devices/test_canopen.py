@@ -165,7 +165,7 @@ def test_hold_with_quick_stop(drives: SimDriveBus, channel: str) -> None:
 
 
 def test_cyclic_synchronous_mode_and_polarity(drives: SimDriveBus, channel: str) -> None:
-    cfg = _config(channel, mode="csp", polarity=((1, -1, 1),))
+    cfg = _config(channel, mode="csp", sync_period_s=0.005, polarity=((1, -1, 1),))
     with open_robot("canopen", config=cfg) as r:
         r.enable()
         target = np.array([[0.3, 0.3, -0.3]])

@@ -1,37 +1,47 @@
 """The ``canopen`` robot backend: one CiA 402 position drive (e.g. Maxon EPOS) per cable.
 
 Needs ``pip install cathsense[canopen]`` (python-can + python-canopen), imported when
-the backend is constructed.
+the backend is constructed. docs/canopen-bringup.md lists every object it touches.
 
 What it does on the bus (node IDs per cable from :class:`CanopenConfig`):
 
-- ``open()``: connect, NMT pre-operational, check every node answers SDO (device type
-  0x1000), read rated torque 0x6076 / rated current 0x6075 unless configured, write
-  modes of operation 0x6060 (1 = profile position, 8 = cyclic synchronous position),
-  the producer heartbeat 0x1017, and the PDO mapping (see
-  :mod:`~cathsense.devices.robot.cia402`): RPDO1 = controlword + target position
-  (asynchronous), TPDO1 = statusword + position actual 0x6064 + torque actual 0x6077
-  (or current actual 0x6078), sent on SYNC.
-- ``enable()``: NMT start; per drive: fault reset if faulted, target := position actual
-  (no jump), then shutdown → switch on → enable operation through controlword 0x6040,
-  each step confirmed on statusword 0x6041 within ``state_timeout_s``; then one SYNC
-  and all TPDOs must arrive within ``feedback_timeout_s``.
-- ``command(θ)``: counts = θ·counts_per_rad·polarity; profile position sends the target
-  with the new-set-point bit low, then high with change-set-immediately (one rising
-  edge per command); cyclic synchronous position sends one frame. Then one SYNC, unless
-  ``sync_period_s`` runs a periodic SYNC producer instead.
+- ``open()``: connect and start the host's heartbeat (0x700 + ``host_node_id``); NMT
+  pre-operational; per drive over SDO: device type 0x1000 (must be CiA 402), rated
+  torque 0x6076 / rated current 0x6075 unless configured (0 is refused), modes of
+  operation 0x6060 (1 = profile position, 8 = cyclic synchronous position) read back on
+  0x6061, in csp the interpolation period 0x60C2 (and 0x1006 when the backend is SYNC
+  producer), RPDO2…4 / TPDO2…4 disabled, the PDO mapping in the CiA 301 order (see
+  :mod:`~cathsense.devices.robot.cia402`), the producer heartbeat 0x1017, the abort
+  connection option 0x6007 and the consumer heartbeat of the host 0x1016.
+- ``enable()``: NMT start; per drive: fault reset if faulted (refused while the cause
+  remains: the error names 0x603F), target := position actual (no jump), then shutdown
+  → switch on → enable operation through controlword 0x6040, each step confirmed on
+  statusword 0x6041 within ``state_timeout_s``; the periodic SYNC starts; then all TPDOs
+  must arrive within ``feedback_timeout_s``.
+- ``command(θ)``: counts = θ·counts_per_rad·polarity, one RPDO per drive. Profile
+  position uses the set-point handshake: bit 4 (new set-point) goes high only once the
+  drive shows statusword bit 12 (set-point acknowledge) low, and low again only once it
+  shows it high, so a drive that handles only the newest frame per cycle misses none.
+  Cyclic synchronous position sends a synchronous RPDO whose target moves at most
+  ``csp_max_step_counts`` from every target the drive may hold in the last two SYNC
+  periods. SYNC: python-can's periodic producer at ``sync_period_s`` (steady; on
+  socketcan the kernel's broadcast manager), or one SYNC per command in pp without it.
 - ``read()``: the latest TPDO of every drive (non-blocking; ``wait_feedback`` blocks for
-  the answer to the last SYNC). Torque: 0x6077 ‰ × rated torque, or 0x6078 ‰ × rated
-  current × K_t.
-- Fault reaction: a statusword fault bit, an EMCY, a heartbeat older than
-  ``heartbeat_timeout_s`` or a SYNC left unanswered for ``feedback_timeout_s`` holds the
-  robot — every drive still enabled gets halt (bit 8, default) or quick stop with its
-  actual position as target, through PDOs only (safe from the CAN receive thread) —
-  and the first fault is reported in ``read().fault`` until ``enable()`` succeeds.
+  fresh ones). Torque: 0x6077 ‰ × rated torque, or 0x6078 ‰ × rated current × K_t.
+- Fault reaction: a statusword fault bit, a fault EMCY (see :meth:`classify_emcy`), a
+  heartbeat older than ``heartbeat_timeout_s`` or TPDOs missing for
+  ``feedback_timeout_s`` holds the robot — every drive still enabled gets halt (bit 8,
+  default) or quick stop with its actual position as target, through PDOs only (safe
+  from the CAN receive thread) — and the first fault is reported in ``read().fault``
+  until ``enable()`` succeeds. Warning EMCYs go to :attr:`CanopenRobot.warnings`.
+- Host loss and ``close()``: each drive watches the host's heartbeat (0x1016) and on
+  its loss executes 0x6007 = ``host_loss_action``; ``close()`` sends that same command
+  (disable voltage by default: switch on disabled, power stage off), NMT
+  pre-operational, clears 0x1016 (an orderly exit raises no alarm) and stops SYNC and
+  the host heartbeat.
 
-Bus budget: a pp command is 2 frames per drive per tick plus one TPDO; at 1 Mbit/s nine
-drives fit at ~300 Hz (csp: ~500 Hz). Run the set-points slower than the estimator, or
-spread the drives over several buses, for higher rates.
+Bus budget: one RPDO per drive per command plus one TPDO per SYNC; at 1 Mbit/s nine
+drives fit at ~500 Hz. A pp set-point takes two feedback round trips (handshake).
 
 A config file section (TOML)::
 
@@ -40,7 +50,8 @@ A config file section (TOML)::
     channel = "can0"
     bitrate = 1000000
     node_ids = [[1, 2, 3], [4, 5, 6], [7, 8, 9]]   # per unit, cables 1..3
-    mode = "pp"                                     # or "csp"
+    mode = "csp"                                    # or "pp"
+    sync_period_s = 0.002                           # required for csp
     counts_per_rev = 4096                           # encoder counts per encoder turn
     encoder_ratio = 1.0                             # encoder turns per motor-angle turn
     torque_source = "torque"                        # or "current"
@@ -53,10 +64,8 @@ import math
 import struct
 import threading
 import time
-import tomllib
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -69,152 +78,18 @@ from cathsense.devices.robot.base import (
     RobotBackend,
     RobotBackendError,
 )
+from cathsense.devices.robot.canopen_config import HOST_LOSS_ACTIONS, CanopenConfig
+from cathsense.devices.robot.canopen_drive import Drive, DriveProcedures
 from cathsense.devices.robot.cia402 import State
+from cathsense.devices.robot.sdo_errors import DriveSdo
 from cathsense.robot import Robot
 
 _RPDO = struct.Struct("<Hi")  # controlword, target position
 _TPDO = struct.Struct("<Hih")  # statusword, position actual, torque/current actual
 _I32 = (-(2**31), 2**31 - 1)
-
-
-@dataclass(frozen=True)
-class CanopenConfig:
-    """Settings of the canopen backend (SI units unless the name says otherwise).
-
-    node_ids: (N, 3) node IDs, unit 1…N from the base, cables 1…3.
-    polarity: (N, 3) of ±1 (drive counts per positive motor angle), or None for all +1.
-    counts_per_rev: encoder counts (after quadrature) per encoder-shaft turn.
-    encoder_ratio: encoder-shaft turns per turn of the motor angle θ (1 when the encoder
-        sits on the motor shaft, 1/G when it reads the drum).
-    rated_torque_Nm / rated_current_A: None reads 0x6076 / 0x6075 from each drive.
-    torque_constant_Nm_per_A: for torque_source="current"; None takes the robot's.
-    sync_period_s: None sends one SYNC after every command; else a periodic producer.
-    heartbeat_ms: producer heartbeat written to every drive (0 = off, no check).
-    """
-
-    node_ids: tuple[tuple[int, int, int], ...]
-    interface: str = "socketcan"
-    channel: str = "can0"
-    bitrate: int = 1_000_000
-    mode: str = "pp"
-    counts_per_rev: float = 4096.0
-    encoder_ratio: float = 1.0
-    polarity: tuple[tuple[int, int, int], ...] | None = None
-    torque_source: str = "torque"
-    rated_torque_Nm: float | None = None
-    rated_current_A: float | None = None
-    torque_constant_Nm_per_A: float | None = None
-    sync_period_s: float | None = None
-    heartbeat_ms: int = 50
-    heartbeat_timeout_s: float = 0.25
-    feedback_timeout_s: float = 0.1
-    sdo_timeout_s: float = 0.3
-    state_timeout_s: float = 0.5
-    hold_action: str = "halt"
-    eds: str | None = None
-
-    def __post_init__(self) -> None:
-        ids = np.asarray(self.node_ids)
-        if ids.ndim != 2 or ids.shape[1] != 3 or ids.shape[0] < 1:
-            raise ValueError(f"node_ids: expected a list of [id1, id2, id3] per unit, got {ids}")
-        flat = [int(v) for v in ids.ravel()]
-        if any(not 1 <= v <= 127 for v in flat):
-            raise ValueError(f"node_ids: every node ID must be 1…127, got {flat}")
-        if len(set(flat)) != len(flat):
-            raise ValueError(f"node_ids: duplicate node IDs in {flat}")
-        if self.polarity is not None:
-            pol = np.asarray(self.polarity)
-            if pol.shape != ids.shape or not np.all(np.isin(pol, (-1, 1))):
-                raise ValueError(f"polarity: expected ±1 of shape {ids.shape}, got {pol}")
-        if self.mode not in ("pp", "csp"):
-            raise ValueError(f"mode: expected 'pp' or 'csp', got {self.mode!r}")
-        if self.torque_source not in ("torque", "current"):
-            raise ValueError(
-                f"torque_source: expected 'torque' or 'current', got {self.torque_source!r}"
-            )
-        if self.hold_action not in ("halt", "quick_stop"):
-            raise ValueError(
-                f"hold_action: expected 'halt' or 'quick_stop', got {self.hold_action!r}"
-            )
-        for name in (
-            "counts_per_rev",
-            "encoder_ratio",
-            "heartbeat_timeout_s",
-            "feedback_timeout_s",
-            "sdo_timeout_s",
-            "state_timeout_s",
-        ):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: must be a positive number, got {v!r}")
-        for name in ("rated_torque_Nm", "rated_current_A", "torque_constant_Nm_per_A"):
-            v = getattr(self, name)
-            if v is not None and not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: must be a positive number or absent, got {v!r}")
-        if self.sync_period_s is not None and not self.sync_period_s > 0:
-            raise ValueError(f"sync_period_s: must be > 0 or absent, got {self.sync_period_s}")
-        if not 0 <= self.heartbeat_ms <= 65535:
-            raise ValueError(f"heartbeat_ms: must be 0…65535, got {self.heartbeat_ms}")
-
-    @property
-    def n_units(self) -> int:
-        return len(self.node_ids)
-
-    @property
-    def counts_per_rad(self) -> float:
-        return self.counts_per_rev * self.encoder_ratio / (2.0 * math.pi)
-
-    @classmethod
-    def from_mapping(cls, data: Mapping[str, Any], source: str = "<config>") -> CanopenConfig:
-        """Build from a dict (e.g. a TOML table); errors name ``source`` and the key."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"{source}: unknown canopen key(s) {', '.join(unknown)}")
-        if "node_ids" not in data:
-            raise ValueError(f"{source}: canopen.node_ids is required")
-        kwargs = dict(data)
-        try:
-            kwargs["node_ids"] = tuple(tuple(int(v) for v in row) for row in data["node_ids"])
-            if data.get("polarity") is not None:
-                kwargs["polarity"] = tuple(tuple(int(v) for v in row) for row in data["polarity"])
-        except (TypeError, ValueError):
-            raise ValueError(f"{source}: node_ids/polarity must be lists of integers") from None
-        try:
-            return cls(**kwargs)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"{source}: canopen.{exc}") from None
-
-    @classmethod
-    def from_toml(cls, path: str | Path, section: str = "canopen") -> CanopenConfig:
-        p = Path(path)
-        try:
-            data = tomllib.loads(p.read_text())
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            raise ValueError(f"{p}: {exc}") from None
-        if section not in data:
-            raise ValueError(f"{p}: no [{section}] section")
-        return cls.from_mapping(data[section], source=str(p))
-
-
-@dataclass
-class _Drive:
-    node: Any
-    node_id: int
-    unit: int  # 0-based
-    cable: int  # 0-based
-    sign: int
-    cob_rpdo: int = 0
-    statusword: int = 0
-    counts: int = 0
-    torque_raw: int = 0
-    t_s: float = -math.inf  # arrival time of the last TPDO
-    heartbeat_t_s: float = -math.inf
-    torque_scale: float = 0.0  # N·m per raw unit
-
-    @property
-    def label(self) -> str:
-        return f"unit {self.unit + 1} cable {self.cable + 1} (node {self.node_id})"
+_NMT_OPERATIONAL = 0x05
+_EMCY_GENERIC_ERROR = 0x01  # error register bit 0: an error (not a warning) is present
+_SYNC_SUPERVISION_PERIODS = 2.0  # csp: a target limits the next for this many periods
 
 
 class CanopenRobot(RobotBackend):
@@ -250,20 +125,29 @@ class CanopenRobot(RobotBackend):
                 f"{robot.n_units}"
             )
         super().__init__(cfg.n_units)
-        self._canopen = c._import_canopen()
+        self._canopen = c.import_canopen()
         self.config = cfg
         self.robot = robot
         self._clock = clock
         self._lock = threading.RLock()
         self._feedback = threading.Condition(self._lock)
-        self._drives: list[_Drive] = []
+        self._procedures = DriveProcedures(cfg, robot, self._canopen, clock)
+        self._drives: list[Drive] = []
         self._network: Any = None
+        self._host_heartbeat: Any = None
+        self._sync_running = False
         self._held = True
         self._fault: str | None = None
         self._enabled_once = False
         self._sync_times: deque[float] = deque(maxlen=4096)
         self._sync_since_read = False
         self._controlword = c.CMD_ENABLE_OPERATION
+        #: Warning EMCYs (newest last): "unit 1 cable 2 (node 12): EMCY 0x4210 …".
+        self.warnings: deque[str] = deque(maxlen=100)
+
+    @property
+    def _periodic(self) -> bool:
+        return self.config.sync_period_s is not None
 
     # -- open / close ----------------------------------------------------------------
     def _open(self) -> None:
@@ -281,6 +165,10 @@ class CanopenRobot(RobotBackend):
             ) from None
         self._network = net
         try:
+            if cfg.host_heartbeat_ms:
+                self._host_heartbeat = net.send_periodic(
+                    0x700 + cfg.host_node_id, [_NMT_OPERATIONAL], cfg.host_heartbeat_ms / 1000
+                )
             self._setup_nodes()
         except BaseException:
             self._close()
@@ -292,86 +180,58 @@ class CanopenRobot(RobotBackend):
         pol = cfg.polarity or tuple((1, 1, 1) for _ in cfg.node_ids)
         for i, row in enumerate(cfg.node_ids):
             for j, node_id in enumerate(row):
-                od = cfg.eds if cfg.eds is not None else c.build_object_dictionary(node_id)
+                # The host addresses objects by index (sdo_errors); an EDS only tells
+                # which PDOs exist.
+                od = cfg.eds if cfg.eds is not None else self._canopen.ObjectDictionary()
                 node = self._canopen.RemoteNode(node_id, od)
                 node.sdo.RESPONSE_TIMEOUT = cfg.sdo_timeout_s
                 node.sdo.MAX_RETRIES = 1  # one attempt (0 would retry forever)
                 net.add_node(node)
-                self._drives.append(_Drive(node, node_id, i, j, int(pol[i][j])))
+                label = f"unit {i + 1} cable {j + 1} (node {node_id})"
+                sdo = DriveSdo(node.sdo, label, self._canopen)
+                self._drives.append(Drive(node, sdo, node_id, i, j, int(pol[i][j])))
         for d in self._drives:
             d.node.nmt.state = "PRE-OPERATIONAL"
         for d in self._drives:
-            try:
-                d.node.sdo[c.DEVICE_TYPE].raw  # noqa: B018 - a read that must answer
-            except Exception:
-                raise RobotBackendError(f"{d.label} does not answer SDO") from None
-            d.torque_scale = self._torque_scale(d)
-            d.node.sdo[c.MODES_OF_OPERATION].raw = (
-                c.MODE_PROFILE_POSITION if cfg.mode == "pp" else c.MODE_CYCLIC_SYNC_POSITION
-            )
-            self._configure_pdos(d)
-            d.node.sdo[c.PRODUCER_HEARTBEAT_MS].raw = cfg.heartbeat_ms
+            self._procedures.setup(d)
             d.node.nmt.add_heartbeat_callback(self._heartbeat_callback(d))
             d.node.emcy.add_callback(self._emcy_callback(d))
-
-    def _torque_scale(self, d: _Drive) -> float:
-        cfg = self.config
-        if cfg.torque_source == "torque":
-            rated = cfg.rated_torque_Nm
-            if rated is None:
-                rated = d.node.sdo[c.RATED_TORQUE_MNM].raw / 1000.0
-            return float(rated) / 1000.0
-        kt = cfg.torque_constant_Nm_per_A
-        if kt is None and self.robot is not None:
-            kt = self.robot.actuation.torque_constant_Nm_per_A
-        if not kt:
-            raise RobotBackendError(
-                "torque_constant_Nm_per_A: needed for torque_source='current' (config or robot)"
-            )
-        amps = cfg.rated_current_A
-        if amps is None:
-            amps = d.node.sdo[c.RATED_CURRENT_MA].raw / 1000.0
-        return float(amps) / 1000.0 * float(kt)
-
-    def _configure_pdos(self, d: _Drive) -> None:
-        node = d.node
-        rp = node.rpdo[1]
-        rp.clear()
-        rp.add_variable(c.CONTROLWORD)
-        rp.add_variable(c.TARGET_POSITION)
-        rp.cob_id = 0x200 + d.node_id
-        rp.trans_type = 255
-        rp.enabled = True
-        rp.save()
-        d.cob_rpdo = rp.cob_id
-        tp = node.tpdo[1]
-        tp.clear()
-        tp.add_variable(c.STATUSWORD)
-        tp.add_variable(c.POSITION_ACTUAL)
-        tp.add_variable(
-            c.TORQUE_ACTUAL if self.config.torque_source == "torque" else c.CURRENT_ACTUAL
-        )
-        tp.cob_id = 0x180 + d.node_id
-        tp.trans_type = 1
-        tp.enabled = True
-        tp.save()
-        tp.add_callback(self._tpdo_callback(d))
+            net.subscribe(d.cob_tpdo, self._tpdo_callback(d))
 
     def _close(self) -> None:
         net = self._network
-        self._network = None
         if net is None:
             return
+        cfg = self.config
+        command = HOST_LOSS_ACTIONS[cfg.host_loss_action][1]
         try:
-            net.sync.stop()
+            for d in self._drives:  # best effort: a lost drive is already where it goes
+                try:
+                    d.sdo.write(c.CONTROLWORD, command, step="close")
+                    if cfg.host_heartbeat_ms:
+                        d.sdo.write(c.CONSUMER_HEARTBEAT, 0, 1, step="close")
+                except RobotBackendError:
+                    continue
+            for d in self._drives:
+                d.node.nmt.state = "PRE-OPERATIONAL"
         finally:
-            net.disconnect()
-        self._drives = []
+            self._network = None
+            try:
+                net.sync.stop()
+                if self._host_heartbeat is not None:
+                    self._host_heartbeat.stop()
+            finally:
+                self._host_heartbeat = None
+                self._sync_running = False
+                net.disconnect()
+                self._drives = []
 
     # -- callbacks (CAN receive thread: no SDO here) ---------------------------------
-    def _tpdo_callback(self, d: _Drive) -> Callable[[Any], None]:
-        def on_tpdo(pdo_map: Any) -> None:
-            sw, counts, raw = _TPDO.unpack_from(bytes(pdo_map.data))
+    def _tpdo_callback(self, d: Drive) -> Callable[[int, bytes, float], None]:
+        def on_tpdo(can_id: int, data: bytes, timestamp: float) -> None:
+            if len(data) < _TPDO.size:
+                return  # not our mapping (a stale configuration): ignore, feedback times out
+            sw, counts, raw = _TPDO.unpack_from(bytes(data))
             with self._feedback:
                 d.statusword, d.counts, d.torque_raw = sw, counts, raw
                 d.t_s = self._clock()
@@ -381,14 +241,34 @@ class CanopenRobot(RobotBackend):
 
         return on_tpdo
 
-    def _emcy_callback(self, d: _Drive) -> Callable[[Any], None]:
+    def classify_emcy(self, code: int, register: int) -> str:
+        """ "fault", "warning" or "reset" for an EMCY with error ``code`` and error
+        ``register`` 0x1001: the configured code lists first, then code 0 is an error
+        reset, then error-register bit 0 (generic error) makes a fault."""
+        cfg = self.config
+        if code in cfg.emcy_fault_codes:
+            return "fault"
+        if code in cfg.emcy_warning_codes:
+            return "warning"
+        if code == 0:
+            return "reset"
+        return "fault" if register & _EMCY_GENERIC_ERROR else "warning"
+
+    def _emcy_callback(self, d: Drive) -> Callable[[Any], None]:
         def on_emcy(err: Any) -> None:
-            if err.code & 0xFF00:
-                self._on_fault(f"{d.label}: EMCY 0x{err.code:04X} {err.get_desc()}".rstrip())
+            kind = self.classify_emcy(int(err.code), int(err.register))
+            text = (
+                f"{d.label}: EMCY 0x{err.code:04X} (error register 0x{err.register:02X}) "
+                f"{err.get_desc()}"
+            ).rstrip()
+            if kind == "fault":
+                self._on_fault(text)
+            elif kind == "warning":
+                self.warnings.append(text)
 
         return on_emcy
 
-    def _heartbeat_callback(self, d: _Drive) -> Callable[[int], None]:
+    def _heartbeat_callback(self, d: Drive) -> Callable[[int], None]:
         def on_heartbeat(state: int) -> None:
             d.heartbeat_t_s = self._clock()
 
@@ -413,58 +293,25 @@ class CanopenRobot(RobotBackend):
         now = self._clock()
         for d in self._drives:
             d.heartbeat_t_s = now  # heartbeat age counts from here
-            self._enable_drive(d)
-        if cfg.sync_period_s is not None:
+            counts, sw = self._procedures.enable(d)
+            with self._lock:
+                # bit 4 is low now: the set-point handshake starts from "acknowledge low"
+                d.counts, d.statusword, d.pp_phase = counts, sw & ~c.SW_SET_POINT_ACK, 0
+                d.csp_sent.clear()
+                d.csp_sent.append((self._clock(), counts))
+        if self._periodic and cfg.sync_producer and not self._sync_running:
             self._network.sync.start(cfg.sync_period_s)
+            self._sync_running = True
         with self._lock:
             self._fault = None
             self._controlword = c.CMD_ENABLE_OPERATION
             self._held = False
         self._sync()
         if not self.wait_feedback(cfg.feedback_timeout_s):
-            missing = [d.label for d in self._drives if d.t_s < self._sync_times[-1]]
+            missing = [d.label for d in self._drives if d.t_s < self._feedback_since()]
             self._on_fault(f"no TPDO after enable from {', '.join(missing)}")
-            raise RobotBackendError(f"enable: no feedback from {', '.join(missing)}")
+            raise RobotBackendError(f"enable: no feedback (TPDO) from {', '.join(missing)}")
         self._enabled_once = True
-
-    def _enable_drive(self, d: _Drive) -> None:
-        sdo = d.node.sdo
-        state = c.decode_state(sdo[c.STATUSWORD].raw)
-        if state in (State.FAULT, State.FAULT_REACTION_ACTIVE):
-            sdo[c.CONTROLWORD].raw = 0
-            sdo[c.CONTROLWORD].raw = c.CMD_FAULT_RESET
-            self._wait_state(d, (State.SWITCH_ON_DISABLED,), "fault reset")
-            sdo[c.CONTROLWORD].raw = 0
-        counts = int(sdo[c.POSITION_ACTUAL].raw)
-        sdo[c.TARGET_POSITION].raw = counts
-        with self._lock:
-            d.counts = counts
-        state = c.decode_state(sdo[c.STATUSWORD].raw)
-        if state is State.QUICK_STOP_ACTIVE:
-            sdo[c.CONTROLWORD].raw = c.CMD_ENABLE_OPERATION
-        elif state is not State.OPERATION_ENABLED:
-            sdo[c.CONTROLWORD].raw = c.CMD_SHUTDOWN
-            self._wait_state(d, (State.READY_TO_SWITCH_ON,), "shutdown")
-            sdo[c.CONTROLWORD].raw = c.CMD_SWITCH_ON
-            self._wait_state(d, (State.SWITCHED_ON,), "switch on")
-            sdo[c.CONTROLWORD].raw = c.CMD_ENABLE_OPERATION
-        else:
-            sdo[c.CONTROLWORD].raw = c.CMD_ENABLE_OPERATION  # clears a halt bit
-        self._wait_state(d, (State.OPERATION_ENABLED,), "enable operation")
-
-    def _wait_state(self, d: _Drive, wanted: tuple[State, ...], step: str) -> None:
-        deadline = self._clock() + self.config.state_timeout_s
-        while True:
-            sw = int(d.node.sdo[c.STATUSWORD].raw)
-            state = c.decode_state(sw)
-            if state in wanted:
-                return
-            if self._clock() > deadline:
-                raise RobotBackendError(
-                    f"enable: {d.label} did not reach '{wanted[0].value}' after {step} "
-                    f"(state '{state.value}', statusword 0x{sw:04X})"
-                )
-            time.sleep(0.001)
 
     # -- command / hold --------------------------------------------------------------
     def _counts(self, motor_rad: FloatArray) -> list[int]:
@@ -483,21 +330,40 @@ class CanopenRobot(RobotBackend):
     def _command(self, motor_rad: FloatArray) -> None:
         counts = self._counts(motor_rad)  # validate before anything goes out
         with self._lock:
-            held = self._held
-            cw = self._controlword
-        if not held:
-            self._send_targets(cw, counts)
+            if not self._held:
+                self._send_targets(self._controlword, counts)
         self._sync()
 
     def _send_targets(self, cw: int, counts: list[int]) -> None:
         send = self._network.send_message
-        pp = self.config.mode == "pp"
+        if self.config.mode == "pp":
+            for d, n in zip(self._drives, counts, strict=True):
+                ack = bool(d.statusword & c.SW_SET_POINT_ACK)
+                if d.pp_phase == 1 and ack:
+                    d.pp_phase = 2  # latched: release bit 4
+                elif d.pp_phase == 2 and not ack:
+                    d.pp_phase = 0  # released: the next rising edge may go
+                if d.pp_phase == 0:
+                    d.pp_phase = 1
+                word = cw | c.CW_CHANGE_IMMEDIATELY
+                if d.pp_phase == 1:
+                    word |= c.CW_NEW_SET_POINT
+                send(d.cob_rpdo, _RPDO.pack(word, n))
+            return
+        now = self._clock()
+        window = _SYNC_SUPERVISION_PERIODS * (self.config.sync_period_s or 0.0)
+        step = self.config.csp_max_step_counts
         for d, n in zip(self._drives, counts, strict=True):
-            if pp:
-                send(d.cob_rpdo, _RPDO.pack(cw & ~c.CW_NEW_SET_POINT, n))
-                send(d.cob_rpdo, _RPDO.pack(cw | c.CW_NEW_SET_POINT | c.CW_CHANGE_IMMEDIATELY, n))
-            else:
-                send(d.cob_rpdo, _RPDO.pack(cw, n))
+            # Any target sent in the last `window` (and the newest before it) may be the
+            # one the drive holds at the next SYNC: stay within one step of all of them.
+            sent = d.csp_sent
+            while len(sent) > 1 and sent[1][0] < now - window:
+                sent.popleft()
+            lo = max(v for _, v in sent) - step
+            hi = min(v for _, v in sent) + step
+            target = min(max(n, lo), hi)
+            sent.append((now, target))
+            send(d.cob_rpdo, _RPDO.pack(cw, target))
 
     def _send_hold_frames(self) -> None:
         net = self._network
@@ -505,18 +371,18 @@ class CanopenRobot(RobotBackend):
             return
         with self._lock:
             targets = [(d, d.counts, c.decode_state(d.statusword)) for d in self._drives]
+            for d, counts, _ in targets:
+                d.csp_sent.clear()
+                d.csp_sent.append((self._clock(), counts))
+        if self.config.hold_action == "quick_stop":
+            cw = c.CMD_QUICK_STOP
+        else:
+            cw = c.CMD_ENABLE_OPERATION | c.CW_HALT  # bit 4 low: no set-point is latched
         for d, counts, state in targets:
             if state is not State.OPERATION_ENABLED:
                 continue  # a faulted or disabled drive takes no set-point
             try:
-                if self.config.hold_action == "quick_stop":
-                    net.send_message(d.cob_rpdo, _RPDO.pack(c.CMD_QUICK_STOP, counts))
-                else:
-                    cw = c.CMD_ENABLE_OPERATION | c.CW_HALT
-                    net.send_message(d.cob_rpdo, _RPDO.pack(cw, counts))
-                    if self.config.mode == "pp":
-                        new = cw | c.CW_NEW_SET_POINT | c.CW_CHANGE_IMMEDIATELY
-                        net.send_message(d.cob_rpdo, _RPDO.pack(new, counts))
+                net.send_message(d.cob_rpdo, _RPDO.pack(cw, counts))
             except Exception:
                 continue
 
@@ -531,20 +397,29 @@ class CanopenRobot(RobotBackend):
 
     # -- SYNC / read -----------------------------------------------------------------
     def _sync(self) -> None:
-        if self._network is None or self.config.sync_period_s is not None:
+        if self._network is None or self._periodic:
             return
         with self._lock:
             self._sync_times.append(self._clock())
             self._sync_since_read = True
         self._network.sync.transmit()
 
+    def _feedback_since(self) -> float:
+        if self._periodic:
+            return self._wait_start
+        return self._sync_times[-1] if self._sync_times else -math.inf
+
+    _wait_start = -math.inf
+
     def wait_feedback(self, timeout_s: float) -> bool:
-        """Block until every drive has answered the last SYNC; False on timeout."""
+        """Block until every drive has answered the last SYNC (one SYNC per command) or
+        sent a TPDO since this call (periodic SYNC); False on timeout."""
         deadline = self._clock() + timeout_s
         with self._feedback:
+            self._wait_start = self._clock()
             while True:
-                last = self._sync_times[-1] if self._sync_times else -math.inf
-                if all(d.t_s >= last for d in self._drives):
+                since = self._feedback_since()
+                if all(d.t_s >= since for d in self._drives):
                     return True
                 remaining = deadline - self._clock()
                 if remaining <= 0:
@@ -583,6 +458,14 @@ class CanopenRobot(RobotBackend):
             if cfg.heartbeat_ms and now - d.heartbeat_t_s > cfg.heartbeat_timeout_s:
                 self._on_fault(f"{d.label}: heartbeat lost for {now - d.heartbeat_t_s:.3f} s")
                 return
+            if self._periodic:
+                if now - d.t_s > cfg.feedback_timeout_s:
+                    self._on_fault(
+                        f"{d.label}: no TPDO for {now - d.t_s:.3f} s with SYNC every "
+                        f"{cfg.sync_period_s} s (feedback lost)"
+                    )
+                    return
+                continue
             with self._lock:
                 times = list(self._sync_times)
             k = bisect.bisect_right(times, d.t_s)

@@ -7,8 +7,9 @@ objects this project uses; a real drive's EDS can be given to the backend instea
 
 PDO layout (what the backend configures over SDO, and what the simulated drive obeys):
 
-- RPDO1 (host → drive, asynchronous, type 255): controlword 0x6040 (u16) +
-  target position 0x607A (i32), 6 bytes.
+- RPDO1 (host → drive): controlword 0x6040 (u16) + target position 0x607A (i32),
+  6 bytes; asynchronous (type 255) in profile position, synchronous (type 1: applied at
+  the next SYNC) in cyclic synchronous position.
 - TPDO1 (drive → host, synchronous, type 1: sent after every SYNC): statusword 0x6041
   (u16) + position actual 0x6064 (i32) + torque actual 0x6077 or current actual 0x6078
   (i16), 8 bytes.
@@ -16,19 +17,28 @@ PDO layout (what the backend configures over SDO, and what the simulated drive o
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from enum import Enum
 from typing import Any
 
-from cathsense.devices.robot.base import MissingExtraError
+from cathsense.devices.registry import import_extra
 
 # Object indices.
 DEVICE_TYPE = 0x1000
 ERROR_REGISTER = 0x1001
+SYNC_COB_ID = 0x1005
+COMM_CYCLE_PERIOD_US = 0x1006
+CONSUMER_HEARTBEAT = 0x1016
 PRODUCER_HEARTBEAT_MS = 0x1017
-RPDO1_COMM = 0x1400
-RPDO1_MAP = 0x1600
-TPDO1_COMM = 0x1800
-TPDO1_MAP = 0x1A00
+RPDO_COMM = 0x1400  # + n - 1 for RPDO n
+RPDO_MAP = 0x1600
+TPDO_COMM = 0x1800
+TPDO_MAP = 0x1A00
+RPDO1_COMM = RPDO_COMM
+RPDO1_MAP = RPDO_MAP
+TPDO1_COMM = TPDO_COMM
+TPDO1_MAP = TPDO_MAP
+ABORT_CONNECTION_OPTION = 0x6007
 ERROR_CODE = 0x603F
 CONTROLWORD = 0x6040
 STATUSWORD = 0x6041
@@ -44,7 +54,85 @@ TORQUE_ACTUAL = 0x6077
 CURRENT_ACTUAL = 0x6078
 TARGET_POSITION = 0x607A
 PROFILE_VELOCITY = 0x6081
+INTERPOLATION_PERIOD = 0x60C2  # sub 1: mantissa (u8), sub 2: exponent (i8), s = m·10^e
 SUPPORTED_MODES = 0x6502
+
+CIA402_PROFILE = 0x0192  # device type 0x1000, low 16 bits
+PDO_INVALID = 0x80000000  # COB-ID bit 31: the PDO does not exist
+N_DEFAULT_PDOS = 4  # the predefined connection set: RPDO1…4, TPDO1…4
+
+# Abort connection option code 0x6007 (CiA 402): the drive's reaction to a lost host
+# (heartbeat consumer timeout).
+ABORT_NO_ACTION = 0
+ABORT_FAULT = 1
+ABORT_DISABLE_VOLTAGE = 2
+ABORT_QUICK_STOP = 3
+
+#: Names of the objects this project reads or writes, for error messages: index -> name
+#: (PDO parameter records are named by :func:`object_name`).
+OBJECT_NAMES: dict[int, str] = {
+    DEVICE_TYPE: "device type",
+    ERROR_REGISTER: "error register",
+    SYNC_COB_ID: "COB-ID SYNC",
+    COMM_CYCLE_PERIOD_US: "communication cycle period",
+    CONSUMER_HEARTBEAT: "consumer heartbeat time",
+    PRODUCER_HEARTBEAT_MS: "producer heartbeat time",
+    ABORT_CONNECTION_OPTION: "abort connection option code",
+    ERROR_CODE: "error code",
+    0x6040: "controlword",
+    0x6041: "statusword",
+    0x605A: "quick stop option code",
+    0x6060: "modes of operation",
+    0x6061: "modes of operation display",
+    0x6064: "position actual value",
+    0x6065: "following error window",
+    0x6067: "position window",
+    0x6075: "rated current",
+    0x6076: "rated torque",
+    0x6077: "torque actual value",
+    0x6078: "current actual value",
+    0x607A: "target position",
+    0x6081: "profile velocity",
+    INTERPOLATION_PERIOD: "interpolation time period",
+    SUPPORTED_MODES: "supported drive modes",
+}
+
+
+def object_name(index: int, subindex: int = 0) -> str:
+    """A readable name of object ``index:subindex`` ("RPDO1 mapping entry 2", "rated
+    torque"), or "" if unknown."""
+    for base, kind in (
+        (RPDO_COMM, "RPDO"),
+        (RPDO_MAP, "RPDO"),
+        (TPDO_COMM, "TPDO"),
+        (TPDO_MAP, "TPDO"),
+    ):
+        if base <= index < base + 0x200:
+            n = index - base + 1
+            if base in (RPDO_COMM, TPDO_COMM):
+                part = {1: "COB-ID", 2: "transmission type", 3: "inhibit time", 5: "event timer"}
+                return f"{kind}{n} communication {part.get(subindex, f'sub {subindex}')}"
+            if subindex == 0:
+                return f"{kind}{n} mapping count"
+            return f"{kind}{n} mapping entry {subindex}"
+    if index == INTERPOLATION_PERIOD:
+        return {1: "interpolation period value", 2: "interpolation period exponent"}.get(
+            subindex, OBJECT_NAMES[index]
+        )
+    return OBJECT_NAMES.get(index, "")
+
+
+def interpolation_period(period_s: float) -> tuple[int, int]:
+    """0x60C2 (mantissa 1…255, exponent −6…0) representing ``period_s`` exactly, or
+    ValueError (e.g. 2.5 ms → (25, −4))."""
+    for exp in range(-6, 1):
+        m = period_s / 10.0**exp
+        if abs(m - round(m)) < 1e-6 * max(1.0, m) and 1 <= round(m) <= 255:
+            return round(m), exp
+    raise ValueError(
+        f"sync_period_s: {period_s} s is not m·10^e s with m 1…255 (0x60C2 interpolation period)"
+    )
+
 
 # Modes of operation (0x6060).
 MODE_PROFILE_POSITION = 1
@@ -170,14 +258,9 @@ def next_state(state: State, controlword: int) -> State:
     return state
 
 
-def _import_canopen() -> Any:
-    try:
-        import canopen
-    except ImportError:
-        raise MissingExtraError(
-            "the canopen robot backend needs python-canopen: pip install cathsense[canopen]"
-        ) from None
-    return canopen
+def import_canopen() -> Any:
+    """The ``canopen`` module, or MissingExtraError naming ``cathsense[canopen]``."""
+    return import_extra("canopen", "canopen", "canopen robot backend")
 
 
 def build_object_dictionary(
@@ -185,15 +268,21 @@ def build_object_dictionary(
     rated_torque_mNm: int = 1000,
     rated_current_mA: int = 1000,
     heartbeat_ms: int = 0,
+    omit: Iterable[int] = (),
+    unmappable: Iterable[int] = (),
 ) -> Any:
     """A minimal CiA 402 object dictionary (a ``canopen.ObjectDictionary``).
 
     Defaults are the device's power-on values; ``rated_torque_mNm`` (0x6076) and
     ``rated_current_mA`` (0x6075) scale the per-mille torque/current actual values.
+    ``omit``: object indices left out (a drive without them); ``unmappable``: objects
+    that are normally PDO-mappable but not on this drive.
     """
-    canopen = _import_canopen()
+    canopen = import_canopen()
     od_mod = canopen.objectdictionary
     od = od_mod.ObjectDictionary()
+    skip = set(omit)
+    no_map = set(unmappable)
 
     def var(
         name: str,
@@ -208,15 +297,26 @@ def build_object_dictionary(
         v.data_type = dtype
         v.access_type = access
         v.default = default
-        v.pdo_mappable = pdo
+        v.pdo_mappable = pdo and index not in no_map
         return v
+
+    def add(obj: Any) -> None:
+        if obj.index not in skip:
+            od.add_object(obj)
 
     u8, u16, u32 = od_mod.UNSIGNED8, od_mod.UNSIGNED16, od_mod.UNSIGNED32
     i8, i16, i32 = od_mod.INTEGER8, od_mod.INTEGER16, od_mod.INTEGER32
 
-    od.add_object(var("Device type", DEVICE_TYPE, u32, "ro", 0x00020192))
-    od.add_object(var("Error register", ERROR_REGISTER, u8, "ro", 0))
-    od.add_object(var("Producer heartbeat time", PRODUCER_HEARTBEAT_MS, u16, "rw", heartbeat_ms))
+    add(var("Device type", DEVICE_TYPE, u32, "ro", 0x00020000 | CIA402_PROFILE))
+    add(var("Error register", ERROR_REGISTER, u8, "ro", 0))
+    add(var("COB-ID SYNC", SYNC_COB_ID, u32, "rw", 0x80))
+    add(var("Communication cycle period", COMM_CYCLE_PERIOD_US, u32, "rw", 0))
+    hb = od_mod.ODRecord("Consumer heartbeat time", CONSUMER_HEARTBEAT)
+    hb.add_member(var("Highest sub-index supported", CONSUMER_HEARTBEAT, u8, "ro", 4, sub=0))
+    for s in range(1, 5):
+        hb.add_member(var(f"Consumer heartbeat time {s}", CONSUMER_HEARTBEAT, u32, "rw", 0, sub=s))
+    add(hb)
+    add(var("Producer heartbeat time", PRODUCER_HEARTBEAT_MS, u16, "rw", heartbeat_ms))
 
     def comm_record(name: str, index: int, cob_id: int, trans_type: int) -> Any:
         rec = od_mod.ODRecord(name, index)
@@ -235,28 +335,47 @@ def build_object_dictionary(
         return rec
 
     # Predefined connection set, disabled (bit 31) until the host configures them.
-    rpdo_comm = comm_record("RPDO1 communication", RPDO1_COMM, 0x80000200 + node_id, 255)
-    tpdo_comm = comm_record("TPDO1 communication", TPDO1_COMM, 0x80000180 + node_id, 1)
-    od.add_object(rpdo_comm)
-    od.add_object(map_record("RPDO1 mapping", RPDO1_MAP))
-    od.add_object(tpdo_comm)
-    od.add_object(map_record("TPDO1 mapping", TPDO1_MAP))
+    for n in range(N_DEFAULT_PDOS):
+        add(
+            comm_record(
+                f"RPDO{n + 1} communication",
+                RPDO_COMM + n,
+                PDO_INVALID | (0x200 + 0x100 * n + node_id),
+                255,
+            )
+        )
+        add(map_record(f"RPDO{n + 1} mapping", RPDO_MAP + n))
+        add(
+            comm_record(
+                f"TPDO{n + 1} communication",
+                TPDO_COMM + n,
+                PDO_INVALID | (0x180 + 0x100 * n + node_id),
+                1,
+            )
+        )
+        add(map_record(f"TPDO{n + 1} mapping", TPDO_MAP + n))
 
-    od.add_object(var("Error code", ERROR_CODE, u16, "ro", 0, pdo=True))
-    od.add_object(var("Controlword", CONTROLWORD, u16, "rw", 0, pdo=True))
-    od.add_object(var("Statusword", STATUSWORD, u16, "ro", 0, pdo=True))
-    od.add_object(var("Quick stop option code", QUICK_STOP_OPTION, i16, "rw", 6))
-    od.add_object(var("Modes of operation", MODES_OF_OPERATION, i8, "rw", 0, pdo=True))
-    od.add_object(var("Modes of operation display", MODES_DISPLAY, i8, "ro", 0, pdo=True))
-    od.add_object(var("Position actual value", POSITION_ACTUAL, i32, "ro", 0, pdo=True))
-    od.add_object(var("Following error window", FOLLOWING_ERROR_WINDOW, u32, "rw", 0))
-    od.add_object(var("Position window", POSITION_WINDOW, u32, "rw", 10))
-    od.add_object(var("Rated current", RATED_CURRENT_MA, u32, "rw", rated_current_mA))
-    od.add_object(var("Rated torque", RATED_TORQUE_MNM, u32, "rw", rated_torque_mNm))
-    od.add_object(var("Torque actual value", TORQUE_ACTUAL, i16, "ro", 0, pdo=True))
-    od.add_object(var("Current actual value", CURRENT_ACTUAL, i16, "ro", 0, pdo=True))
-    od.add_object(var("Target position", TARGET_POSITION, i32, "rw", 0, pdo=True))
-    od.add_object(var("Profile velocity", PROFILE_VELOCITY, u32, "rw", 0))
+    add(var("Abort connection option code", ABORT_CONNECTION_OPTION, i16, "rw", ABORT_FAULT))
+    add(var("Error code", ERROR_CODE, u16, "ro", 0, pdo=True))
+    add(var("Controlword", CONTROLWORD, u16, "rw", 0, pdo=True))
+    add(var("Statusword", STATUSWORD, u16, "ro", 0, pdo=True))
+    add(var("Quick stop option code", QUICK_STOP_OPTION, i16, "rw", 6))
+    add(var("Modes of operation", MODES_OF_OPERATION, i8, "rw", 0, pdo=True))
+    add(var("Modes of operation display", MODES_DISPLAY, i8, "ro", 0, pdo=True))
+    add(var("Position actual value", POSITION_ACTUAL, i32, "ro", 0, pdo=True))
+    add(var("Following error window", FOLLOWING_ERROR_WINDOW, u32, "rw", 0))
+    add(var("Position window", POSITION_WINDOW, u32, "rw", 10))
+    add(var("Rated current", RATED_CURRENT_MA, u32, "rw", rated_current_mA))
+    add(var("Rated torque", RATED_TORQUE_MNM, u32, "rw", rated_torque_mNm))
+    add(var("Torque actual value", TORQUE_ACTUAL, i16, "ro", 0, pdo=True))
+    add(var("Current actual value", CURRENT_ACTUAL, i16, "ro", 0, pdo=True))
+    add(var("Target position", TARGET_POSITION, i32, "rw", 0, pdo=True))
+    add(var("Profile velocity", PROFILE_VELOCITY, u32, "rw", 0))
+    ip = od_mod.ODRecord("Interpolation time period", INTERPOLATION_PERIOD)
+    ip.add_member(var("Highest sub-index supported", INTERPOLATION_PERIOD, u8, "ro", 2, sub=0))
+    ip.add_member(var("Interpolation time period value", INTERPOLATION_PERIOD, u8, "rw", 1, sub=1))
+    ip.add_member(var("Interpolation time index", INTERPOLATION_PERIOD, i8, "rw", -3, sub=2))
+    add(ip)
     supported = (1 << (MODE_PROFILE_POSITION - 1)) | (1 << (MODE_CYCLIC_SYNC_POSITION - 1))
-    od.add_object(var("Supported drive modes", SUPPORTED_MODES, u32, "ro", supported))
+    add(var("Supported drive modes", SUPPORTED_MODES, u32, "ro", supported))
     return od
