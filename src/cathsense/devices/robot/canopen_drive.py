@@ -206,7 +206,7 @@ class DriveProcedures:
                 self.wait_state(d, (State.SWITCH_ON_DISABLED,), "fault reset")
             except RobotBackendError as exc:
                 code = s.read(c.ERROR_CODE, step="enable: fault reset", missing_ok=True)
-                desc = self._canopen.EmcyError(code or 0, 0, b"", 0.0).get_desc()
+                desc = self._canopen.emcy.EmcyError(code or 0, 0, b"", 0.0).get_desc()
                 raise RobotBackendError(
                     f"{exc}: the drive refuses the fault reset while the cause remains "
                     f"(error code 0x603F = 0x{code or 0:04X} {desc})".rstrip()

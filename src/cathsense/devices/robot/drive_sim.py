@@ -38,7 +38,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from types import TracebackType
 from typing import Any
 
@@ -379,7 +379,7 @@ class SimDrive:
             elif index == c.CONSUMER_HEARTBEAT and subindex >= 1:
                 node, ms = (value >> 16) & 0x7F, value & 0xFFFF
                 old = self._consumers.get(subindex)
-                if old is not None and old[0] != node:
+                if old is not None and old[0] and old[0] != node:
                     self._network.unsubscribe(0x700 + old[0], self._on_heartbeat)
                 if (old is None or old[0] != node) and node:
                     self._network.subscribe(0x700 + node, self._on_heartbeat)
@@ -477,11 +477,12 @@ class SimDrive:
                 return self._statusword()
             if index == c.POSITION_ACTUAL:
                 return _clamp(round(self._pos), 32)
-            if index == c.TORQUE_ACTUAL:
-                return _clamp(round(self._torque_Nm() * 1e6 / self._rated_torque_mNm), 16)
+            if index == c.TORQUE_ACTUAL:  # a drive without a rated torque shows 0 ‰
+                rated = self._rated_torque_mNm or math.inf
+                return _clamp(round(self._torque_Nm() * 1e6 / rated), 16)
             if index == c.CURRENT_ACTUAL:
                 amps = self._torque_Nm() / self.torque_constant_Nm_per_A
-                return _clamp(round(amps * 1e6 / self._rated_current_mA), 16)
+                return _clamp(round(amps * 1e6 / (self._rated_current_mA or math.inf)), 16)
             if index == c.MODES_DISPLAY:
                 return self._mode_display
             if index == c.MODES_OF_OPERATION:
@@ -519,7 +520,8 @@ class SimDriveBus:
     """Several :class:`SimDrive` nodes on one python-can bus (by default ``virtual``).
 
     node_ids: the drives' node IDs; tick_s: period of the drives' timers (heartbeat
-    consumer, event-timer TPDOs); kwargs go to every SimDrive.
+    consumer, event-timer TPDOs); per_drive: node ID -> SimDrive kwargs for that drive
+    only (e.g. ``{12: {"quirks": ["mode_not_switched"]}}``); kwargs go to every SimDrive.
     """
 
     def __init__(
@@ -529,15 +531,21 @@ class SimDriveBus:
         channel: str = "cathsense-sim",
         interface: str = "virtual",
         tick_s: float = 0.002,
+        per_drive: Mapping[int, Mapping[str, Any]] | None = None,
         **drive_kwargs: Any,
     ) -> None:
         ids = list(node_ids)
         if len(set(ids)) != len(ids):
             raise ValueError(f"node_ids: duplicate node IDs in {ids}")
+        extra = dict(per_drive or {})
+        if set(extra) - set(ids):
+            raise ValueError(f"per_drive: node IDs {sorted(set(extra) - set(ids))} not in {ids}")
         self.channel = channel
         self.interface = interface
         self.tick_s = tick_s
-        self.drives: dict[int, SimDrive] = {i: SimDrive(i, **drive_kwargs) for i in ids}
+        self.drives: dict[int, SimDrive] = {
+            i: SimDrive(i, **{**drive_kwargs, **extra.get(i, {})}) for i in ids
+        }
         self.network: Any = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
