@@ -15,12 +15,12 @@ import pytest
 
 pytest.importorskip("canopen")
 
-from cathsense.devices.robot import RobotBackendError  # noqa: E402
-from cathsense.devices.robot import cia402 as c  # noqa: E402
-from cathsense.devices.robot.canopen_backend import CanopenConfig, CanopenRobot  # noqa: E402
-from cathsense.devices.robot.cia402 import State  # noqa: E402
-from cathsense.devices.robot.drive_sim import SimDriveBus  # noqa: E402
-from cathsense.devices.robot.sdo_errors import ABORT_CODES, describe_abort  # noqa: E402
+from cathsense.devices.robot import RobotBackendError
+from cathsense.devices.robot import cia402 as c
+from cathsense.devices.robot.canopen_backend import CanopenConfig, CanopenRobot
+from cathsense.devices.robot.cia402 import State
+from cathsense.devices.robot.drive_sim import SimDriveBus
+from cathsense.devices.robot.sdo_errors import ABORT_CODES, describe_abort
 
 NODES = ((11, 12, 13),)
 IDS = [n for row in NODES for n in row]
@@ -151,13 +151,15 @@ def test_abort_code_table() -> None:
 
 # -- 2. verify what was asked --------------------------------------------------------------
 def test_mode_accepted_but_not_switched_is_refused(channel: str) -> None:
-    with _bus(channel, per_drive={13: {"quirks": ["mode_not_switched"]}}):
-        with pytest.raises(
+    with (
+        _bus(channel, per_drive={13: {"quirks": ["mode_not_switched"]}}),
+        pytest.raises(
             RobotBackendError,
             match=r"unit 1 cable 3 \(node 13\): modes of operation display 0x6061 reads 0 .* "
             r"0x6060 = 1 \(profile position\): the drive accepted the mode but did not switch",
-        ):
-            CanopenRobot(config=_config(channel)).open()
+        ),
+    ):
+        CanopenRobot(config=_config(channel)).open()
 
 
 def test_rated_torque_of_zero_is_refused(channel: str) -> None:
