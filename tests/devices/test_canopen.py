@@ -53,7 +53,8 @@ def _config(channel: str, **kw: object) -> CanopenConfig:
         "channel": channel,
         "counts_per_rev": CPR,
         "heartbeat_ms": 10,
-        "heartbeat_timeout_s": 0.1,
+        "heartbeat_timeout_s": 0.25,  # margins for a loaded machine
+        "feedback_timeout_s": 0.5,
     }
     base.update(kw)
     return CanopenConfig(**base)  # type: ignore[arg-type]

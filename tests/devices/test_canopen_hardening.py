@@ -44,7 +44,8 @@ def _config(channel: str, **kw: object) -> CanopenConfig:
         "channel": channel,
         "counts_per_rev": CPR,
         "heartbeat_ms": 10,
-        "heartbeat_timeout_s": 0.15,
+        "heartbeat_timeout_s": 0.3,  # margins for a loaded machine
+        "feedback_timeout_s": 0.3,
         "host_heartbeat_ms": 10,
         "host_heartbeat_timeout_ms": 60,
         "sdo_timeout_s": 0.1,

@@ -141,6 +141,7 @@ class CanopenRobot(RobotBackend):
         self._enabled_once = False
         self._sync_times: deque[float] = deque(maxlen=4096)
         self._sync_since_read = False
+        self._wait_start = -math.inf  # periodic SYNC: feedback must be newer than this
         self._controlword = c.CMD_ENABLE_OPERATION
         #: Warning EMCYs (newest last): "unit 1 cable 2 (node 12): EMCY 0x4210 …".
         self.warnings: deque[str] = deque(maxlen=100)
@@ -408,8 +409,6 @@ class CanopenRobot(RobotBackend):
         if self._periodic:
             return self._wait_start
         return self._sync_times[-1] if self._sync_times else -math.inf
-
-    _wait_start = -math.inf
 
     def wait_feedback(self, timeout_s: float) -> bool:
         """Block until every drive has answered the last SYNC (one SYNC per command) or
