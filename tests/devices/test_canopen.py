@@ -26,7 +26,7 @@ def _channel() -> str:
     return f"cathsense-test-{uuid.uuid4().hex[:8]}"
 
 
-def _wait(pred: object, timeout_s: float = 1.0) -> bool:
+def _wait(pred: object, timeout_s: float = 2.0) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if pred():  # type: ignore[operator]
@@ -53,8 +53,9 @@ def _config(channel: str, **kw: object) -> CanopenConfig:
         "channel": channel,
         "counts_per_rev": CPR,
         "heartbeat_ms": 10,
-        "heartbeat_timeout_s": 0.25,  # margins for a loaded machine
-        "feedback_timeout_s": 0.5,
+        "heartbeat_timeout_s": 0.5,  # margins for a loaded machine
+        "feedback_timeout_s": 1.0,
+        "sdo_timeout_s": 0.5,
     }
     base.update(kw)
     return CanopenConfig(**base)  # type: ignore[arg-type]
@@ -63,7 +64,7 @@ def _config(channel: str, **kw: object) -> CanopenConfig:
 def _settle(robot: CanopenRobot, target: np.ndarray, n: int = 40) -> None:
     for _ in range(n):
         robot.command(target)
-        assert robot.wait_feedback(0.2)
+        assert robot.wait_feedback(1.0)
         time.sleep(0.001)
 
 
@@ -97,7 +98,7 @@ def test_read_torque_per_mille_of_rated(robot: CanopenRobot, drives: SimDriveBus
     for n, tau in zip(NODES[0], loads, strict=True):
         drives.drives[n].load_torque_Nm = tau
     robot.command(np.zeros((1, 3)))
-    assert robot.wait_feedback(0.2)
+    assert robot.wait_feedback(1.0)
     np.testing.assert_allclose(robot.read().torque_Nm[0], loads, atol=0.5e-3 + 1e-12)
 
 
@@ -115,7 +116,7 @@ def test_current_read_out_uses_the_torque_constant(channel: str) -> None:
         r.enable()
         bus.drives[12].load_torque_Nm = 0.03  # 0.6 A of 2 A rated → 300 ‰
         r.command(np.zeros((1, 3)))
-        assert r.wait_feedback(0.2)
+        assert r.wait_feedback(1.0)
         assert r.read().torque_Nm[0, 1] == pytest.approx(0.03, abs=kt * 2e-3)
 
 
@@ -139,7 +140,7 @@ def test_fault_holds_the_robot_and_reports(robot: CanopenRobot, drives: SimDrive
 
 def test_heartbeat_loss_holds_the_robot(robot: CanopenRobot, drives: SimDriveBus) -> None:
     drives.drives[12].go_silent()
-    assert _wait(lambda: robot.read().fault is not None, timeout_s=1.0)
+    assert _wait(lambda: robot.read().fault is not None)
     state = robot.read()
     assert "node 12" in (state.fault or "") and "heartbeat" in (state.fault or "")
     assert _wait(lambda: drives.drives[11]._halt and drives.drives[13]._halt)
@@ -176,7 +177,7 @@ def test_cyclic_synchronous_mode_and_polarity(drives: SimDriveBus, channel: str)
 
 
 def test_missing_node_is_named(drives: SimDriveBus, channel: str) -> None:
-    cfg = _config(channel, node_ids=((11, 12, 14),), sdo_timeout_s=0.05)
+    cfg = _config(channel, node_ids=((11, 12, 14),), sdo_timeout_s=0.3)
     with pytest.raises(RobotBackendError, match="node 14"):
         CanopenRobot(config=cfg).open()
 

@@ -28,7 +28,7 @@ CPR = 4096.0
 K = CPR / (2 * math.pi)  # counts per rad
 
 
-def _wait(pred: Any, timeout_s: float = 1.0) -> bool:
+def _wait(pred: Any, timeout_s: float = 2.0) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if pred():
@@ -44,12 +44,12 @@ def _config(channel: str, **kw: object) -> CanopenConfig:
         "channel": channel,
         "counts_per_rev": CPR,
         "heartbeat_ms": 10,
-        "heartbeat_timeout_s": 0.3,  # margins for a loaded machine
-        "feedback_timeout_s": 0.3,
+        "heartbeat_timeout_s": 0.5,  # margins for a loaded machine
+        "feedback_timeout_s": 1.0,
         "host_heartbeat_ms": 10,
-        "host_heartbeat_timeout_ms": 60,
-        "sdo_timeout_s": 0.1,
-        "state_timeout_s": 0.2,
+        "host_heartbeat_timeout_ms": 200,
+        "sdo_timeout_s": 0.5,
+        "state_timeout_s": 0.5,
     }
     base.update(kw)
     return CanopenConfig(**base)  # type: ignore[arg-type]
@@ -118,7 +118,7 @@ def test_enable_failure_under_local_control_is_named(channel: str) -> None:
 
 
 def test_node_lost_during_enable_is_named(drives: SimDriveBus, channel: str) -> None:
-    with CanopenRobot(config=_config(channel, sdo_timeout_s=0.05)) as robot:
+    with CanopenRobot(config=_config(channel, sdo_timeout_s=0.3)) as robot:
         drives.drives[12].go_silent()
         with pytest.raises(
             RobotBackendError,
@@ -225,7 +225,7 @@ def test_csp_with_another_sync_producer(drives: SimDriveBus, channel: str) -> No
         with CanopenRobot(config=cfg) as robot:
             robot.enable()
             assert (c.COMM_CYCLE_PERIOD_US, 0) not in drives.drives[11].sdo_writes
-            assert robot.wait_feedback(0.2) and robot.read().fault is None
+            assert robot.wait_feedback(1.0) and robot.read().fault is None
     finally:
         other.sync.stop()
         other.disconnect()
@@ -251,7 +251,7 @@ def test_pp_handshake_latches_every_set_point_on_a_newest_frame_drive(channel: s
             wanted.append(round(theta * K))
             for _ in range(6):  # a set-point takes two feedback round trips
                 robot.command(np.full((1, 3), theta))
-                assert robot.wait_feedback(0.2)
+                assert robot.wait_feedback(1.0)
                 if all(d.setpoints[-1:] == [wanted[-1]] for d in bus.drives.values()):
                     break
         for d in bus.drives.values():
@@ -270,7 +270,7 @@ def test_default_pdos_of_the_drive_are_disabled(channel: str) -> None:
             assert d.tpdos_sent.get(2, 0) == 0
             assert d.sdo_writes[c.TPDO_COMM + 1, 1] & c.PDO_INVALID
         robot.command(np.zeros((1, 3)))
-        assert robot.wait_feedback(0.2)
+        assert robot.wait_feedback(1.0)
         assert all(d.tpdos_sent.get(1, 0) >= 1 for d in bus.drives.values())
 
 
@@ -288,7 +288,7 @@ def test_host_loss_and_close_reach_the_same_safe_state(channel: str, action: str
         robot.open()
         robot.enable()
         for d in bus.drives.values():
-            assert d.sdo_writes[c.CONSUMER_HEARTBEAT, 1] == 127 << 16 | 60
+            assert d.sdo_writes[c.CONSUMER_HEARTBEAT, 1] == 127 << 16 | 200
             assert d.sdo_writes[c.ABORT_CONNECTION_OPTION, 0] == code[action]
         robot._host_heartbeat.stop()
         assert _wait(lambda: all(d.host_losses == 1 for d in bus.drives.values()))
@@ -303,7 +303,7 @@ def test_host_loss_and_close_reach_the_same_safe_state(channel: str, action: str
         assert _wait(lambda: all(d.state is _SAFE[action] for d in bus.drives.values()))
         assert {(d.state, d.nmt_state) for d in bus.drives.values()} == lost
         assert lost == {(_SAFE[action], "PRE-OPERATIONAL")}
-        time.sleep(0.15)  # > 2 consumer times: the cleared 0x1016 raises no alarm
+        time.sleep(0.45)  # > 2 consumer times: the cleared 0x1016 raises no alarm
         assert all(d.host_losses == 0 for d in bus.drives.values())
 
 

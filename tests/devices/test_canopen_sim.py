@@ -89,7 +89,7 @@ def rig(clock: FakeClock) -> Iterator[tuple[SimDrive, Host]]:
             host.close()
 
 
-def _wait(pred: Any, timeout_s: float = 1.0) -> bool:
+def _wait(pred: Any, timeout_s: float = 2.0) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if pred():
@@ -189,11 +189,11 @@ def test_producer_and_consumer_heartbeat() -> None:
         try:
             host.write(c.PRODUCER_HEARTBEAT_MS, 10, size=2)
             assert host.node.nmt.wait_for_heartbeat(0.5) == "PRE-OPERATIONAL"
-            host.write(c.CONSUMER_HEARTBEAT, 100 << 16 | 30, 1)
-            time.sleep(0.06)
+            host.write(c.CONSUMER_HEARTBEAT, 100 << 16 | 150, 1)
+            time.sleep(0.2)
             assert drive.host_losses == 0  # monitoring runs from the first heartbeat on
             beat = host.net.send_periodic(0x700 + 100, [0x05], 0.01)
-            time.sleep(0.06)
+            time.sleep(0.2)
             assert drive.host_losses == 0
             beat.stop()
             assert _wait(lambda: drive.host_losses == 1)

@@ -171,8 +171,10 @@ class CanopenRobot(RobotBackend):
                     0x700 + cfg.host_node_id, [_NMT_OPERATIONAL], cfg.host_heartbeat_ms / 1000
                 )
             self._setup_nodes()
-        except BaseException:
+        except BaseException as exc:
             self._close()
+            if isinstance(exc, Exception) and not isinstance(exc, RobotBackendError):
+                raise RobotBackendError(f"open: {type(exc).__name__}: {exc}") from exc
             raise
 
     def _setup_nodes(self) -> None:
@@ -286,6 +288,16 @@ class CanopenRobot(RobotBackend):
 
     # -- enable ----------------------------------------------------------------------
     def _enable(self) -> None:
+        try:
+            self._enable_all()
+        except RobotBackendError:
+            raise
+        except Exception as exc:  # e.g. a CAN send error: still name the step
+            with self._lock:
+                self._held = True
+            raise RobotBackendError(f"enable: {type(exc).__name__}: {exc}") from exc
+
+    def _enable_all(self) -> None:
         cfg = self.config
         with self._lock:
             self._held = True
