@@ -1,10 +1,22 @@
 """The sensorless contact estimator: streaming (one sample, stateful) and batch APIs.
 
 Per sample: ΔM_k = M_k(measured) − M_k(baseline) for every unit, its χ²
-significance against the configured tension noise, the contacted unit (the most
-distal significant one, with hysteresis and debounce), the article's contact
-torque (pure-moment solve), and for c ≥ 2 the force, point and true torque
-about o_(c−1) (point-force solve). For c = 1 those are flagged not observable.
+significance against the tension noise (configured, or given per sample), the
+contacted unit (the most distal significant one, with hysteresis and debounce),
+the article's contact torque (pure-moment hypothesis), and for c ≥ 2 the force,
+point and true torque about o_(c−1) (point-force hypothesis). For c = 1 those are
+flagged not observable.
+
+``model="rod"`` (the default) solves the hypotheses on the rod model with torsion
+(:mod:`.rod_track`: tracked from sample to sample, or converged per sample with
+``converge=True``); the linear constant-curvature solve is then only its start at a
+contact's onset and its fallback (``model_status`` says when). ``model="linear"``
+solves them on the linear observation model alone.
+
+Identification uses the same model: a load on unit c leaves the rod model's cables of
+units > c exactly unchanged, torsion or not, so the ΔM test picks c; and a contact
+that fades keeps its unit while the rod hypothesis on it still fits, instead of
+passing to a proximal unit whose change outlasts the contacted unit's.
 
 Invalid samples (non-finite, negative tension, β beyond its limit) are marked
 invalid and the last valid estimate is held; no NaN is ever returned.
@@ -24,6 +36,8 @@ from cathsense.estimation import _cc_kernels as ck
 from cathsense.estimation.cc_model import ConstantCurvatureObservation
 from cathsense.estimation.friction import FrictionCompensation, FrictionState
 from cathsense.estimation.observation import LoadSensitivity, ObservationModel
+from cathsense.estimation.rod_model import RodModel
+from cathsense.estimation.rod_track import RodTracker, rod_sample
 from cathsense.estimation.solve import solve_point_force, solve_pure_moment
 from cathsense.kinematics import _kernels as kk
 from cathsense.robot import Robot
@@ -33,6 +47,8 @@ from cathsense.statics.quasistatic import GL_NODES, GL_WEIGHTS, form_code
 FloatArray = NDArray[np.float64]
 BaselineMode = Literal["model", "tare", "calibrated"]
 BaselineFn = Callable[[FloatArray], FloatArray]  # q (N, 2) -> baseline M (N, 2)
+EstimatorModel = Literal["rod", "linear"]
+MODEL_STATUSES = ("rod", "rod-fallback-linear", "linear")
 _EYE4 = np.eye(4)
 
 
@@ -95,11 +111,25 @@ class ContactEstimate:
     # cable friction (only with ``friction=``): a cable sticks near a reversal, so this
     # sample's torque is uncertain; its noise was inflated by the stick interval
     friction_uncertain: bool = False
+    # which model's values these are: "rod", "rod-fallback-linear" (a rod hypothesis
+    # failed on this sample and its linear values stand in) or "linear"
+    model_status: str = "linear"
 
 
 def dM_noise_std(robot: Robot, tension_noise_N: float) -> FloatArray:
     """Per-component std of ΔM_k for i.i.d. cable noise: r_k·σ_T·√(3/2); shape (N,)."""
     return robot.hole_radii * tension_noise_N * math.sqrt(1.5)
+
+
+def dM_noise_var(robot: Robot, tension_std_N: FloatArray) -> FloatArray:
+    """Per-component variance of ΔM_k (N,) for per-cable tension std (N, 3) N.
+
+    M_k = r_k Σ_j T_kj v_j with unit vectors v_j; its covariance r_k² Σ_j σ_kj² v_j v_jᵀ
+    is taken isotropic with the same trace, r_k² Σ_j σ_kj² / 2 (exact for equal σ_kj
+    at 120°, where it is :func:`dM_noise_std` squared). Each σ is floored at 1e-6 N.
+    """
+    s = np.maximum(tension_std_N, 1e-6)
+    return np.asarray(robot.hole_radii**2 * 0.5 * np.sum(s * s, axis=1), dtype=float)
 
 
 def check_sample(robot: Robot, q: FloatArray, tensions: FloatArray) -> str | None:
@@ -125,6 +155,12 @@ class ContactEstimator:
     friction: capstan compensation of the motor-side tensions (see
     :mod:`cathsense.estimation.friction`); the pull direction comes from successive
     samples' q. Without it the compiled batch path is used unchanged.
+
+    model: "rod" (default: the hypotheses on the rod model with torsion, tracked at the
+    loop rate; ``observation`` is then the linear start and fallback) or "linear" (on
+    ``observation`` alone, default cc-mean). converge: with "rod", converge every
+    sample fully instead of tracking (offline logs). rod_model: the rod model to use
+    (default ``RodModel(robot)``: 8 elements per unit, cables held).
     """
 
     def __init__(
@@ -135,8 +171,14 @@ class ContactEstimator:
         baseline: BaselineMode = "model",
         calibration: BaselineFn | None = None,
         friction: FrictionCompensation | None = None,
+        model: EstimatorModel = "rod",
+        converge: bool = False,
+        rod_model: RodModel | None = None,
     ) -> None:
+        if model not in ("rod", "linear"):
+            raise ValueError(f"model: expected 'rod' or 'linear', got {model!r}")
         self.robot = robot
+        self.model: EstimatorModel = model
         self.config = config or EstimatorConfig()
         if observation is None:
             observation = ConstantCurvatureObservation(robot)
@@ -172,6 +214,21 @@ class ContactEstimator:
         self._candidate_count = 0
         self._last: ContactEstimate | None = None
         self._friction = None if friction is None else FrictionState(robot, friction)
+        self._rod: RodTracker | None = None
+        self._fit_on = np.full(robot.n_units, np.inf)
+        if model == "rod":
+            rm = rod_model if rod_model is not None else RodModel(robot)
+            self._rod = RodTracker(rm, converge, self.config.solve_point)
+            # the rod hypothesis on unit c fits while its misfit χ² (2(c+1) − p dof, the
+            # best of moment and force) stays below the false-alarm level
+            from scipy.stats import chi2 as _chi2
+
+            for c in range(robot.n_units):
+                p = 3 if c >= 1 and self.config.solve_point else 2
+                dof = 2 * (c + 1) - p
+                if dof > 0:
+                    self._fit_on[c] = float(_chi2.isf(self.config.false_alarm, dof))
+        self._status = "rod" if model == "rod" else "linear"
 
     # -- baselines ---------------------------------------------------------------------
     def tare(self, tensions: ArrayLike) -> None:
@@ -197,21 +254,43 @@ class ContactEstimator:
         return self._model.moments(q)
 
     def reset(self) -> None:
+        """Forget every state: significance, reported unit, the held estimate, tracking."""
         self._on[:] = False
+        if self._rod is not None:
+            self._rod.reset()
         self._reported = self._candidate = self._candidate_count = 0
         self._last = None
         if self._friction is not None:
             self._friction.reset()
 
     # -- per sample --------------------------------------------------------------------
-    def update(self, q: ArrayLike, tensions: ArrayLike, t_s: float = 0.0) -> ContactEstimate:
-        """One sample: joint variables q (N, 2) rad and cable tensions (N, 3) N."""
+    def update(
+        self,
+        q: ArrayLike,
+        tensions: ArrayLike,
+        t_s: float = 0.0,
+        tension_std_N: ArrayLike | None = None,
+    ) -> ContactEstimate:
+        """One sample: joint variables q (N, 2) rad and cable tensions (N, 3) N.
+
+        tension_std_N: this sample's per-cable tension std (N, 3) N (e.g. a drive
+        observer's, inflated during motion); it replaces the configured noise in the χ²
+        test and the solves' weights. A wrong shape raises ValueError; a non-finite or
+        negative std makes the sample invalid (the last estimate is held).
+        """
         qa = np.ascontiguousarray(q, dtype=float)
         T = np.ascontiguousarray(tensions, dtype=float)
         n = self.robot.n_units
         if qa.shape != (n, 2) or T.shape != (n, 3):
             return self._hold(t_s)
         inv_var, uncertain = self._inv_var, False
+        if tension_std_N is not None:
+            sd = np.asarray(tension_std_N, dtype=float)
+            if sd.shape != (n, 3):
+                raise ValueError(f"tension_std_N: expected shape ({n}, 3), got {sd.shape}")
+            if not (np.all(np.isfinite(sd)) and np.all(sd >= 0)):
+                return self._hold(t_s)
+            inv_var = 1.0 / dM_noise_var(self.robot, sd)
         if self._friction is not None:
             if ck.sample_status(qa, T, self._beta_max) != ck.STATUS_OK:
                 return self._hold(t_s)
@@ -219,8 +298,8 @@ class ContactEstimator:
             T, uncertain = comp.tensions_N, comp.sticking
             # a sticking cable's end tension is an interval: widen ΔM's noise by its
             # half-width (conservatively along both moment components)
-            extra = self._r**2 * np.sum(comp.extra_std_N**2, axis=1)
-            inv_var = 1.0 / (self._std**2 + extra)
+            widen = self._r**2 * np.sum(comp.extra_std_N**2, axis=1)
+            inv_var = 1.0 / (1.0 / inv_var + widen)
         use_model = self._free_model
         if use_model:
             base = self._no_baseline
@@ -228,7 +307,7 @@ class ContactEstimator:
             if ck.sample_status(qa, T, self._beta_max) != ck.STATUS_OK:
                 return self._hold(t_s)
             base = np.ascontiguousarray(self.baseline_moments(qa), dtype=float)
-        status, dM, chi2, uv = ck.step(
+        code, dM, chi2, uv = ck.step(
             qa,
             T,
             self._beta_max,
@@ -239,7 +318,7 @@ class ContactEstimator:
             use_model,
             inv_var,
         )
-        if status != ck.STATUS_OK:
+        if code != ck.STATUS_OK:
             return self._hold(t_s)
         on = self._on
         raw = 0
@@ -248,13 +327,51 @@ class ContactEstimator:
             on[i] = x > (self._chi2_off if on[i] else self._chi2_on)
             if on[i]:
                 raw = i + 1
+        w = self._w if inv_var is self._inv_var else np.sqrt(inv_var)
+        held: tuple[dict[str, Any], str, float] | None = None
+        if self._rod is not None and 0 < raw < self._reported:
+            # a fading contact: keep its unit while the rod hypothesis on it still fits
+            held = self._rod_fields(self._reported - 1, dM, qa, uv, T, w)
+            if held[2] <= self._fit_on[self._reported - 1]:
+                raw = self._reported
+        reported = self._reported
         self._debounce(raw)
-        extra = self._solve(self._reported - 1, dM, qa, uv) if self._reported else {}
-        est = ContactEstimate(t_s, True, dM, chi2, on.copy(), self._reported, **extra)
+        extra: dict[str, Any] = {}
+        status = self._status
+        if self._reported:
+            c = self._reported - 1
+            if self._rod is None:
+                extra = self._solve(c, dM, qa, uv, w)
+            elif held is not None and self._reported == reported:
+                extra, status = held[0], held[1]
+            else:
+                extra, status, _ = self._rod_fields(c, dM, qa, uv, T, w)
+        elif self._rod is not None:
+            self._rod.reset()
+        est = ContactEstimate(
+            t_s, True, dM, chi2, on.copy(), self._reported, **extra, model_status=status
+        )
         if uncertain:
             est = replace(est, friction_uncertain=True)
         self._last = est
         return est
+
+    def _rod_fields(
+        self, c: int, dM: FloatArray, q: FloatArray, uv: FloatArray, T: FloatArray, w: FloatArray
+    ) -> tuple[dict[str, Any], str, float]:
+        """The rod model's estimate fields for a contact on unit c (0-based), its status and
+        the best hypothesis' misfit χ²; linear values where a hypothesis failed."""
+        assert self._rod is not None
+        cache: list[dict[str, Any]] = []
+
+        def linear() -> dict[str, Any]:
+            if not cache:
+                cache.append(self._solve(c, dM, q, uv, w))
+            return cache[0]
+
+        sample = rod_sample(self._rod.model, q, T, uv)
+        fields, fell_back, fit = self._rod.estimate(c, sample, dM, w, linear)
+        return fields, ("rod-fallback-linear" if fell_back else "rod"), fit
 
     def _debounce(self, raw: int) -> None:
         if raw == self._reported:
@@ -291,11 +408,15 @@ class ContactEstimator:
             _EYE4,
         )  # fmt: skip
         return BatchEstimate(
-            t.copy(), valid, unit, dM, t_loc, t_base, obs, force, sig, sig_std, t_orig
-        )
+            t.copy(), valid, unit, dM, t_loc, t_base, obs, force, sig, sig_std, t_orig,
+            model_status=np.full(n_t, "linear"),
+        )  # fmt: skip
 
-    def _solve(self, c: int, dM: FloatArray, q: FloatArray, uv: FloatArray) -> dict[str, Any]:
-        """Fields of the estimate for contact on unit c (0-based); {} when unsolvable."""
+    def _solve(
+        self, c: int, dM: FloatArray, q: FloatArray, uv: FloatArray, w: FloatArray
+    ) -> dict[str, Any]:
+        """Linear estimate fields for contact on unit c (0-based), ΔM weights w (N,);
+        {} when unsolvable."""
         point = c >= 1 and self.config.solve_point
         if self._cc is not None and not point:
             # the 1 kHz path: one compiled call for frames and the pure-moment solve
@@ -312,7 +433,7 @@ class ContactEstimator:
                 return {}
             out: dict[str, Any] = {"torque_local": n_loc, "torque_base": n_base}
             force, sigma, sigma_std, torque, _, _ = ck.point_solve(
-                frames, uv, self._L, c, dM, self._w, self._form, GL_NODES, GL_WEIGHTS, 10, 30
+                frames, uv, self._L, c, dM, w, self._form, GL_NODES, GL_WEIGHTS, 10, 30
             )
         else:
             sens = _sens_fn(self.observation, q, frames, uv)
@@ -323,7 +444,7 @@ class ContactEstimator:
             out = {"torque_local": moment.torque_local, "torque_base": moment.torque_base}
             if not point:
                 return out
-            sol = solve_point_force(sens, frames, uv, self._L, dM, c, self._std)
+            sol = solve_point_force(sens, frames, uv, self._L, dM, c, 1.0 / w)
             force, sigma, sigma_std, torque = (
                 sol.force_base,
                 sol.sigma,
@@ -381,6 +502,7 @@ class BatchEstimate:
     contact_s_std: FloatArray
     torque_origin_base: FloatArray
     friction_uncertain: NDArray[np.bool_] | None = None  # (T,), only with friction
+    model_status: NDArray[np.str_] | None = None  # (T,) ContactEstimate.model_status
 
     @classmethod
     def from_estimates(
@@ -406,6 +528,7 @@ class BatchEstimate:
                 if friction
                 else None
             ),
+            model_status=np.array([e.model_status for e in estimates], dtype=str),
         )
         for k, e in enumerate(estimates):
             out.dM[k] = e.dM
@@ -425,10 +548,10 @@ def estimate_batch(
 ) -> BatchEstimate:
     """Run ``estimator`` over a log: t_s (T,), q (T, N, 2), tensions (T, N, 3).
 
-    With the constant-curvature observation model the whole log runs in one
-    compiled loop (same state machine as :meth:`ContactEstimator.update`);
-    other models, and an estimator that has already seen samples, go sample by
-    sample through the streaming API (which then keeps its state).
+    With ``model="linear"`` and the constant-curvature observation model the whole log
+    runs in one compiled loop (same state machine as :meth:`ContactEstimator.update`);
+    the rod model, other observation models, and an estimator that has already seen
+    samples, go sample by sample through the streaming API (which keeps its state).
     """
     t = np.asarray(t_s, dtype=float)
     qa = np.ascontiguousarray(q, dtype=float)
@@ -440,7 +563,8 @@ def estimate_batch(
             f"got {qa.shape} and {T.shape}"
         )
     fresh = estimator._reported == 0 and estimator._last is None
-    if estimator._cc is not None and fresh and estimator._friction is None:
+    linear = estimator._rod is None
+    if linear and estimator._cc is not None and fresh and estimator._friction is None:
         return estimator._batch_compiled(t, qa, T)
     return _batch_streaming(estimator, t, qa, T)
 

@@ -120,6 +120,8 @@ def output_columns(n_units: int) -> list[str]:
     cols += [f"torque_origin_base_{a}_Nm" for a in "xyz"]
     for i in range(1, n_units + 1):
         cols += [f"dM_u{i}_x_Nm", f"dM_u{i}_y_Nm"]
+    # "rod", "rod-fallback-linear" (a rod solve failed: the linear values) or "linear"
+    cols.append("model_status")
     return cols
 
 
@@ -145,5 +147,6 @@ def format_output(est: BatchEstimate) -> str:
         )
         row += [_fmt(v) for v in cells]
         row += [_fmt(v) for v in est.dM[k].reshape(-1)]
+        row.append("linear" if est.model_status is None else str(est.model_status[k]))
         w.writerow(row)
     return out.getvalue()

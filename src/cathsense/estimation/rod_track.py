@@ -1,0 +1,361 @@
+"""The contact hypotheses on the rod model, tracked from sample to sample.
+
+:mod:`.rod_solve` re-solves one sample from scratch (Levenberg–Marquardt over full rod
+solves: tens of ms). Here each hypothesis keeps its rod state z (strains and the cables'
+moments) and load parameters x from the last sample, and takes Gauss–Newton steps on
+the observation misfit with the rod's equilibrium as the constraint
+(:mod:`._track_kernels`), reusing the inverse Jacobian across samples and refreshing it
+when it goes stale: when a step stops contracting the rod residual, when q or the load
+moved far from where it was built, or after ``max_age`` samples.
+
+- ``converge=False`` (the 1 kHz loop): up to two steps per sample.
+- ``converge=True`` (offline logs, ``reproduce``): steps until the step is below 1e-10 of
+  the unknowns' scale, then, unless the Jacobian was built where the sample converged, a
+  refresh and more steps, so the result is the rod model's least-squares solution.
+
+A contact's first sample starts from the linear (constant-curvature) estimate and the
+free shape. A hypothesis that fails (no equilibrium, outside the model's range) is
+reported as failed; the estimator then publishes the linear values and says so.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cathsense.estimation import _track_kernels as tk
+from cathsense.estimation.rod_model import HOLDS, RodModel
+from cathsense.kinematics import arc_points
+
+FloatArray = NDArray[np.float64]
+KIND_MOMENT = tk.KIND_MOMENT
+KIND_FORCE = tk.KIND_FORCE
+
+
+@dataclass(frozen=True)
+class _Cut:
+    """Where a hypothesis' load cuts the mesh (a PointLoadLike without a load)."""
+
+    unit: int
+    sigma: float
+    force: FloatArray = field(default_factory=lambda: np.zeros(3))
+    moment: FloatArray = field(default_factory=lambda: np.zeros(3))
+
+
+@dataclass
+class RodSample:
+    """What every hypothesis needs of one sample: q (N, 2), its constant-curvature frames
+    (N + 1, 4, 4) and uv (N, 2), the held curvature b (N, 2), the cables' torsional
+    stiffening τ (N,), and the rod's free moments M_free (N, 2)."""
+
+    q: FloatArray
+    frames: FloatArray
+    uv: FloatArray
+    b: FloatArray
+    tau: FloatArray
+    free: FloatArray
+
+
+@dataclass(frozen=True)
+class RodFit:
+    """One hypothesis at one sample: torque_base (3,) (the moment, or the force's torque
+    about o_(c−1)), force_base (3,) (zeros for a moment), sigma (1.0 for a moment) and its
+    std, chi2 (the weighted misfit Σ over units 1…c), steps taken, refreshed (the Jacobian
+    was rebuilt for this sample)."""
+
+    torque_base: FloatArray
+    force_base: FloatArray
+    x: FloatArray
+    sigma: float
+    sigma_std: float
+    chi2: float
+    steps: int
+    refreshed: bool
+
+
+class RodHypothesisError(RuntimeError):
+    """The rod model found no solution of the hypothesis for this sample."""
+
+
+class TrackedHypothesis:
+    """A pure moment (``KIND_MOMENT``) or a normal point force (``KIND_FORCE``) on unit c
+    (0-based), tracked on ``model``."""
+
+    def __init__(self, model: RodModel, kind: int, c: int, max_age: int = 250) -> None:
+        robot = model.robot
+        self.model, self.kind, self.c, self.max_age = model, kind, c, max_age
+        self.n_el = model.n
+        mesh = model._mesh([_Cut(c, 1.0 if kind == KIND_MOMENT else 0.5)])
+        self.el_unit, self.unit_first, self.ld_node = mesh.el_unit, mesh.unit_first, mesh.ld_node
+        self.el_h = mesh.el_h.copy()
+        ne = self.el_h.size
+        N = robot.n_units
+        L = robot.lengths
+        self.L = np.ascontiguousarray(L, dtype=float)
+        self.K = np.ascontiguousarray(model._K)
+        self.hold = HOLDS[model.hold]
+        self.zscale = np.concatenate(
+            [np.repeat(1.0 / L[self.el_unit], 3), np.repeat(self.K[:, 0] / L, 2)]
+        )
+        self.n = 3 * ne + 2 * N
+        self.p = 2 if kind == KIND_MOMENT else 3
+        self.z = np.zeros(self.n)
+        self.x = np.zeros(self.p)
+        self.LU = np.empty((self.n, self.n))
+        self.piv = np.zeros(self.n, dtype=np.int64)
+        self.S = np.empty((self.n, self.p))
+        self.started = False
+        self.have_J = False
+        self.stale = False
+        self._q_J = np.zeros((N, 2))
+        self._x_J = np.zeros(self.p)
+        self._age = 0
+        self._torque = np.zeros(3)
+        self._force = np.zeros(3)
+        self._info = np.zeros(7)
+
+    def start(self, x0: FloatArray, sample: RodSample) -> None:
+        """Start from load parameters x0 (p,) and the free shape of ``sample``."""
+        ne = self.el_h.size
+        L = self.L
+        u = np.zeros((ne, 3))
+        u[:, :2] = (sample.b / L[:, None])[self.el_unit]
+        lam = self.K[:, :1] * sample.b / L[:, None]
+        self.z = np.concatenate([u.ravel(), lam.ravel()])
+        self.x = np.array(x0, dtype=float)
+        if self.kind == KIND_FORCE:
+            self.x[2] = min(max(self.x[2], tk.SIGMA_MIN), 1.0)
+        self.started, self.have_J, self.stale = True, False, False
+
+    def _xscale(self) -> FloatArray:
+        x = self.x
+        if self.kind == KIND_MOMENT:
+            s = max(math.hypot(x[0], x[1]), 1e-5)
+            return np.array([s, s])
+        s = max(math.hypot(x[0], x[1]), 1e-3)
+        return np.array([s, s, 1.0])
+
+    def needs_refresh(self, q: FloatArray) -> bool:
+        """No Jacobian, a stale one (its last step did not contract), one built far from
+        this q, or one built ``max_age`` samples ago."""
+        if not self.have_J or self.stale or self._age >= self.max_age:
+            return True
+        return float(np.max(np.abs(q - self._q_J))) > 0.02
+
+    def refresh(self, s: RodSample) -> None:
+        ok = tk.refresh(
+            self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L, self.el_unit,
+            self.el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node, self.hold,
+            self.zscale, self._xscale(), self.LU, self.piv, self.S,
+        )  # fmt: skip
+        if not ok:
+            raise RodHypothesisError("rod hypothesis: non-finite Jacobian")
+        self.have_J, self.stale, self._age = True, False, 0
+        self._q_J[:] = s.q
+        self._x_J[:] = self.x
+
+    def steps(self, s: RodSample, dM: FloatArray, w: FloatArray, n_steps: int, tol: float) -> int:
+        """Up to ``n_steps`` steps on this sample (dM (N, 2), weights w (N,)); the status."""
+        status = tk.track(
+            self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L, self.el_unit,
+            self.el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node, self.hold, self.LU,
+            self.piv, self.S, dM, w, s.free, self.zscale, self._xscale(), n_steps, tol,
+            self._torque, self._force, self._info,
+        )  # fmt: skip
+        if status == tk.ST_FAIL:
+            self.started = self.have_J = False
+            raise RodHypothesisError("rod hypothesis: no solution in the model's range")
+        self.stale = status == tk.ST_STALE
+        return int(status)
+
+    def fit(self, refreshed: bool) -> RodFit:
+        sigma = 1.0 if self.kind == KIND_MOMENT else float(self.x[2])
+        return RodFit(
+            self._torque.copy(), self._force.copy(), self.x.copy(), sigma,
+            float(self._info[4]), float(self._info[0]), int(self._info[5]), refreshed,
+        )  # fmt: skip
+
+    def track(self, s: RodSample, dM: FloatArray, w: FloatArray, refresh_ok: bool) -> RodFit:
+        """The loop's step: refresh if needed (and ``refresh_ok``), then up to two steps."""
+        refreshed = False
+        if refresh_ok and self.needs_refresh(s.q):
+            self.refresh(s)
+            refreshed = True
+        if not self.have_J:
+            raise RodHypothesisError("rod hypothesis: no Jacobian yet")
+        self._age += 1
+        self.steps(s, dM, w, 2, 1e-9)
+        return self.fit(refreshed)
+
+    def converge(self, s: RodSample, dM: FloatArray, w: FloatArray, max_steps: int = 60) -> RodFit:
+        """Steps until converged, with a Jacobian current at the solution."""
+        refreshed = False
+        for _ in range(max_steps):
+            if self.needs_refresh(s.q):
+                self.refresh(s)
+                refreshed = True
+            self.steps(s, dM, w, 1, 1e-10)
+            if self._info[3] < 1e-10 and not self.stale:
+                if self._jacobian_current(s.q):
+                    return self.fit(refreshed)
+                self.stale = True  # converged on an old Jacobian: polish on a new one
+        raise RodHypothesisError("rod hypothesis: did not converge")
+
+    def _jacobian_current(self, q: FloatArray) -> bool:
+        dq = float(np.max(np.abs(q - self._q_J)))
+        dx = float(np.max(np.abs(self.x - self._x_J) / self._xscale()))
+        return dq < 1e-6 and dx < 1e-3
+
+
+def rod_sample(model: RodModel, q: FloatArray, tensions: FloatArray, uv: FloatArray) -> RodSample:
+    """The per-sample inputs of every hypothesis: q (N, 2), tensions (N, 3), uv (N, 2)."""
+    robot = model.robot
+    N = robot.n_units
+    frames = np.empty((N + 1, 4, 4))
+    tk.cc_frames(uv, robot.lengths, frames)
+    b = np.empty((N, 2))
+    b[:, 0] = -uv[:, 1]
+    b[:, 1] = uv[:, 0]
+    T = tensions.sum(axis=1) * robot.hole_radii**2
+    tau = np.cumsum(T[::-1])[::-1].copy()
+    lam = model._K[:, :1] * b / robot.lengths[:, None]
+    free = lam.copy()
+    free[:-1] -= lam[1:]
+    return RodSample(q, frames, np.ascontiguousarray(uv), b, tau, free)
+
+
+LinearFields = dict[str, Any]
+
+
+class RodTracker:
+    """The contact hypotheses of the contacted unit, on ``model``, sample after sample.
+
+    :meth:`estimate` returns the estimate's fields (as :class:`ContactEstimate` names
+    them) with the rod model's values, each hypothesis that failed replaced by the
+    linear one, and whether any failed. A failed hypothesis is retried from the linear
+    estimate ``retry_after`` samples later (bounding what a failing load costs per tick).
+    """
+
+    def __init__(
+        self, model: RodModel, converge: bool, solve_point: bool, retry_after: int = 20
+    ) -> None:
+        self.model, self.converge, self.solve_point = model, converge, solve_point
+        self.retry_after = retry_after
+        self._c = -1
+        self._hyps: list[TrackedHypothesis] = []
+        self._retry_at = [0, 0]
+        self._tick = 0
+        self.failures = 0  # hypotheses that failed (fallback to linear), over the run
+
+    def reset(self) -> None:
+        self._c = -1
+        self._hyps = []
+
+    def _for_unit(self, c: int) -> list[TrackedHypothesis]:
+        if c != self._c:
+            self._c = c
+            self._hyps = [TrackedHypothesis(self.model, KIND_MOMENT, c)]
+            if c >= 1 and self.solve_point:
+                self._hyps.append(TrackedHypothesis(self.model, KIND_FORCE, c))
+            self._retry_at = [0, 0]
+        return self._hyps
+
+    def _x0(self, h: TrackedHypothesis, s: RodSample, lin: LinearFields) -> FloatArray | None:
+        if h.kind == KIND_MOMENT:
+            return np.asarray(lin["torque_local"], dtype=float) if "torque_local" in lin else None
+        if not lin.get("observable"):
+            return None
+        sigma = min(max(float(lin["contact_s"]), tk.SIGMA_MIN), 1.0)
+        E = arc_points(self.model.robot, s.q, h.c, [sigma], frames=s.frames)[0, :3, :2]
+        return np.array([*(E.T @ np.asarray(lin["force_base"], dtype=float)), sigma])
+
+    def _solve(
+        self,
+        k: int,
+        h: TrackedHypothesis,
+        s: RodSample,
+        dM: FloatArray,
+        w: FloatArray,
+        linear: Callable[[], LinearFields],
+        refresh_ok: bool,
+    ) -> RodFit | None:
+        try:
+            if h.started and self.converge:
+                try:
+                    return h.converge(s, dM, w)
+                except RodHypothesisError:
+                    h.started = False  # from the linear estimate once more
+            if h.started:
+                return h.track(s, dM, w, refresh_ok)
+            if self._tick < self._retry_at[k]:
+                return None
+            x0 = self._x0(h, s, linear())
+            if x0 is None:
+                raise RodHypothesisError("rod hypothesis: no linear start")
+            h.start(x0, s)
+            if self.converge:
+                return h.converge(s, dM, w)
+            # contact onset: a few chord steps on a fresh Jacobian, then track
+            h.refresh(s)
+            h.steps(s, dM, w, 4, 1e-9)
+            return h.fit(True)
+        except (RodHypothesisError, np.linalg.LinAlgError):
+            h.started = False
+            self._retry_at[k] = self._tick + self.retry_after
+            self.failures += 1
+            return None
+
+    def estimate(
+        self,
+        c: int,
+        s: RodSample,
+        dM: FloatArray,
+        w: FloatArray,
+        linear: Callable[[], LinearFields],
+    ) -> tuple[LinearFields, bool, float]:
+        """(fields, fell_back, χ² of the best-fitting hypothesis) for a contact on unit c
+        (0-based). dM (N, 2); w (N,) ΔM's inverse noise std; ``linear()`` the linear
+        estimate's fields (called only where needed: a start or a fallback)."""
+        self._tick += 1
+        hyps = self._for_unit(c)
+        out: LinearFields = {}
+        fell_back = False
+        best = math.inf
+        refresh_ok = True
+        for k, h in enumerate(hyps):
+            fit = self._solve(k, h, s, dM, w, linear, refresh_ok)
+            if fit is not None and fit.refreshed:
+                refresh_ok = False  # one Jacobian rebuilt per tick: bounds the tick's time
+            if fit is None:
+                fell_back = True
+                lin = linear()
+                if h.kind == KIND_MOMENT:
+                    for key in ("torque_local", "torque_base"):
+                        if key in lin:
+                            out[key] = lin[key]
+                else:
+                    for key in _POINT_FIELDS:
+                        if key in lin:
+                            out[key] = lin[key]
+                continue
+            best = min(best, fit.chi2)
+            if h.kind == KIND_MOMENT:
+                out["torque_local"] = fit.x.copy()
+                out["torque_base"] = fit.torque_base
+            else:
+                out.update(
+                    observable=True,
+                    force_base=fit.force_base,
+                    contact_s=fit.sigma,
+                    contact_s_std=fit.sigma_std if math.isfinite(fit.sigma_std) else 1.0,
+                    torque_origin_base=fit.torque_base,
+                )
+        return out, fell_back, best
+
+
+_POINT_FIELDS = ("observable", "force_base", "contact_s", "contact_s_std", "torque_origin_base")
