@@ -28,8 +28,8 @@ def test_batch_equals_streaming(robot3):
     T[90, 0, 0] = -1.0
     cfg = EstimatorConfig(tension_noise_N=0.01)
     t = np.arange(n_t) * 1e-3
-    fast = estimate_batch(ContactEstimator(robot3, cfg), t, q, T)
-    slow = _batch_streaming(ContactEstimator(robot3, cfg), t, q, T)
+    fast = estimate_batch(ContactEstimator(robot3, cfg, model="linear"), t, q, T)
+    slow = _batch_streaming(ContactEstimator(robot3, cfg, model="linear"), t, q, T)
     assert set(np.unique(fast.contact_unit)) == {0, 1, 3}
     assert not fast.valid[50] and not fast.valid[90]
     for name in ("valid", "contact_unit", "observable"):

@@ -21,7 +21,9 @@ def _measure(robot, q, loads):
 
 def _est(robot, **kw):
     """Noise-free round trips: a tiny noise level so every exact change is significant."""
-    return ContactEstimator(robot, EstimatorConfig(debounce=1, tension_noise_N=1e-9, **kw))
+    return ContactEstimator(
+        robot, EstimatorConfig(debounce=1, tension_noise_N=1e-9, **kw), model="linear"
+    )
 
 
 def test_planar_moment_about_bending_axis_is_eq19(robot3):
@@ -100,7 +102,9 @@ def test_noise_no_false_contact_and_fast_detection(robot3):
     q = np.array([[0.3, 0.5], [1.0, 0.4], [-2.0, 0.6]])
     T0 = _measure(robot3, q, [])
     sigma_T = 0.01 * T0.mean()
-    est = ContactEstimator(robot3, EstimatorConfig(tension_noise_N=sigma_T, solve_point=False))
+    est = ContactEstimator(
+        robot3, EstimatorConfig(tension_noise_N=sigma_T, solve_point=False), model="linear"
+    )
     false = 0
     for _ in range(10_000):
         false += est.update(q, T0 + rng.normal(0, sigma_T, T0.shape)).contact_unit != 0
@@ -150,7 +154,7 @@ def test_tare_baseline(robot3):
     q = np.array([[0.3, 0.5], [1.0, 0.4], [-2.0, 0.6]])
     T0 = _measure(robot3, q, []) + 0.3  # common-mode offset the model does not know
     T0[1, 0] += 0.2  # and a differential bias
-    est = ContactEstimator(robot3, EstimatorConfig(debounce=1), baseline="tare")
+    est = ContactEstimator(robot3, EstimatorConfig(debounce=1), baseline="tare", model="linear")
     with pytest.raises(ValueError, match="tare"):
         est.update(q, T0)
     est.tare(np.stack([T0, T0]))
@@ -186,7 +190,7 @@ def test_generic_interface_path_matches_compiled_path(robot3):
     F = pose[:3, :2] @ np.array([0.7, -0.4])
     T = _measure(robot3, q, [PointLoad(2, 0.45, force=F)])
     cfg = EstimatorConfig(debounce=1, tension_noise_N=1e-9)
-    fast = ContactEstimator(robot3, cfg).update(q, T)
+    fast = ContactEstimator(robot3, cfg, model="linear").update(q, T)
     slow = ContactEstimator(robot3, cfg, observation=_Wrapped(robot3)).update(q, T)
     assert fast.contact_unit == slow.contact_unit == 3
     np.testing.assert_allclose(slow.torque_base, fast.torque_base, rtol=1e-9)

@@ -271,7 +271,7 @@ def test_bad_input_and_absurd_load(robot1: Robot) -> None:
     T = QuasiStaticModel(robot1).tensions(q, [load])  # synthetic, linear model
     with pytest.raises(RodSolveError):
         model.solve(q, T, [load])
-    lin = ContactEstimator(robot1, EstimatorConfig(debounce=1)).update(q, T)
+    lin = ContactEstimator(robot1, EstimatorConfig(debounce=1), model="linear").update(q, T)
     assert lin.contact_unit == 1 and lin.valid
     out = refine_estimate(model, lin, q, T, dM_noise_std(robot1, 0.05))
     _assert_same_estimate(out, lin)
@@ -282,7 +282,7 @@ def test_refine_without_contact_is_unchanged(robot3: Robot) -> None:
     """A no-contact estimate (contact_unit 0) comes back from refine_estimate as it went in."""
     q = np.array([[0.3, 0.5], [1.0, 0.4], [-2.0, 0.6]])
     T = _free_tensions(robot3, q)
-    est = ContactEstimator(robot3, EstimatorConfig(debounce=1)).update(q, T)
+    est = ContactEstimator(robot3, EstimatorConfig(debounce=1), model="linear").update(q, T)
     assert est.contact_unit == 0
     out = refine_estimate(RodModel(robot3), est, q, T, dM_noise_std(robot3, 0.05))
     _assert_same_estimate(out, est)

@@ -25,8 +25,7 @@ from cathsense.estimation.calibration import (
     load_calibration,
 )
 from cathsense.estimation.friction import FrictionCompensation
-from cathsense.estimation.logcsv import EstimatorInput, format_output, parse_input
-from cathsense.estimation.rod_stream import StreamRefiner
+from cathsense.estimation.logcsv import format_output, parse_input
 from cathsense.robot import Robot
 
 FloatArray = NDArray[np.float64]
@@ -39,21 +38,6 @@ def observation_model(robot: Robot, name: str) -> ObservationModel:
 
         return CosseratObservationModel(robot)
     return ConstantCurvatureObservation(robot, form="base" if name == "cc-base" else "mean")
-
-
-def _estimate_refined(
-    est: ContactEstimator, data: EstimatorInput, refiner: StreamRefiner, friction: bool
-) -> BatchEstimate:
-    """The streaming estimator over the log, every in-contact sample through ``refiner``.
-
-    The refinement is given the measured tensions (they only set the cables' torsional
-    stiffening), not the friction-compensated ones the linear estimate used.
-    """
-    estimates = []
-    for k in range(data.t_s.shape[0]):
-        q, T = data.q[k], data.tensions[k]
-        estimates.append(refiner(est.update(q, T, float(data.t_s[k])), q, T))
-    return BatchEstimate.from_estimates(estimates, est.robot.n_units, friction)
 
 
 def _read(path: Path) -> str:
@@ -94,25 +78,24 @@ def _read(path: Path) -> str:
 @click.option(
     "--model",
     "model_name",
-    type=click.Choice(["cc-mean", "cc-base", "cosserat"]),
-    default="cc-mean",
+    type=click.Choice(["rod", "cc-mean", "cc-base", "cosserat"]),
+    default="rod",
     show_default=True,
-    help="Observation model: constant-curvature mean form (eq. 17), the article's base form, "
-    "or the linearised Cosserat rod (torsion-aware; ~10 ms per new configuration).",
+    help="rod: the nonlinear rod model with torsion, converged on every sample (assumes "
+    "the cable lengths are held, i.e. position control; the linear solve is its start, "
+    "and its fallback where a rod solve fails: column model_status). Linear models: "
+    "constant-curvature mean form (eq. 17), the article's base form, or the linearised "
+    "Cosserat rod (~10 ms per new configuration).",
 )
 @refine_option(
-    "Re-solve every in-contact sample on the nonlinear rod model (models backbone "
-    "torsion, PHYSICS.md §4b; assumes the cable lengths are held, i.e. position control). "
-    "Slow: 30–80 ms per refined sample with the force-and-point solve (3 units), "
-    "~10 ms for the moment alone (--no-point or a contact on unit 1)."
+    "Deprecated, no effect: the default --model rod solves every sample on the rod model."
 )
 @click.option(
     "--refine-every",
     type=click.IntRange(min=1),
     default=1,
     show_default=True,
-    help="With --refine rod: refine only every N-th in-contact sample and hold the last "
-    "refined values in between (a refined sample takes up to ~80 ms).",
+    help="Deprecated, no effect (every sample is solved on the rod model).",
 )
 def estimate(
     robot_name: str,
@@ -129,17 +112,16 @@ def estimate(
 ) -> None:
     """Estimate contacts from a log of joint variables (or motor angles) and tensions.
 
-    --refine rod re-solves the linear estimate of every in-contact sample (the pure
-    end-disk moment, and the point force for a contact on unit 2 or beyond) on the
-    nonlinear rod model, which models the backbone's torsion (PHYSICS.md §4b) and
-    assumes the cable lengths are held (a position-controlled robot). The output
-    columns are the same; their values are the refined ones. A refined sample takes
-    30–80 ms (force-and-point solve, 3 units), so this is for offline analysis;
-    --refine-every N solves only every N-th in-contact sample and holds the refined
-    values in between.
+    By default every in-contact sample's hypotheses (the pure end-disk moment, and the
+    point force for a contact on unit 2 or beyond) are solved to convergence on the
+    nonlinear rod model, which models the backbone's torsion (PHYSICS.md §4b).
     """
-    if refine == "none" and refine_every != 1:
-        raise CLIError(f"--refine-every {refine_every}: needs --refine rod")
+    if refine != "none" or refine_every != 1:
+        click.echo(
+            "note: --refine and --refine-every are deprecated and have no effect: "
+            "--model rod (the default) solves every sample on the rod model",
+            err=True,
+        )
     robot = get_robot(robot_name)
     data = parse_input(_read(in_path), robot, source=str(in_path))
     config = EstimatorConfig(tension_noise_N=tension_noise_n, solve_point=not no_point)
@@ -154,10 +136,12 @@ def estimate(
     est = ContactEstimator(
         robot,
         config,
-        observation=observation_model(robot, model_name),
+        observation=None if model_name == "rod" else observation_model(robot, model_name),
         baseline=baseline,  # type: ignore[arg-type]
         calibration=calib_fn,
         friction=friction,
+        model="rod" if model_name == "rod" else "linear",
+        converge=True,
     )
     if baseline == "tare":
         if not 1 <= tare_rows <= data.t_s.shape[0]:
@@ -170,12 +154,7 @@ def estimate(
                 f"--tare-rows {tare_rows}: the tare rows contain empty or non-finite tensions"
             )
         est.tare(tare)
-    refiner = None
-    if refine == "rod":
-        refiner = StreamRefiner(robot, tension_noise_n, refine_every)
-        result = _estimate_refined(est, data, refiner, friction is not None)
-    else:
-        result = estimate_batch(est, data.t_s, data.q, data.tensions)
+    result: BatchEstimate = estimate_batch(est, data.t_s, data.q, data.tensions)
     try:
         out_path.write_text(format_output(result), encoding="utf-8")
     except OSError as exc:
@@ -187,13 +166,9 @@ def estimate(
         "units_in_contact": sorted({int(u) for u in result.contact_unit if u > 0}),
         "out": str(out_path),
     }
-    if refiner is not None:
-        summary["refine"] = {
-            "model": refiner.model.name,
-            "every": refine_every,
-            "refined_rows": refiner.refined,
-            "failed_rows": refiner.failed,
-        }
+    summary["model"] = model_name
+    if result.model_status is not None:
+        summary["fallback_rows"] = int((result.model_status == "rod-fallback-linear").sum())
     emit_json(summary)
 
 

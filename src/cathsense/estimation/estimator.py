@@ -156,9 +156,10 @@ class ContactEstimator:
     :mod:`cathsense.estimation.friction`); the pull direction comes from successive
     samples' q. Without it the compiled batch path is used unchanged.
 
-    model: "rod" (default: the hypotheses on the rod model with torsion, tracked at the
-    loop rate; ``observation`` is then the linear start and fallback) or "linear" (on
-    ``observation`` alone, default cc-mean). converge: with "rod", converge every
+    model: "rod" (the hypotheses on the rod model with torsion, tracked at the loop
+    rate; ``observation`` is then the linear start and fallback) or "linear" (on
+    ``observation`` alone, default cc-mean). Default: "rod", or "linear" where an
+    ``observation`` is given (a caller naming a linear model gets that model). converge: with "rod", converge every
     sample fully instead of tracking (offline logs). rod_model: the rod model to use
     (default ``RodModel(robot)``: 8 elements per unit, cables held).
     """
@@ -171,10 +172,12 @@ class ContactEstimator:
         baseline: BaselineMode = "model",
         calibration: BaselineFn | None = None,
         friction: FrictionCompensation | None = None,
-        model: EstimatorModel = "rod",
+        model: EstimatorModel | None = None,
         converge: bool = False,
         rod_model: RodModel | None = None,
     ) -> None:
+        if model is None:
+            model = "rod" if observation is None else "linear"
         if model not in ("rod", "linear"):
             raise ValueError(f"model: expected 'rod' or 'linear', got {model!r}")
         self.robot = robot

@@ -34,7 +34,7 @@ from cathsense.estimation import (
     solve_force_at_point,
 )
 from cathsense.estimation.rod_model import RodModel
-from cathsense.estimation.rod_solve import refine_estimate, solve_force
+from cathsense.estimation.rod_solve import solve_force
 from cathsense.kinematics import arc_points, forward, joints_from_motor_angles, motor_angles
 from cathsense.reproduce.holds import solve_cables_held
 from cathsense.robot import Robot
@@ -147,8 +147,9 @@ class _Bench:
     """One configuration q held by its cables on the reference, and the estimators on it.
 
     ``estimates(load)`` solves the reference with the load, and returns the change of the
-    driving moments and the estimates: ``cc-mean`` (the linear constant-curvature solve,
-    tare baseline) and ``rod`` (the same hypotheses on the nonlinear rod model).
+    driving moments and the estimates (tare baseline): ``cc-mean`` (the linear
+    constant-curvature solve) and ``rod`` (the default estimator: the same hypotheses on
+    the nonlinear rod model, converged, as ``cathsense estimate`` runs it).
     With ``hold="end-disk"`` the reference's own ``joints`` hold is used instead, and the
     rod model is told so.
     """
@@ -169,15 +170,20 @@ class _Bench:
         dM = driving_moments(self.robot, res.tensions_N) - driving_moments(
             self.robot, self.free.tensions_N
         )
-        est = ContactEstimator(
-            self.robot,
-            EstimatorConfig(debounce=1, tension_noise_N=CD_TENSION_NOISE_N),
-            baseline="tare",
-        )
-        est.tare(self.free.tensions_N)
-        lin = est.update(self.q, res.tensions_N)
-        rod = refine_estimate(self.rod, lin, self.q, res.tensions_N, self.std)
-        return res, dM, {"cc-mean": lin, "rod": rod}
+        cfg = EstimatorConfig(debounce=1, tension_noise_N=CD_TENSION_NOISE_N)
+        out: dict[str, Any] = {}
+        for name in ("cc-mean", "rod"):
+            est = ContactEstimator(
+                self.robot,
+                cfg,
+                baseline="tare",
+                model="linear" if name == "cc-mean" else "rod",
+                converge=True,
+                rod_model=self.rod,
+            )
+            est.tare(self.free.tensions_N)
+            out[name] = est.update(self.q, res.tensions_N)
+        return res, dM, out
 
 
 def _moment_cases(
@@ -500,7 +506,9 @@ def check_E(
             noise_N = 0.005 * float(T_est.mean()) / math.sqrt(E_READS)
             std = dM_noise_std(robot, noise_N)
             known = solve_force_at_point(sens, frames, uv, robot.lengths, dM, c, sigma, std)
-            est = ContactEstimator(robot, EstimatorConfig(debounce=1, tension_noise_N=noise_N))
+            est = ContactEstimator(
+                robot, EstimatorConfig(debounce=1, tension_noise_N=noise_N), model="linear"
+            )
             e = est.update(q_est, T_est)
             cc_known = known.torque_origin_base
             if tau > 0:  # the same known-point hypothesis on the rod model, from the linear one

@@ -1,4 +1,4 @@
-"""`cathsense estimate --refine rod`: the rod-model refinement on the command line.
+"""`cathsense estimate` (default --model rod) against --model cc-mean on the command line.
 
 The log comes from the reference simulator with the cable lengths held (as a
 position-controlled robot holds them): a 1-unit robot at q = (45°, 45°), a few free
@@ -107,12 +107,13 @@ def _rel(row: dict[str, str], N: Vec | None) -> float:
 
 @pytest.fixture(scope="module")
 def linear(log: Log, tmp_path_factory: pytest.TempPathFactory) -> Run:
-    return _estimate(log, tmp_path_factory.mktemp("linear"))
+    return _estimate(log, tmp_path_factory.mktemp("linear"), "--model", "cc-mean")
 
 
 @pytest.fixture(scope="module")
 def refined(log: Log, tmp_path_factory: pytest.TempPathFactory) -> Run:
-    return _estimate(log, tmp_path_factory.mktemp("rod"), "--refine", "rod")
+    """The default flags: the rod model."""
+    return _estimate(log, tmp_path_factory.mktemp("rod"))
 
 
 def test_contact_rows_as_expected(log: Log, linear: Run, refined: Run) -> None:
@@ -123,51 +124,47 @@ def test_contact_rows_as_expected(log: Log, linear: Run, refined: Run) -> None:
         assert all(r["valid"] == "1" for r in rows)
 
 
-def test_refine_rod_recovers_the_moment(log: Log, linear: Run, refined: Run) -> None:
-    """Refined torque within 1 % of the applied moment; the linear one off by > 5 %."""
+def test_default_rod_recovers_the_moment(log: Log, linear: Run, refined: Run) -> None:
+    """Default (rod) torque within 1 % of the applied moment; cc-mean off by > 5 %."""
     _, applied = log
     for k in range(FIRST_CONTACT, len(applied)):
         assert _rel(refined[0][k], applied[k]) < ROD_REL, k
         assert _rel(linear[0][k], applied[k]) > LINEAR_MIN_REL, k
 
 
-def test_refine_keeps_everything_else(log: Log, linear: Run, refined: Run) -> None:
-    """Same columns and rows; free rows and every row's dM are the linear estimator's."""
+def test_rod_keeps_everything_else(log: Log, linear: Run, refined: Run) -> None:
+    """Same columns and rows; free rows and every row's dM are the linear estimator's;
+    the model_status column says which model's values each row holds."""
     lin_rows, ref_rows = linear[0], refined[0]
     assert len(lin_rows) == len(ref_rows)
     dm_cols = [c for c in output_columns(1) if c.startswith("dM_")]
     for k, (a, b) in enumerate(zip(lin_rows, ref_rows, strict=True)):
         assert [a[c] for c in dm_cols] == [b[c] for c in dm_cols], k
+        assert a["model_status"] == "linear" and b["model_status"] == "rod", k
         if k < FIRST_CONTACT:
-            assert a == b, k
+            assert {c: a[c] for c in a if c != "model_status"} == {
+                c: b[c] for c in b if c != "model_status"
+            }, k
         else:
             # contact on unit 1: the force and point are not observable, left empty
             assert b["observable"] == "0" and b["force_base_x_N"] == "", k
-    assert "refine" not in linear[1]
-    n_contact = len(lin_rows) - FIRST_CONTACT
-    assert refined[1]["refine"] == {
-        "model": "rod",
-        "every": 1,
-        "refined_rows": n_contact,
-        "failed_rows": 0,
-    }
+    assert linear[1]["model"] == "cc-mean" and refined[1]["model"] == "rod"
+    assert refined[1]["fallback_rows"] == 0
 
 
-def test_refine_every_holds_the_last_refined_values(log: Log, refined: Run, tmp_path: Path) -> None:
-    """--refine-every 3: in-contact rows 0, 3, 6 refined, the ones between hold them."""
-    _, applied = log
-    rows, summary = _estimate(log, tmp_path, "--refine", "rod", "--refine-every", "3")
-    n_contact = len(applied) - FIRST_CONTACT
-    assert summary["refine"]["refined_rows"] == math.ceil(n_contact / 3)
-    torque_cols = ["torque_base_x_Nm", "torque_base_y_Nm", "torque_base_z_Nm"]
-    torque_cols += ["torque_local_x_Nm", "torque_local_y_Nm"]
-    for j in range(n_contact):
-        k = FIRST_CONTACT + j
-        src = FIRST_CONTACT + 3 * (j // 3)  # the row whose refinement is held
-        assert [rows[k][c] for c in torque_cols] == [refined[0][src][c] for c in torque_cols]
-        assert rows[k]["dM_u1_x_Nm"] == refined[0][k]["dM_u1_x_Nm"]  # the sample's own
-    # the loads differ from row to row, so a held row is not its own refinement
-    assert _rel(rows[FIRST_CONTACT + 1], applied[FIRST_CONTACT + 1]) > ROD_REL
+def test_refine_flags_are_deprecated_no_ops(log: Log, refined: Run, tmp_path: Path) -> None:
+    """--refine rod --refine-every 3: accepted, a note on stderr, the default output."""
+    path, _ = log
+    out = tmp_path / "o.csv"
+    res = _run(
+        "estimate", "--robot", ROBOT, "--in", str(path), "--out", str(out),
+        "--baseline", "tare", "--tare-rows", str(N_FREE), "--refine", "rod",
+        "--refine-every", "3",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "deprecated" in res.stderr
+    with out.open() as fh:
+        assert list(csv.DictReader(fh)) == refined[0]
 
 
 def test_refine_every_bad_value_named(log: Log, tmp_path: Path) -> None:
@@ -179,13 +176,3 @@ def test_refine_every_bad_value_named(log: Log, tmp_path: Path) -> None:
     assert res.returncode != 0
     assert "--refine-every" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "o.csv").exists()
-
-
-def test_refine_every_needs_refine_rod(log: Log, tmp_path: Path) -> None:
-    path, _ = log
-    res = _run(
-        "estimate", "--robot", ROBOT, "--in", str(path), "--out", str(tmp_path / "o.csv"),
-        "--refine-every", "2",
-    )  # fmt: skip
-    assert res.returncode != 0
-    assert "--refine-every" in res.stderr and "--refine rod" in res.stderr
