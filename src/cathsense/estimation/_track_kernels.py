@@ -144,7 +144,7 @@ def hyp_residual(  # type: ignore[no-untyped-def]
     rk.residual(z, el_unit, el_h, unit_first, K, tau, b, ld_node, F, Nm, hold, Rn, pn, out)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def refresh(  # type: ignore[no-untyped-def]
     z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold,
     zscale, xscale, LU, piv, S,
@@ -248,8 +248,9 @@ def track(  # type: ignore[no-untyped-def]
     step is below ``tol`` (relative to zscale, xscale).
 
     Writes torque (3,) (the moment, or the force's torque about the rod's o_(c−1)) and
-    force (3,) in frame {0}; info (7,): [χ² of the fit, |R| before the last step, |R|
-    after it, the last step's size, σ's std, steps taken, the largest twist (rad)].
+    force (3,) in frame {0}; info (8,): [χ² of the fit, |R| before the last step, |R|
+    after it, the last step's size, σ's std, steps taken, the largest twist (rad), |R|
+    before the first step].
     Returns ST_OK, ST_STALE (the last step contracted |R| by less than 4×) or ST_FAIL.
     """
     n, p = z.size, x.size
@@ -270,12 +271,15 @@ def track(  # type: ignore[no-untyped-def]
     args = (frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold)
     off = 3 * ne
     r_before = 0.0
+    r_first = 0.0
     big = 0.0
     cov_ss = 0.0
     steps = 0
     for _ in range(n_steps):
         hyp_residual(z, x, kind, c, n_el, *args, F, Nm, Rn, pn, r)
         r_before = math.sqrt(np.sum(r * r))
+        if steps == 0:
+            r_first = r_before
         for a in range(n):
             dz[a] = -r[a]
         lu_solve(LU, piv, dz)
@@ -371,6 +375,7 @@ def track(  # type: ignore[no-untyped-def]
     info[4] = math.sqrt(max(cov_ss, 0.0))
     info[5] = steps
     info[6] = twist_max
+    info[7] = r_first
     if r_after > 0.25 * r_before and r_after > 1e-12:
         return ST_STALE
     return ST_OK

@@ -159,9 +159,12 @@ class ContactEstimator:
     model: "rod" (the hypotheses on the rod model with torsion, tracked at the loop
     rate; ``observation`` is then the linear start and fallback) or "linear" (on
     ``observation`` alone, default cc-mean). Default: "rod", or "linear" where an
-    ``observation`` is given (a caller naming a linear model gets that model). converge: with "rod", converge every
-    sample fully instead of tracking (offline logs). rod_model: the rod model to use
-    (default ``RodModel(robot)``: 8 elements per unit, cables held).
+    ``observation`` is given (a caller naming a linear model gets that model).
+    converge: with "rod", converge every sample fully instead of tracking (offline
+    logs). rod_model: the rod model to use (default ``RodModel(robot)``: 8 elements per
+    unit, cables held). rod_background: while tracking, rebuild stale Jacobians in a
+    worker thread (the tick never waits for one, except at a contact's onset); False
+    rebuilds them in the tick (deterministic, for tests).
     """
 
     def __init__(
@@ -175,6 +178,7 @@ class ContactEstimator:
         model: EstimatorModel | None = None,
         converge: bool = False,
         rod_model: RodModel | None = None,
+        rod_background: bool = True,
     ) -> None:
         if model is None:
             model = "rod" if observation is None else "linear"
@@ -221,7 +225,7 @@ class ContactEstimator:
         self._fit_on = np.full(robot.n_units, np.inf)
         if model == "rod":
             rm = rod_model if rod_model is not None else RodModel(robot)
-            self._rod = RodTracker(rm, converge, self.config.solve_point)
+            self._rod = RodTracker(rm, converge, self.config.solve_point, background=rod_background)
             # the rod hypothesis on unit c fits while its misfit χ² (2(c+1) − p dof, the
             # best of moment and force) stays below the false-alarm level
             from scipy.stats import chi2 as _chi2

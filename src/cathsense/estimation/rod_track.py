@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -86,6 +87,8 @@ class TrackedHypothesis:
     """A pure moment (``KIND_MOMENT``) or a normal point force (``KIND_FORCE``) on unit c
     (0-based), tracked on ``model``."""
 
+    drift = 0.05  # the load's relative change that makes a Jacobian stale
+
     def __init__(self, model: RodModel, kind: int, c: int, max_age: int = 250) -> None:
         robot = model.robot
         self.model, self.kind, self.c, self.max_age = model, kind, c, max_age
@@ -115,9 +118,12 @@ class TrackedHypothesis:
         self._q_J = np.zeros((N, 2))
         self._x_J = np.zeros(self.p)
         self._age = 0
+        self._pending: tuple[Future[Any], FloatArray, FloatArray] | None = None
+        self._last_fit: RodFit | None = None
+        self.refreshes = 0  # Jacobians built, over the run
         self._torque = np.zeros(3)
         self._force = np.zeros(3)
-        self._info = np.zeros(7)
+        self._info = np.zeros(8)
 
     def start(self, x0: FloatArray, sample: RodSample) -> None:
         """Start from load parameters x0 (p,) and the free shape of ``sample``."""
@@ -131,6 +137,7 @@ class TrackedHypothesis:
         if self.kind == KIND_FORCE:
             self.x[2] = min(max(self.x[2], tk.SIGMA_MIN), 1.0)
         self.started, self.have_J, self.stale = True, False, False
+        self._last_fit = None
 
     def _xscale(self) -> FloatArray:
         x = self.x
@@ -141,23 +148,68 @@ class TrackedHypothesis:
         return np.array([s, s, 1.0])
 
     def needs_refresh(self, q: FloatArray) -> bool:
-        """No Jacobian, a stale one (its last step did not contract), one built far from
-        this q, or one built ``max_age`` samples ago."""
+        """No Jacobian, a stale one (its last step did not contract), or one built far
+        from here: q moved by 5 mrad, the load by 5 % (a Jacobian of another load biases
+        the least-squares solution, by that change times the misfit), or ``max_age``
+        samples ago."""
         if not self.have_J or self.stale or self._age >= self.max_age:
             return True
-        return float(np.max(np.abs(q - self._q_J))) > 0.02
+        if float(np.max(np.abs(q - self._q_J))) > 5e-3:
+            return True
+        return float(np.max(np.abs(self.x - self._x_J) / self._xscale())) > self.drift
 
-    def refresh(self, s: RodSample) -> None:
+    def _build(
+        self, z: FloatArray, x: FloatArray, el_h: FloatArray, s: RodSample
+    ) -> tuple[FloatArray, NDArray[np.int64], FloatArray]:
+        """A new factorisation (LU (n, n), pivots (n,)) and S (n, p) at (z, x); raises
+        RodHypothesisError where it is not finite. Thread-safe on copies of z, x, el_h."""
+        LU = np.empty((self.n, self.n))
+        piv = np.zeros(self.n, dtype=np.int64)
+        S = np.empty((self.n, self.p))
+        xs = self._xscale()
         ok = tk.refresh(
-            self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L, self.el_unit,
-            self.el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node, self.hold,
-            self.zscale, self._xscale(), self.LU, self.piv, self.S,
+            z, x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L, self.el_unit,
+            el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node, self.hold,
+            self.zscale, xs, LU, piv, S,
         )  # fmt: skip
         if not ok:
             raise RodHypothesisError("rod hypothesis: non-finite Jacobian")
+        return LU, piv, S
+
+    def _install(
+        self, J: tuple[FloatArray, NDArray[np.int64], FloatArray], q: FloatArray, x: FloatArray
+    ) -> None:
+        self.LU, self.piv, self.S = J
         self.have_J, self.stale, self._age = True, False, 0
-        self._q_J[:] = s.q
-        self._x_J[:] = self.x
+        self.refreshes += 1
+        self._q_J[:] = q
+        self._x_J[:] = x
+
+    def refresh(self, s: RodSample) -> None:
+        """Rebuild the Jacobian here and now (a contact's onset, offline)."""
+        self._pending = None
+        self._install(self._build(self.z, self.x, self.el_h, s), s.q, self.x)
+
+    def refresh_async(self, s: RodSample) -> None:
+        """Rebuild the Jacobian at this state in the worker thread; the steps go on with
+        the old one until :meth:`poll` installs the new."""
+        if self._pending is not None:
+            return
+        z, x, el_h, q = self.z.copy(), self.x.copy(), self.el_h.copy(), s.q.copy()
+        fut = _executor().submit(self._build, z, x, el_h, s)
+        self._pending = (fut, q, x)
+
+    def poll(self) -> None:
+        """Install a finished background Jacobian (one that failed is dropped: the old
+        one stays, marked stale so that another is built)."""
+        if self._pending is None or not self._pending[0].done():
+            return
+        fut, q, x = self._pending
+        self._pending = None
+        try:
+            self._install(fut.result(), q, x)
+        except RodHypothesisError:
+            self.stale = True
 
     def steps(self, s: RodSample, dM: FloatArray, w: FloatArray, n_steps: int, tol: float) -> int:
         """Up to ``n_steps`` steps on this sample (dM (N, 2), weights w (N,)); the status."""
@@ -180,36 +232,59 @@ class TrackedHypothesis:
             float(self._info[4]), float(self._info[0]), int(self._info[5]), refreshed,
         )  # fmt: skip
 
-    def track(self, s: RodSample, dM: FloatArray, w: FloatArray, refresh_ok: bool) -> RodFit:
-        """The loop's step: refresh if needed (and ``refresh_ok``), then up to two steps."""
+    def track(
+        self, s: RodSample, dM: FloatArray, w: FloatArray, refresh_ok: bool, background: bool
+    ) -> RodFit:
+        """The loop's step: a Jacobian refresh if needed (in the worker thread with
+        ``background``, else here if ``refresh_ok``), then up to two steps."""
         refreshed = False
-        if refresh_ok and self.needs_refresh(s.q):
-            self.refresh(s)
-            refreshed = True
+        self.poll()
+        if self.needs_refresh(s.q):
+            if background:
+                self.refresh_async(s)
+            elif refresh_ok:
+                self.refresh(s)
+                refreshed = True
         if not self.have_J:
             raise RodHypothesisError("rod hypothesis: no Jacobian yet")
         self._age += 1
+        z0, x0 = self.z.copy(), self.x.copy()
         self.steps(s, dM, w, 2, 1e-9)
-        return self.fit(refreshed)
+        if self._info[2] > 2.0 * self._info[7] + 1e-9 and self._last_fit is not None:
+            # the old Jacobian sent the state away from equilibrium: undo the steps, hold
+            # the last tick's values, and rebuild the Jacobian
+            self.z, self.x, self.stale = z0, x0, True
+            return self._last_fit
+        self._last_fit = self.fit(refreshed)
+        return self._last_fit
 
-    def converge(self, s: RodSample, dM: FloatArray, w: FloatArray, max_steps: int = 60) -> RodFit:
-        """Steps until converged, with a Jacobian current at the solution."""
+    def converge(self, s: RodSample, dM: FloatArray, w: FloatArray) -> RodFit:
+        """Steps until the step is below 1e-10 of the unknowns' scale, with a Jacobian
+        built within :meth:`needs_refresh`'s bounds of the solution."""
+        self._pending = None
         refreshed = False
-        for _ in range(max_steps):
+        for _ in range(8):
             if self.needs_refresh(s.q):
                 self.refresh(s)
                 refreshed = True
-            self.steps(s, dM, w, 1, 1e-10)
-            if self._info[3] < 1e-10 and not self.stale:
-                if self._jacobian_current(s.q):
-                    return self.fit(refreshed)
-                self.stale = True  # converged on an old Jacobian: polish on a new one
+            self._age += 1
+            self.steps(s, dM, w, 40, 1e-10)
+            if self._info[3] < 1e-10 and not self.needs_refresh(s.q):
+                return self.fit(refreshed)
+            self.stale = True  # not converged on this Jacobian, or converged far from it
         raise RodHypothesisError("rod hypothesis: did not converge")
 
-    def _jacobian_current(self, q: FloatArray) -> bool:
-        dq = float(np.max(np.abs(q - self._q_J)))
-        dx = float(np.max(np.abs(self.x - self._x_J) / self._xscale()))
-        return dq < 1e-6 and dx < 1e-3
+
+_EXECUTOR: ThreadPoolExecutor | None = None
+
+
+def _executor() -> ThreadPoolExecutor:
+    """The one worker thread that rebuilds Jacobians beside the loop (the kernel releases
+    the GIL)."""
+    global _EXECUTOR
+    if _EXECUTOR is None:
+        _EXECUTOR = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cathsense-rod")
+    return _EXECUTOR
 
 
 def rod_sample(model: RodModel, q: FloatArray, tensions: FloatArray, uv: FloatArray) -> RodSample:
@@ -230,6 +305,11 @@ def rod_sample(model: RodModel, q: FloatArray, tensions: FloatArray, uv: FloatAr
 
 
 LinearFields = dict[str, Any]
+# Offline, a Jacobian is rebuilt when the load moved by 10 % since it was built: on
+# bench_rod_track's press this is within 2e-4 of the solution on a Jacobian at the
+# solution itself (a stale Jacobian biases the least-squares fit by its change times the
+# misfit), at a third of the cost.
+CONVERGE_DRIFT = 0.1
 
 
 class RodTracker:
@@ -242,9 +322,15 @@ class RodTracker:
     """
 
     def __init__(
-        self, model: RodModel, converge: bool, solve_point: bool, retry_after: int = 20
+        self,
+        model: RodModel,
+        converge: bool,
+        solve_point: bool,
+        retry_after: int = 20,
+        background: bool = True,
     ) -> None:
         self.model, self.converge, self.solve_point = model, converge, solve_point
+        self.background = background
         self.retry_after = retry_after
         self._c = -1
         self._hyps: list[TrackedHypothesis] = []
@@ -262,6 +348,9 @@ class RodTracker:
             self._hyps = [TrackedHypothesis(self.model, KIND_MOMENT, c)]
             if c >= 1 and self.solve_point:
                 self._hyps.append(TrackedHypothesis(self.model, KIND_FORCE, c))
+            if self.converge:
+                for h in self._hyps:
+                    h.drift = CONVERGE_DRIFT
             self._retry_at = [0, 0]
         return self._hyps
 
@@ -291,7 +380,7 @@ class RodTracker:
                 except RodHypothesisError:
                     h.started = False  # from the linear estimate once more
             if h.started:
-                return h.track(s, dM, w, refresh_ok)
+                return h.track(s, dM, w, refresh_ok, self.background)
             if self._tick < self._retry_at[k]:
                 return None
             x0 = self._x0(h, s, linear())
@@ -303,7 +392,8 @@ class RodTracker:
             # contact onset: a few chord steps on a fresh Jacobian, then track
             h.refresh(s)
             h.steps(s, dM, w, 4, 1e-9)
-            return h.fit(True)
+            h._last_fit = h.fit(True)
+            return h._last_fit
         except (RodHypothesisError, np.linalg.LinAlgError):
             h.started = False
             self._retry_at[k] = self._tick + self.retry_after

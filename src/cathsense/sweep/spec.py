@@ -115,7 +115,7 @@ DEFAULTS: dict[tuple[str, str], Any] = {
     ("estimator", "tension_noise_N"): 0.05,
     ("estimator", "false_alarm"): 1e-7,
     ("estimator", "baseline"): "model",
-    ("estimator", "observation"): "cc",
+    ("estimator", "observation"): "rod",
     ("reference", "hold"): "cables",
     ("run", "chunk"): 100,
 }

@@ -1,0 +1,219 @@
+"""The rod-model estimator tracked at the loop rate (issue 15): time and tracking accuracy.
+
+A press and release on unit 3 of the article's three-unit robot, sampled at 1 kHz: the
+load rises smoothly from zero to its peak over 300 ms, holds 100 ms and falls back over
+300 ms, while the robot bends unit 3 by 5° more as it presses. Two contacts: a pure
+moment at the end disk, out of the bending plane (moment-like, 40 N·mm), and a force
+normal to the backbone at σ = 0.6 (point-like, 1.5 N). The samples' tensions come from
+the Cosserat reference simulator with the cable lengths held (``solve_cables_held``) at
+9 load levels, interpolated in between; the baseline is the reference's free moments
+(a perfect calibration).
+
+Reported, in one run:
+- ``ContactEstimator.update`` per tick, tracked rod model (the default) and the linear
+  path (``model="linear"``), median and p99, in contact and without: targets ≤ 150 µs /
+  ≤ 600 µs in contact, ≤ 25 µs without;
+- offline: samples/s of ``estimate_batch`` with full convergence (``converge=True``):
+  target ≥ 2000 per core;
+- tracking accuracy: every tick's live estimate (the article's torque, and for the
+  point-like contact the torque about o_2) against a fully converged rod solve of the
+  same sample, from 20 ms after the contact is first reported: within 1 % of |τ| or
+  0.3 N·mm, whichever is larger. The converged solve against the applied load is shown
+  beside it (the model's own error against the reference).
+
+Run: ``PYTHONPATH=src python benchmarks/bench_rod_track.py`` (≈1–2 min; the reference
+solves dominate).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
+
+from cathsense.estimation import ContactEstimate, ContactEstimator, EstimatorConfig, estimate_batch
+from cathsense.kinematics import arc_points, forward
+from cathsense.reproduce.holds import solve_cables_held
+from cathsense.robot import Robot, load_robot
+from cathsense.sim import PointLoad, SimOptions, Simulator
+from cathsense.statics import driving_moments
+
+FloatArray = NDArray[np.float64]
+NMM = 1e-3
+Q0 = np.radians([[0.0, 30.0], [90.0, 30.0], [0.0, 30.0]])
+DBETA = math.radians(5.0)  # unit 3 bends this much more at the peak of the press
+LEVELS = np.linspace(0.0, 1.0, 9)  # load fractions solved on the reference
+FREE_MS, RISE_MS, HOLD_MS = 50, 300, 100
+
+
+def _q(f: float) -> FloatArray:
+    q = Q0.copy()
+    q[2, 1] += f * DBETA
+    return q
+
+
+def _profile() -> FloatArray:
+    """Load fraction per 1 ms tick: free, a smooth rise, hold, a smooth fall, free."""
+    rise = 0.5 - 0.5 * np.cos(np.linspace(0.0, math.pi, RISE_MS))
+    return np.concatenate(
+        [np.zeros(FREE_MS), rise, np.ones(HOLD_MS), rise[::-1], np.zeros(FREE_MS)]
+    )
+
+
+def _load(robot: Robot, kind: str, f: float) -> PointLoad:
+    q = _q(f)
+    if kind == "moment":
+        R = forward(robot, q)[2, :3, :3]
+        d = R @ np.array([math.cos(0.7), math.sin(0.7), 0.0])  # ⊥ z_2, out of the bending plane
+        return PointLoad(2, 1.0, moment=f * 40.0 * NMM * d)
+    E = arc_points(robot, q, 2, [0.6])[0, :3, :2]
+    d = E @ np.array([math.cos(1.0), math.sin(1.0)])
+    return PointLoad(2, 0.6, force=f * 1.5 * d)
+
+
+def _sequence(robot: Robot, kind: str) -> dict[str, Any]:
+    """q (T, 3, 2), tensions (T, 3, 3), baseline M(q) and the applied load per tick."""
+    sim = Simulator(robot, SimOptions())
+    T_lv, M_free, truth = [], [], []
+    for f in LEVELS:
+        q = _q(float(f))
+        free = solve_cables_held(sim, q).tensions_N
+        M_free.append(driving_moments(robot, free))
+        ld = _load(robot, kind, float(f))
+        res = solve_cables_held(sim, q, (ld,))
+        T_lv.append(res.tensions_N)
+        # the applied moment, or the force's torque about o_2 in the reference's shape
+        truth.append(ld.moment if kind == "moment" else res.loads[0].torque_about_unit_base_Nm[2])
+    T_lv_a, M_free_a, truth_a = np.array(T_lv), np.array(M_free), np.array(truth)
+    prof = _profile()
+
+    def interp(table: FloatArray, f: float) -> FloatArray:
+        return np.array(
+            [np.interp(f, LEVELS, table[:, i, j]) for i in range(3) for j in range(table.shape[2])]
+        ).reshape(table.shape[1:])
+
+    q = np.array([_q(float(f)) for f in prof])
+    T = np.array([interp(T_lv_a, float(f)) for f in prof])
+
+    def baseline(qk: FloatArray) -> FloatArray:
+        return interp(M_free_a, float((qk[2, 1] - Q0[2, 1]) / DBETA))
+
+    tau = np.array([[np.interp(f, LEVELS, truth_a[:, j]) for j in range(3)] for f in prof])
+    return {"q": q, "T": T, "baseline": baseline, "f": prof, "kind": kind, "truth": tau}
+
+
+def _estimator(
+    robot: Robot, seq: dict[str, Any], calibrated: bool = True, **kw: Any
+) -> ContactEstimator:
+    """The default estimator on the sequence: with its perfect calibration, or (for timing,
+    the loop's path) the free-space model baseline."""
+    if not calibrated:
+        return ContactEstimator(robot, EstimatorConfig(), **kw)
+    return ContactEstimator(
+        robot, EstimatorConfig(), baseline="calibrated", calibration=seq["baseline"], **kw
+    )
+
+
+def _run_timed(
+    est: ContactEstimator, seq: dict[str, Any]
+) -> tuple[list[ContactEstimate], FloatArray]:
+    out, ts = [], np.empty(len(seq["f"]))
+    for k in range(ts.size):
+        t0 = time.perf_counter()
+        out.append(est.update(seq["q"][k], seq["T"][k], k * 1e-3))
+        ts[k] = time.perf_counter() - t0
+    return out, ts
+
+
+def main() -> None:
+    robot = load_robot("article-3unit")
+    print("rod-model estimator, tracked (article-3unit, contact on unit 3)")
+    t0 = time.perf_counter()
+    seqs = [_sequence(robot, kind) for kind in ("moment", "point")]
+    print(f"  reference samples: {time.perf_counter() - t0:.0f} s")
+    print("  timing: free-space model baseline (the loop's); accuracy: calibrated baseline")
+    timing: dict[str, dict[str, list[float]]] = {
+        m: {"contact": [], "free": []} for m in ("rod", "linear")
+    }
+    for seq in seqs:
+        # warm up the compiled kernels on this sequence, then three timed passes
+        _run_timed(_estimator(robot, seq, calibrated=False), seq)
+        for _ in range(3):
+            for m in ("rod", "linear"):
+                est = _estimator(robot, seq, calibrated=False, model=m)
+                ests, ts = _run_timed(est, seq)
+                for e, t in zip(ests, ts, strict=True):
+                    timing[m]["contact" if e.contact_unit else "free"].append(float(t))
+        # accuracy: the live (tracked) estimate against full convergence, same samples
+        live, _ = _run_timed(_estimator(robot, seq), seq)
+        conv, _ = _run_timed(_estimator(robot, seq, converge=True), seq)
+        first = next(k for k, e in enumerate(live) if e.contact_unit == 3)
+        worst, worst_k = 0.0, -1
+        worst_ref = 0.0
+        fallbacks = sum(e.model_status == "rod-fallback-linear" for e in live)
+        n_checked = 0
+        for k in range(first + 20, len(live)):
+            a, b = live[k], conv[k]
+            if a.contact_unit != 3 or b.contact_unit != 3:
+                continue
+            pairs = [(a.torque_base, b.torque_base)]
+            if seq["kind"] == "point":
+                assert a.torque_origin_base is not None and b.torque_origin_base is not None
+                pairs.append((a.torque_origin_base, b.torque_origin_base))
+            for x, y in pairs:
+                allowed = max(0.01 * float(np.linalg.norm(y)), 0.3 * NMM)
+                ratio = float(np.linalg.norm(x - y)) / allowed
+                if ratio > worst:
+                    worst, worst_k = ratio, k
+            n_checked += 1
+            # the converged estimate against the applied load (the model vs the reference,
+            # on samples interpolated between reference solves)
+            if float(seq["f"][k]) > 0.25:
+                got = b.torque_base if seq["kind"] == "moment" else b.torque_origin_base
+                assert got is not None
+                truth = seq["truth"][k]
+                worst_ref = max(
+                    worst_ref, 100 * float(np.linalg.norm(got - truth) / np.linalg.norm(truth))
+                )
+        last = max(k for k, e in enumerate(live) if e.contact_unit == 3)
+        print(
+            f"  {seq['kind']}-like: contact ticks {first}–{last} ({n_checked} checked from "
+            f"+20 ms), worst |live − converged| / max(1 % |τ|, 0.3 N·mm) = {worst:.3f} "
+            f"at tick {worst_k} (≤ 1 passes); fallbacks {fallbacks}; converged vs the "
+            f"reference (load > 25 %): max {worst_ref:.2f} %"
+        )
+    for where in ("contact", "free"):
+        rod = np.array(timing["rod"][where]) * 1e6
+        lin = np.array(timing["linear"][where]) * 1e6
+        print(
+            f"  update, {where:7s}: rod tracked median {np.median(rod):7.1f} µs, p99 "
+            f"{np.percentile(rod, 99):7.1f} µs, max {rod.max():7.1f} µs | linear median "
+            f"{np.median(lin):6.1f} µs, p99 {np.percentile(lin, 99):6.1f} µs | ratio of "
+            f"medians {np.median(rod) / np.median(lin):5.1f} ({rod.size} ticks)"
+        )
+    for seq in seqs:
+        est = _estimator(robot, seq, converge=True)
+        n = len(seq["f"])
+        t0 = time.perf_counter()
+        res = estimate_batch(est, np.arange(n) * 1e-3, seq["q"], seq["T"])
+        dt = time.perf_counter() - t0
+        n_c = int((res.contact_unit > 0).sum())
+        t_lin = time.perf_counter()
+        estimate_batch(
+            _estimator(robot, seq, model="linear"), np.arange(n) * 1e-3, seq["q"], seq["T"]
+        )
+        dt_lin = time.perf_counter() - t_lin
+        print(
+            f"  offline, converged ({seq['kind']}-like, {n} samples, {n_c} in contact): "
+            f"{n / dt:7.0f} samples/s ({n_c / dt:7.0f} in-contact samples/s); linear "
+            f"{n / dt_lin:7.0f} samples/s"
+        )
+
+
+if __name__ == "__main__":
+    with threadpool_limits(limits=1):  # one core, as the loop runs
+        main()
