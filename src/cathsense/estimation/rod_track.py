@@ -263,15 +263,21 @@ class TrackedHypothesis:
         built within :meth:`needs_refresh`'s bounds of the solution."""
         self._pending = None
         refreshed = False
-        for _ in range(8):
+        big = math.inf
+        for _ in range(60):
             if self.needs_refresh(s.q):
                 self.refresh(s)
                 refreshed = True
             self._age += 1
-            self.steps(s, dM, w, 40, 1e-10)
-            if self._info[3] < 1e-10 and not self.needs_refresh(s.q):
-                return self.fit(refreshed)
-            self.stale = True  # not converged on this Jacobian, or converged far from it
+            # far from the solution (a cold start): one step at a time, so that the
+            # Jacobian follows the state (a Newton path, not a chord one that can wander to
+            # another minimum); near it, chord steps in one call
+            self.steps(s, dM, w, 40 if big < 1e-3 else 1, 1e-10)
+            big = float(self._info[3])
+            if big < 1e-10:
+                if not self.needs_refresh(s.q):
+                    return self.fit(refreshed)
+                self.stale = True  # converged on a Jacobian far from here: once more
         raise RodHypothesisError("rod hypothesis: did not converge")
 
 
