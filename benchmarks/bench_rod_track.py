@@ -120,13 +120,16 @@ def _estimator(
 
 def _run_timed(
     est: ContactEstimator, seq: dict[str, Any]
-) -> tuple[list[ContactEstimate], FloatArray]:
-    out, ts = [], np.empty(len(seq["f"]))
+) -> tuple[list[ContactEstimate], FloatArray, FloatArray]:
+    """Estimates, wall time and this thread's CPU time (s) of every update."""
+    out, ts, cpu = [], np.empty(len(seq["f"])), np.empty(len(seq["f"]))
     for k in range(ts.size):
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         out.append(est.update(seq["q"][k], seq["T"][k], k * 1e-3))
         ts[k] = time.perf_counter() - t0
-    return out, ts
+        cpu[k] = time.thread_time() - c0
+    return out, ts, cpu
 
 
 def main() -> None:
@@ -137,7 +140,7 @@ def main() -> None:
     print(f"  reference samples: {time.perf_counter() - t0:.0f} s")
     print("  timing: free-space model baseline (the loop's); accuracy: calibrated baseline")
     timing: dict[str, dict[str, list[float]]] = {
-        m: {"contact": [], "free": []} for m in ("rod", "linear")
+        m: {"contact": [], "free": []} for m in ("rod", "linear", "rod-cpu", "linear-cpu")
     }
     for seq in seqs:
         # warm up the compiled kernels on this sequence, then three timed passes
@@ -145,12 +148,14 @@ def main() -> None:
         for _ in range(3):
             for m in ("rod", "linear"):
                 est = _estimator(robot, seq, calibrated=False, model=m)
-                ests, ts = _run_timed(est, seq)
-                for e, t in zip(ests, ts, strict=True):
-                    timing[m]["contact" if e.contact_unit else "free"].append(float(t))
+                ests, ts, cpu = _run_timed(est, seq)
+                for e, t, c in zip(ests, ts, cpu, strict=True):
+                    where = "contact" if e.contact_unit else "free"
+                    timing[m][where].append(float(t))
+                    timing[m + "-cpu"][where].append(float(c))
         # accuracy: the live (tracked) estimate against full convergence, same samples
-        live, _ = _run_timed(_estimator(robot, seq), seq)
-        conv, _ = _run_timed(_estimator(robot, seq, converge=True), seq)
+        live, _, _ = _run_timed(_estimator(robot, seq), seq)
+        conv, _, _ = _run_timed(_estimator(robot, seq, converge=True), seq)
         first = next(k for k, e in enumerate(live) if e.contact_unit == 3)
         worst, worst_k = 0.0, -1
         worst_ref = 0.0
@@ -186,31 +191,32 @@ def main() -> None:
             f"at tick {worst_k} (≤ 1 passes); fallbacks {fallbacks}; converged vs the "
             f"reference (load > 25 %): max {worst_ref:.2f} %"
         )
-    for where in ("contact", "free"):
-        rod = np.array(timing["rod"][where]) * 1e6
-        lin = np.array(timing["linear"][where]) * 1e6
-        print(
-            f"  update, {where:7s}: rod tracked median {np.median(rod):7.1f} µs, p99 "
-            f"{np.percentile(rod, 99):7.1f} µs, max {rod.max():7.1f} µs | linear median "
-            f"{np.median(lin):6.1f} µs, p99 {np.percentile(lin, 99):6.1f} µs | ratio of "
-            f"medians {np.median(rod) / np.median(lin):5.1f} ({rod.size} ticks)"
-        )
+    for clock in ("", "-cpu"):
+        print(f"  update, {'wall time' if not clock else 'thread CPU time'}:")
+        for where in ("contact", "free"):
+            rod = np.array(timing["rod" + clock][where]) * 1e6
+            lin = np.array(timing["linear" + clock][where]) * 1e6
+            print(
+                f"    {where:7s}: rod tracked median {np.median(rod):7.1f} µs, p99 "
+                f"{np.percentile(rod, 99):7.1f} µs, max {rod.max():8.1f} µs | linear median "
+                f"{np.median(lin):6.1f} µs, p99 {np.percentile(lin, 99):6.1f} µs | ratio of "
+                f"medians {np.median(rod) / np.median(lin):4.1f} ({rod.size} ticks)"
+            )
     for seq in seqs:
-        est = _estimator(robot, seq, converge=True)
+        est = _estimator(robot, seq, converge=True, calibrated=False)
         n = len(seq["f"])
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = estimate_batch(est, np.arange(n) * 1e-3, seq["q"], seq["T"])
-        dt = time.perf_counter() - t0
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
         n_c = int((res.contact_unit > 0).sum())
-        t_lin = time.perf_counter()
-        estimate_batch(
-            _estimator(robot, seq, model="linear"), np.arange(n) * 1e-3, seq["q"], seq["T"]
-        )
-        dt_lin = time.perf_counter() - t_lin
+        lin = _estimator(robot, seq, model="linear", calibrated=False)
+        c_lin = time.process_time()
+        estimate_batch(lin, np.arange(n) * 1e-3, seq["q"], seq["T"])
+        dc_lin = time.process_time() - c_lin
         print(
             f"  offline, converged ({seq['kind']}-like, {n} samples, {n_c} in contact): "
-            f"{n / dt:7.0f} samples/s ({n_c / dt:7.0f} in-contact samples/s); linear "
-            f"{n / dt_lin:7.0f} samples/s"
+            f"{n / dc:6.0f} samples per CPU-second ({n_c / dc:6.0f} in contact; wall "
+            f"{n / dt:6.0f}/s); linear {n / dc_lin:6.0f} per CPU-second"
         )
 
 
