@@ -120,16 +120,21 @@ def _estimator(
 
 def _run_timed(
     est: ContactEstimator, seq: dict[str, Any]
-) -> tuple[list[ContactEstimate], FloatArray, FloatArray]:
-    """Estimates, wall time and this thread's CPU time (s) of every update."""
-    out, ts, cpu = [], np.empty(len(seq["f"])), np.empty(len(seq["f"]))
+) -> tuple[list[ContactEstimate], FloatArray, float]:
+    """Estimates, wall time (s) of every update, and the mean CPU time (s) per update
+    (this thread's; read once per pass, the clock itself costs tens of µs here). Paced at
+    1 kHz as the loop runs it: the rest of each millisecond is the worker thread's."""
+    out, ts = [], np.empty(len(seq["f"]))
+    c0 = time.thread_time()
+    start = time.perf_counter()
     for k in range(ts.size):
-        c0 = time.thread_time()
         t0 = time.perf_counter()
         out.append(est.update(seq["q"][k], seq["T"][k], k * 1e-3))
         ts[k] = time.perf_counter() - t0
-        cpu[k] = time.thread_time() - c0
-    return out, ts, cpu
+        rest = start + (k + 1) * 1e-3 - time.perf_counter()
+        if rest > 0:
+            time.sleep(rest)
+    return out, ts, (time.thread_time() - c0) / ts.size
 
 
 def main() -> None:
@@ -140,8 +145,9 @@ def main() -> None:
     print(f"  reference samples: {time.perf_counter() - t0:.0f} s")
     print("  timing: free-space model baseline (the loop's); accuracy: calibrated baseline")
     timing: dict[str, dict[str, list[float]]] = {
-        m: {"contact": [], "free": []} for m in ("rod", "linear", "rod-cpu", "linear-cpu")
+        m: {"contact": [], "free": []} for m in ("rod", "linear")
     }
+    cpu_mean: dict[str, list[float]] = {"rod": [], "linear": []}
     for seq in seqs:
         # warm up the compiled kernels on this sequence, then three timed passes
         _run_timed(_estimator(robot, seq, calibrated=False), seq)
@@ -149,12 +155,15 @@ def main() -> None:
             for m in ("rod", "linear"):
                 est = _estimator(robot, seq, calibrated=False, model=m)
                 ests, ts, cpu = _run_timed(est, seq)
-                for e, t, c in zip(ests, ts, cpu, strict=True):
-                    where = "contact" if e.contact_unit else "free"
-                    timing[m][where].append(float(t))
-                    timing[m + "-cpu"][where].append(float(c))
+                cpu_mean[m].append(cpu)
+                for e, t in zip(ests, ts, strict=True):
+                    timing[m]["contact" if e.contact_unit else "free"].append(float(t))
         # accuracy: the live (tracked) estimate against full convergence, same samples
-        live, _, _ = _run_timed(_estimator(robot, seq), seq)
+        live_est = _estimator(robot, seq)
+        live, _, _ = _run_timed(live_est, seq)
+        assert live_est._rod is not None
+        rescues = live_est._rod.stats["rescues"]
+        refreshes = live_est._rod.stats["refreshes"]
         conv, _, _ = _run_timed(_estimator(robot, seq, converge=True), seq)
         first = next(k for k, e in enumerate(live) if e.contact_unit == 3)
         worst, worst_k = 0.0, -1
@@ -188,20 +197,25 @@ def main() -> None:
         print(
             f"  {seq['kind']}-like: contact ticks {first}–{last} ({n_checked} checked from "
             f"+20 ms), worst |live − converged| / max(1 % |τ|, 0.3 N·mm) = {worst:.3f} "
-            f"at tick {worst_k} (≤ 1 passes); fallbacks {fallbacks}; converged vs the "
+            f"at tick {worst_k} (≤ 1 passes); fallbacks {fallbacks}; Jacobians built "
+            f"{refreshes} ({rescues} in a tick besides the onset); converged vs the "
             f"reference (load > 25 %): max {worst_ref:.2f} %"
         )
-    for clock in ("", "-cpu"):
-        print(f"  update, {'wall time' if not clock else 'thread CPU time'}:")
-        for where in ("contact", "free"):
-            rod = np.array(timing["rod" + clock][where]) * 1e6
-            lin = np.array(timing["linear" + clock][where]) * 1e6
-            print(
-                f"    {where:7s}: rod tracked median {np.median(rod):7.1f} µs, p99 "
-                f"{np.percentile(rod, 99):7.1f} µs, max {rod.max():8.1f} µs | linear median "
-                f"{np.median(lin):6.1f} µs, p99 {np.percentile(lin, 99):6.1f} µs | ratio of "
-                f"medians {np.median(rod) / np.median(lin):4.1f} ({rod.size} ticks)"
-            )
+    for where in ("contact", "free"):
+        rod = np.array(timing["rod"][where]) * 1e6
+        lin = np.array(timing["linear"][where]) * 1e6
+        print(
+            f"  update, {where:7s} (wall): rod tracked median {np.median(rod):6.1f} µs, p99 "
+            f"{np.percentile(rod, 99):7.1f} µs, max {rod.max():8.1f} µs | linear median "
+            f"{np.median(lin):6.1f} µs, p99 {np.percentile(lin, 99):6.1f} µs | ratio of "
+            f"medians {np.median(rod) / np.median(lin):4.1f} ({rod.size} ticks)"
+        )
+    rod_c, lin_c = 1e6 * np.mean(cpu_mean["rod"]), 1e6 * np.mean(cpu_mean["linear"])
+    print(
+        f"  update, CPU time per tick over the sequences (contact and free): rod "
+        f"{rod_c:6.1f} µs, linear {lin_c:6.1f} µs (the rod's Jacobian worker thread not "
+        "included)"
+    )
     for seq in seqs:
         est = _estimator(robot, seq, converge=True, calibrated=False)
         n = len(seq["f"])

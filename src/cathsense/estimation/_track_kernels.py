@@ -379,3 +379,24 @@ def track(  # type: ignore[no-untyped-def]
     if r_after > 0.25 * r_before and r_after > 1e-12:
         return ST_STALE
     return ST_OK
+
+
+@njit(cache=True)
+def sample_inputs(uv, T, L, r, K, frames, b, tau, free):  # type: ignore[no-untyped-def]
+    """One sample's inputs of every hypothesis, in place: the constant-curvature frames
+    (N + 1, 4, 4), the held curvature b (N, 2) = β(−sin α, cos α), the cables' torsional
+    stiffening τ_i = Σ_{k≥i} Σ_j T_kj r_k² (N,) and the rod's free moments (N, 2).
+    uv (N, 2), T (N, 3), L, r (N,), K (N, 3)."""
+    N = uv.shape[0]
+    cc_frames(uv, L, frames)
+    acc = 0.0
+    for i in range(N - 1, -1, -1):
+        b[i, 0] = -uv[i, 1]
+        b[i, 1] = uv[i, 0]
+        acc += (T[i, 0] + T[i, 1] + T[i, 2]) * r[i] * r[i]
+        tau[i] = acc
+    for i in range(N):
+        for a in range(2):
+            free[i, a] = K[i, 0] * b[i, a] / L[i]
+            if i + 1 < N:
+                free[i, a] -= K[i + 1, 0] * b[i + 1, a] / L[i + 1]

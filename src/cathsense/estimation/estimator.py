@@ -37,7 +37,7 @@ from cathsense.estimation.cc_model import ConstantCurvatureObservation
 from cathsense.estimation.friction import FrictionCompensation, FrictionState
 from cathsense.estimation.observation import LoadSensitivity, ObservationModel
 from cathsense.estimation.rod_model import RodModel
-from cathsense.estimation.rod_track import RodTracker, rod_sample
+from cathsense.estimation.rod_track import RodTracker
 from cathsense.estimation.solve import solve_point_force, solve_pure_moment
 from cathsense.kinematics import _kernels as kk
 from cathsense.robot import Robot
@@ -376,7 +376,7 @@ class ContactEstimator:
                 cache.append(self._solve(c, dM, q, uv, w))
             return cache[0]
 
-        sample = rod_sample(self._rod.model, q, T, uv)
+        sample = self._rod.sample(q, T, uv)
         fields, fell_back, fit = self._rod.estimate(c, sample, dM, w, linear)
         return fields, ("rod-fallback-linear" if fell_back else "rod"), fit
 

@@ -120,7 +120,9 @@ class TrackedHypothesis:
         self._age = 0
         self._pending: tuple[Future[Any], FloatArray, FloatArray] | None = None
         self._last_fit: RodFit | None = None
-        self.refreshes = 0  # Jacobians built, over the run
+        # over the run: Jacobians built, and ticks whose steps were redone on one built in
+        # the tick (shared by a tracker's hypotheses)
+        self.stats = {"refreshes": 0, "rescues": 0}
         self._torque = np.zeros(3)
         self._force = np.zeros(3)
         self._info = np.zeros(8)
@@ -181,7 +183,7 @@ class TrackedHypothesis:
     ) -> None:
         self.LU, self.piv, self.S = J
         self.have_J, self.stale, self._age = True, False, 0
-        self.refreshes += 1
+        self.stats["refreshes"] += 1
         self._q_J[:] = q
         self._x_J[:] = x
 
@@ -250,11 +252,17 @@ class TrackedHypothesis:
         self._age += 1
         z0, x0 = self.z.copy(), self.x.copy()
         self.steps(s, dM, w, 2, 1e-9)
-        if self._info[2] > 2.0 * self._info[7] + 1e-9 and self._last_fit is not None:
-            # the old Jacobian sent the state away from equilibrium: undo the steps, hold
-            # the last tick's values, and rebuild the Jacobian
-            self.z, self.x, self.stale = z0, x0, True
-            return self._last_fit
+        diverged = self._info[2] > 2.0 * self._info[7] + 1e-9
+        jumped = float(np.max(np.abs(self.x - x0) / self._xscale())) > 0.2
+        if (diverged or jumped) and not refreshed:
+            # the old Jacobian sent the state away from equilibrium, or the load moved by a
+            # fifth in one sample: undo the steps and take them again on a Jacobian built
+            # here and now (rare: it bounds the error where the worker is late)
+            self.z, self.x = z0, x0
+            self.refresh(s)
+            self.stats["rescues"] += 1
+            refreshed = True
+            self.steps(s, dM, w, 2, 1e-9)
         self._last_fit = self.fit(refreshed)
         return self._last_fit
 
@@ -293,23 +301,6 @@ def _executor() -> ThreadPoolExecutor:
     return _EXECUTOR
 
 
-def rod_sample(model: RodModel, q: FloatArray, tensions: FloatArray, uv: FloatArray) -> RodSample:
-    """The per-sample inputs of every hypothesis: q (N, 2), tensions (N, 3), uv (N, 2)."""
-    robot = model.robot
-    N = robot.n_units
-    frames = np.empty((N + 1, 4, 4))
-    tk.cc_frames(uv, robot.lengths, frames)
-    b = np.empty((N, 2))
-    b[:, 0] = -uv[:, 1]
-    b[:, 1] = uv[:, 0]
-    T = tensions.sum(axis=1) * robot.hole_radii**2
-    tau = np.cumsum(T[::-1])[::-1].copy()
-    lam = model._K[:, :1] * b / robot.lengths[:, None]
-    free = lam.copy()
-    free[:-1] -= lam[1:]
-    return RodSample(q, frames, np.ascontiguousarray(uv), b, tau, free)
-
-
 LinearFields = dict[str, Any]
 # Offline, a Jacobian is rebuilt when the load moved by 10 % since it was built: on
 # bench_rod_track's press this is within 2e-4 of the solution on a Jacobian at the
@@ -337,16 +328,32 @@ class RodTracker:
     ) -> None:
         self.model, self.converge, self.solve_point = model, converge, solve_point
         self.background = background
+        self._L = np.ascontiguousarray(model.robot.lengths, dtype=float)
+        self._r = np.ascontiguousarray(model.robot.hole_radii, dtype=float)
         self.retry_after = retry_after
         self._c = -1
         self._hyps: list[TrackedHypothesis] = []
         self._retry_at = [0, 0]
         self._tick = 0
         self.failures = 0  # hypotheses that failed (fallback to linear), over the run
+        self.stats = {"refreshes": 0, "rescues": 0}
 
     def reset(self) -> None:
         self._c = -1
         self._hyps = []
+
+    def sample(self, q: FloatArray, tensions: FloatArray, uv: FloatArray) -> RodSample:
+        """The per-sample inputs of every hypothesis: q (N, 2), tensions (N, 3), uv (N, 2)."""
+        N = q.shape[0]
+        out = RodSample(
+            q, np.empty((N + 1, 4, 4)), np.ascontiguousarray(uv), np.empty((N, 2)),
+            np.empty(N), np.empty((N, 2)),
+        )  # fmt: skip
+        tk.sample_inputs(
+            out.uv, tensions, self._L, self._r, self.model._K, out.frames, out.b, out.tau,
+            out.free,
+        )  # fmt: skip
+        return out
 
     def _for_unit(self, c: int) -> list[TrackedHypothesis]:
         if c != self._c:
@@ -354,8 +361,9 @@ class RodTracker:
             self._hyps = [TrackedHypothesis(self.model, KIND_MOMENT, c)]
             if c >= 1 and self.solve_point:
                 self._hyps.append(TrackedHypothesis(self.model, KIND_FORCE, c))
-            if self.converge:
-                for h in self._hyps:
+            for h in self._hyps:
+                h.stats = self.stats
+                if self.converge:
                     h.drift = CONVERGE_DRIFT
             self._retry_at = [0, 0]
         return self._hyps
