@@ -29,7 +29,7 @@ def test_minimal_file_runs_and_reports(tmp_path: Path, capsys: pytest.CaptureFix
     assert code == 0, err
     assert "6 computed" in out and (tmp_path / "o" / "report.md").exists()
     md = (tmp_path / "o" / "report.md").read_text()
-    assert "reference hold: **cables**" in md and "observation model: **cc**" in md
+    assert "reference hold: **cables**" in md and "observation model: **rod**" in md
     code, out, _ = _run(
         ["sweep", str(f), "--jobs", "1", "--out", str(tmp_path / "o"), "--no-progress"], capsys
     )

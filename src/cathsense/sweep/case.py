@@ -187,11 +187,14 @@ def _scorer(spec: SweepSpec) -> _Scorer:
             false_alarm=spec.estimator_false_alarm,
             debounce=1,
         )
-        est = ContactEstimator(spec.robot, cfg, observation=obs, baseline=spec.estimator_baseline)
-        # "rod": the linear constant-curvature estimate, re-solved on the rod model of the
-        # NOMINAL robot (cables held, as the robot holds them), so model errors still apply
-        rod = RodModel(spec.robot) if spec.estimator_observation == "rod" else None
-        sc = _Scorer(est, rod, dM_noise_std(spec.robot, spec.estimator_noise_N))
+        # "rod": the default estimator, converged on the rod model of the NOMINAL robot
+        # (cables held, as the robot holds them), so model errors still apply
+        rod_obs = spec.estimator_observation == "rod"
+        est = ContactEstimator(
+            spec.robot, cfg, observation=obs, baseline=spec.estimator_baseline,
+            model="rod" if rod_obs else "linear", converge=True,
+        )  # fmt: skip
+        sc = _Scorer(est, None, dM_noise_std(spec.robot, spec.estimator_noise_N))
         _SCORERS.clear()
         _SCORERS[key] = sc
     return sc
