@@ -400,3 +400,56 @@ def sample_inputs(uv, T, L, r, K, frames, b, tau, free):  # type: ignore[no-unty
             free[i, a] = K[i, 0] * b[i, a] / L[i]
             if i + 1 < N:
                 free[i, a] -= K[i + 1, 0] * b[i + 1, a] / L[i + 1]
+
+
+@njit(cache=True)
+def refine_sensitivity(  # type: ignore[no-untyped-def]
+    z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold,
+    LU, piv, S, xscale, n_iter,
+):  # fmt: skip
+    """Bring S = ∂z/∂x to the current (z, x) without a new Jacobian: S is exact where R does
+    not change along (S_j, e_j); the change per unit step, d_j (a directional difference,
+    one residual each), is removed by a chord step S_j ← S_j − J⁻¹ d_j on the cached LU.
+
+    ``n_iter`` passes; returns the last pass's largest relative change of a column. With S
+    current, a chord step's fixed point is the exact least-squares solution, whatever the
+    age of the LU (which then only sets the rate of convergence).
+    """
+    n, p = z.size, x.size
+    ne = el_h.size
+    F = np.empty((1, 3))
+    Nm = np.empty((1, 3))
+    Rn = np.empty((ne + 1, 3, 3))
+    pn = np.empty((ne + 1, 3))
+    r0 = np.empty(n)
+    rp = np.empty(n)
+    zt = np.empty(n)
+    d = np.empty(n)
+    args = (frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold)
+    hyp_residual(z, x, kind, c, n_el, *args, F, Nm, Rn, pn, r0)
+    change = 0.0
+    for _ in range(n_iter):
+        change = 0.0
+        for j in range(p):
+            h = 1e-7 * xscale[j]
+            if kind == KIND_FORCE and j == 2 and x[2] + h > 1.0:
+                h = -h
+            for a in range(n):
+                zt[a] = z[a] + h * S[a, j]
+            old = x[j]
+            x[j] = old + h
+            hyp_residual(zt, x, kind, c, n_el, *args, F, Nm, Rn, pn, rp)
+            x[j] = old
+            for a in range(n):
+                d[a] = (rp[a] - r0[a]) / h
+            lu_solve(LU, piv, d)
+            num = 0.0
+            den = 0.0
+            for a in range(n):
+                S[a, j] -= d[a]
+                num += d[a] * d[a]
+                den += S[a, j] * S[a, j]
+            change = max(change, math.sqrt(num / max(den, 1e-300)))
+    if kind == KIND_FORCE:
+        _set_h(kind, c, n_el, L, x[2], el_h)
+    return change

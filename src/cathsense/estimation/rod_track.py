@@ -87,7 +87,7 @@ class TrackedHypothesis:
     """A pure moment (``KIND_MOMENT``) or a normal point force (``KIND_FORCE``) on unit c
     (0-based), tracked on ``model``."""
 
-    drift = 0.05  # the load's relative change that makes a Jacobian stale
+    drift = 0.25  # the load's relative change that makes a Jacobian stale
 
     def __init__(self, model: RodModel, kind: int, c: int, max_age: int = 250) -> None:
         robot = model.robot
@@ -151,8 +151,7 @@ class TrackedHypothesis:
 
     def needs_refresh(self, q: FloatArray) -> bool:
         """No Jacobian, a stale one (its last step did not contract), or one built far
-        from here: q moved by 5 mrad, the load by 5 % (a Jacobian of another load biases
-        the least-squares solution, by that change times the misfit), or ``max_age``
+        from here: q moved by 5 mrad, the load by ``drift`` (relative), or ``max_age``
         samples ago."""
         if not self.have_J or self.stale or self._age >= self.max_age:
             return True
@@ -213,6 +212,17 @@ class TrackedHypothesis:
         except RodHypothesisError:
             self.stale = True
 
+    def refine_s(self, s: RodSample, n_iter: int) -> float:
+        """Bring S to the current state on the cached LU (:func:`refine_sensitivity`)."""
+        change = tk.refine_sensitivity(
+            self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L, self.el_unit,
+            self.el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node, self.hold, self.LU,
+            self.piv, self.S, self._xscale(), n_iter,
+        )  # fmt: skip
+        if not math.isfinite(change):
+            raise RodHypothesisError("rod hypothesis: non-finite sensitivity")
+        return float(change)
+
     def steps(self, s: RodSample, dM: FloatArray, w: FloatArray, n_steps: int, tol: float) -> int:
         """Up to ``n_steps`` steps on this sample (dM (N, 2), weights w (N,)); the status."""
         status = tk.track(
@@ -250,7 +260,8 @@ class TrackedHypothesis:
         if not self.have_J:
             raise RodHypothesisError("rod hypothesis: no Jacobian yet")
         self._age += 1
-        z0, x0 = self.z.copy(), self.x.copy()
+        z0, x0, S0 = self.z.copy(), self.x.copy(), self.S.copy()
+        self.refine_s(s, 1)
         self.steps(s, dM, w, 2, 1e-9)
         diverged = self._info[2] > 2.0 * self._info[7] + 1e-9
         jumped = float(np.max(np.abs(self.x - x0) / self._xscale())) > 0.2
@@ -258,7 +269,7 @@ class TrackedHypothesis:
             # the old Jacobian sent the state away from equilibrium, or the load moved by a
             # fifth in one sample: undo the steps and take them again on a Jacobian built
             # here and now (rare: it bounds the error where the worker is late)
-            self.z, self.x = z0, x0
+            self.z, self.x, self.S = z0, x0, S0
             self.refresh(s)
             self.stats["rescues"] += 1
             refreshed = True
@@ -267,8 +278,8 @@ class TrackedHypothesis:
         return self._last_fit
 
     def converge(self, s: RodSample, dM: FloatArray, w: FloatArray) -> RodFit:
-        """Steps until the step is below 1e-10 of the unknowns' scale, with a Jacobian
-        built within :meth:`needs_refresh`'s bounds of the solution."""
+        """Steps until the step is below 1e-10 of the unknowns' scale with S current at the
+        solution (:meth:`refine_s`): the rod model's least-squares solution."""
         self._pending = None
         refreshed = False
         big = math.inf
@@ -280,12 +291,14 @@ class TrackedHypothesis:
             # far from the solution (a cold start): one step at a time, so that the
             # Jacobian follows the state (a Newton path, not a chord one that can wander to
             # another minimum); near it, chord steps in one call
-            self.steps(s, dM, w, 40 if big < 1e-3 else 1, 1e-10)
+            near = big < 1e-3
+            change = self.refine_s(s, 3 if near else 1)
+            self.steps(s, dM, w, 40 if near else 1, 1e-10)
             big = float(self._info[3])
-            if big < 1e-10:
-                if not self.needs_refresh(s.q):
-                    return self.fit(refreshed)
-                self.stale = True  # converged on a Jacobian far from here: once more
+            if big < 1e-10 and change < 1e-5:
+                return self.fit(refreshed)
+            if near and change > 1e-2:
+                self.stale = True  # the sensitivity converges slowly on this LU: a new one
         raise RodHypothesisError("rod hypothesis: did not converge")
 
 
@@ -302,11 +315,11 @@ def _executor() -> ThreadPoolExecutor:
 
 
 LinearFields = dict[str, Any]
-# Offline, a Jacobian is rebuilt when the load moved by 10 % since it was built: on
-# bench_rod_track's press this is within 2e-4 of the solution on a Jacobian at the
-# solution itself (a stale Jacobian biases the least-squares fit by its change times the
-# misfit), at a third of the cost.
-CONVERGE_DRIFT = 0.1
+# Offline, a Jacobian is rebuilt when the load moved by 30 % since it was built (S is
+# brought to the solution on it, so its age only sets the rate): on bench_rod_track's
+# press the torques are within 2e-4 (the moment hypothesis of a point force, which fits
+# worst) and 1e-8 (the force's) of those with a Jacobian rebuilt at every 0.2 %.
+CONVERGE_DRIFT = 0.3
 
 
 class RodTracker:
