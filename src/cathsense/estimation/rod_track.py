@@ -87,9 +87,11 @@ class TrackedHypothesis:
     """A pure moment (``KIND_MOMENT``) or a normal point force (``KIND_FORCE``) on unit c
     (0-based), tracked on ``model``."""
 
-    drift = 0.25  # the load's relative change that makes a Jacobian stale
+    # the load's relative change that makes a Jacobian stale: none while tracking (S is
+    # kept current, and a slow contraction flags the LU); offline, CONVERGE_DRIFT
+    drift = math.inf
 
-    def __init__(self, model: RodModel, kind: int, c: int, max_age: int = 250) -> None:
+    def __init__(self, model: RodModel, kind: int, c: int, max_age: int = 1000) -> None:
         robot = model.robot
         self.model, self.kind, self.c, self.max_age = model, kind, c, max_age
         self.n_el = model.n
@@ -151,11 +153,12 @@ class TrackedHypothesis:
 
     def needs_refresh(self, q: FloatArray) -> bool:
         """No Jacobian, a stale one (its last step did not contract), or one built far
-        from here: q moved by 5 mrad, the load by ``drift`` (relative), or ``max_age``
-        samples ago."""
+        from here: q moved by 30 mrad, the load by ``drift`` (relative), or ``max_age``
+        samples ago. S is kept current apart from it, so these bound the rate of
+        convergence, not the solution."""
         if not self.have_J or self.stale or self._age >= self.max_age:
             return True
-        if float(np.max(np.abs(q - self._q_J))) > 5e-3:
+        if float(np.max(np.abs(q - self._q_J))) > 0.03:
             return True
         return float(np.max(np.abs(self.x - self._x_J) / self._xscale())) > self.drift
 
@@ -248,7 +251,8 @@ class TrackedHypothesis:
         self, s: RodSample, dM: FloatArray, w: FloatArray, refresh_ok: bool, background: bool
     ) -> RodFit:
         """The loop's step: a Jacobian refresh if needed (in the worker thread with
-        ``background``, else here if ``refresh_ok``), then up to two steps."""
+        ``background``, else here if ``refresh_ok``), S brought up to date every other
+        tick, then one step."""
         refreshed = False
         self.poll()
         if self.needs_refresh(s.q):
@@ -261,8 +265,9 @@ class TrackedHypothesis:
             raise RodHypothesisError("rod hypothesis: no Jacobian yet")
         self._age += 1
         z0, x0, S0 = self.z.copy(), self.x.copy(), self.S.copy()
-        self.refine_s(s, 1)
-        self.steps(s, dM, w, 2, 1e-9)
+        if self._age % 2 == 0:  # S drifts slowly: every other tick keeps it current
+            self.refine_s(s, 1)
+        self.steps(s, dM, w, 1, 1e-9)
         diverged = self._info[2] > 2.0 * self._info[7] + 1e-9
         jumped = float(np.max(np.abs(self.x - x0) / self._xscale())) > 0.2
         if (diverged or jumped) and not refreshed:
