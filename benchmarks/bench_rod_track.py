@@ -169,6 +169,7 @@ def main() -> None:
         worst, worst_k = 0.0, -1
         worst_ref = 0.0
         fallbacks = sum(e.model_status == "rod-fallback-linear" for e in live)
+        onsets = sum(e.model_status == "rod-onset-linear" for e in live)
         n_checked = 0
         for k in range(first + 20, len(live)):
             a, b = live[k], conv[k]
@@ -197,7 +198,8 @@ def main() -> None:
         print(
             f"  {seq['kind']}-like: contact ticks {first}–{last} ({n_checked} checked from "
             f"+20 ms), worst |live − converged| / max(1 % |τ|, 0.3 N·mm) = {worst:.3f} "
-            f"at tick {worst_k} (≤ 1 passes); fallbacks {fallbacks}; Jacobians built "
+            f"at tick {worst_k} (≤ 1 passes); fallbacks {fallbacks}; onset ticks (linear "
+            f"values while the first Jacobian is built) {onsets}; Jacobians built "
             f"{refreshes} ({rescues} in a tick besides the onset); converged vs the "
             f"reference (load > 25 %): max {worst_ref:.2f} %"
         )

@@ -48,7 +48,7 @@ FloatArray = NDArray[np.float64]
 BaselineMode = Literal["model", "tare", "calibrated"]
 BaselineFn = Callable[[FloatArray], FloatArray]  # q (N, 2) -> baseline M (N, 2)
 EstimatorModel = Literal["rod", "linear"]
-MODEL_STATUSES = ("rod", "rod-fallback-linear", "linear")
+MODEL_STATUSES = ("rod", "rod-onset-linear", "rod-fallback-linear", "linear")
 _EYE4 = np.eye(4)
 
 
@@ -111,8 +111,10 @@ class ContactEstimate:
     # cable friction (only with ``friction=``): a cable sticks near a reversal, so this
     # sample's torque is uncertain; its noise was inflated by the stick interval
     friction_uncertain: bool = False
-    # which model's values these are: "rod", "rod-fallback-linear" (a rod hypothesis
-    # failed on this sample and its linear values stand in) or "linear"
+    # which model's values these are: "rod", "rod-onset-linear" (a contact's first
+    # samples, while the worker builds the rod's first Jacobian: the linear values stand
+    # in), "rod-fallback-linear" (a rod hypothesis failed on this sample: its linear values
+    # stand in) or "linear"
     model_status: str = "linear"
 
 
@@ -377,8 +379,7 @@ class ContactEstimator:
             return cache[0]
 
         sample = self._rod.sample(q, T, uv)
-        fields, fell_back, fit = self._rod.estimate(c, sample, dM, w, linear)
-        return fields, ("rod-fallback-linear" if fell_back else "rod"), fit
+        return self._rod.estimate(c, sample, dM, w, linear)
 
     def _debounce(self, raw: int) -> None:
         if raw == self._reported:

@@ -120,7 +120,8 @@ def output_columns(n_units: int) -> list[str]:
     cols += [f"torque_origin_base_{a}_Nm" for a in "xyz"]
     for i in range(1, n_units + 1):
         cols += [f"dM_u{i}_x_Nm", f"dM_u{i}_y_Nm"]
-    # "rod", "rod-fallback-linear" (a rod solve failed: the linear values) or "linear"
+    # "rod", "rod-fallback-linear" (a rod solve failed: the linear values), "linear",
+    # or while tracking "rod-onset-linear" (a contact's first samples: the linear values)
     cols.append("model_status")
     return cols
 

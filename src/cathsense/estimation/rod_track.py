@@ -83,6 +83,9 @@ class RodHypothesisError(RuntimeError):
     """The rod model found no solution of the hypothesis for this sample."""
 
 
+ONSET = "onset"  # a hypothesis whose first Jacobian the worker is still building
+
+
 class TrackedHypothesis:
     """A pure moment (``KIND_MOMENT``) or a normal point force (``KIND_FORCE``) on unit c
     (0-based), tracked on ``model``."""
@@ -249,10 +252,10 @@ class TrackedHypothesis:
 
     def track(
         self, s: RodSample, dM: FloatArray, w: FloatArray, refresh_ok: bool, background: bool
-    ) -> RodFit:
+    ) -> RodFit | None:
         """The loop's step: a Jacobian refresh if needed (in the worker thread with
         ``background``, else here if ``refresh_ok``), S brought up to date every other
-        tick, then one step."""
+        tick, then one step. None while the first Jacobian is being built."""
         refreshed = False
         self.poll()
         if self.needs_refresh(s.q):
@@ -262,6 +265,8 @@ class TrackedHypothesis:
                 self.refresh(s)
                 refreshed = True
         if not self.have_J:
+            if self._pending is not None:
+                return None  # the first Jacobian is on its way
             raise RodHypothesisError("rod hypothesis: no Jacobian yet")
         self._age += 1
         z0, x0, S0 = self.z.copy(), self.x.copy(), self.S.copy()
@@ -404,7 +409,9 @@ class RodTracker:
         w: FloatArray,
         linear: Callable[[], LinearFields],
         refresh_ok: bool,
-    ) -> RodFit | None:
+    ) -> RodFit | str | None:
+        """The hypothesis' fit, ONSET (the linear values stand in until its first Jacobian
+        is built) or None (failed)."""
         try:
             if h.started and self.converge:
                 try:
@@ -412,7 +419,8 @@ class RodTracker:
                 except RodHypothesisError:
                     h.started = False  # from the linear estimate once more
             if h.started:
-                return h.track(s, dM, w, refresh_ok, self.background)
+                fit = h.track(s, dM, w, refresh_ok, self.background)
+                return ONSET if fit is None else fit
             if self._tick < self._retry_at[k]:
                 return None
             x0 = self._x0(h, s, linear())
@@ -421,6 +429,10 @@ class RodTracker:
             h.start(x0, s)
             if self.converge:
                 return h.converge(s, dM, w)
+            if self.background:
+                # contact onset: the first Jacobian in the worker, the linear values meanwhile
+                h.refresh_async(s)
+                return ONSET
             # contact onset: a few chord steps on a fresh Jacobian, then track
             h.refresh(s)
             h.steps(s, dM, w, 4, 1e-9)
@@ -439,22 +451,25 @@ class RodTracker:
         dM: FloatArray,
         w: FloatArray,
         linear: Callable[[], LinearFields],
-    ) -> tuple[LinearFields, bool, float]:
-        """(fields, fell_back, χ² of the best-fitting hypothesis) for a contact on unit c
+    ) -> tuple[LinearFields, str, float]:
+        """(fields, status, χ² of the best-fitting hypothesis) for a contact on unit c
         (0-based). dM (N, 2); w (N,) ΔM's inverse noise std; ``linear()`` the linear
-        estimate's fields (called only where needed: a start or a fallback)."""
+        estimate's fields (called only where needed: a start or a fallback). status:
+        "rod", "rod-onset-linear" (a hypothesis' first Jacobian is being built in the
+        worker: its linear values stand in) or "rod-fallback-linear" (one failed)."""
         self._tick += 1
         hyps = self._for_unit(c)
         out: LinearFields = {}
-        fell_back = False
+        fell_back = onset = False
         best = math.inf
         refresh_ok = True
         for k, h in enumerate(hyps):
             fit = self._solve(k, h, s, dM, w, linear, refresh_ok)
-            if fit is not None and fit.refreshed:
+            if isinstance(fit, RodFit) and fit.refreshed:
                 refresh_ok = False  # one Jacobian rebuilt per tick: bounds the tick's time
-            if fit is None:
-                fell_back = True
+            if not isinstance(fit, RodFit):
+                fell_back |= fit is None
+                onset |= fit == ONSET
                 lin = linear()
                 if h.kind == KIND_MOMENT:
                     for key in ("torque_local", "torque_base"):
@@ -477,7 +492,8 @@ class RodTracker:
                     contact_s_std=fit.sigma_std if math.isfinite(fit.sigma_std) else 1.0,
                     torque_origin_base=fit.torque_base,
                 )
-        return out, fell_back, best
+        status = "rod-fallback-linear" if fell_back else "rod-onset-linear" if onset else "rod"
+        return out, status, best
 
 
 _POINT_FIELDS = ("observable", "force_base", "contact_s", "contact_s_std", "torque_origin_base")
