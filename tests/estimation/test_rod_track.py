@@ -7,6 +7,7 @@ calibration), so the estimator sees what a calibrated robot would.
 """
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -147,7 +148,7 @@ def test_failed_rod_solve_falls_back_and_says_so(robot1: Robot) -> None:
     N = 100.0 * np.array([math.cos(q[0, 0]), math.sin(q[0, 0]), 0.0])
     T = QuasiStaticModel(robot1).tensions(q, [StaticLoad(0, 1.0, moment=N)])
     lin = ContactEstimator(robot1, EstimatorConfig(debounce=1), model="linear").update(q, T)
-    for kw in ({}, {"converge": True}):
+    for kw in ({"rod_background": False}, {"converge": True}):
         est = ContactEstimator(robot1, EstimatorConfig(debounce=1), **kw)  # type: ignore[arg-type]
         for _ in range(3):
             e = est.update(q, T)
@@ -155,6 +156,19 @@ def test_failed_rod_solve_falls_back_and_says_so(robot1: Robot) -> None:
             assert e.model_status == "rod-fallback-linear"
             assert np.all(np.isfinite(e.torque_base)) and np.all(np.isfinite(e.torque_local))
             np.testing.assert_array_equal(e.torque_base, lin.torque_base)
+    # the loop's default: the first Jacobian is built in the worker thread; until it fails
+    # the linear values stand in as the onset's, then as the fallback's
+    est = ContactEstimator(robot1, EstimatorConfig(debounce=1))
+    seen = []
+    for _ in range(200):  # wall time for the worker, on a loaded machine too
+        e = est.update(q, T)
+        seen.append(e.model_status)
+        np.testing.assert_array_equal(e.torque_base, lin.torque_base)
+        if e.model_status == "rod-fallback-linear":
+            break
+        time.sleep(0.01)
+    assert seen[0] == "rod-onset-linear" and seen[-1] == "rod-fallback-linear"
+    assert set(seen) == {"rod-onset-linear", "rod-fallback-linear"}
 
 
 def test_tension_std_replaces_the_configured_noise(robot3: Robot) -> None:

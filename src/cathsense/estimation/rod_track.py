@@ -208,7 +208,8 @@ class TrackedHypothesis:
 
     def poll(self) -> None:
         """Install a finished background Jacobian (one that failed is dropped: the old
-        one stays, marked stale so that another is built)."""
+        one stays, marked stale so that another is built; without an old one, the
+        RodHypothesisError is raised)."""
         if self._pending is None or not self._pending[0].done():
             return
         fut, q, x = self._pending
@@ -216,6 +217,8 @@ class TrackedHypothesis:
         try:
             self._install(fut.result(), q, x)
         except RodHypothesisError:
+            if not self.have_J:
+                raise  # the first Jacobian failed: the hypothesis falls back
             self.stale = True
 
     def refine_s(self, s: RodSample, n_iter: int) -> float:
