@@ -21,6 +21,7 @@ reported as failed; the estimator then publishes the linear values and says so.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -316,6 +317,14 @@ class TrackedHypothesis:
 
 
 _EXECUTOR: ThreadPoolExecutor | None = None
+
+
+def _forget_executor() -> None:
+    global _EXECUTOR
+    _EXECUTOR = None  # a forked child has the object but not its thread: start a new one
+
+
+os.register_at_fork(after_in_child=_forget_executor)
 
 
 def _executor() -> ThreadPoolExecutor:
