@@ -197,6 +197,9 @@ def output_columns(n_units: int) -> list[str]:
     cols += [f"torque_origin_base_{a}_Nm" for a in "xyz"]
     for i in range(1, n_units + 1):
         cols += [f"dM_u{i}_x_Nm", f"dM_u{i}_y_Nm"]
+    # "rod", "rod-fallback-linear" (a rod solve failed: the linear values), "linear",
+    # or while tracking "rod-onset-linear" (a contact's first samples: the linear values)
+    cols.append("model_status")
     return cols
 
 
@@ -222,5 +225,6 @@ def format_output(est: BatchEstimate) -> str:
         )
         row += [_fmt(v) for v in cells]
         row += [_fmt(v) for v in est.dM[k].reshape(-1)]
+        row.append("linear" if est.model_status is None else str(est.model_status[k]))
         w.writerow(row)
     return out.getvalue()
