@@ -4,11 +4,17 @@ Case k of a sweep draws everything from ``np.random.default_rng([seed, k])`` in 
 order, and its simulator solve starts cold, so a case's row depends only on (spec, k):
 not on the worker, the chunking or the executor.
 
-The reference simulator is reached through :func:`simulate_contact` only, so swapping
-the simulator (or adding friction once it supports it) is one change. It holds what the
-sweep's ``[reference] hold`` says: the cable lengths (default; what a position-controlled
+The reference simulator is reached through :func:`simulate_contact` only. It holds what
+the sweep's ``[reference] hold`` says: the cable lengths (default; what a position-controlled
 robot holds, :func:`cathsense.reproduce.holds.solve_cables_held`) or each end disk's axis
 (the simulator's own ``joints`` hold). The two differ once the backbone twists.
+
+A case is a contact held as a real one is (:mod:`cathsense.sweep.press`): the robot
+approaches the contact pose in free space, moving the contact point into the contact
+(so each cable slides in the direction of the press, and its capstan friction acts),
+then holds the contact for ``[contact] hold_ms`` at 1 kHz, every sample with its own
+noise. The estimator runs over all the samples; its estimate at the end is scored.
+``[contact] free_fraction`` of the cases make no contact (``unit_true = 0``): false alarms.
 """
 
 from __future__ import annotations
@@ -20,29 +26,25 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cathsense.estimation import (
-    ContactEstimate,
-    ContactEstimator,
-    EstimatorConfig,
-    ObservationModel,
-    dM_noise_std,
-)
-from cathsense.estimation.rod_model import RodModel
 from cathsense.kinematics import arc_points, forward
 from cathsense.robot import Robot
+from cathsense.sweep.lab import perturbed_robot, robot_of_case
 from cathsense.sweep.spec import SweepSpec
 
+__all__ = ["Truth", "columns", "perturbed_robot", "run_case", "run_cases", "simulate_contact"]
+
 FloatArray = NDArray[np.float64]
-FRICTION_APPLIED = False  # the simulator has no cable/contact friction yet (see docs/sweep.md)
+# [friction] mu acts on the cables (motor side T_end·exp(μΘλ), cathsense.sweep.press)
+FRICTION_APPLIED = True
 
 
 @dataclass(frozen=True)
 class Truth:
-    """What the simulator says happened: tensions (N, 3) N, tare tensions (N, 3) N or None,
-    torque about o_(c−1) (3,) N·m, force (3,) N, point (3,) m, all in frame {0}."""
+    """What the simulator says happened: loaded and free end tensions (N, 3) N (the same
+    without contact), torque about o_(c−1) (3,) N·m, force (3,) N, point (3,) m, frame {0}."""
 
     tensions_N: FloatArray
-    tare_tensions_N: FloatArray | None
+    free_tensions_N: FloatArray
     torque_Nm: FloatArray
     force_N: FloatArray
     point_m: FloatArray
@@ -55,11 +57,11 @@ def simulate_contact(
     sigma: float,
     force_N: FloatArray,
     moment_Nm: FloatArray,
-    tare: bool,
     hold: str = "cables",
+    contact: bool = True,
 ) -> Truth:
     """Adapter to the reference simulator: q (N, 2) held, one point load on ``unit``
-    (0-based) at arc fraction sigma, force/moment (3,) in {0}.
+    (0-based) at arc fraction sigma, force/moment (3,) in {0}; ``contact=False``: free only.
 
     hold: ``"cables"`` holds every cable's length at q (both solves), ``"end-disk"`` each
     end disk's axis (``Simulator.solve_joints``). Raises cathsense.sim.SimulationError
@@ -77,35 +79,23 @@ def simulate_contact(
         # a fresh simulator has nothing to warm from, so the free solve is cold; free, the
         # cable lengths encode the end-disk q to ~2e-8 rad, so it is one joints solve
         free = solve_cables_held(sim, q)
-        res = solve_cables_held(sim, q, (load,))
+        res = solve_cables_held(sim, q, (load,)) if contact else free
     elif hold == "end-disk":
         free = sim.solve_joints(q, warm=False)
-        res = sim.solve_joints(q, loads=(load,), warm=True)
+        res = sim.solve_joints(q, loads=(load,), warm=True) if contact else free
     else:
         raise ValueError(f"hold: expected 'cables' or 'end-disk', got {hold!r}")
+    if not contact:
+        z = np.zeros(3)
+        return Truth(free.tensions_N, free.tensions_N, z, z, z)
     rep = res.loads[0]
-    tare_T = free.tensions_N if tare else None
     return Truth(
         tensions_N=res.tensions_N,
-        tare_tensions_N=tare_T,
+        free_tensions_N=free.tensions_N,
         torque_Nm=rep.torque_about_unit_base_Nm[unit],
         force_N=rep.force_N,
         point_m=rep.point_m,
     )
-
-
-def perturbed_robot(robot: Robot, dE: FloatArray, dr: FloatArray, dL: FloatArray) -> Robot:
-    """The 'true' robot: each unit's modulus, hole radius and length scaled by (1 + d·) (N,)."""
-    units = tuple(
-        replace(
-            u,
-            youngs_modulus=u.youngs_modulus * (1.0 + float(dE[i])),
-            hole_radius=u.hole_radius * (1.0 + float(dr[i])),
-            length=u.length * (1.0 + float(dL[i])),
-        )
-        for i, u in enumerate(robot.units)
-    )
-    return replace(robot, units=units)
 
 
 def columns(n_units: int) -> list[str]:
@@ -119,13 +109,19 @@ def columns(n_units: int) -> list[str]:
         "case",
         "status",
         "message",
+        "robot",
         "noise_N",
         *per_unit,
         "mu",
         "mu_applied",
+        "mu_fit",
+        "calibration_note",
         "kind",
         "hold",
         "observation",
+        "baseline",
+        "hold_ms",
+        "tension_std_eff_N",
         "unit_true",
         "sigma_true",
         "torque_true_Nmm",
@@ -141,60 +137,8 @@ def columns(n_units: int) -> list[str]:
         "force_err_rel",
         "sigma_est",
         "point_err_mm",
+        "point_err_rel_L",
     ]
-
-
-@dataclass(frozen=True)
-class _Scorer:
-    """The estimator of a spec, and for ``observation = "rod"`` the rod model that re-solves
-    its hypotheses with ΔM's noise std (N,)."""
-
-    estimator: ContactEstimator
-    rod: RodModel | None
-    dM_std: FloatArray
-
-    def estimate(self, q: FloatArray, tensions: FloatArray) -> ContactEstimate:
-        e = self.estimator.update(q, tensions)
-        if self.rod is None:
-            return e
-        from cathsense.estimation.rod_solve import refine_estimate
-
-        return refine_estimate(self.rod, e, q, tensions, self.dM_std)
-
-
-_SCORERS: dict[tuple[Any, ...], _Scorer] = {}
-
-
-def _scorer(spec: SweepSpec) -> _Scorer:
-    """One scorer per worker process and spec (reset per case; it holds no case state)."""
-    key = (
-        spec.robot,
-        spec.estimator_noise_N,
-        spec.estimator_false_alarm,
-        spec.estimator_baseline,
-        spec.estimator_observation,
-    )
-    sc = _SCORERS.get(key)
-    if sc is None:
-        obs: ObservationModel | None = None
-        if spec.estimator_observation == "cosserat":
-            from cathsense.sim.linearise import CosseratObservationModel
-
-            obs = CosseratObservationModel(spec.robot)
-        # one static sample per case, so no debounce
-        cfg = EstimatorConfig(
-            tension_noise_N=spec.estimator_noise_N,
-            false_alarm=spec.estimator_false_alarm,
-            debounce=1,
-        )
-        est = ContactEstimator(spec.robot, cfg, observation=obs, baseline=spec.estimator_baseline)
-        # "rod": the linear constant-curvature estimate, re-solved on the rod model of the
-        # NOMINAL robot (cables held, as the robot holds them), so model errors still apply
-        rod = RodModel(spec.robot) if spec.estimator_observation == "rod" else None
-        sc = _Scorer(est, rod, dM_noise_std(spec.robot, spec.estimator_noise_N))
-        _SCORERS.clear()
-        _SCORERS[key] = sc
-    return sc
 
 
 def _norm(v: FloatArray) -> float:
@@ -203,47 +147,60 @@ def _norm(v: FloatArray) -> float:
 
 def run_case(spec: SweepSpec, k: int) -> dict[str, Any]:
     """Row of case k (see :func:`columns`); floats that do not apply are NaN."""
+    from cathsense.sweep.press import Press, estimate_press, simulate_press
+
     robot = spec.robot
     n = robot.n_units
+    tr, lab = robot_of_case(spec, k)
     rng = np.random.default_rng([spec.seed, k])
     # fixed draw order: changing it changes every sweep's results
-    noise = spec.tension_noise_N.sample(rng)
-    dE = spec.youngs_modulus_rel.sample(rng, n)
-    dr = spec.hole_radius_rel.sample(rng, n)
-    dL = spec.length_rel.sample(rng, n)
-    mu = spec.friction_mu.sample(rng)
+    contact = bool(rng.random() >= spec.contact_free_fraction)
     unit = int(spec.contact_unit.sample(rng)) - 1
     sigma = spec.contact_sigma.sample(rng)
     torque_Nmm = spec.contact_torque_Nmm.sample(rng)
     angle = math.radians(spec.contact_angle_deg.sample(rng))
     alpha = spec.alpha_deg.sample(rng, n)
     beta = spec.beta_deg.sample(rng, n)
-    e_T = rng.standard_normal((n, 3))
-    e_tare = rng.standard_normal((n, 3))
+    state0 = rng.uniform(-1.0, 1.0, (n, 3))  # the cables' capstan state before the approach
+    n_app, n_hold = spec.contact_approach_samples, spec.contact_hold_ms
+    e_app = rng.standard_normal((n_app + 1, n, 3))
+    e_hold = rng.standard_normal((n_hold, n, 3))
+    e_tare = rng.standard_normal((n_hold, n, 3))
 
     row: dict[str, Any] = dict.fromkeys(columns(n), math.nan)
-    row.update(case=k, status="ok", message="", noise_N=noise, mu=mu)
-    row.update(mu_applied=FRICTION_APPLIED, kind=spec.contact_kind, unit_true=unit + 1)
+    row.update(case=k, status="ok", message="", robot=tr.group, noise_N=tr.noise_N, mu=tr.mu)
+    row.update(mu_applied=FRICTION_APPLIED, kind=spec.contact_kind, calibration_note="")
+    row.update(unit_true=unit + 1 if contact else 0, baseline=spec.estimator_baseline)
     row.update(hold=spec.reference_hold, observation=spec.estimator_observation)
-    row.update(sigma_true=sigma, torque_true_Nmm=torque_Nmm, angle_deg=math.degrees(angle))
+    row.update(hold_ms=n_hold)
+    row.update(sigma_true=sigma, torque_true_Nmm=torque_Nmm if contact else 0.0)
+    row.update(angle_deg=math.degrees(angle))
     for i in range(n):
-        row[f"dE_rel_{i + 1}"] = float(dE[i])
-        row[f"dr_rel_{i + 1}"] = float(dr[i])
-        row[f"dL_rel_{i + 1}"] = float(dL[i])
+        row[f"dE_rel_{i + 1}"] = float(tr.dE[i])
+        row[f"dr_rel_{i + 1}"] = float(tr.dr[i])
+        row[f"dL_rel_{i + 1}"] = float(tr.dL[i])
         row[f"alpha_deg_{i + 1}"] = float(alpha[i])
         row[f"beta_deg_{i + 1}"] = float(beta[i])
     row.update(unit_est=0, unit_ok=False, observable=False)
+    if lab is not None:
+        row["calibration_note"] = lab.note
+        fr = None if lab.calibration is None else lab.calibration.friction
+        row["mu_fit"] = math.nan if fr is None else fr.mu
+        if lab.calibration is None:
+            row.update(status="calibration_failed", message=lab.note)
+            return row
 
-    true_robot = perturbed_robot(robot, dE, dr, dL)
+    true_robot = tr.robot
     q = np.stack([np.radians(alpha), np.radians(beta)], axis=1)
     frames = forward(true_robot, q)
     tau = torque_Nmm * 1e-3
     force, moment = np.zeros(3), np.zeros(3)
+    # the force's direction, normal to the (constant-curvature) backbone; the approach moves
+    # the contact point against it (also in a contact-free case, which never touches)
+    P = arc_points(true_robot, q, unit, np.array([sigma]), frames)[0]
+    d = math.cos(angle) * P[:3, 0] + math.sin(angle) * P[:3, 1]
     if spec.contact_kind == "force":
-        # force normal to the (constant-curvature) backbone, scaled so its torque about
-        # o_(c−1) has the sampled magnitude
-        P = arc_points(true_robot, q, unit, np.array([sigma]), frames)[0]
-        d = math.cos(angle) * P[:3, 0] + math.sin(angle) * P[:3, 1]
+        # scaled so its torque about o_(c−1) has the sampled magnitude
         lever = _norm(np.cross(P[:3, 3] - frames[unit][:3, 3], d))
         force = tau / lever * d
     else:
@@ -257,36 +214,24 @@ def run_case(spec: SweepSpec, k: int) -> dict[str, Any]:
 
     try:
         truth = simulate_contact(
-            true_robot,
-            q,
-            unit,
-            sigma,
-            force,
-            moment,
-            spec.estimator_baseline == "tare",
-            spec.reference_hold,
+            true_robot, q, unit, sigma, force, moment, spec.reference_hold, contact
         )
     except (SimulationError, HoldError, np.linalg.LinAlgError) as exc:
         # a singular secant Jacobian is a cable hold that failed too
         row.update(status="sim_failed", message=str(exc).replace("\n", " "))
         return row
-    # cables only pull: a reading cannot go below zero
-    T_meas = np.maximum(truth.tensions_N + noise * e_T, 0.0)
-    sc = _scorer(spec)
-    est = sc.estimator
-    est.reset()
-    if spec.estimator_baseline == "tare":
-        assert truth.tare_tensions_N is not None
-        est.tare(np.maximum(truth.tare_tensions_N + noise * e_tare, 0.0))
-    e = sc.estimate(q, T_meas)
-    row.update(unit_est=e.contact_unit, unit_ok=e.contact_unit == unit + 1)
+    press = Press(q, unit, sigma, d, moment, spec.contact_kind)
+    readings = simulate_press(spec, tr, press, truth, state0, e_app, e_hold, e_tare)
+    e, std_eff = estimate_press(spec, lab, readings)
+    row["tension_std_eff_N"] = std_eff
+    row.update(unit_est=e.contact_unit, unit_ok=e.contact_unit == (unit + 1 if contact else 0))
     row.update(observable=bool(e.observable), chi2_max=float(np.max(e.chi2)))
     if spec.contact_kind == "moment":
         best: FloatArray | None = e.torque_base  # the article's hypothesis is the truth here
     else:
         best = e.torque_origin_base
     row["torque_est_Nmm"] = 1e3 * _norm(best if best is not None else e.torque_base)
-    if e.contact_unit != unit + 1:
+    if not contact or e.contact_unit != unit + 1:
         return row
     t_true = truth.torque_Nm
     row["article_torque_err_rel"] = _norm(e.torque_base - t_true) / _norm(t_true)
@@ -299,6 +244,7 @@ def run_case(spec: SweepSpec, k: int) -> dict[str, Any]:
         row["sigma_est"] = float(e.contact_s)
         p_est = arc_points(robot, q, unit, np.array([e.contact_s]))[0, :3, 3]
         row["point_err_mm"] = 1e3 * _norm(p_est - truth.point_m)
+        row["point_err_rel_L"] = row["point_err_mm"] / (1e3 * float(robot.lengths[unit]))
     return row
 
 

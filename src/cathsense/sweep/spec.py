@@ -58,6 +58,19 @@ class Dist:
         out = np.clip(np.asarray(out, dtype=float), self.lo, self.hi)
         return float(out[0]) if size is None else out
 
+    def rms(self) -> float:
+        """√E[x²] of the distribution (before clipping): the size of an error it describes."""
+        a, b = self.a, self.b
+        if self.kind == "constant":
+            return abs(a)
+        if self.kind == "uniform":
+            return math.sqrt(((a + b) / 2) ** 2 + (b - a) ** 2 / 12)
+        if self.kind == "normal":
+            return math.sqrt(a * a + b * b)
+        if self.kind == "loguniform":
+            return math.sqrt((b * b - a * a) / (2 * math.log(b / a))) if b > a else a
+        return math.sqrt(float(np.mean(np.square(self.values))))
+
     def describe(self) -> str:
         if self.kind == "constant":
             return f"{self.a:g}"
@@ -90,10 +103,20 @@ class SweepSpec:
     beta_deg: Dist
     estimator_noise_N: float
     estimator_false_alarm: float
-    estimator_baseline: Literal["model", "tare"]
+    estimator_baseline: Literal["model", "tare", "calibrated"]
     estimator_observation: Literal["cc", "cosserat", "rod"]
     reference_hold: Literal["cables", "end-disk"]
     chunk: int
+    estimator_uncertainty: Literal["auto", "none", "prior", "residual"] = "auto"
+    contact_free_fraction: float = 0.2
+    contact_hold_ms: int = 20
+    contact_approach_deg: float = 10.0
+    contact_approach_samples: int = 10
+    calibration_duration_s: float = 60.0
+    calibration_rate_Hz: float = 2.0
+    calibration_legs: int = 4
+    calibration_beta_deg: tuple[float, float] = (5.0, 50.0)
+    cases_per_robot: int = 20
     source: str = field(default="<string>", compare=False)
     text: str = field(default="", compare=False, repr=False)
 
@@ -117,8 +140,19 @@ DEFAULTS: dict[tuple[str, str], Any] = {
     ("estimator", "false_alarm"): 1e-7,
     ("estimator", "baseline"): "model",
     ("estimator", "observation"): "cc",
+    ("estimator", "uncertainty"): "auto",
+    ("contact", "free_fraction"): 0.2,
+    ("contact", "hold_ms"): 20,
+    ("contact", "approach_deg"): 10.0,
+    ("contact", "approach_samples"): 10,
+    ("calibration", "duration_s"): 60.0,
+    ("calibration", "rate_Hz"): 2.0,
+    ("calibration", "legs"): 4,
+    ("calibration", "beta_min_deg"): 5.0,
+    ("calibration", "beta_max_deg"): 50.0,
     ("reference", "hold"): "cables",
     ("run", "chunk"): 100,
+    ("run", "cases_per_robot"): 20,
 }
 # Valid ranges of sampled fields (a distribution is clipped to them; uniform/choice bounds
 # outside them are errors).
@@ -143,7 +177,13 @@ TABLES = {
     "estimator",
     "reference",
     "run",
+    "calibration",
 }
+BASELINES = ("model", "tare", "calibrated")
+# the model uncertainty the χ² test adds (cathsense.estimation.uncertainty): "prior" the
+# description's tolerances ([model_error]), "residual" the calibration's residual; "auto":
+# prior for the model baseline, residual for the calibrated one, none for a tare
+UNCERTAINTIES = ("auto", "none", "prior", "residual")
 OBSERVATIONS = ("cc", "cosserat", "rod")
 # what the reference simulator holds: the cable lengths (as a position-controlled robot
 # does, cathsense.reproduce.holds) or each end disk's axis (its own ``joints`` hold)
@@ -207,6 +247,19 @@ def _choice_str(ctx: _Ctx, path: tuple[str, ...], value: Any, allowed: tuple[str
     return value
 
 
+def _int(ctx: _Ctx, path: tuple[str, ...], value: Any, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ctx.fail(path, f"expected an integer in [{lo}, {hi}], got {value!r}")
+    return value
+
+
+def _num(ctx: _Ctx, path: tuple[str, ...], value: Any, lo: float, hi: float) -> float:
+    v = ctx.number(path, value)
+    if not lo <= v <= hi:
+        raise ctx.fail(path, f"{v:g} outside the valid range [{lo:g}, {hi:g}]")
+    return v
+
+
 def parse_sweep(text: str, source: str = "<string>", base_dir: Path | None = None) -> SweepSpec:
     """Parse and validate sweep TOML ``text``. A relative robot path is taken from base_dir."""
     ctx = _Ctx(source, text, SweepFileError)
@@ -266,9 +319,21 @@ def parse_sweep(text: str, source: str = "<string>", base_dir: Path | None = Non
     fa = ctx.number(("estimator", "false_alarm"), get("estimator", "false_alarm"))
     if not 0 < fa < 1:
         raise ctx.fail(("estimator", "false_alarm"), f"must lie in (0, 1) (got {fa:g})")
-    chunk = get("run", "chunk")
-    if isinstance(chunk, bool) or not isinstance(chunk, int) or not 1 <= chunk <= 100_000:
-        raise ctx.fail(("run", "chunk"), f"expected an integer in [1, 100000], got {chunk!r}")
+    chunk = _int(ctx, ("run", "chunk"), get("run", "chunk"), 1, 100_000)
+    per_robot = _int(ctx, ("run", "cases_per_robot"), get("run", "cases_per_robot"), 1, MAX_CASES)
+    free = _num(ctx, ("contact", "free_fraction"), get("contact", "free_fraction"), 0.0, 1.0)
+    hold_ms = _int(ctx, ("contact", "hold_ms"), get("contact", "hold_ms"), 1, 10_000)
+    app_deg = _num(ctx, ("contact", "approach_deg"), get("contact", "approach_deg"), 0.0, 45.0)
+    app_n = _int(ctx, ("contact", "approach_samples"), get("contact", "approach_samples"), 1, 1000)
+    dur = _num(ctx, ("calibration", "duration_s"), get("calibration", "duration_s"), 1.0, 3600.0)
+    rate = _num(ctx, ("calibration", "rate_Hz"), get("calibration", "rate_Hz"), 0.01, 1000.0)
+    legs = _int(ctx, ("calibration", "legs"), get("calibration", "legs"), 2, 1000)
+    b_lo = _num(ctx, ("calibration", "beta_min_deg"), get("calibration", "beta_min_deg"), 0.0,
+                beta_hi)  # fmt: skip
+    b_hi = _num(ctx, ("calibration", "beta_max_deg"), get("calibration", "beta_max_deg"), b_lo,
+                beta_hi)  # fmt: skip
+    if dur * rate / legs < 4:
+        raise ctx.fail(("calibration", "rate_Hz"), "fewer than 4 samples per leg: sample faster")
     return SweepSpec(
         robot=robot,
         robot_ref=robot_ref,
@@ -291,13 +356,25 @@ def parse_sweep(text: str, source: str = "<string>", base_dir: Path | None = Non
         estimator_noise_N=est_noise,
         estimator_false_alarm=fa,
         estimator_baseline=_choice_str(
-            ctx, ("estimator", "baseline"), get("estimator", "baseline"), ("model", "tare")
+            ctx, ("estimator", "baseline"), get("estimator", "baseline"), BASELINES
         ),
         estimator_observation=_choice_str(
             ctx, ("estimator", "observation"), get("estimator", "observation"), OBSERVATIONS
         ),
         reference_hold=_choice_str(ctx, ("reference", "hold"), get("reference", "hold"), HOLDS),
         chunk=chunk,
+        estimator_uncertainty=_choice_str(
+            ctx, ("estimator", "uncertainty"), get("estimator", "uncertainty"), UNCERTAINTIES
+        ),
+        contact_free_fraction=free,
+        contact_hold_ms=hold_ms,
+        contact_approach_deg=app_deg,
+        contact_approach_samples=app_n,
+        calibration_duration_s=dur,
+        calibration_rate_Hz=rate,
+        calibration_legs=legs,
+        calibration_beta_deg=(b_lo, b_hi),
+        cases_per_robot=per_robot,
         source=source,
         text=text,
     )

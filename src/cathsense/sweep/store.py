@@ -31,7 +31,7 @@ from cathsense.sweep.case import columns
 from cathsense.sweep.executor import chunk_bounds, n_chunks
 from cathsense.sweep.spec import SweepSpec
 
-TEXT_COLUMNS = {"status", "message", "kind", "hold", "observation"}
+TEXT_COLUMNS = {"status", "message", "kind", "hold", "observation", "baseline", "calibration_note"}
 
 
 def fingerprint(spec: SweepSpec) -> str:

@@ -1,0 +1,251 @@
+"""A contact held as a real one is: approach, press, hold at 1 kHz; and its estimation.
+
+**The approach.** The robot reaches the contact pose q moving in free space: its joint
+variables travel ``[contact] approach_deg`` (the largest unit's (u, v) step) in
+``approach_samples`` steps, in the direction that moves the contact point against the
+contact force (for a force: the least-squares joint step of units 1…c; for a pure moment:
+unit c bending against it), so the press is that motion continued into the contact. Each
+cable slides in the direction of that motion, and its capstan friction acts.
+
+**The plant's tensions.** The rod is loaded by the end tensions T_end: along the approach
+the true robot's quasi-static free tensions, offset to meet the reference's free solve at
+q; during the hold the reference's loaded solve. The motors read the motor side,
+T_motor = T_end·exp(μΘλ) (PHYSICS.md §3; Θ = Σ_(k≤i) β_k as in the simulator's motors
+hold), λ each cable's capstan state, which follows the cable's pull along the approach,
+stick at reversals included (:func:`cathsense.estimation.friction.plant_motor_tensions`),
+from a random state before it. With the cable lengths held, λ keeps its value in the hold.
+
+**The readings.** Every sample, approach and hold (``hold_ms`` samples at 1 kHz), has its
+own noise of the robot's σ_T. The estimator sees them all in order, so its direction
+tracker, hysteresis and debounce act as at run time; a tare is the mean of ``hold_ms``
+free samples at q before the contact (and sees no approach).
+
+**The test's covariance** (:mod:`cathsense.estimation.uncertainty`): the estimator's χ²
+test gets the tension noise combined with the baseline's remaining model uncertainty,
+the description's prior (model baseline) or the calibration's residual (calibrated).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cathsense.estimation import (
+    ContactEstimate,
+    ContactEstimator,
+    EstimatorConfig,
+    ObservationModel,
+    dM_noise_std,
+)
+from cathsense.estimation.friction import FrictionState, cable_wrap, plant_motor_tensions
+from cathsense.estimation.uncertainty import (
+    ModelPrior,
+    PriorSensitivity,
+    equivalent_tension_std,
+    residual_moment_std,
+)
+from cathsense.kinematics import arc_points, q_from_uv, uv_from_q
+from cathsense.statics import QuasiStaticModel
+from cathsense.sweep.lab import LabCalibration, TrueRobot
+from cathsense.sweep.spec import SweepSpec
+
+FloatArray = NDArray[np.float64]
+# Switch of the χ² test's covariance: False gives the estimator one effective tension std
+# (EstimatorConfig.tension_noise_N = the largest unit's), True passes the per-cable std
+# (N, 3) with every sample (ContactEstimator.update(..., tension_std_N=...), once the
+# estimator has that argument).
+PER_SAMPLE_STD = False
+FD_RAD = 1e-6
+
+
+@dataclass(frozen=True)
+class Press:
+    """Where and how the contact is pressed: q (N, 2), unit (0-based), σ, the force's
+    direction d (3,) in {0}, the moment (3,) N·m in {0}, kind "force" or "moment"."""
+
+    q: FloatArray
+    unit: int
+    sigma: float
+    direction: FloatArray
+    moment_Nm: FloatArray
+    kind: str
+
+
+@dataclass(frozen=True)
+class Readings:
+    """The samples the estimator sees: q (K, N, 2), motor-side tensions (K, N, 3), the index
+    of the first hold sample, and the tare readings (H, N, 3) at q before the contact."""
+
+    q: FloatArray
+    tensions_N: FloatArray
+    first_hold: int
+    tare_N: FloatArray
+
+
+def approach_step(robot: Any, press: Press, approach_rad: float) -> FloatArray:
+    """The approach's total (u, v) step (N, 2): moves the contact point against the force."""
+    n = robot.n_units
+    c = press.unit
+    uv = uv_from_q(press.q)
+    step = np.zeros((n, 2))
+    if approach_rad == 0.0:
+        return step
+    if press.kind == "moment" and np.any(press.moment_Nm):
+        from cathsense.kinematics import forward
+
+        m = forward(robot, press.q)[c][:3, :3].T @ press.moment_Nm  # in {c−1}
+        step[c] = (-m[1], m[0])  # bending about −m̂: (u, v) along (a_y, −a_x), a = −m̂
+    else:
+        p0 = arc_points(robot, press.q, c, np.array([press.sigma]))[0, :3, 3]
+        J = np.zeros((3, 2 * (c + 1)))
+        for j in range(2 * (c + 1)):
+            d = uv.copy()
+            d[j // 2, j % 2] += FD_RAD
+            J[:, j] = (arc_points(robot, q_from_uv(d), c, np.array([press.sigma]))[0, :3, 3]
+                       - p0) / FD_RAD  # fmt: skip
+        step[: c + 1] = (np.linalg.pinv(J) @ -press.direction).reshape(c + 1, 2)
+    big = float(np.max(np.linalg.norm(step, axis=1)))
+    return step * (approach_rad / big) if big > 0 else step
+
+
+def simulate_press(
+    spec: SweepSpec,
+    tr: TrueRobot,
+    press: Press,
+    truth: Any,
+    state0: FloatArray,
+    e_app: FloatArray,
+    e_hold: FloatArray,
+    e_tare: FloatArray,
+) -> Readings:
+    """The readings of one case (see the module doc). e_*: standard normal samples,
+    (approach_samples + 1, N, 3), (hold_ms, N, 3), (hold_ms, N, 3); state0 (N, 3) λ."""
+    robot = tr.robot
+    n_app = spec.contact_approach_samples
+    step = approach_step(robot, press, math.radians(spec.contact_approach_deg))
+    uv = uv_from_q(press.q)
+    frac = np.linspace(1.0, 0.0, n_app + 1)  # fraction of the step still to go
+    q_app = q_from_uv(uv[None] - frac[:, None, None] * step[None])
+    q_app[:, :, 1] = np.minimum(q_app[:, :, 1], robot.beta_max)
+    q_app[-1] = press.q
+    qs = QuasiStaticModel(robot)
+    offset = truth.free_tensions_N - qs.tensions(press.q)
+    T_app = np.maximum(np.stack([qs.tensions(x) for x in q_app]) + offset, 0.0)
+    T_motor_app, lam = plant_motor_tensions(robot, q_app, T_app, tr.mu, state0=state0)
+    wrap = cable_wrap(robot, press.q, 0.0, 1.0)
+    factor = np.exp(tr.mu * wrap * lam[-1])
+    T_motor_hold = truth.tensions_N * factor
+    n_hold = e_hold.shape[0]
+    q_all = np.concatenate([q_app, np.repeat(press.q[None], n_hold, axis=0)])
+    T_all = np.concatenate([T_motor_app, np.repeat(T_motor_hold[None], n_hold, axis=0)])
+    noise = tr.noise_N * np.concatenate([e_app, e_hold])
+    # cables only pull: a reading cannot go below zero
+    T_read = np.maximum(T_all + noise, 0.0)
+    tare = np.maximum(truth.free_tensions_N * factor + tr.noise_N * e_tare, 0.0)
+    return Readings(q_all, T_read, n_app + 1, tare)
+
+
+_SHARED: dict[tuple[Any, ...], Any] = {}
+
+
+def _shared(spec: SweepSpec, what: str) -> Any:
+    """Per-process objects of a spec: the observation model, the rod model, the prior."""
+    key = (what, spec.robot_ref, spec.robot.name, spec.estimator_observation,
+           spec.youngs_modulus_rel, spec.hole_radius_rel, spec.length_rel)  # fmt: skip
+    hit = _SHARED.get(key)
+    if hit is None:
+        if what == "obs":
+            hit = None
+            if spec.estimator_observation == "cosserat":
+                from cathsense.sim.linearise import CosseratObservationModel
+
+                hit = CosseratObservationModel(spec.robot)
+        elif what == "rod":
+            from cathsense.estimation.rod_model import RodModel
+
+            # the linear estimate re-solved on the rod model of the NOMINAL robot (cables
+            # held, as the robot holds them), so model errors still apply
+            hit = RodModel(spec.robot) if spec.estimator_observation == "rod" else None
+        else:
+            prior = ModelPrior(spec.youngs_modulus_rel.rms(), spec.hole_radius_rel.rms(),
+                               spec.length_rel.rms())  # fmt: skip
+            hit = PriorSensitivity(spec.robot, prior)
+        if len(_SHARED) > 12:
+            _SHARED.clear()
+        _SHARED[key] = (hit,)
+        return hit
+    return hit[0]
+
+
+def uncertainty_mode(spec: SweepSpec) -> str:
+    """The resolved ``[estimator] uncertainty``."""
+    if spec.estimator_uncertainty != "auto":
+        return spec.estimator_uncertainty
+    return {"model": "prior", "calibrated": "residual"}.get(spec.estimator_baseline, "none")
+
+
+def tension_std(spec: SweepSpec, lab: LabCalibration | None, q: FloatArray) -> FloatArray:
+    """Per-cable tension std (N, 3) N the χ² test assumes at q."""
+    robot = spec.robot
+    mode = uncertainty_mode(spec)
+    if mode == "prior":
+        m = _shared(spec, "prior").moment_std(q)
+        return equivalent_tension_std(robot, m, spec.estimator_noise_N)
+    if mode == "residual":
+        if lab is None or lab.calibration is None:
+            raise ValueError("estimator.uncertainty 'residual' needs baseline 'calibrated'")
+        # the residual already holds the calibration sweep's tension noise
+        m = residual_moment_std(lab.calibration.rms_Nm)
+        return np.maximum(equivalent_tension_std(robot, m, 0.0), 1e-4)
+    return np.full((robot.n_units, 3), spec.estimator_noise_N)
+
+
+def estimate_press(
+    spec: SweepSpec, lab: LabCalibration | None, rd: Readings
+) -> tuple[ContactEstimate, float]:
+    """Run the estimator over the readings; (its estimate at the end, effective std N)."""
+    robot = spec.robot
+    q = rd.q[-1]
+    T_std = tension_std(spec, lab, q)
+    scalar = float(T_std.max())
+    cfg = EstimatorConfig(
+        tension_noise_N=spec.estimator_noise_N if PER_SAMPLE_STD else scalar,
+        false_alarm=spec.estimator_false_alarm,
+    )
+    obs: ObservationModel | None = _shared(spec, "obs")
+    calibration, friction = None, None
+    if spec.estimator_baseline == "calibrated":
+        assert lab is not None and lab.calibration is not None
+        calibration = lab.calibration.baseline(robot)
+        friction = lab.calibration.friction_compensation()
+    est = ContactEstimator(robot, cfg, obs, spec.estimator_baseline, calibration, friction)
+    first = 0
+    if spec.estimator_baseline == "tare":
+        est.tare(rd.tare_N)
+        first = rd.first_hold  # the tare is taken at q: the approach is before it
+    comp = None if friction is None else FrictionState(robot, friction)
+    T_last = rd.tensions_N[-1]
+    e: ContactEstimate | None = None
+    for k in range(first, rd.q.shape[0]):
+        t_s = 1e-3 * (k - rd.first_hold)
+        if PER_SAMPLE_STD:
+            e = est.update(rd.q[k], rd.tensions_N[k], t_s, tension_std_N=T_std)  # type: ignore[call-arg]
+        else:
+            e = est.update(rd.q[k], rd.tensions_N[k], t_s)
+        if comp is not None:
+            T_last = comp.step(rd.q[k], rd.tensions_N[k]).tensions_N
+    assert e is not None
+    rod = _shared(spec, "rod")
+    if rod is not None:
+        from cathsense.estimation.rod_solve import refine_estimate
+
+        if PER_SAMPLE_STD:
+            dM_std = robot.hole_radii * T_std[:, 0] * math.sqrt(1.5)
+        else:
+            dM_std = dM_noise_std(robot, scalar)
+        e = refine_estimate(rod, e, q, T_last, dM_std)
+    return e, scalar
