@@ -110,7 +110,7 @@ class SweepSpec:
     estimator_uncertainty: Literal["auto", "none", "prior", "residual"] = "auto"
     contact_free_fraction: float = 0.2
     contact_hold_ms: int = 20
-    contact_approach_deg: float = 10.0
+    contact_approach_deg: float = 30.0
     contact_approach_samples: int = 10
     calibration_duration_s: float = 60.0
     calibration_rate_Hz: float = 2.0
@@ -143,7 +143,7 @@ DEFAULTS: dict[tuple[str, str], Any] = {
     ("estimator", "uncertainty"): "auto",
     ("contact", "free_fraction"): 0.2,
     ("contact", "hold_ms"): 20,
-    ("contact", "approach_deg"): 10.0,
+    ("contact", "approach_deg"): 30.0,
     ("contact", "approach_samples"): 10,
     ("calibration", "duration_s"): 60.0,
     ("calibration", "rate_Hz"): 2.0,
