@@ -20,7 +20,7 @@ noise. The estimator runs over all the samples; its estimate at the end is score
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -130,6 +130,7 @@ def columns(n_units: int) -> list[str]:
         "unit_ok",
         "observable",
         "chi2_max",
+        "friction_uncertain",
         "torque_est_Nmm",
         "torque_err_rel",
         "torque_err_Nmm",
@@ -138,6 +139,7 @@ def columns(n_units: int) -> list[str]:
         "sigma_est",
         "point_err_mm",
         "point_err_rel_L",
+        "sigma_err",
     ]
 
 
@@ -181,7 +183,7 @@ def run_case(spec: SweepSpec, k: int) -> dict[str, Any]:
         row[f"dL_rel_{i + 1}"] = float(tr.dL[i])
         row[f"alpha_deg_{i + 1}"] = float(alpha[i])
         row[f"beta_deg_{i + 1}"] = float(beta[i])
-    row.update(unit_est=0, unit_ok=False, observable=False)
+    row.update(unit_est=0, unit_ok=False, observable=False, friction_uncertain=False)
     if lab is not None:
         row["calibration_note"] = lab.note
         fr = None if lab.calibration is None else lab.calibration.friction
@@ -226,6 +228,7 @@ def run_case(spec: SweepSpec, k: int) -> dict[str, Any]:
     row["tension_std_eff_N"] = std_eff
     row.update(unit_est=e.contact_unit, unit_ok=e.contact_unit == (unit + 1 if contact else 0))
     row.update(observable=bool(e.observable), chi2_max=float(np.max(e.chi2)))
+    row["friction_uncertain"] = bool(e.friction_uncertain)
     if spec.contact_kind == "moment":
         best: FloatArray | None = e.torque_base  # the article's hypothesis is the truth here
     else:
@@ -245,6 +248,8 @@ def run_case(spec: SweepSpec, k: int) -> dict[str, Any]:
         p_est = arc_points(robot, q, unit, np.array([e.contact_s]))[0, :3, 3]
         row["point_err_mm"] = 1e3 * _norm(p_est - truth.point_m)
         row["point_err_rel_L"] = row["point_err_mm"] / (1e3 * float(robot.lengths[unit]))
+        # the position along the unit, as a fraction of its length
+        row["sigma_err"] = abs(float(e.contact_s) - sigma)
     return row
 
 

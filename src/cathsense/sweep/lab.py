@@ -96,8 +96,8 @@ def true_robot(spec: SweepSpec, group: int) -> TrueRobot:
 def calibration_path(spec: SweepSpec) -> tuple[FloatArray, NDArray[np.int64]]:
     """Distinct poses of the forward leg (P, N, 2) rad, and the trajectory's pose indices."""
     n = spec.robot.n_units
-    per_leg = max(int(round(spec.calibration_duration_s * spec.calibration_rate_Hz
-                            / spec.calibration_legs)), 4)  # fmt: skip
+    per_leg = max(round(spec.calibration_duration_s * spec.calibration_rate_Hz
+                            / spec.calibration_legs), 4)  # fmt: skip
     s = np.linspace(0.0, 1.0, per_leg + 1)
     lo, hi = (math.radians(b) for b in spec.calibration_beta_deg)
     mid, amp = (lo + hi) / 2, (hi - lo) / 2

@@ -236,9 +236,12 @@ def estimate_press(
             e = est.update(rd.q[k], rd.tensions_N[k], t_s, tension_std_N=T_std)  # type: ignore[call-arg]
         else:
             e = est.update(rd.q[k], rd.tensions_N[k], t_s)
-        if comp is not None:
-            T_last = comp.step(rd.q[k], rd.tensions_N[k]).tensions_N
+        if comp is not None and k <= rd.first_hold:
+            # q is held from the first hold sample on, so the directions no longer change
+            comp.step(rd.q[k], rd.tensions_N[k])
     assert e is not None
+    if comp is not None:
+        T_last = comp.step(q, T_last).tensions_N  # for the rod solve: the end tensions
     rod = _shared(spec, "rod")
     if rod is not None:
         from cathsense.estimation.rod_solve import refine_estimate

@@ -49,7 +49,22 @@ ERROR_FACTORS = {
     "|modulus error| rms",
     "|hole-radius error| rms",
     "|length error| rms",
-    "friction mu (not applied)",
+    "friction mu",
+}
+# the issue-17 targets, scored on the contact cases with |τ| ≥ TARGET_MIN_TORQUE_NMM
+TARGET_MIN_TORQUE_NMM = 10.0
+TARGETS = {
+    "unit_right": ("contacted unit right", ">=", 0.98),
+    "false_contact": ("false contact (of contact-free cases)", "<", 0.005),
+    "torque_median": ("torque error median", "<=", 0.02),
+    "torque_p90": ("torque error p90", "<=", 0.05),
+    "point_p90": ("c ≥ 2 forces: contact position p90, |σ̂ − σ| (of the unit length)", "<=", 0.05),
+    "point3d_p90": (
+        "c ≥ 2 forces: 3-D point error p90 (of the unit length; unloaded shape)",
+        "<=",
+        0.05,
+    ),
+    "force_p90": ("c ≥ 2 forces: force error p90", "<=", 0.05),
 }
 
 
@@ -66,7 +81,7 @@ def factors(res: dict[str, np.ndarray]) -> dict[str, FloatArray]:
         "|modulus error| rms": rms("dE_rel"),
         "|hole-radius error| rms": rms("dr_rel"),
         "|length error| rms": rms("dL_rel"),
-        "friction mu (not applied)": res["mu"],
+        "friction mu": res["mu"],
         "contact torque (N·mm)": res["torque_true_Nmm"],
         "contact position sigma": res["sigma_true"],
         "contact unit": res["unit_true"],
@@ -169,7 +184,23 @@ def analyse(res: dict[str, np.ndarray]) -> Report:
     for u in np.unique(res["unit_true"][ok]).astype(int):
         sel = ok & (res["unit_true"] == u)
         summary["identification_by_unit"][str(u)] = float(np.mean(res["unit_ok"][sel]))
+    summary["detection"] = detection(res, ok)
+    summary["detection_min_torque"] = detection(
+        res,
+        (ok & (res["torque_true_Nmm"] >= TARGET_MIN_TORQUE_NMM)) | (ok & (res["unit_true"] == 0)),
+    )
+    summary["targets"] = targets(res, ok)
+    if "baseline" in res:
+        summary["baseline"] = _setting(res, "baseline", "model")
+    if "friction_uncertain" in res and ok.any():
+        wrong = ok & (res["unit_true"] > 0) & (res["unit_ok"] == 0)
+        fu = res["friction_uncertain"] > 0
+        summary["friction_uncertain_rate"] = float(np.mean(fu[ok]))
+        summary["friction_uncertain_of_wrong"] = (
+            float(np.mean(fu[wrong])) if wrong.any() else math.nan
+        )
     fac = factors(res)
+    ok = ok & (res["unit_true"] > 0)  # the ranking is over contact cases
     sens = []
     for name, x in fac.items():
         entry: dict[str, Any] = {"factor": name}
@@ -189,6 +220,66 @@ def analyse(res: dict[str, np.ndarray]) -> Report:
         e["group"] = "error" if e["factor"] in ERROR_FACTORS else "condition"
     ident = binned(res["torque_true_Nmm"][ok], res["unit_ok"][ok])
     return Report(summary, sens, ident, [])
+
+
+def detection(res: dict[str, np.ndarray], sel: NDArray[np.bool_]) -> dict[str, Any]:
+    """Rates over the selected cases: of the contact cases right, missed (no unit), wrong
+    (more distal / more proximal); of the contact-free ones, false contact."""
+    ut, ue = res["unit_true"], res["unit_est"]
+    con, free = sel & (ut > 0), sel & (ut == 0)
+    n_c, n_f = int(con.sum()), int(free.sum())
+
+    def rate(m: NDArray[np.bool_], n: int) -> float:
+        return float(m.sum() / n) if n else math.nan
+
+    return {
+        "contact_cases": n_c,
+        "right": rate(con & (ue == ut), n_c),
+        "missed": rate(con & (ue == 0), n_c),
+        "wrong_distal": rate(con & (ue > ut), n_c),
+        "wrong_proximal": rate(con & (ue > 0) & (ue < ut), n_c),
+        "free_cases": n_f,
+        "false_contact": rate(free & (ue != 0), n_f),
+    }
+
+
+def targets(res: dict[str, np.ndarray], ok: NDArray[np.bool_]) -> dict[str, Any]:
+    """The issue-17 targets: value, target and met, on contact cases with |τ| ≥ 10 N·mm."""
+    big = ok & (res["unit_true"] > 0) & (res["torque_true_Nmm"] >= TARGET_MIN_TORQUE_NMM)
+    det = detection(res, big | (ok & (res["unit_true"] == 0)))
+    tq = res["torque_err_rel"][big]
+    tq = tq[np.isfinite(tq)]
+    c2 = big & (res["unit_true"] >= 2)
+    pt = res["sigma_err"][c2] if "sigma_err" in res else np.array([])
+    p3 = res["point_err_rel_L"][c2] if "point_err_rel_L" in res else np.array([])
+    fo = res["force_err_rel"][c2]
+    pt, p3, fo = pt[np.isfinite(pt)], p3[np.isfinite(p3)], fo[np.isfinite(fo)]
+
+    def pct(v: FloatArray, q: float) -> float:
+        return float(np.percentile(v, q)) if v.size else math.nan
+
+    values = {
+        "unit_right": det["right"],
+        "false_contact": det["false_contact"],
+        "torque_median": pct(tq, 50),
+        "torque_p90": pct(tq, 90),
+        "point_p90": pct(pt, 90),
+        "point3d_p90": pct(p3, 90),
+        "force_p90": pct(fo, 90),
+    }
+    counts = {"unit_right": det["contact_cases"], "false_contact": det["free_cases"],
+              "torque_median": int(tq.size), "torque_p90": int(tq.size),
+              "point_p90": int(pt.size), "point3d_p90": int(p3.size),
+              "force_p90": int(fo.size)}  # fmt: skip
+    out: dict[str, Any] = {}
+    for key, (label, op, goal) in TARGETS.items():
+        v = values[key]
+        met = math.isfinite(v) and (
+            v >= goal if op == ">=" else v < goal if op == "<" else v <= goal
+        )
+        out[key] = {"label": label, "value": v, "op": op, "target": goal, "met": met,
+                    "cases": counts[key]}  # fmt: skip
+    return out
 
 
 def _figures(res: dict[str, np.ndarray], rep: Report, out: Path) -> list[str]:
@@ -273,6 +364,10 @@ def _fmt(v: Any, digits: int = 3) -> str:
     return str(v)
 
 
+def _pct(v: float) -> str:
+    return "—" if not math.isfinite(v) else f"{100 * v:.3g} %"
+
+
 def _markdown(rep: Report, title: str, run_info: str) -> str:
     s = rep.summary
     lines = [f"# Robustness sweep: {title}", ""] + ([run_info, ""] if run_info else [])
@@ -292,11 +387,38 @@ def _markdown(rep: Report, title: str, run_info: str) -> str:
         f"- force and point observable: {_fmt(s['observable_rate'])} of simulated cases "
         "(never for unit 1: PHYSICS.md §4b)",
     ]
+    if "baseline" in s:
+        lines.append(f"- baseline: **{s['baseline']}**")
+    for key, head in (("detection", "all torques"), ("detection_min_torque", "|τ| ≥ 10 N·mm")):
+        d = s.get(key)
+        if d and (d["contact_cases"] or d["free_cases"]):
+            lines.append(
+                f"- detection ({head}): of {d['contact_cases']} contact cases right "
+                f"{_pct(d['right'])}, missed {_pct(d['missed'])}, wrong unit "
+                f"{_pct(d['wrong_distal'])} more distal / {_pct(d['wrong_proximal'])} more "
+                f"proximal; false contact in {_pct(d['false_contact'])} of "
+                f"{d['free_cases']} contact-free cases"
+            )
+    if "friction_uncertain_of_wrong" in s:
+        lines.append(
+            f"- a cable sticking at the end (estimate marked friction-uncertain): "
+            f"{_pct(s['friction_uncertain_rate'])} of cases, "
+            f"{_pct(s['friction_uncertain_of_wrong'])} of the contact cases not right"
+        )
     if not s["friction_applied"]:
         lines.append(
-            "- friction μ was sampled and recorded but **not applied**: the reference "
-            "simulator has no friction yet, so μ cannot affect these results."
+            "- friction μ was sampled and recorded but **not applied** (results of a sweep "
+            "from before friction acted in the reference)."
         )
+    tg = s.get("targets")
+    if tg:
+        lines += ["", f"## Targets (contact cases with |τ| ≥ {TARGET_MIN_TORQUE_NMM:g} N·mm)", ""]
+        lines += ["| target | cases | value | goal | met |", "|---|---|---|---|---|"]
+        for t in tg.values():
+            lines.append(
+                f"| {t['label']} | {t['cases']} | {_pct(t['value'])} | {t['op']} "
+                f"{_pct(t['target'])} | {'yes' if t['met'] else '**no**'} |"
+            )
     lines += ["", "## Error distributions", "", "| error | cases | median | p90 | p99 |"]
     lines.append("|---|---|---|---|---|")
     for col, label in ERRORS.items():

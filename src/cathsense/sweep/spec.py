@@ -111,7 +111,7 @@ class SweepSpec:
     contact_free_fraction: float = 0.2
     contact_hold_ms: int = 20
     contact_approach_deg: float = 30.0
-    contact_approach_samples: int = 10
+    contact_approach_samples: int = 5
     calibration_duration_s: float = 60.0
     calibration_rate_Hz: float = 2.0
     calibration_legs: int = 4
@@ -144,7 +144,7 @@ DEFAULTS: dict[tuple[str, str], Any] = {
     ("contact", "free_fraction"): 0.2,
     ("contact", "hold_ms"): 20,
     ("contact", "approach_deg"): 30.0,
-    ("contact", "approach_samples"): 10,
+    ("contact", "approach_samples"): 5,
     ("calibration", "duration_s"): 60.0,
     ("calibration", "rate_Hz"): 2.0,
     ("calibration", "legs"): 4,
