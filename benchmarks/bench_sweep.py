@@ -7,6 +7,9 @@ the timed sweep of the 3-unit robot. Timed: the default sweep file (the referenc
 cables, constant-curvature observation) with --cases cases at 1 and 2 local workers and on
 Dask; ``observation = "rod"`` with --rod-cases cases at 1 and 2 local workers; and, for
 comparison, the end-disk hold (the sweep's default before the cable hold) at 2 workers.
+--realistic times docs/realistic.toml's settings (calibrated baseline, friction, 20 ms
+held contacts, rod observation; --realistic-cases cases, 2 workers) and the same with
+``observation = "cc"``, and with ``baseline = "model"`` (the uncertainty-aware test).
 --full also times the issue's target: 10 000 default cases on 2 local workers (≤ 10 min,
 ≥ 17 cases/s). Figures are measured in this one run; the machine's other load shows in them.
 """
@@ -27,6 +30,36 @@ from cathsense.sweep.spec import parse_sweep
 TARGET = 10_000 / 600  # cases/s for 10 000 cases in 10 minutes
 ROD = "[estimator]\nobservation = 'rod'\n"
 END_DISK = "[reference]\nhold = 'end-disk'\n"
+REALISTIC = Path(__file__).parents[1] / "docs" / "realistic.toml"
+
+
+def realistic_text(cases: int, seed: int, chunk: int, observation: str, baseline: str) -> str:
+    """docs/realistic.toml with cases, seed, chunk, observation and baseline replaced."""
+    import re
+
+    text = REALISTIC.read_text(encoding="utf-8")
+    for key, val in (("cases", cases), ("seed", seed), ("chunk", chunk)):
+        text = re.sub(rf"(?m)^{key} = .*$", f"{key} = {val}", text)
+    text = re.sub(r"(?m)^observation = .*$", f'observation = "{observation}"', text)
+    return re.sub(r"(?m)^baseline = .*$", f'baseline = "{baseline}"', text)
+
+
+def timed_realistic(cases: int, root: Path, observation: str, baseline: str) -> float:
+    """cases/s of the realistic sweep on 2 local workers (after a small warm-up sweep)."""
+    ex = ProcessExecutor(2)
+    label = f"realistic, {baseline}, {observation}: 2 workers"
+    try:
+        warm = parse_sweep(realistic_text(8, 99, 4, observation, baseline))
+        run_sweep(warm, root / f"{label}-warm", ex, progress=False)
+        t0 = time.perf_counter()
+        spec = parse_sweep(realistic_text(cases, 1, 20, observation, baseline))
+        run = run_sweep(spec, root / label, ex, progress=False)
+        dt = time.perf_counter() - t0
+    finally:
+        ex.close()
+    rate = run.computed / dt
+    print(f"{label:44s} {run.computed:6d} cases {dt:8.1f} s {rate:7.1f} cases/s", flush=True)
+    return rate
 
 
 def spec_text(cases: int, seed: int, chunk: int = 50, extra: str = "") -> str:
@@ -62,9 +95,21 @@ def main() -> None:
     ap.add_argument("--cases", type=int, default=600)
     ap.add_argument("--rod-cases", type=int, default=100)
     ap.add_argument("--full", action="store_true", help="also 10 000 cases on 2 local workers")
+    ap.add_argument("--realistic", action="store_true", help="only docs/realistic.toml's sweeps")
+    ap.add_argument("--realistic-cases", type=int, default=200)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
+        if args.realistic:
+            n = args.realistic_cases
+            rates = [
+                timed_realistic(n, root, "rod", "calibrated"),
+                timed_realistic(n, root, "cc", "calibrated"),
+                timed_realistic(n, root, "cc", "model"),
+            ]
+            print(f"target: >= {TARGET:.1f} cases/s; " + ", ".join(
+                f"{r / TARGET:.2f}x" for r in rates) + " of it")  # fmt: skip
+            return
         r1 = timed(lambda: ProcessExecutor(1), args.cases, root, "cables, cc: local, 1 worker")
         r2 = timed(lambda: ProcessExecutor(2), args.cases, root, "cables, cc: local, 2 workers")
         print(f"local scaling 2/1 workers: {r2 / r1:.2f}x")

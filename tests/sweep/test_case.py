@@ -22,6 +22,7 @@ NO_ERRORS = (
 # rod model does not.
 TWISTING_MOMENT = NO_ERRORS + (
     "[contact]\nkind = 'moment'\nunit = 3\nangle_deg = 0.0\ntorque_Nmm = 40.0\n"
+    "free_fraction = 0.0\n"
     "[joints]\nalpha_deg = 0.0\nbeta_deg = {dist = 'uniform', low = 20.0, high = 50.0}\n"
 )
 # the rod model against the cable-held reference: check D measures ≤ 0.1 % for moments;
@@ -63,9 +64,10 @@ def test_exact_model_identifies_every_unit_and_estimates_the_torque() -> None:
     # no model error, no noise: only the estimator's constant-curvature approximation of the
     # Cosserat truth remains, which PHYSICS.md §4b measures at 1–35 % on random cases
     spec = small_spec(cases=12, extra=NO_ERRORS)
-    rows = [r for r in run_cases(spec, 0, 12) if r["status"] == "ok"]
-    assert len(rows) >= 10
-    assert all(r["unit_ok"] for r in rows)
+    every = [r for r in run_cases(spec, 0, 12) if r["status"] == "ok"]
+    assert all(r["unit_ok"] for r in every)  # contact-free ones included: no false alarm
+    rows = [r for r in every if r["unit_true"] > 0]
+    assert len(rows) >= 8
     assert all(r["observable"] == (r["unit_true"] >= 2) for r in rows)
     errs = [r["torque_err_rel"] for r in rows if r["unit_true"] >= 2]
     assert errs and np.median(errs) < 0.2
@@ -79,8 +81,8 @@ def test_planar_in_plane_moment_is_recovered_exactly(hold: str) -> None:
     # α = 0 everywhere and the moment about the bending axis y: eq. 19 is exact (§4b), so
     # only the rod's shear/extension compliance separates estimate and truth. Nothing
     # twists, so holding the cables or the end disks is the same.
-    extra = NO_ERRORS + "[contact]\nkind = 'moment'\nangle_deg = 90.0\n[joints]\nalpha_deg = 0.0\n"
-    extra += f"[reference]\nhold = '{hold}'\n"
+    extra = NO_ERRORS + "[contact]\nkind = 'moment'\nangle_deg = 90.0\nfree_fraction = 0.0\n"
+    extra += f"[joints]\nalpha_deg = 0.0\n[reference]\nhold = '{hold}'\n"
     rows = [r for r in run_cases(small_spec(cases=6, extra=extra), 0, 6) if r["status"] == "ok"]
     assert len(rows) >= 5 and all(r["unit_ok"] and r["sigma_true"] == 1.0 for r in rows)
     assert all(r["torque_err_rel"] == r["article_torque_err_rel"] for r in rows)
@@ -104,13 +106,14 @@ def test_tare_baseline_removes_the_modulus_error_from_identification() -> None:
     assert np.mean(ok_tare) >= 0.8
 
 
-def test_friction_is_recorded_but_not_applied() -> None:
-    spec = small_spec(cases=2, extra="[friction]\nmu = 0.3\n")
-    free = run_cases(small_spec(cases=2), 0, 2)
-    rows = run_cases(spec, 0, 2)
-    assert all(r["mu"] == 0.3 and r["mu_applied"] is False for r in rows)
-    # μ is drawn in the fixed order, so the remaining draws and results are unchanged
-    assert [r["torque_est_Nmm"] for r in rows] == [r["torque_est_Nmm"] for r in free]
+def test_friction_acts_on_the_readings_with_the_same_draws() -> None:
+    extra = NO_ERRORS + "[contact]\nfree_fraction = 0.0\n"
+    free = run_cases(small_spec(cases=3, extra=extra), 0, 3)
+    rows = run_cases(small_spec(cases=3, extra=extra + "[friction]\nmu = 0.1\n"), 0, 3)
+    assert all(r["mu"] == 0.1 and r["mu_applied"] is True for r in rows)
+    assert [r["unit_true"] for r in rows] == [r["unit_true"] for r in free]
+    # μ acts (on the motor-side readings), so the estimates differ
+    assert all(a["torque_est_Nmm"] != b["torque_est_Nmm"] for a, b in zip(rows, free, strict=True))
 
 
 def test_rod_observation_recovers_a_twisting_moment_that_cc_misses() -> None:

@@ -41,6 +41,21 @@ def test_reference_hold_and_observation_are_parsed(hold: str, observation: str) 
     assert (spec.reference_hold, spec.estimator_observation) == (hold, observation)
 
 
+def test_issue_17_fields_are_parsed() -> None:
+    text = MINIMAL + (
+        "[estimator]\nbaseline = 'calibrated'\nuncertainty = 'residual'\n"
+        "[contact]\nfree_fraction = 0.3\nhold_ms = 50\napproach_deg = 20.0\n"
+        "approach_samples = 4\n[calibration]\nduration_s = 30.0\nrate_Hz = 4.0\nlegs = 6\n"
+        "beta_min_deg = 10.0\nbeta_max_deg = 40.0\n[run]\ncases_per_robot = 5\n"
+    )
+    s = parse_sweep(text)
+    assert (s.estimator_baseline, s.estimator_uncertainty) == ("calibrated", "residual")
+    assert (s.contact_free_fraction, s.contact_hold_ms) == (0.3, 50)
+    assert (s.contact_approach_deg, s.contact_approach_samples) == (20.0, 4)
+    assert (s.calibration_duration_s, s.calibration_rate_Hz, s.calibration_legs) == (30.0, 4.0, 6)
+    assert (s.calibration_beta_deg, s.cases_per_robot) == ((10.0, 40.0), 5)
+
+
 def test_distributions_sample_within_their_bounds() -> None:
     text = MINIMAL + (
         "[contact]\nsigma = {dist = 'normal', mean = 0.9, std = 0.5}\n"
@@ -96,7 +111,17 @@ def test_distributions_sample_within_their_bounds() -> None:
             "contact.unit",
         ),
         (MINIMAL + "[contact]\nkind = 'pinch'\n", "f.toml:5", "contact.kind"),
-        (MINIMAL + "[estimator]\nbaseline = 'calibrated'\n", "f.toml:5", "estimator.baseline"),
+        (MINIMAL + "[estimator]\nbaseline = 'calibrate'\n", "f.toml:5", "estimator.baseline"),
+        (MINIMAL + "[estimator]\nuncertainty = 'some'\n", "f.toml:5", "estimator.uncertainty"),
+        (MINIMAL + "[contact]\nfree_fraction = 1.5\n", "f.toml:5", "contact.free_fraction"),
+        (MINIMAL + "[contact]\nhold_ms = 0\n", "f.toml:5", "contact.hold_ms"),
+        (MINIMAL + "[run]\ncases_per_robot = 0\n", "f.toml:5", "run.cases_per_robot"),
+        (
+            MINIMAL + "[calibration]\nbeta_min_deg = 30.0\nbeta_max_deg = 20.0\n",
+            "f.toml:6",
+            "calibration.beta_max_deg",
+        ),
+        (MINIMAL + "[calibration]\nrate_Hz = 0.05\n", "f.toml:5", "calibration.rate_Hz"),
         (MINIMAL + "[estimator]\ntension_noise_N = 0\n", "f.toml:5", "estimator.tension_noise_N"),
         (MINIMAL + "[estimator]\nobservation = 'rods'\n", "f.toml:5", "estimator.observation"),
         (MINIMAL + "[reference]\nhold = 'joints'\n", "f.toml:5", "reference.hold"),
@@ -125,6 +150,12 @@ def test_distributions_sample_within_their_bounds() -> None:
         "unit-not-discrete",
         "bad-kind",
         "bad-baseline",
+        "bad-uncertainty",
+        "free-fraction-range",
+        "hold-zero",
+        "per-robot-zero",
+        "calibration-beta-order",
+        "calibration-too-sparse",
         "estimator-noise-zero",
         "bad-observation",
         "bad-hold",
