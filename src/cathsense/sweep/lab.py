@@ -24,6 +24,12 @@ the nominal one:
 - **Fit.** μ (friction), the stiffness scales and the residual baseline. The estimator
   gets q itself (the sweep's q is the shape), so ``q_from_motor_tension=False``. Where
   μ cannot be identified the fit is repeated without friction, and noted.
+- **Validation.** The fit's residual is in-sample: on the calibration path it is about the
+  noise, off it the baseline errs more. So the lab checks the calibration on a second
+  free-motion sweep along another path (``validation_s``, two legs, other frequencies
+  and phases), read with the fitted friction compensation as the estimator reads it:
+  its ΔM rms per unit (the units not read uncompensated) is the prediction error that
+  the χ² test takes as the calibration's residual.
 """
 
 from __future__ import annotations
@@ -63,6 +69,7 @@ class LabCalibration:
     calibration: Calibration | None
     note: str
     samples: int
+    validation_rms_Nm: FloatArray | None = None  # (N,), the ΔM rms off the fit's path
 
 
 def perturbed_robot(robot: Robot, dE: FloatArray, dr: FloatArray, dL: FloatArray) -> Robot:
@@ -93,30 +100,40 @@ def true_robot(spec: SweepSpec, group: int) -> TrueRobot:
     return TrueRobot(group, perturbed_robot(spec.robot, dE, dr, dL), noise, dE, dr, dL, mu)
 
 
-def calibration_path(spec: SweepSpec) -> tuple[FloatArray, NDArray[np.int64]]:
-    """Distinct poses of the forward leg (P, N, 2) rad, and the trajectory's pose indices."""
+def calibration_path(
+    spec: SweepSpec, validation: bool = False
+) -> tuple[FloatArray, NDArray[np.int64]]:
+    """Distinct poses of the forward leg (P, N, 2) rad, and the trajectory's pose indices.
+
+    validation: the validation sweep's path (two legs, validation_s, other frequencies
+    and phases)."""
     n = spec.robot.n_units
-    per_leg = max(round(spec.calibration_duration_s * spec.calibration_rate_Hz
-                            / spec.calibration_legs), 4)  # fmt: skip
+    duration = spec.calibration_validation_s if validation else spec.calibration_duration_s
+    legs = 2 if validation else spec.calibration_legs
+    per_leg = max(round(duration * spec.calibration_rate_Hz / legs), 4)
+    f0, ph0 = (1.25, 1.0) if validation else (1.0, 0.0)
     s = np.linspace(0.0, 1.0, per_leg + 1)
     lo, hi = (math.radians(b) for b in spec.calibration_beta_deg)
     mid, amp = (lo + hi) / 2, (hi - lo) / 2
     q = np.zeros((s.size, n, 2))
     for i in range(n):
-        q[:, i, 1] = mid + amp * np.sin(2 * math.pi * (1 + 0.5 * i) * s + i * 2 * math.pi / 3)
-        sign = 1.0 if i % 2 == 0 else -1.0
-        q[:, i, 0] = sign * 2 * math.pi * s + i * 2 * math.pi / n
+        ph = i * 2 * math.pi / 3 + ph0
+        q[:, i, 1] = mid + amp * np.sin(2 * math.pi * (f0 + 0.5 * i) * s + ph)
+        sign = (1.0 if i % 2 == 0 else -1.0) * (-1.0 if validation else 1.0)
+        q[:, i, 0] = sign * 2 * math.pi * s + i * 2 * math.pi / n + ph0
     fwd = np.arange(s.size)
-    legs = [fwd if k % 2 == 0 else fwd[::-1] for k in range(spec.calibration_legs)]
-    idx = np.concatenate([legs[0], *(leg[1:] for leg in legs[1:])])
+    order = [fwd if k % 2 == 0 else fwd[::-1] for k in range(legs)]
+    idx = np.concatenate([order[0], *(leg[1:] for leg in order[1:])])
     return q, idx
 
 
-def simulate_calibration(spec: SweepSpec, tr: TrueRobot) -> tuple[FloatArray, FloatArray]:
+def simulate_calibration(
+    spec: SweepSpec, tr: TrueRobot, validation: bool = False
+) -> tuple[FloatArray, FloatArray]:
     """The free-motion sweep on the true robot: q (T, N, 2) and motor-side readings (T, N, 3)."""
     from cathsense.sim import Simulator
 
-    poses, idx = calibration_path(spec)
+    poses, idx = calibration_path(spec, validation)
     sim = Simulator(tr.robot)
     T_end = np.zeros((poses.shape[0], tr.robot.n_units, 3))
     for k, q in enumerate(poses):
@@ -124,7 +141,7 @@ def simulate_calibration(spec: SweepSpec, tr: TrueRobot) -> tuple[FloatArray, Fl
     q_t, T_t = poses[idx], T_end[idx]
     # the motors reeled the cables in to reach the first pose: all sliding towards them
     T_motor, _ = plant_motor_tensions(tr.robot, q_t, T_t, tr.mu, state0=1.0)
-    rng = np.random.default_rng([spec.seed, tr.group, 2])
+    rng = np.random.default_rng([spec.seed, tr.group, 3 if validation else 2])
     T_read = np.maximum(T_motor + tr.noise_N * rng.standard_normal(T_motor.shape), 0.0)
     return q_t, T_read
 
@@ -137,18 +154,53 @@ def calibrate(spec: SweepSpec, tr: TrueRobot) -> LabCalibration:
         q, T = simulate_calibration(spec, tr)
     except SimulationError as exc:
         return LabCalibration(None, f"calibration sweep failed: {exc}", 0)
+    note = ""
     try:
         cal = fit_calibration(spec.robot, q, T, friction=True, stiffness=True,
                               q_from_motor_tension=False)  # fmt: skip
-        return LabCalibration(cal, "", q.shape[0])
     except CalibrationError as exc:
         note = f"friction not identified ({exc})"
-    try:
-        cal = fit_calibration(spec.robot, q, T, friction=False, stiffness=True,
-                              q_from_motor_tension=False)  # fmt: skip
-        return LabCalibration(cal, note, q.shape[0])
-    except CalibrationError as exc:
-        return LabCalibration(None, f"{note}; calibration failed: {exc}", q.shape[0])
+        try:
+            cal = fit_calibration(spec.robot, q, T, friction=False, stiffness=True,
+                                  q_from_motor_tension=False)  # fmt: skip
+        except CalibrationError as exc2:
+            return LabCalibration(None, f"{note}; calibration failed: {exc2}", q.shape[0])
+    val = None
+    if spec.calibration_validation_s > 0:
+        try:
+            val = validate(spec, tr, cal)
+        except SimulationError as exc:
+            note = (note + "; " if note else "") + f"validation sweep failed: {exc}"
+    return LabCalibration(cal, note, q.shape[0], val)
+
+
+def validate(spec: SweepSpec, tr: TrueRobot, cal: Calibration) -> FloatArray:
+    """ΔM rms per unit (N,) N·m of the calibrated baseline on the validation sweep, read
+    as the estimator reads it (friction compensated; units read uncompensated left out,
+    the estimator widens its noise for those itself)."""
+    from cathsense.estimation.friction import FrictionState
+    from cathsense.statics import driving_moments
+
+    q, T = simulate_calibration(spec, tr, validation=True)
+    base = cal.baseline(spec.robot)
+    comp = cal.friction_compensation()
+    state = None if comp is None else FrictionState(spec.robot, comp)
+    n = spec.robot.n_units
+    sq, count = np.zeros(n), np.zeros(n)
+    for k in range(q.shape[0]):
+        use = np.ones(n, dtype=bool)
+        T_k = T[k]
+        if state is not None:
+            c = state.step(q[k], T[k])
+            T_k = c.tensions_N
+            if c.fallback is not None:
+                use = ~c.fallback
+        d = driving_moments(spec.robot, T_k) - base(q[k])
+        sq[use] += np.sum(d[use] ** 2, axis=1) / 2
+        count[use] += 1
+    rms = np.sqrt(sq / np.maximum(count, 1))
+    # a unit never read compensated: fall back on the fit's own residual
+    return np.asarray(np.where(count > 0, rms, cal.rms_Nm), dtype=np.float64)
 
 
 _CACHE: dict[tuple[Any, ...], tuple[TrueRobot, LabCalibration | None]] = {}
@@ -174,6 +226,7 @@ def robot_of_case(spec: SweepSpec, k: int) -> tuple[TrueRobot, LabCalibration | 
         spec.calibration_rate_Hz,
         spec.calibration_legs,
         spec.calibration_beta_deg,
+        spec.calibration_validation_s,
         g,
     )
     hit = _CACHE.get(key)

@@ -198,8 +198,11 @@ def tension_std(spec: SweepSpec, lab: LabCalibration | None, q: FloatArray) -> F
     if mode == "residual":
         if lab is None or lab.calibration is None:
             raise ValueError("estimator.uncertainty 'residual' needs baseline 'calibrated'")
-        # the residual already holds the calibration sweep's tension noise
+        # the residual already holds the calibration sweep's tension noise; off the fit's
+        # path the baseline errs more: the validation sweep's rms (cathsense.sweep.lab)
         m = residual_moment_std(lab.calibration.rms_Nm)
+        if lab.validation_rms_Nm is not None:
+            m = np.maximum(m, lab.validation_rms_Nm)
         return np.maximum(equivalent_tension_std(robot, m, 0.0), 1e-4)
     return np.full((robot.n_units, 3), spec.estimator_noise_N)
 

@@ -116,6 +116,7 @@ class SweepSpec:
     calibration_rate_Hz: float = 2.0
     calibration_legs: int = 4
     calibration_beta_deg: tuple[float, float] = (5.0, 50.0)
+    calibration_validation_s: float = 30.0
     cases_per_robot: int = 20
     source: str = field(default="<string>", compare=False)
     text: str = field(default="", compare=False, repr=False)
@@ -150,6 +151,7 @@ DEFAULTS: dict[tuple[str, str], Any] = {
     ("calibration", "legs"): 4,
     ("calibration", "beta_min_deg"): 5.0,
     ("calibration", "beta_max_deg"): 50.0,
+    ("calibration", "validation_s"): 30.0,
     ("reference", "hold"): "cables",
     ("run", "chunk"): 100,
     ("run", "cases_per_robot"): 20,
@@ -332,6 +334,8 @@ def parse_sweep(text: str, source: str = "<string>", base_dir: Path | None = Non
                 beta_hi)  # fmt: skip
     b_hi = _num(ctx, ("calibration", "beta_max_deg"), get("calibration", "beta_max_deg"), b_lo,
                 beta_hi)  # fmt: skip
+    val_s = _num(ctx, ("calibration", "validation_s"), get("calibration", "validation_s"), 0.0,
+                 3600.0)  # fmt: skip
     if dur * rate / legs < 4:
         raise ctx.fail(("calibration", "rate_Hz"), "fewer than 4 samples per leg: sample faster")
     return SweepSpec(
@@ -374,6 +378,7 @@ def parse_sweep(text: str, source: str = "<string>", base_dir: Path | None = Non
         calibration_rate_Hz=rate,
         calibration_legs=legs,
         calibration_beta_deg=(b_lo, b_hi),
+        calibration_validation_s=val_s,
         cases_per_robot=per_robot,
         source=source,
         text=text,
