@@ -100,7 +100,9 @@ def test_report_files_from_a_real_sweep(tmp_path: Path) -> None:
         assert (tmp_path / f).stat().st_size > 0
     assert len(rep.figures) == 4
     md = (tmp_path / "report.md").read_text()
-    assert "not applied" in md and "Sensitivity ranking" in md
+    # friction acts now (mu_applied), so the report does not disclaim it; it scores targets
+    assert "not applied" not in md and "Sensitivity ranking" in md
+    assert "## Targets" in md and "false contact" in md
     assert "reference hold: **end-disk**" in md and "observation model: **cc**" in md
     blob = json.loads((tmp_path / "report.json").read_text())
     s = blob["summary"]
@@ -108,4 +110,11 @@ def test_report_files_from_a_real_sweep(tmp_path: Path) -> None:
     assert sum(s["failures"].values()) == s["sim_failed"]
     assert (s["hold"], s["observation"]) == ("end-disk", "cc")
     idents = [b["mean"] * b["count"] for b in blob["identification_vs_torque"]]
-    assert math.isclose(sum(idents) / s["ok"], s["identification_rate"])
+    # over the contact cases (contact-free ones have no torque): their "right" rate
+    det = s["detection"]
+    assert sum(b["count"] for b in blob["identification_vs_torque"]) == det["contact_cases"]
+    assert math.isclose(sum(idents) / det["contact_cases"], det["right"])
+    free = det["free_cases"]
+    assert det["contact_cases"] + free == s["ok"]
+    n_right = det["right"] * det["contact_cases"] + (1 - det["false_contact"]) * free
+    assert math.isclose(n_right / s["ok"], s["identification_rate"])
