@@ -156,3 +156,36 @@ def test_model_uncertainty_in_the_test_cuts_false_unit_calls() -> None:
     assert all(
         a["tension_std_eff_N"] > p["tension_std_eff_N"] for a, p in zip(aware, plain, strict=True)
     )
+
+
+def test_cumulative_covariance_matches_sampled_robots_and_is_unit_local() -> None:
+    from cathsense.estimation.uncertainty import cumulative
+
+    robot = load_robot("article-3unit")
+    sens = PriorSensitivity(robot, ModelPrior(0.05, 0.0, 0.0))
+    q = np.radians([[20.0, 30.0], [140.0, 25.0], [-80.0, 40.0]])
+    cov = sens.cumulative_cov(q)
+    rng = np.random.default_rng(12)
+    m0 = driving_moments(robot, QuasiStaticModel(robot).tensions(q))
+    draws = []
+    for _ in range(400):
+        d = rng.standard_normal(3) * 0.05
+        true = perturbed_robot(robot, d, np.zeros(3), np.zeros(3))
+        draws.append(cumulative(driving_moments(robot, QuasiStaticModel(true).tensions(q)) - m0))
+    S = np.array(draws)
+    sampled = np.einsum("kni,knj->nij", S, S) / len(draws)
+    np.testing.assert_allclose(cov, sampled, rtol=0.25, atol=1e-3 * float(np.abs(cov).max()))
+    # a modulus error of unit i moves S_i along unit i's bending direction only: rank one
+    ev = np.linalg.eigvalsh(cov)
+    assert np.all(ev[:, 0] < 1e-6 * ev[:, 1])
+
+
+def test_cumulative_test_identifies_more_units_under_the_prior() -> None:
+    extra = (
+        "[contact]\nfree_fraction = 0.0\ntorque_Nmm = {dist = 'uniform', low = 20.0, high = 60.0}\n"
+        "[estimator]\ntest = "
+    )
+    per_unit = run_cases(small_spec(cases=9, extra=extra + "'estimator'\n"), 0, 9)
+    cum = run_cases(small_spec(cases=9, extra=extra + "'cumulative'\n"), 0, 9)
+    assert sum(r["unit_ok"] for r in cum) > sum(r["unit_ok"] for r in per_unit)
+    assert sum(r["unit_ok"] for r in cum) >= 6

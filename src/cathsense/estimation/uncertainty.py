@@ -84,6 +84,17 @@ class PriorSensitivity:
             cov += d[:, :, None] * d[:, None, :]
         return cov
 
+    def cumulative_cov(self, q: FloatArray) -> FloatArray:
+        """Covariance (N, 2, 2) of the cumulative moments S_i = Σ_(k≥i) M_k, N²·m²."""
+        qa = np.asarray(q, dtype=float)
+        m0 = driving_moments(self.robot, self._nominal.tensions(qa))
+        cov = np.zeros((self.robot.n_units, 2, 2))
+        for std, model in self._perturbed:
+            d = (driving_moments(self.robot, model.tensions(qa)) - m0) * (std / FD_STEP)
+            s = cumulative(d)
+            cov += s[:, :, None] * s[:, None, :]
+        return cov
+
     def moment_std(self, q: FloatArray) -> FloatArray:
         """Per-unit std (N,) N·m: √ of the largest eigenvalue of :meth:`moment_cov`."""
         ev = np.linalg.eigvalsh(self.moment_cov(q))
@@ -110,3 +121,33 @@ def equivalent_tension_std(
     eq = m / (robot.hole_radii * math.sqrt(1.5))
     s = np.sqrt(tension_noise_N**2 + eq**2)
     return np.asarray(np.repeat(s[:, None], 3, axis=1), dtype=np.float64)
+
+
+# --- the cumulative test ------------------------------------------------------------------
+# A test that keeps the prior's structure. In the cumulative moments S_i = Σ_(k≥i) ΔM_k a
+# contact on unit c leaves S_i = 0 for i > c (PHYSICS.md §4b), and a description error of
+# unit i (its K_i κ_i, through E_i and L_i) shows in S_i alone, along its bending
+# direction; in ΔM it shows in units i−1 and i. So each S_i is tested against its own 2×2
+# covariance: the prior's (rank one per parameter, mostly along one direction) plus the
+# noise's. A load across the bending direction then meets only the noise.
+
+
+def cumulative(dM: FloatArray) -> FloatArray:
+    """S_i = Σ_(k≥i) ΔM_k; (..., N, 2) → (..., N, 2)."""
+    d = np.asarray(dM, dtype=float)
+    return np.asarray(np.flip(np.cumsum(np.flip(d, axis=-2), axis=-2), axis=-2))
+
+
+def cumulative_cov(moment_cov: FloatArray, dM_var: FloatArray) -> FloatArray:
+    """Covariance (N, 2, 2) of S_i from the ΔM_k's: a prior's (N, 2, 2) cross-unit-free
+    part is not enough (a parameter moves several units), so pass :meth:`PriorSensitivity.
+    cumulative_cov` for the prior, plus the isotropic noise variances dM_var (N,)."""
+    noise = np.flip(np.cumsum(np.flip(np.asarray(dM_var, float))))
+    return np.asarray(moment_cov + noise[:, None, None] * np.eye(2), dtype=np.float64)
+
+
+def cumulative_chi2(dM: FloatArray, cov_S: FloatArray) -> FloatArray:
+    """χ²_i = S_iᵀ C_i⁻¹ S_i (N,) for ΔM (N, 2) and C (N, 2, 2)."""
+    S = cumulative(dM)
+    x = np.linalg.solve(cov_S, S[..., None])[..., 0]
+    return np.asarray(np.sum(S * x, axis=-1), dtype=np.float64)

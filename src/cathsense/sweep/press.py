@@ -45,6 +45,8 @@ from cathsense.estimation.friction import FrictionState, cable_wrap, plant_motor
 from cathsense.estimation.uncertainty import (
     ModelPrior,
     PriorSensitivity,
+    cumulative_chi2,
+    cumulative_cov,
     equivalent_tension_std,
     residual_moment_std,
 )
@@ -207,6 +209,86 @@ def tension_std(spec: SweepSpec, lab: LabCalibration | None, q: FloatArray) -> F
     return np.full((robot.n_units, 3), spec.estimator_noise_N)
 
 
+class CumulativeTest:
+    """``[estimator] test = "cumulative"``: the contacted unit from the cumulative moments'
+    χ² (:func:`cathsense.estimation.uncertainty.cumulative_chi2`) with the estimator's
+    own entry threshold, release ratio and debounce, sample by sample."""
+
+    def __init__(self, cfg: EstimatorConfig, cov_S: FloatArray) -> None:
+        self.cfg, self.cov = cfg, cov_S
+        self.on = np.zeros(cov_S.shape[0], dtype=bool)
+        self.reported = self.candidate = self.count = 0
+
+    def update(self, dM: FloatArray, extra_var: FloatArray | None = None) -> int:
+        """One sample's ΔM (N, 2); extra_var (N,): ΔM variance the estimator added this
+        sample (a sticking cable's interval), summed into S like the noise."""
+        cov = self.cov if extra_var is None else cumulative_cov(self.cov, extra_var)
+        chi2 = cumulative_chi2(dM, cov)
+        on_th = self.cfg.chi2_on
+        raw = 0
+        for i in range(chi2.size):
+            self.on[i] = chi2[i] > (on_th * self.cfg.release_ratio if self.on[i] else on_th)
+            if self.on[i]:
+                raw = i + 1
+        if raw == self.reported:
+            self.count = 0
+        else:
+            if raw == self.candidate:
+                self.count += 1
+            else:
+                self.candidate, self.count = raw, 1
+            if self.count >= self.cfg.debounce:
+                self.reported, self.count = raw, 0
+        return self.reported
+
+
+def _estimate_for_unit(
+    spec: SweepSpec, e: ContactEstimate, unit: int, q: FloatArray, std: FloatArray
+) -> ContactEstimate:
+    """The estimate with contacted unit ``unit`` (1-based; 0 = none) from the same ΔM,
+    through the estimator's public solvers (constant-curvature observation)."""
+    from dataclasses import replace
+
+    from cathsense.estimation import ConstantCurvatureObservation, bind_observation
+    from cathsense.estimation.solve import solve_point_force, solve_pure_moment
+
+    if unit == e.contact_unit:
+        return e
+    blank = replace(e, contact_unit=unit, torque_local=np.zeros(2), torque_base=np.zeros(3),
+                    observable=False, force_base=None, contact_s=None, contact_s_std=None,
+                    torque_origin_base=None)  # fmt: skip
+    if unit == 0:
+        return blank
+    c = unit - 1
+    frames, uv, sens = bind_observation(spec.robot, ConstantCurvatureObservation(spec.robot), q)
+    try:
+        mom = solve_pure_moment(sens, frames, e.dM, c)
+    except np.linalg.LinAlgError:
+        return blank
+    out = replace(blank, torque_local=mom.torque_local, torque_base=mom.torque_base)
+    if c >= 1:
+        sol = solve_point_force(sens, frames, uv, spec.robot.lengths, e.dM, c, std)
+        vals = (sol.force_base, sol.torque_origin_base)
+        if all(np.all(np.isfinite(v)) for v in vals) and math.isfinite(sol.sigma):
+            out = replace(out, observable=True, force_base=sol.force_base,
+                          contact_s=sol.sigma, contact_s_std=sol.sigma_std,
+                          torque_origin_base=sol.torque_origin_base)  # fmt: skip
+    return out
+
+
+def _cumulative_cov(
+    spec: SweepSpec, lab: LabCalibration | None, q: FloatArray, T_std: FloatArray
+) -> FloatArray:
+    """Covariance (N, 2, 2) of the cumulative moments the cumulative test assumes at q."""
+    robot = spec.robot
+    noise_var = (robot.hole_radii * spec.estimator_noise_N) ** 2 * 1.5
+    if uncertainty_mode(spec) == "prior":
+        return cumulative_cov(_shared(spec, "prior").cumulative_cov(q), noise_var)
+    # per-unit isotropic ΔM variance (residual or noise only), independent across units
+    var = (robot.hole_radii * T_std[:, 0]) ** 2 * 1.5
+    return cumulative_cov(np.zeros((robot.n_units, 2, 2)), var)
+
+
 def estimate_press(
     spec: SweepSpec, lab: LabCalibration | None, rd: Readings
 ) -> tuple[ContactEstimate, float]:
@@ -231,18 +313,30 @@ def estimate_press(
         est.tare(rd.tare_N)
         first = rd.first_hold  # the tare is taken at q: the approach is before it
     comp = None if friction is None else FrictionState(robot, friction)
+    cum: CumulativeTest | None = None
+    if spec.estimator_test == "cumulative":
+        cum = CumulativeTest(cfg, _cumulative_cov(spec, lab, q, T_std))
     T_last = rd.tensions_N[-1]
     e: ContactEstimate | None = None
+    unit = 0
     for k in range(first, rd.q.shape[0]):
         t_s = 1e-3 * (k - rd.first_hold)
         if PER_SAMPLE_STD:
             e = est.update(rd.q[k], rd.tensions_N[k], t_s, tension_std_N=T_std)  # type: ignore[call-arg]
         else:
             e = est.update(rd.q[k], rd.tensions_N[k], t_s)
-        if comp is not None and k <= rd.first_hold:
+        c_k = None
+        if comp is not None and (k <= rd.first_hold or cum is not None):
             # q is held from the first hold sample on, so the directions no longer change
-            comp.step(rd.q[k], rd.tensions_N[k])
+            c_k = comp.step(rd.q[k], rd.tensions_N[k])
+        if cum is not None and e.valid:
+            extra = None
+            if c_k is not None:
+                extra = robot.hole_radii**2 * np.sum(c_k.extra_std_N**2, axis=1)
+            unit = cum.update(e.dM, extra)
     assert e is not None
+    if cum is not None:
+        e = _estimate_for_unit(spec, e, unit, q, dM_noise_std(robot, spec.estimator_noise_N))
     if comp is not None:
         T_last = comp.step(q, T_last).tensions_N  # for the rod solve: the end tensions
     rod = _shared(spec, "rod")

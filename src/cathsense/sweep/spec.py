@@ -108,6 +108,7 @@ class SweepSpec:
     reference_hold: Literal["cables", "end-disk"]
     chunk: int
     estimator_uncertainty: Literal["auto", "none", "prior", "residual"] = "auto"
+    estimator_test: Literal["estimator", "cumulative"] = "estimator"
     contact_free_fraction: float = 0.2
     contact_hold_ms: int = 20
     contact_approach_deg: float = 30.0
@@ -142,6 +143,7 @@ DEFAULTS: dict[tuple[str, str], Any] = {
     ("estimator", "baseline"): "model",
     ("estimator", "observation"): "cc",
     ("estimator", "uncertainty"): "auto",
+    ("estimator", "test"): "estimator",
     ("contact", "free_fraction"): 0.2,
     ("contact", "hold_ms"): 20,
     ("contact", "approach_deg"): 30.0,
@@ -369,6 +371,9 @@ def parse_sweep(text: str, source: str = "<string>", base_dir: Path | None = Non
         chunk=chunk,
         estimator_uncertainty=_choice_str(
             ctx, ("estimator", "uncertainty"), get("estimator", "uncertainty"), UNCERTAINTIES
+        ),
+        estimator_test=_choice_str(
+            ctx, ("estimator", "test"), get("estimator", "test"), ("estimator", "cumulative")
         ),
         contact_free_fraction=free,
         contact_hold_ms=hold_ms,
