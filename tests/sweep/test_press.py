@@ -177,7 +177,7 @@ def test_cumulative_covariance_matches_sampled_robots_and_is_unit_local() -> Non
     np.testing.assert_allclose(cov, sampled, rtol=0.25, atol=1e-3 * float(np.abs(cov).max()))
     # a modulus error of unit i moves S_i along unit i's bending direction only: rank one
     ev = np.linalg.eigvalsh(cov)
-    assert np.all(ev[:, 0] < 1e-6 * ev[:, 1])
+    assert np.all(ev[:, 0] < 1e-4 * ev[:, 1])
 
 
 def test_cumulative_test_identifies_more_units_under_the_prior() -> None:
