@@ -364,6 +364,11 @@ def _fmt(v: Any, digits: int = 3) -> str:
     return str(v)
 
 
+def _esc(text: str) -> str:
+    """A table cell: a literal | must not end the cell."""
+    return text.replace("|", "\\|")
+
+
 def _pct(v: float) -> str:
     return "—" if not math.isfinite(v) else f"{100 * v:.3g} %"
 
@@ -416,7 +421,7 @@ def _markdown(rep: Report, title: str, run_info: str) -> str:
         lines += ["| target | cases | value | goal | met |", "|---|---|---|---|---|"]
         for t in tg.values():
             lines.append(
-                f"| {t['label']} | {t['cases']} | {_pct(t['value'])} | {t['op']} "
+                f"| {_esc(t['label'])} | {t['cases']} | {_pct(t['value'])} | {t['op']} "
                 f"{_pct(t['target'])} | {'yes' if t['met'] else '**no**'} |"
             )
     lines += ["", "## Error distributions", "", "| error | cases | median | p90 | p99 |"]
@@ -453,7 +458,7 @@ def _markdown(rep: Report, title: str, run_info: str) -> str:
         ranked = [e for e in rep.sensitivity if e["group"] == group]
         for r, e in enumerate(ranked, start=1):
             lines.append(
-                f"| {r} | {e['factor']} | {_fmt(e['rho_torque_err_rel'], 2)} | "
+                f"| {r} | {_esc(e['factor'])} | {_fmt(e['rho_torque_err_rel'], 2)} | "
                 f"{_fmt(e['rho_misidentified'], 2)} | {_fmt(e['rho_point_err_mm'], 2)} |"
             )
         lines.append("")
