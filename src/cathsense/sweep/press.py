@@ -27,6 +27,7 @@ the description's prior (model baseline) or the calibration's residual (calibrat
 
 from __future__ import annotations
 
+import inspect
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -61,6 +62,13 @@ FloatArray = NDArray[np.float64]
 # (N, 3) with every sample (ContactEstimator.update(..., tension_std_N=...), once the
 # estimator has that argument).
 PER_SAMPLE_STD = False
+# An estimator that chooses its own model (``model=``, default rod when no observation is
+# given) is asked for the linear one: the rod observation is the refinement below.
+_MODEL_KW: dict[str, Any] = (
+    {"model": "linear"}
+    if "model" in inspect.signature(ContactEstimator.__init__).parameters
+    else {}
+)
 FD_RAD = 1e-6
 
 
@@ -307,7 +315,9 @@ def estimate_press(
         assert lab is not None and lab.calibration is not None
         calibration = lab.calibration.baseline(robot)
         friction = lab.calibration.friction_compensation()
-    est = ContactEstimator(robot, cfg, obs, spec.estimator_baseline, calibration, friction)
+    est = ContactEstimator(
+        robot, cfg, obs, spec.estimator_baseline, calibration, friction, **_MODEL_KW
+    )
     first = 0
     if spec.estimator_baseline == "tare":
         est.tare(rd.tare_N)
