@@ -1,6 +1,6 @@
 """Robot descriptions (PHYSICS.md §1)."""
 
-from cathsense.robot.description import Actuation, Cables, Gravity, Robot, Unit
+from cathsense.robot.description import Actuation, Cables, Drive, Gravity, Robot, Unit
 from cathsense.robot.loader import (
     BUILTIN_NAMES,
     DEFAULT_ROBOT,
@@ -15,6 +15,7 @@ __all__ = [
     "DEFAULT_ROBOT",
     "Actuation",
     "Cables",
+    "Drive",
     "Gravity",
     "Robot",
     "RobotFileError",

@@ -108,6 +108,27 @@ class Actuation:
 
 
 @dataclass(frozen=True)
+class Drive:
+    """Every cable motor's drive, motor side (SI): J·θ̈ + b·θ̇ + τ_c·sgn(θ̇) + τ_load = τ_m.
+
+    rotor_inertia_kg_m2: J, the rotor (and drum, reflected) inertia; viscous_Nm_s_per_rad:
+    b; coulomb_Nm: τ_c, the dry friction of the motor and gear; relative_std: the 1σ
+    relative uncertainty of J, b and τ_c (a datasheet figure; a calibration replaces it).
+    """
+
+    rotor_inertia_kg_m2: float = 2e-6
+    viscous_Nm_s_per_rad: float = 1e-4
+    coulomb_Nm: float = 5e-4
+    relative_std: float = 0.2
+
+    def __post_init__(self) -> None:
+        for name in ("rotor_inertia_kg_m2", "viscous_Nm_s_per_rad", "coulomb_Nm", "relative_std"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: must be finite and >= 0, got {v!r}")
+
+
+@dataclass(frozen=True)
 class Gravity:
     vector_m_s2: tuple[float, float, float]
     linear_density_kg_m: float
@@ -121,6 +142,7 @@ class Robot:
     actuation: Actuation
     gravity: Gravity | None = None
     source: str = field(default="<built-in>", compare=False)
+    drive: Drive = field(default_factory=Drive)
 
     @property
     def n_units(self) -> int:

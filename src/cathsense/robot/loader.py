@@ -13,7 +13,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from cathsense.robot.description import Actuation, Cables, Gravity, Robot, Unit
+from cathsense.robot.description import Actuation, Cables, Drive, Gravity, Robot, Unit
 from cathsense.util.toml_lines import TomlContext, field_name, read_text
 
 BUILTIN_NAMES = ("article-3unit", "article-1unit")
@@ -87,7 +87,14 @@ GRAVITY_FIELDS: dict[str, _Field] = {
     "vector_m_s2": _Field("vec3"),
     "linear_density_kg_m": _Field("float", _non_negative),
 }
-TOP_KEYS = {"name", "unit_defaults", "units", "cables", "actuation", "gravity"}
+# optional; a file without [drive] gets Drive()'s defaults (the sim backend's motor)
+DRIVE_FIELDS: dict[str, _Field] = {
+    "rotor_inertia_kg_m2": _Field("float", _positive),
+    "viscous_friction_Nm_s_per_rad": _Field("float", _non_negative),
+    "coulomb_friction_Nm": _Field("float", _non_negative),
+    "relative_std": _Field("float", _non_negative, required=False),
+}
+TOP_KEYS = {"name", "unit_defaults", "units", "cables", "actuation", "gravity", "drive"}
 
 
 class _Ctx(TomlContext[RobotFileError]):
@@ -173,6 +180,16 @@ def parse_robot(text: str, source: str = "<string>") -> Robot:
         grav = _table(ctx, ("gravity",), data["gravity"], GRAVITY_FIELDS)
         _require(ctx, ("gravity",), grav, GRAVITY_FIELDS)
         gravity = Gravity(grav["vector_m_s2"], grav["linear_density_kg_m"])
+    drive = Drive()
+    if "drive" in data:
+        drv = _table(ctx, ("drive",), data["drive"], DRIVE_FIELDS)
+        _require(ctx, ("drive",), drv, DRIVE_FIELDS)
+        drive = Drive(
+            rotor_inertia_kg_m2=drv["rotor_inertia_kg_m2"],
+            viscous_Nm_s_per_rad=drv["viscous_friction_Nm_s_per_rad"],
+            coulomb_Nm=drv["coulomb_friction_Nm"],
+            relative_std=drv.get("relative_std", Drive.relative_std),
+        )
     cables = Cables(
         diameter=cab["diameter_mm"] * 1e-3,
         youngs_modulus=cab["youngs_modulus_GPa"] * 1e9,
@@ -194,7 +211,7 @@ def parse_robot(text: str, source: str = "<string>") -> Robot:
         efficiency=act["efficiency"],
         torque_constant_Nm_per_A=act["torque_constant_Nm_per_A"],
     )
-    return Robot(name, tuple(units), cables, actuation, gravity, source=source)
+    return Robot(name, tuple(units), cables, actuation, gravity, source=source, drive=drive)
 
 
 def _build_unit(
@@ -285,6 +302,12 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
             "efficiency": robot.actuation.efficiency,
             "torque_constant_Nm_per_A": robot.actuation.torque_constant_Nm_per_A,
         },
+    }
+    out["drive"] = {
+        "rotor_inertia_kg_m2": robot.drive.rotor_inertia_kg_m2,
+        "viscous_friction_Nm_s_per_rad": robot.drive.viscous_Nm_s_per_rad,
+        "coulomb_friction_Nm": robot.drive.coulomb_Nm,
+        "relative_std": robot.drive.relative_std,
     }
     if robot.gravity is not None:
         out["gravity"] = {

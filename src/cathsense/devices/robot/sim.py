@@ -1,20 +1,28 @@
 """The ``sim`` robot backend: position-controlled motors over a plant.
 
-Every cable motor is a rotor (inertia J, viscous damping b) under a PD position loop,
-loaded by its cable::
+Every cable motor is a rotor (inertia J, viscous damping b, Coulomb friction τ_c) under a
+PD position loop, loaded by its cable::
 
-    J·θ̈ = τ_m − b·θ̇ − τ_load,   τ_m = clip(k_p·(θ_ref − θ) − k_d·θ̇, ±τ_max),
+    J·θ̈ = τ_m − b·θ̇ − τ_c·sgn(θ̇) − τ_load,   τ_m = clip(k_p·(θ_ref − θ) − k_d·θ̇, ±τ_max),
 
-θ_ref follows the commanded set-point at most at ``max_speed_rad_s`` (the drive's
-profile generator), so set-point steps do not saturate the loop;
+θ_ref follows the commanded set-points as a cyclic-synchronous drive does: linearly
+interpolated over the interval between two commands (at most ``max_speed_rad_s``), so a
+1 kHz stream of set-points gives a smooth motion, not a staircase of 1 ms steps;
     τ_load = Actuation.torque_from_tension(T),   (T, q) = plant.tensions(θ)
 
-integrated exactly (zero-order hold of θ_ref and τ_load over each step ``dt_s``, matrix
-exponential precomputed, saturated steps with their own exact map), so any step is
-stable. The torque read-out is τ_m plus seeded Gaussian noise, quantised to
-``torque_quantum_Nm`` (a drive reporting ‰ of rated torque); at rest it equals the cable
-load, so ``tension_from_torque(read().torque_Nm)`` gives back the plant's tensions up to
-noise and the PD's steady-state error.
+integrated exactly (zero-order hold of θ_ref, τ_load and the Coulomb torque over each step
+``dt_s``, matrix exponentials precomputed), so any step is stable. A step in which a motor
+saturates, reverses or comes to rest is split in 16 pieces, each exact for its own regime;
+a motor at rest sticks while |τ_m − τ_load| ≤ τ_c. The torque read-out is τ_m at the
+same instant as the position (the end of the last step) plus seeded Gaussian noise,
+quantised to ``torque_quantum_Nm`` (a drive reporting ‰ of rated torque); at rest it equals
+the cable load up to the Coulomb band, so ``tension_from_torque(read().torque_Nm)`` gives
+back the plant's tensions up to noise, friction and the PD's steady-state error. In
+motion it also carries J·θ̈ + b·θ̇ + τ_c·sgn(θ̇): :mod:`cathsense.estimation.drive` takes
+them out.
+
+The motor parameters default to the robot description's ``drive`` (J, b, τ_c), so the
+plant and the estimator's drive model agree unless a test gives a different MotorModel.
 
 Time: with ``clock`` (default ``time.monotonic``) the model advances to the clock on
 every ``read()``/``command()``; with ``clock=None`` it advances only through
@@ -33,7 +41,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
 
 from cathsense.devices.robot.base import (
@@ -44,7 +52,7 @@ from cathsense.devices.robot.base import (
 )
 from cathsense.devices.robot.plant import Plant, make_plant
 from cathsense.kinematics import motor_angles
-from cathsense.robot import DEFAULT_ROBOT, Robot, load_robot
+from cathsense.robot import DEFAULT_ROBOT, Drive, Robot, load_robot
 
 
 @dataclass(frozen=True)
@@ -53,7 +61,10 @@ class MotorModel:
 
     The defaults give a critically damped loop (k_d + b = 2·√(k_p·J)) at
     ω_n = √(k_p/J) ≈ 7 krad/s with a steady-state error of τ_load/k_p (1 mrad at 0.1 N·m,
-    i.e. 20 N on a 5 mm drum).
+    i.e. 20 N on a 5 mm drum). coulomb_Nm: dry friction τ_c (0 here; SimRobot without a
+    MotorModel takes J, b and τ_c from the robot's ``drive``, :meth:`from_drive`).
+
+
     """
 
     inertia_kg_m2: float = 2e-6
@@ -64,25 +75,52 @@ class MotorModel:
     max_speed_rad_s: float = 10.0
     torque_noise_Nm: float = 2e-4
     torque_quantum_Nm: float = 1e-3
+    coulomb_Nm: float = 0.0
+    interpolate_s: float = 0.01
 
     def __post_init__(self) -> None:
         for name in ("inertia_kg_m2", "kp_Nm_per_rad", "torque_limit_Nm", "max_speed_rad_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: must be > 0, got {v!r}")
-        for name in ("damping_Nm_s", "kd_Nm_s_per_rad", "torque_noise_Nm", "torque_quantum_Nm"):
+        for name in (
+            "damping_Nm_s",
+            "kd_Nm_s_per_rad",
+            "torque_noise_Nm",
+            "torque_quantum_Nm",
+            "coulomb_Nm",
+            "interpolate_s",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}: must be ≥ 0, got {v!r}")
+        if self.coulomb_Nm >= self.torque_limit_Nm:
+            raise ValueError(
+                f"coulomb_Nm: must be below torque_limit_Nm = {self.torque_limit_Nm}, "
+                f"got {self.coulomb_Nm!r}"
+            )
+
+    @classmethod
+    def from_drive(cls, drive: Drive, **overrides: Any) -> MotorModel:
+        """The default motor with the description's J, b and τ_c (``overrides`` on top)."""
+        values: dict[str, Any] = {
+            "inertia_kg_m2": drive.rotor_inertia_kg_m2,
+            "damping_Nm_s": drive.viscous_Nm_s_per_rad,
+            "coulomb_Nm": drive.coulomb_Nm,
+        }
+        values.update(overrides)
+        return cls(**values)
 
 
-def _zoh(A: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
-    """Φ = e^(A·dt) and Γ = ∫₀^dt e^(A·s) ds·[0, 1]ᵀ for ẋ = A·x + [0, u]ᵀ."""
-    aug = np.zeros((3, 3))
+def _zoh(A: FloatArray, dt: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Φ = e^(A·dt), and the responses Γ₀, Γ₁ to the inputs [0, u₀]ᵀ and [0, u₁·t]ᵀ
+    (a constant and a ramp) for ẋ = A·x + [0, u₀ + u₁·t]ᵀ over one step."""
+    aug = np.zeros((4, 4))
     aug[:2, :2] = A
-    aug[1, 2] = 1.0
+    aug[1, 2] = 1.0  # the input w, with ẇ = y, ẏ = 0: w = u₀ + u₁·t
+    aug[2, 3] = 1.0
     E = expm(aug * dt)
-    return E[:2, :2], E[:2, 2]
+    return E[:2, :2], E[:2, 2], E[:2, 3]
 
 
 class SimRobot(RobotBackend):
@@ -90,6 +128,7 @@ class SimRobot(RobotBackend):
 
     robot: a Robot or a robot name (default the built-in default robot).
     plant: a Plant instance, or a registered plant name (``plant_options`` go to it).
+    motor: the motors' model; default MotorModel.from_drive(robot.drive).
     start_q: (N, 2) initial joint variables; or start_motor_rad (N, 3); default straight.
     dt_s: motor integration step; plant_period_s: plant evaluation period (≥ dt_s).
     seed: seeds the torque noise.
@@ -122,7 +161,7 @@ class SimRobot(RobotBackend):
             raise ValueError(
                 f"plant: built for {self.plant.robot.n_units} units, robot has {self.n_units}"
             )
-        self.motor = motor or MotorModel()
+        self.motor = motor or MotorModel.from_drive(self.robot.drive)
         if not (math.isfinite(dt_s) and dt_s > 0):
             raise ValueError(f"dt_s: must be > 0, got {dt_s!r}")
         self.dt_s = float(dt_s)
@@ -149,11 +188,14 @@ class SimRobot(RobotBackend):
             [[0.0, 1.0], [-m.kp_Nm_per_rad / J, -(m.kd_Nm_s_per_rad + m.damping_Nm_s) / J]]
         )
         A_sat = np.array([[0.0, 1.0], [0.0, -m.damping_Nm_s / J]])
-        self._Phi, self._Gam = _zoh(A_lin, self.dt_s)
-        # Saturated steps are split so the switch back to linear is found within dt/16.
+        self._Phi, self._Gam, self._Gam1 = _zoh(A_lin, self.dt_s)
+        # Steps with a regime change (saturation, reversal, rest) are split so the switch
+        # is found within dt/16.
         self._sub = 16
-        self._Phi_l16, self._Gam_l16 = _zoh(A_lin, self.dt_s / self._sub)
-        self._Phi_s, self._Gam_s = _zoh(A_sat, self.dt_s / self._sub)
+        self._Phi_l16, self._Gam_l16, self._Gam1_l16 = _zoh(A_lin, self.dt_s / self._sub)
+        self._Phi_s, self._Gam_s, _ = _zoh(A_sat, self.dt_s / self._sub)
+        self._rate = np.full_like(theta0, m.max_speed_rad_s)  # θ_ref's interpolation speed
+        self._t_cmd = -math.inf
         self._theta = theta0.copy()
         self._omega = np.zeros_like(theta0)
         self._ref = theta0.copy()  # commanded set-point
@@ -186,7 +228,15 @@ class SimRobot(RobotBackend):
     def _command(self, motor_rad: FloatArray) -> None:
         self._sync_clock()
         if not self._held:
+            # a stream of set-points is interpolated over the interval since the previous
+            # command (a CSP drive); a lone one is a step (the profile generator's speed)
+            elapsed = self._t - self._t_cmd
+            period = max(elapsed, self.dt_s) if elapsed <= self.motor.interpolate_s else self.dt_s
+            self._t_cmd = self._t
             self._ref = motor_rad.copy()
+            self._rate = np.minimum(
+                np.abs(self._ref - self._ref_p) / period, self.motor.max_speed_rad_s
+            )
             self._profiling = True
 
     def _hold(self, reason: str | None) -> None:
@@ -251,49 +301,93 @@ class SimRobot(RobotBackend):
         if self._steps % self._plant_every == 0:
             self._T, self._q = self.plant.tensions(self._theta.copy())
             self._tau_load = np.asarray(self.robot.actuation.torque_from_tension(self._T))
-        J = m.inertia_kg_m2
+        ref0 = self._ref_p
         if self._profiling:  # once θ_ref has arrived it stays (until the next command)
-            step = m.max_speed_rad_s * self.dt_s
+            step = np.maximum(self._rate * self.dt_s, 1e-15)
             d = self._ref - self._ref_p
-            if np.abs(d).max() <= step:
+            if np.all(np.abs(d) <= step * (1 + 1e-9)):
                 self._ref_p = self._ref.copy()
                 self._profiling = False
             else:
                 self._ref_p = self._ref_p + np.clip(d, -step, step)
-        ref = self._ref_p
-        tau_pd = m.kp_Nm_per_rad * (ref - self._theta) - m.kd_Nm_s_per_rad * self._omega
+        ref = self._ref_p  # θ_ref ramps from ref0 to ref over the step
+        kp, kd, J = m.kp_Nm_per_rad, m.kd_Nm_s_per_rad, m.inertia_kg_m2
+        v_ref = (ref - ref0) / self.dt_s
+        th0, om0 = self._theta, self._omega
+        tau_pd = kp * (ref0 - th0) - kd * om0
+        s, stuck = self._friction_regime(tau_pd, om0)
+        th, om = th0, om0
+        done = False
         if np.abs(tau_pd).max() <= m.torque_limit_Nm:
-            u = (m.kp_Nm_per_rad * ref - self._tau_load) / J
-            P, G = self._Phi, self._Gam
-            th = P[0, 0] * self._theta + P[0, 1] * self._omega + G[0] * u
-            om = P[1, 0] * self._theta + P[1, 1] * self._omega + G[1] * u
-            self._tau_m = tau_pd
-        else:
-            th, om, self._tau_m = self._saturated_step(ref)
+            u0 = (kp * ref0 - self._tau_load - m.coulomb_Nm * s) / J
+            u1 = kp * v_ref / J
+            P, G, G1 = self._Phi, self._Gam, self._Gam1
+            th = np.where(stuck, th0, P[0, 0] * th0 + P[0, 1] * om0 + G[0] * u0 + G1[0] * u1)
+            om = np.where(stuck, 0.0, P[1, 0] * th0 + P[1, 1] * om0 + G[1] * u0 + G1[1] * u1)
+            tau_end = kp * (ref - th) - kd * om
+            # exact unless a motor left the linear range, reversed or stopped, or a stuck
+            # one was pulled loose by the ramp, mid-step
+            done = bool(np.abs(tau_end).max() <= m.torque_limit_Nm) and not (
+                m.coulomb_Nm > 0
+                and (
+                    np.any((s != 0) & (np.sign(om) != s))
+                    or np.any(stuck & (np.abs(tau_end - self._tau_load) > m.coulomb_Nm))
+                )
+            )
+        if not done:
+            th, om = self._substeps(ref0, v_ref)
         self._theta, self._omega = th, om
+        tau = kp * (ref - th) - kd * om
+        self._tau_m = np.clip(tau, -m.torque_limit_Nm, m.torque_limit_Nm)
         self._steps += 1
         self._t += self.dt_s
 
-    def _saturated_step(self, ref: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """One step in dt/16 pieces, each exact for its own (linear or saturated) regime."""
+    def _friction_regime(
+        self, tau_drive: FloatArray, omega: FloatArray
+    ) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """Sign of the Coulomb torque's motion (N, 3) and the motors that stick (N, 3).
+
+        A moving motor's friction opposes ω; a motor at rest sticks while the net torque
+        lies within ±τ_c, else it breaks away in the net torque's direction.
+        """
         m = self.motor
-        J = m.inertia_kg_m2
+        tau = np.clip(tau_drive, -m.torque_limit_Nm, m.torque_limit_Nm)
+        net = tau - self._tau_load
+        rest = omega == 0.0
+        stuck = rest & (np.abs(net) <= m.coulomb_Nm)
+        s = np.where(rest, np.where(stuck, 0.0, np.sign(net)), np.sign(omega))
+        return s, stuck
+
+    def _substeps(self, ref0: FloatArray, v_ref: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """One step in dt/16 pieces, each exact for its own regime (linear or saturated,
+        sliding or stuck); a motor whose velocity crosses zero in a piece stops there.
+        θ_ref = ref0 + v_ref·t over the step."""
+        m = self.motor
+        kp, kd, J = m.kp_Nm_per_rad, m.kd_Nm_s_per_rad, m.inertia_kg_m2
         th, om = self._theta, self._omega
-        tau_sum = np.zeros_like(th)
-        Pl, Gl, Ps, Gs = self._Phi_l16, self._Gam_l16, self._Phi_s, self._Gam_s
-        for _ in range(self._sub):
-            tau_pd = m.kp_Nm_per_rad * (ref - th) - m.kd_Nm_s_per_rad * om
+        Pl, Gl, G1l = self._Phi_l16, self._Gam_l16, self._Gam1_l16
+        Ps, Gs = self._Phi_s, self._Gam_s
+        h = self.dt_s / self._sub
+        for k in range(self._sub):
+            ref = ref0 + v_ref * (k * h)
+            tau_pd = kp * (ref - th) - kd * om
             sat = np.abs(tau_pd) > m.torque_limit_Nm
             tau = np.clip(tau_pd, -m.torque_limit_Nm, m.torque_limit_Nm)
-            u_l = (m.kp_Nm_per_rad * ref - self._tau_load) / J
-            u_s = (tau - self._tau_load) / J
-            th_l = Pl[0, 0] * th + Pl[0, 1] * om + Gl[0] * u_l
-            om_l = Pl[1, 0] * th + Pl[1, 1] * om + Gl[1] * u_l
+            s, stuck = self._friction_regime(tau_pd, om)
+            fr = m.coulomb_Nm * s
+            u_l = (kp * ref - self._tau_load - fr) / J
+            u1 = kp * v_ref / J
+            u_s = (tau - self._tau_load - fr) / J
+            th_l = Pl[0, 0] * th + Pl[0, 1] * om + Gl[0] * u_l + G1l[0] * u1
+            om_l = Pl[1, 0] * th + Pl[1, 1] * om + Gl[1] * u_l + G1l[1] * u1
             th_s = th + Ps[0, 1] * om + Gs[0] * u_s
             om_s = Ps[1, 1] * om + Gs[1] * u_s
-            th, om = np.where(sat, th_s, th_l), np.where(sat, om_s, om_l)
-            tau_sum += tau
-        return th, om, tau_sum / self._sub
+            th_n, om_n = np.where(sat, th_s, th_l), np.where(sat, om_s, om_l)
+            # friction only decelerates: a sign change of ω ends the slide (stick check next)
+            crossed = (s != 0) & (np.sign(om_n) != s) & (m.coulomb_Nm > 0)
+            om_n = np.where(crossed, 0.0, om_n)
+            th, om = np.where(stuck, th, th_n), np.where(stuck, 0.0, om_n)
+        return th, om
 
 
 __all__ = ["MotorModel", "SimRobot"]
