@@ -25,7 +25,7 @@ from cathsense.estimation.calibration import (
     load_calibration,
 )
 from cathsense.estimation.friction import FrictionCompensation
-from cathsense.estimation.logcsv import EstimatorInput, format_output, parse_input
+from cathsense.estimation.logcsv import EstimatorInput, format_output, input_columns, parse_input
 from cathsense.estimation.rod_stream import StreamRefiner
 from cathsense.robot import Robot
 
@@ -224,6 +224,20 @@ def estimate(
     show_default=True,
     help="The catheter shaft's wrap angle, added to every cable's wrap (deg).",
 )
+@click.option(
+    "--drive/--no-drive",
+    default=False,
+    show_default=True,
+    help="Identify each motor's inertia, viscous and Coulomb friction (needs motor angles "
+    "and torques in the log, motion with changes of speed in both directions).",
+)
+@click.option(
+    "--drive-pool",
+    type=click.Choice(["all", "unit", "motor"]),
+    default="all",
+    show_default=True,
+    help="With --drive: one J, b, τ_c for all motors, per unit, or per motor.",
+)
 def calibrate(
     robot_name: str,
     in_path: Path,
@@ -231,6 +245,8 @@ def calibrate(
     friction: bool,
     stiffness: bool,
     shaft_wrap_deg: float,
+    drive: bool,
+    drive_pool: str,
 ) -> None:
     """Fit friction, stiffness corrections and the residual baseline from a contact-free sweep.
 
@@ -241,8 +257,14 @@ def calibrate(
     robot = get_robot(robot_name)
     if not (math.isfinite(shaft_wrap_deg) and shaft_wrap_deg >= 0):
         raise CLIError(f"--shaft-wrap-deg: must be finite and >= 0, got {shaft_wrap_deg}")
-    data = parse_input(_read(in_path), robot, source=str(in_path))
+    text = _read(in_path)
+    data = parse_input(text, robot, source=str(in_path))
     ok = np.all(np.isfinite(data.q), axis=(1, 2)) & np.all(np.isfinite(data.tensions), axis=(1, 2))
+    drive_log = None
+    if drive:
+        th, tau = motor_columns(text, robot, str(in_path))
+        ok &= np.all(np.isfinite(th), axis=(1, 2)) & np.all(np.isfinite(tau), axis=(1, 2))
+        drive_log = (data.t_s[ok], th[ok], tau[ok])
     try:
         cal = fit_calibration(
             robot,
@@ -251,6 +273,8 @@ def calibrate(
             friction=friction,
             stiffness=stiffness,
             shaft_wrap_rad=math.radians(shaft_wrap_deg),
+            drive_log=drive_log,
+            drive_pool=drive_pool,
         )
     except CalibrationError as exc:
         raise CLIError(f"{in_path}: {exc}") from None
@@ -273,5 +297,48 @@ def calibrate(
             "stiffness_scale c_i = (K_i/K_desc)·(r_desc/r_i)^2: K_i and r_i are not separable "
             "from free motion; applied to K_i, r_i kept"
         )
+    if cal.drive is not None:
+        d = cal.drive
+        report["drive"] = {
+            "pool": drive_pool,
+            "inertia_kg_m2": d.inertia_kg_m2.tolist(),
+            "inertia_std": d.inertia_std.tolist(),
+            "viscous_Nm_s_per_rad": d.viscous_Nm_s_per_rad.tolist(),
+            "viscous_std": d.viscous_std.tolist(),
+            "coulomb_Nm": d.coulomb_Nm.tolist(),
+            "coulomb_std": d.coulomb_std.tolist(),
+            "windows": d.windows.tolist(),
+        }
     report["quality"] = cal.quality
     emit_json(report)
+
+
+def motor_columns(text: str, robot: Robot, source: str) -> tuple[FloatArray, FloatArray]:
+    """The log's motor angles and motor torques, (T, N, 3) each (empty cells NaN)."""
+    import csv
+    import io
+
+    rows = list(csv.reader(io.StringIO(text)))
+    header = [h.strip() for h in rows[0]] if rows else []
+    cols = input_columns(robot.n_units, joints=False, tensions=False)[1:]
+    missing = [c for c in cols if c not in header]
+    if missing:
+        raise CLIError(
+            f"{source}: line 1: --drive needs the motor angles and torques: missing column "
+            f"'{missing[0]}' (export the log without --joints and --tensions)"
+        )
+    idx = [header.index(c) for c in cols]
+    body = [r for r in rows[1:] if r and any(c.strip() for c in r)]
+    out = np.full((len(body), len(cols)), np.nan)
+    for k, r in enumerate(body):
+        for m, i in enumerate(idx):
+            cell = r[i].strip() if i < len(r) else ""
+            if cell and cell.lower() != "nan":
+                try:
+                    out[k, m] = float(cell)
+                except ValueError:
+                    raise CLIError(
+                        f"{source}: row {k + 1}, column '{cols[m]}': not a number: {cell!r}"
+                    ) from None
+    n = robot.n_units
+    return out[:, : 3 * n].reshape(-1, n, 3), out[:, 3 * n :].reshape(-1, n, 3)

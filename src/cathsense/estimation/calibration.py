@@ -24,8 +24,12 @@ identifies, in this order:
 3. **Residual baseline**: M_k(q) ≈ M_model,k(q; c) + B_k·φ(q), φ(q) = (1, u_1, v_1, …),
    absorbing what remains to first order, and a constant offset (sensor bias).
 
-File format: version 2 adds ``friction`` and ``stiffness_scale``; version 1 files
-(residual only) still load, with no friction and unit scales.
+0. **Drive** (optional, from motor angles and torques in time order): each motor's J, b
+   and τ_c (:mod:`cathsense.estimation.drive_fit`); the tensions the later steps fit are
+   then read through that drive model (:class:`cathsense.estimation.drive.DriveObserver`).
+
+File format: version 2 adds ``friction`` and ``stiffness_scale``, and optionally
+``drive``; version 1 files (residual only) still load, with no friction and unit scales.
 """
 
 from __future__ import annotations
@@ -40,6 +44,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from cathsense.estimation.drive import DriveObserver, DriveParams
+from cathsense.estimation.drive_fit import DriveFit, DriveFitError, fit_drive
 from cathsense.estimation.friction import (
     STICK,
     CapstanFriction,
@@ -133,6 +139,11 @@ class Calibration:
     friction: FrictionFit | None = None
     version: int = VERSION
     quality: dict[str, Any] = field(default_factory=dict)
+    drive: DriveFit | None = None
+
+    def drive_params(self) -> DriveParams | None:
+        """The drive observer's parameters, or None without a drive fit."""
+        return None if self.drive is None else self.drive.params()
 
     def corrected_robot(self, robot: Robot) -> Robot:
         """``robot`` with K_i scaled by stiffness_scale (E_i scaled; r_i kept)."""
@@ -180,6 +191,7 @@ class Calibration:
         out["stiffness_scale"] = scale.tolist()
         out["stiffness_scale_std"] = std.tolist()
         out["friction"] = None if self.friction is None else self.friction.to_json()
+        out["drive"] = None if self.drive is None else self.drive.to_json()
         out["quality"] = self.quality
         return out
 
@@ -353,8 +365,14 @@ def fit_calibration(
     own_fraction: float = 1.0,
     band_m: float | None = None,
     q_from_motor_tension: bool = True,
+    drive_log: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
+    drive_pool: str = "all",
 ) -> Calibration:
     """Fit from free motion: q (T, N, 2), motor-side tensions (T, N, 3), in time order.
+
+    drive_log: (t_s (T,), motor_rad (T, N, 3), torque_Nm (T, N, 3)) of the same samples:
+    identify the drives first (pooled per ``drive_pool``) and fit the rest on the tensions
+    read through them.
 
     friction: identify μ (needs reversals); stiffness: identify c_i (needs every unit
     bent). The residual baseline is always fitted, on top of both.
@@ -376,6 +394,16 @@ def fit_calibration(
             f"(T, {robot.n_units}, 3), got {qa.shape} and {T.shape}"
         )
     quality: dict[str, Any] = {"samples_in": int(qa.shape[0])}
+    drive: DriveFit | None = None
+    if drive_log is not None:
+        t_s, th, tau = (np.asarray(x, dtype=float) for x in drive_log)
+        try:
+            drive = fit_drive(robot, t_s, th, tau, qa, pool=drive_pool)
+        except DriveFitError as exc:
+            raise CalibrationError(str(exc)) from None
+        obs = DriveObserver(drive.params(), robot.actuation)
+        T = np.stack([obs.update(float(t_s[k]), th[k], tau[k]).tension_N for k in range(len(t_s))])
+        quality["drive_residual_Nmm"] = float(drive.residual_Nm.max() * 1e3)
     fr: FrictionFit | None = None
     n = robot.n_units
     rows = np.ones((qa.shape[0], n), dtype=bool)
@@ -425,7 +453,9 @@ def fit_calibration(
         before[i] = math.sqrt(float(np.mean(Yi**2)))
     quality["residual_before_Nmm"] = (before * 1e3).tolist()
     quality["residual_after_Nmm"] = (rms * 1e3).tolist()
-    return Calibration(robot.name, B, rms, int(qa.shape[0]), scale, scale_std, fr, VERSION, quality)
+    return Calibration(
+        robot.name, B, rms, int(qa.shape[0]), scale, scale_std, fr, VERSION, quality, drive
+    )
 
 
 def load_calibration(path: str | Path) -> Calibration:
@@ -475,7 +505,13 @@ def load_calibration(path: str | Path) -> Calibration:
             raise CalibrationError(f"{p}: friction: malformed: {exc}") from None
     q_raw = data.get("quality")
     quality: dict[str, Any] = q_raw if isinstance(q_raw, dict) else {}
-    return Calibration(robot_name, B, rms, samples, scale, scale_std, fr, 2, quality)
+    drive = None
+    if data.get("drive") is not None:
+        try:
+            drive = DriveFit.from_json(data["drive"], n)
+        except (TypeError, ValueError) as exc:
+            raise CalibrationError(f"{p}: drive: {exc}") from None
+    return Calibration(robot_name, B, rms, samples, scale, scale_std, fr, 2, quality, drive)
 
 
 def _vector(p: Path, data: dict[str, Any], key: str, n: int, positive: bool) -> FloatArray:

@@ -146,6 +146,10 @@ class ObserverConfig:
     position_resolution_rad: the encoder's step (0: exact positions).
     jerk_factor: weight of the one-sample change of the acceleration in the uncertainty.
     max_gap_s: a longer interval between samples restarts the differences.
+    torque_sampling: "mean" — each torque reading is the drive's mean since the previous
+    sample (a drive averaging its current over the sync period; the sim backend), read
+    with the momentum change over the interval and its mean speed; "instant" — the torque
+    at the sample's instant, read with θ̈ and θ̇ there.
     """
 
     bandwidth_rad_s: float = math.inf
@@ -154,8 +158,13 @@ class ObserverConfig:
     position_resolution_rad: float = 0.0
     jerk_factor: float = 1.0
     max_gap_s: float = 0.05
+    torque_sampling: str = "mean"
 
     def __post_init__(self) -> None:
+        if self.torque_sampling not in ("mean", "instant"):
+            raise ValueError(
+                f"torque_sampling: expected 'mean' or 'instant', got {self.torque_sampling!r}"
+            )
         if not self.bandwidth_rad_s > 0:
             raise ValueError(f"bandwidth_rad_s: must be > 0, got {self.bandwidth_rad_s!r}")
         for name in ("stick_speed_rad_s", "max_gap_s"):
@@ -262,6 +271,7 @@ class DriveObserver:
             return self._last
         known = self._theta is not None and 0.0 < dt <= cfg.max_gap_s
         prev_acc = self._acc
+        mean = cfg.torque_sampling == "mean"
         if known:
             assert self._theta is not None
             wbar = (th - self._theta) / dt
@@ -272,15 +282,20 @@ class DriveObserver:
             else:
                 acc = np.zeros(self._shape)
                 omega = wbar
+            if mean:
+                # the torque is the interval's mean: momentum change over it, its mean speed
+                w_prev = omega if self._omega is None else self._omega
+                inertial = (omega - w_prev) / dt
+                speed = wbar
+            else:
+                inertial, speed = acc, omega
             self._wbar, self._dt_prev = wbar, dt
         else:
             # first sample, a repeated time or a gap: velocity unknown from here
-            wbar = None
             self._wbar = None
-            acc = np.zeros(self._shape)
-            omega = np.zeros(self._shape)
-        sig = np.clip(omega / cfg.stick_speed_rad_s, -1.0, 1.0)
-        u = tau - p.viscous_Nm_s_per_rad * omega - p.coulomb_Nm * sig - p.inertia_kg_m2 * acc
+            acc = omega = inertial = speed = np.zeros(self._shape)
+        sig = np.clip(speed / cfg.stick_speed_rad_s, -1.0, 1.0)
+        u = tau - p.viscous_Nm_s_per_rad * speed - p.coulomb_Nm * sig - p.inertia_kg_m2 * inertial
         if self._r is None or not known or math.isinf(cfg.bandwidth_rad_s):
             r = u
             keep = 0.0
@@ -289,8 +304,8 @@ class DriveObserver:
             r = u + (self._r - u) * keep
         # 1σ of the drive torque
         var = (
-            (p.inertia_std * acc) ** 2
-            + (p.viscous_std * omega) ** 2
+            (p.inertia_std * inertial) ** 2
+            + (p.viscous_std * speed) ** 2
             + (p.coulomb_std * sig) ** 2
             + (p.coulomb_Nm * (1.0 - np.abs(sig))) ** 2
         )
@@ -313,7 +328,8 @@ class DriveObserver:
         model_std = self._c * np.sqrt(var)
         self._t, self._theta, self._r = float(t_s), th.copy(), r
         self._drive_tau = tau - r
-        self._omega, self._acc = omega, acc
+        self._omega = omega if known else None
+        self._acc = acc
         reading = DriveReading(
             float(t_s),
             np.asarray(self._c * r, dtype=np.float64),

@@ -13,8 +13,9 @@ interpolated over the interval between two commands (at most ``max_speed_rad_s``
 integrated exactly (zero-order hold of θ_ref, τ_load and the Coulomb torque over each step
 ``dt_s``, matrix exponentials precomputed), so any step is stable. A step in which a motor
 saturates, reverses or comes to rest is split in 16 pieces, each exact for its own regime;
-a motor at rest sticks while |τ_m − τ_load| ≤ τ_c. The torque read-out is τ_m at the
-same instant as the position (the end of the last step) plus seeded Gaussian noise,
+a motor at rest sticks while |τ_m − τ_load| ≤ τ_c. The torque read-out is the mean of
+τ_m since the previous read, at most over ``torque_average_s`` (a drive averages its
+current over the sync period; the integral is exact too), the position the one at the read, plus seeded Gaussian noise,
 quantised to ``torque_quantum_Nm`` (a drive reporting ‰ of rated torque); at rest it equals
 the cable load up to the Coulomb band, so ``tension_from_torque(read().torque_Nm)`` gives
 back the plant's tensions up to noise, friction and the PD's steady-state error. In
@@ -77,6 +78,7 @@ class MotorModel:
     torque_quantum_Nm: float = 1e-3
     coulomb_Nm: float = 0.0
     interpolate_s: float = 0.01
+    torque_average_s: float = 1e-3
 
     def __post_init__(self) -> None:
         for name in ("inertia_kg_m2", "kp_Nm_per_rad", "torque_limit_Nm", "max_speed_rad_s"):
@@ -90,6 +92,7 @@ class MotorModel:
             "torque_quantum_Nm",
             "coulomb_Nm",
             "interpolate_s",
+            "torque_average_s",
         ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -112,15 +115,19 @@ class MotorModel:
         return cls(**values)
 
 
-def _zoh(A: FloatArray, dt: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Φ = e^(A·dt), and the responses Γ₀, Γ₁ to the inputs [0, u₀]ᵀ and [0, u₁·t]ᵀ
-    (a constant and a ramp) for ẋ = A·x + [0, u₀ + u₁·t]ᵀ over one step."""
-    aug = np.zeros((4, 4))
+def _zoh(A: FloatArray, dt: float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The exact step of ẋ = A·x + [0, u₀ + u₁·t]ᵀ over dt (a constant and a ramp input).
+
+    Returns Φ = e^(A·dt) (2, 2), the responses Γ₀, Γ₁ (2,) to u₀ and u₁, and the rows
+    (2, 4) that give ∫₀^dt (θ, ω) dt from (θ₀, ω₀, u₀, u₁).
+    """
+    aug = np.zeros((6, 6))  # (θ, ω, w, y, ∫θ, ∫ω) with w = u₀ + y·t, ẏ = 0
     aug[:2, :2] = A
-    aug[1, 2] = 1.0  # the input w, with ẇ = y, ẏ = 0: w = u₀ + u₁·t
+    aug[1, 2] = 1.0
     aug[2, 3] = 1.0
+    aug[4, 0] = aug[5, 1] = 1.0
     E = expm(aug * dt)
-    return E[:2, :2], E[:2, 2], E[:2, 3]
+    return E[:2, :2], E[:2, 2], E[:2, 3], E[4:6, :4]
 
 
 class SimRobot(RobotBackend):
@@ -188,14 +195,16 @@ class SimRobot(RobotBackend):
             [[0.0, 1.0], [-m.kp_Nm_per_rad / J, -(m.kd_Nm_s_per_rad + m.damping_Nm_s) / J]]
         )
         A_sat = np.array([[0.0, 1.0], [0.0, -m.damping_Nm_s / J]])
-        self._Phi, self._Gam, self._Gam1 = _zoh(A_lin, self.dt_s)
+        self._Phi, self._Gam, self._Gam1, self._Int = _zoh(A_lin, self.dt_s)
         # Steps with a regime change (saturation, reversal, rest) are split so the switch
         # is found within dt/16.
         self._sub = 16
-        self._Phi_l16, self._Gam_l16, self._Gam1_l16 = _zoh(A_lin, self.dt_s / self._sub)
-        self._Phi_s, self._Gam_s, _ = _zoh(A_sat, self.dt_s / self._sub)
+        h = self.dt_s / self._sub
+        self._Phi_l16, self._Gam_l16, self._Gam1_l16, self._Int_l16 = _zoh(A_lin, h)
+        self._Phi_s, self._Gam_s, _, _ = _zoh(A_sat, h)
         self._rate = np.full_like(theta0, m.max_speed_rad_s)  # θ_ref's interpolation speed
         self._t_cmd = -math.inf
+        self._ramp = False  # the set-points come as a stream: θ_ref ramps within a step
         self._theta = theta0.copy()
         self._omega = np.zeros_like(theta0)
         self._ref = theta0.copy()  # commanded set-point
@@ -206,6 +215,8 @@ class SimRobot(RobotBackend):
         self._T, self._q = self.plant.tensions(self._theta.copy())
         self._tau_load = np.asarray(self.robot.actuation.torque_from_tension(self._T))
         self._tau_m = self._tau_load.copy()  # start in equilibrium
+        self._tau_int = np.zeros_like(theta0)  # ∫τ_m dt since the last read
+        self._int_s = 0.0
         self._held = True
         self._fault: str | None = None
         self._profiling = False  # θ_ref still on its way to the set-point
@@ -231,7 +242,8 @@ class SimRobot(RobotBackend):
             # a stream of set-points is interpolated over the interval since the previous
             # command (a CSP drive); a lone one is a step (the profile generator's speed)
             elapsed = self._t - self._t_cmd
-            period = max(elapsed, self.dt_s) if elapsed <= self.motor.interpolate_s else self.dt_s
+            self._ramp = elapsed <= self.motor.interpolate_s
+            period = max(elapsed, self.dt_s) if self._ramp else self.dt_s
             self._t_cmd = self._t
             self._ref = motor_rad.copy()
             self._rate = np.minimum(
@@ -253,6 +265,10 @@ class SimRobot(RobotBackend):
         self._require_open()
         self._sync_clock()
         m = self.motor
+        if self._int_s > 0:  # the mean drive torque since the previous read
+            self._tau_m = self._tau_int / self._int_s
+            self._tau_int = np.zeros_like(self._tau_int)
+            self._int_s = 0.0
         tau = self._tau_m
         if m.torque_noise_Nm > 0:
             tau = tau + self._rng.normal(0.0, m.torque_noise_Nm, tau.shape)
@@ -311,12 +327,14 @@ class SimRobot(RobotBackend):
             else:
                 self._ref_p = self._ref_p + np.clip(d, -step, step)
         ref = self._ref_p  # θ_ref ramps from ref0 to ref over the step
+        if not self._ramp:  # a step: the profile generator's jumps, held over each step
+            ref0 = ref
         kp, kd, J = m.kp_Nm_per_rad, m.kd_Nm_s_per_rad, m.inertia_kg_m2
         v_ref = (ref - ref0) / self.dt_s
         th0, om0 = self._theta, self._omega
         tau_pd = kp * (ref0 - th0) - kd * om0
         s, stuck = self._friction_regime(tau_pd, om0)
-        th, om = th0, om0
+        th, om, tau_int = th0, om0, np.zeros_like(th0)
         done = False
         if np.abs(tau_pd).max() <= m.torque_limit_Nm:
             u0 = (kp * ref0 - self._tau_load - m.coulomb_Nm * s) / J
@@ -324,6 +342,7 @@ class SimRobot(RobotBackend):
             P, G, G1 = self._Phi, self._Gam, self._Gam1
             th = np.where(stuck, th0, P[0, 0] * th0 + P[0, 1] * om0 + G[0] * u0 + G1[0] * u1)
             om = np.where(stuck, 0.0, P[1, 0] * th0 + P[1, 1] * om0 + G[1] * u0 + G1[1] * u1)
+            tau_int = self._pd_integral(self._Int, th0, om0, u0, u1, ref0, v_ref, stuck, self.dt_s)
             tau_end = kp * (ref - th) - kd * om
             # exact unless a motor left the linear range, reversed or stopped, or a stuck
             # one was pulled loose by the ramp, mid-step
@@ -335,10 +354,12 @@ class SimRobot(RobotBackend):
                 )
             )
         if not done:
-            th, om = self._substeps(ref0, v_ref)
+            th, om, tau_int = self._substeps(ref0, v_ref)
         self._theta, self._omega = th, om
-        tau = kp * (ref - th) - kd * om
-        self._tau_m = np.clip(tau, -m.torque_limit_Nm, m.torque_limit_Nm)
+        if self._int_s >= m.torque_average_s * (1 - 1e-9):  # a full window: start the next
+            self._tau_int, self._int_s = np.zeros_like(th), 0.0
+        self._tau_int = self._tau_int + tau_int
+        self._int_s += self.dt_s
         self._steps += 1
         self._t += self.dt_s
 
@@ -358,16 +379,41 @@ class SimRobot(RobotBackend):
         s = np.where(rest, np.where(stuck, 0.0, np.sign(net)), np.sign(omega))
         return s, stuck
 
-    def _substeps(self, ref0: FloatArray, v_ref: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def _pd_integral(
+        self,
+        rows: FloatArray,
+        th0: FloatArray,
+        om0: FloatArray,
+        u0: FloatArray,
+        u1: FloatArray,
+        ref0: FloatArray,
+        v_ref: FloatArray,
+        stuck: NDArray[np.bool_],
+        h: float,
+    ) -> FloatArray:
+        """∫ τ_pd dt over a linear (unsaturated) piece of length h, exact; stuck motors
+        keep θ₀ and ω = 0."""
+        m = self.motor
+        i_th = rows[0, 0] * th0 + rows[0, 1] * om0 + rows[0, 2] * u0 + rows[0, 3] * u1
+        i_om = rows[1, 0] * th0 + rows[1, 1] * om0 + rows[1, 2] * u0 + rows[1, 3] * u1
+        i_th = np.where(stuck, th0 * h, i_th)
+        i_om = np.where(stuck, 0.0, i_om)
+        i_ref = ref0 * h + 0.5 * v_ref * h * h
+        return np.asarray(m.kp_Nm_per_rad * (i_ref - i_th) - m.kd_Nm_s_per_rad * i_om)
+
+    def _substeps(
+        self, ref0: FloatArray, v_ref: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """One step in dt/16 pieces, each exact for its own regime (linear or saturated,
         sliding or stuck); a motor whose velocity crosses zero in a piece stops there.
-        θ_ref = ref0 + v_ref·t over the step."""
+        θ_ref = ref0 + v_ref·t over the step. Returns θ, ω and ∫τ_m dt over the step."""
         m = self.motor
         kp, kd, J = m.kp_Nm_per_rad, m.kd_Nm_s_per_rad, m.inertia_kg_m2
         th, om = self._theta, self._omega
         Pl, Gl, G1l = self._Phi_l16, self._Gam_l16, self._Gam1_l16
         Ps, Gs = self._Phi_s, self._Gam_s
         h = self.dt_s / self._sub
+        tau_int = np.zeros_like(th)
         for k in range(self._sub):
             ref = ref0 + v_ref * (k * h)
             tau_pd = kp * (ref - th) - kd * om
@@ -383,11 +429,13 @@ class SimRobot(RobotBackend):
             th_s = th + Ps[0, 1] * om + Gs[0] * u_s
             om_s = Ps[1, 1] * om + Gs[1] * u_s
             th_n, om_n = np.where(sat, th_s, th_l), np.where(sat, om_s, om_l)
+            i_lin = self._pd_integral(self._Int_l16, th, om, u_l, u1, ref, v_ref, stuck, h)
+            tau_int = tau_int + np.where(sat, tau * h, i_lin)
             # friction only decelerates: a sign change of ω ends the slide (stick check next)
             crossed = (s != 0) & (np.sign(om_n) != s) & (m.coulomb_Nm > 0)
             om_n = np.where(crossed, 0.0, om_n)
             th, om = np.where(stuck, th, th_n), np.where(stuck, 0.0, om_n)
-        return th, om
+        return th, om, tau_int
 
 
 __all__ = ["MotorModel", "SimRobot"]
