@@ -10,17 +10,17 @@ interpolated over the interval between two commands (at most ``max_speed_rad_s``
 1 kHz stream of set-points gives a smooth motion, not a staircase of 1 ms steps;
     τ_load = Actuation.torque_from_tension(T),   (T, q) = plant.tensions(θ)
 
-integrated exactly (zero-order hold of θ_ref, τ_load and the Coulomb torque over each step
+integrated exactly (θ_ref a ramp, τ_load and the Coulomb torque held over each step
 ``dt_s``, matrix exponentials precomputed), so any step is stable. A step in which a motor
 saturates, reverses or comes to rest is split in 16 pieces, each exact for its own regime;
-a motor at rest sticks while |τ_m − τ_load| ≤ τ_c. The torque read-out is the mean of
-τ_m since the previous read, at most over ``torque_average_s`` (a drive averages its
-current over the sync period; the integral is exact too), the position the one at the read, plus seeded Gaussian noise,
-quantised to ``torque_quantum_Nm`` (a drive reporting ‰ of rated torque); at rest it equals
-the cable load up to the Coulomb band, so ``tension_from_torque(read().torque_Nm)`` gives
-back the plant's tensions up to noise, friction and the PD's steady-state error. In
-motion it also carries J·θ̈ + b·θ̇ + τ_c·sgn(θ̇): :mod:`cathsense.estimation.drive` takes
-them out.
+a motor at rest sticks while |τ_m − τ_load| ≤ τ_c. The torque read-out is the mean of τ_m
+since the previous read, at most over ``torque_average_s`` (a drive averages its current
+over the sync period; the integral is exact too), the position the one at the read, plus
+seeded Gaussian noise, quantised to ``torque_quantum_Nm`` (a drive reporting ‰ of rated
+torque); at rest it equals the cable load up to the Coulomb band, so
+``tension_from_torque(read().torque_Nm)`` gives back the plant's tensions up to noise,
+friction and the PD's steady-state error. In motion it also carries J·θ̈ + b·θ̇ +
+τ_c·sgn(θ̇): :mod:`cathsense.estimation.drive` takes them out.
 
 The motor parameters default to the robot description's ``drive`` (J, b, τ_c), so the
 plant and the estimator's drive model agree unless a test gives a different MotorModel.
