@@ -204,3 +204,67 @@ def test_registry_and_closed_backend() -> None:
     b.close()
     with pytest.raises(RobotBackendError, match="not open"):
         b.command(np.zeros((1, 3)))
+
+
+# --- drive friction (issue 16) ------------------------------------------------------------
+
+FRICTION = MotorModel(coulomb_Nm=5e-4, torque_noise_Nm=0.0, torque_quantum_Nm=0.0)
+
+
+def _stream(b: SimRobot, theta0: np.ndarray, v: float, duration_s: float) -> list:
+    """Command θ0 + v·t every 1 ms (a set-point stream) and read after each."""
+    out = []
+    for k in range(round(duration_s / 1e-3)):
+        b.command(theta0 + v * (k + 1) * 1e-3)
+        b.advance(1e-3)
+        out.append((b.read(), b.plant_state[0]))
+    return out
+
+
+@pytest.mark.parametrize("v", [0.5, -0.5])
+def test_steady_sliding_reads_load_plus_viscous_plus_coulomb(v: float) -> None:
+    b = _sim(motor=FRICTION, start_q=Q)
+    b.enable()
+    theta0 = motor_angles(ROBOT, Q)
+    samples = _stream(b, theta0, v, 0.3)
+    s, T = samples[-1]
+    load = ROBOT.actuation.torque_from_tension(T)
+    expect = load + FRICTION.damping_Nm_s * v + FRICTION.coulomb_Nm * np.sign(v)
+    # the load changes by ~1e-5 N·m over the half interval the mean torque lags it
+    np.testing.assert_allclose(s.torque_Nm, expect, atol=2e-5)
+    # a set-point stream is followed smoothly: no stick-slip at the steps of 1 ms
+    speeds = np.diff([x[0].position_rad for x in samples[-50:]], axis=0) / 1e-3
+    np.testing.assert_allclose(speeds, v, rtol=1e-3)
+
+
+def test_a_motor_at_rest_sticks_inside_the_coulomb_band() -> None:
+    b = _sim(motor=FRICTION, start_q=Q)
+    b.enable()
+    theta0 = motor_angles(ROBOT, Q)
+    _stream(b, theta0, 0.5, 0.1)
+    b.advance(0.2)  # the last set-point held: the motors settle and stick
+    s1 = b.read()
+    b.advance(0.1)
+    s2 = b.read()
+    np.testing.assert_array_equal(s1.position_rad, s2.position_rad)  # stuck, not creeping
+    assert np.all(b._omega == 0.0)
+    load = ROBOT.actuation.torque_from_tension(b.plant_state[0])
+    assert np.all(np.abs(s2.torque_Nm - load) <= FRICTION.coulomb_Nm + 1e-12)
+    # the held error stays within what the friction can hold: |k_p·e − τ_load| ≤ τ_c
+    err = b._ref - s2.position_rad
+    assert np.all(np.abs(FRICTION.kp_Nm_per_rad * err - load) <= FRICTION.coulomb_Nm + 1e-9)
+
+
+def test_coulomb_friction_stays_stable_through_steps_and_saturation() -> None:
+    m = MotorModel(coulomb_Nm=2e-3, torque_noise_Nm=0.0, torque_quantum_Nm=0.0)
+    b = _sim(motor=m)
+    b.enable()
+    for target in (0.5, -0.3, 0.0, 0.2):
+        b.command(np.full((3, 3), target))
+        b.advance(0.3)
+        s = b.read()
+        assert np.all(np.isfinite(s.position_rad)) and np.all(np.isfinite(s.torque_Nm))
+        # settles within the band the friction can hold against the cable load and k_p
+        np.testing.assert_allclose(s.position_rad, target, atol=3e-3)
+    with pytest.raises(ValueError, match="coulomb_Nm"):
+        MotorModel(coulomb_Nm=1.0)

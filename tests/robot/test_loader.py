@@ -274,3 +274,51 @@ def test_invalid_toml(tmp_path: Path) -> None:
     text = _replace(ISSUE_TOML, "gear_ratio", "gear_ratio = = 1.0")
     msg, path = _load_bad(tmp_path, text)
     _assert_names(msg, path, _line_of(text, "gear_ratio"), "invalid TOML")
+
+
+# --- the drive (issue 16) -----------------------------------------------------------------
+
+
+def test_drive_fields_and_defaults(tmp_path: Path) -> None:
+    r = load_robot()
+    assert r.drive.rotor_inertia_kg_m2 == 2e-6 and r.drive.viscous_Nm_s_per_rad == 1e-4
+    assert r.drive.coulomb_Nm == 5e-4 and r.drive.relative_std == 0.2
+    # a file without [drive] gets the same defaults (the contract file has none)
+    assert parse_robot(ISSUE_TOML).drive == r.drive
+    text = ISSUE_TOML + (
+        "[drive]\nrotor_inertia_kg_m2 = 3e-6\nviscous_friction_Nm_s_per_rad = 0.0\n"
+        "coulomb_friction_Nm = 1e-3\n"
+    )
+    d = parse_robot(text).drive
+    assert (d.rotor_inertia_kg_m2, d.viscous_Nm_s_per_rad, d.coulomb_Nm) == (3e-6, 0.0, 1e-3)
+    assert robot_to_dict(parse_robot(text))["drive"]["coulomb_friction_Nm"] == 1e-3
+
+
+@pytest.mark.parametrize(
+    ("line", "field"),
+    [
+        ("rotor_inertia_kg_m2 = 0.0", "drive.rotor_inertia_kg_m2"),
+        ("viscous_friction_Nm_s_per_rad = -1e-4", "drive.viscous_friction_Nm_s_per_rad"),
+        ("coulomb_friction_Nm = 'high'", "drive.coulomb_friction_Nm"),
+        ("inertia = 1e-6", "inertia"),
+    ],
+)
+def test_bad_drive_field_names_file_line_field(tmp_path: Path, line: str, field: str) -> None:
+    good = [
+        "rotor_inertia_kg_m2 = 2e-6",
+        "viscous_friction_Nm_s_per_rad = 1e-4",
+        "coulomb_friction_Nm = 5e-4",
+    ]
+    key = line.split(" ")[0]
+    body = [line if g.startswith(key) else g for g in good]
+    if key not in {g.split(" ")[0] for g in good}:
+        body.append(line)
+    text = ISSUE_TOML + "[drive]\n" + "\n".join(body) + "\n"
+    message, path = _load_bad(tmp_path, text)
+    _assert_names(message, path, _line_of(text, key), field)
+
+
+def test_missing_drive_field(tmp_path: Path) -> None:
+    text = ISSUE_TOML + "[drive]\nrotor_inertia_kg_m2 = 2e-6\ncoulomb_friction_Nm = 5e-4\n"
+    message, path = _load_bad(tmp_path, text)
+    assert "viscous_friction_Nm_s_per_rad" in message and str(path) in message

@@ -374,8 +374,10 @@ class SimRobot(RobotBackend):
         m = self.motor
         tau = np.clip(tau_drive, -m.torque_limit_Nm, m.torque_limit_Nm)
         net = tau - self._tau_load
-        rest = omega == 0.0
-        stuck = rest & (np.abs(net) <= m.coulomb_Nm)
+        # a creep below 1 nrad/s is rest (a critically damped approach never reaches zero)
+        rest = np.abs(omega) <= 1e-9
+        # (with the band's edge: a sliding approach ends on it)
+        stuck = rest & (np.abs(net) <= m.coulomb_Nm * (1 + 1e-6)) & (m.coulomb_Nm > 0)
         s = np.where(rest, np.where(stuck, 0.0, np.sign(net)), np.sign(omega))
         return s, stuck
 
