@@ -217,7 +217,7 @@ def _stream(b: SimRobot, theta0: np.ndarray, v: float, duration_s: float) -> lis
     for k in range(round(duration_s / 1e-3)):
         b.command(theta0 + v * (k + 1) * 1e-3)
         b.advance(1e-3)
-        out.append((b.read(), b.plant_state[0]))
+        out.append((b.read(), b.load_tension_N))
     return out
 
 
@@ -232,6 +232,9 @@ def test_steady_sliding_reads_load_plus_viscous_plus_coulomb(v: float) -> None:
     expect = load + FRICTION.damping_Nm_s * v + FRICTION.coulomb_Nm * np.sign(v)
     # the load changes by ~1e-5 N·m over the half interval the mean torque lags it
     np.testing.assert_allclose(s.torque_Nm, expect, atol=2e-5)
+    _, T0 = samples[-2]
+    mid = ROBOT.actuation.torque_from_tension(0.5 * (T + T0))
+    np.testing.assert_allclose(s.torque_Nm, mid + expect - load, atol=1e-7)
     # a set-point stream is followed smoothly: no stick-slip at the steps of 1 ms
     speeds = np.diff([x[0].position_rad for x in samples[-50:]], axis=0) / 1e-3
     np.testing.assert_allclose(speeds, v, rtol=1e-3)

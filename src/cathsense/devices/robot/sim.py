@@ -28,7 +28,9 @@ plant and the estimator's drive model agree unless a test gives a different Moto
 Time: with ``clock`` (default ``time.monotonic``) the model advances to the clock on
 every ``read()``/``command()``; with ``clock=None`` it advances only through
 :meth:`SimRobot.advance` (headless runs faster than real time, deterministic tests).
-The plant is evaluated every ``plant_period_s`` (a multiple of ``dt_s``) and held between.
+The plant is evaluated every ``plant_period_s`` (a multiple of ``dt_s``) and carried on
+between at the rate of its last two answers (a first-order hold: a slow plant's answer does
+not lag the motors while they move, which a held one would by up to a period).
 
     backend = SimRobot(robot, plant="kinematic", start_q=q0, clock=None)
 """
@@ -215,6 +217,9 @@ class SimRobot(RobotBackend):
         self._T, self._q = self.plant.tensions(self._theta.copy())
         self._tau_load = np.asarray(self.robot.actuation.torque_from_tension(self._T))
         self._tau_m = self._tau_load.copy()  # start in equilibrium
+        self._load_base = self._tau_load.copy()  # the plant's last answer, as motor torque
+        self._load_rate = np.zeros_like(theta0)  # and its rate (first-order hold)
+        self._load_since = 0
         self._tau_int = np.zeros_like(theta0)  # ∫τ_m dt since the last read
         self._int_s = 0.0
         self._held = True
@@ -297,6 +302,13 @@ class SimRobot(RobotBackend):
         """The plant's last answer: (tensions_N (N, 3), q (N, 2)) — ground truth."""
         return self._T.copy(), self._q.copy()
 
+    @property
+    def load_tension_N(self) -> FloatArray:
+        """The cable tensions (N, 3) the motors are loaded with now: the plant's last
+        answer carried on at its rate (first-order hold) — ground truth for the read-out."""
+        tau = self._load_base + self._load_rate * (self._load_since * self.dt_s)
+        return np.asarray(self.robot.actuation.tension_from_torque(tau))
+
     def advance(self, duration_s: float) -> None:
         """Advance the model by ``duration_s`` (whole steps; the remainder carries over)."""
         if not (math.isfinite(duration_s) and duration_s >= 0):
@@ -316,7 +328,15 @@ class SimRobot(RobotBackend):
         m = self.motor
         if self._steps % self._plant_every == 0:
             self._T, self._q = self.plant.tensions(self._theta.copy())
-            self._tau_load = np.asarray(self.robot.actuation.torque_from_tension(self._T))
+            new = np.asarray(self.robot.actuation.torque_from_tension(self._T))
+            # first-order hold: the load goes on changing as the last two answers did, so a
+            # plant slower than the motors does not lag them (a zero-order hold would)
+            period = self._plant_every * self.dt_s
+            self._load_rate = (new - self._load_base) / period if self._steps else 0 * new
+            self._load_base, self._load_since = new, 0
+        load_rate = self._load_rate
+        self._tau_load = self._load_base + load_rate * (self._load_since * self.dt_s)
+        self._load_since += 1
         ref0 = self._ref_p
         if self._profiling:  # once θ_ref has arrived it stays (until the next command)
             step = np.maximum(self._rate * self.dt_s, 1e-15)
@@ -338,7 +358,7 @@ class SimRobot(RobotBackend):
         done = False
         if np.abs(tau_pd).max() <= m.torque_limit_Nm:
             u0 = (kp * ref0 - self._tau_load - m.coulomb_Nm * s) / J
-            u1 = kp * v_ref / J
+            u1 = (kp * v_ref - load_rate) / J
             P, G, G1 = self._Phi, self._Gam, self._Gam1
             th = np.where(stuck, th0, P[0, 0] * th0 + P[0, 1] * om0 + G[0] * u0 + G1[0] * u1)
             om = np.where(stuck, 0.0, P[1, 0] * th0 + P[1, 1] * om0 + G[1] * u0 + G1[1] * u1)
@@ -350,11 +370,14 @@ class SimRobot(RobotBackend):
                 m.coulomb_Nm > 0
                 and (
                     np.any((s != 0) & (np.sign(om) != s))
-                    or np.any(stuck & (np.abs(tau_end - self._tau_load) > m.coulomb_Nm))
+                    or np.any(
+                        stuck
+                        & (np.abs(tau_end - self._tau_load - load_rate * self.dt_s) > m.coulomb_Nm)
+                    )
                 )
             )
         if not done:
-            th, om, tau_int = self._substeps(ref0, v_ref)
+            th, om, tau_int = self._substeps(ref0, v_ref, load_rate)
         self._theta, self._omega = th, om
         if self._int_s >= m.torque_average_s * (1 - 1e-9):  # a full window: start the next
             self._tau_int, self._int_s = np.zeros_like(th), 0.0
@@ -404,11 +427,12 @@ class SimRobot(RobotBackend):
         return np.asarray(m.kp_Nm_per_rad * (i_ref - i_th) - m.kd_Nm_s_per_rad * i_om)
 
     def _substeps(
-        self, ref0: FloatArray, v_ref: FloatArray
+        self, ref0: FloatArray, v_ref: FloatArray, load_rate: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """One step in dt/16 pieces, each exact for its own regime (linear or saturated,
         sliding or stuck); a motor whose velocity crosses zero in a piece stops there.
-        θ_ref = ref0 + v_ref·t over the step. Returns θ, ω and ∫τ_m dt over the step."""
+        θ_ref = ref0 + v_ref·t and the load τ_load + load_rate·t over the step. Returns θ, ω
+        and ∫τ_m dt over the step."""
         m = self.motor
         kp, kd, J = m.kp_Nm_per_rad, m.kd_Nm_s_per_rad, m.inertia_kg_m2
         th, om = self._theta, self._omega
@@ -416,16 +440,19 @@ class SimRobot(RobotBackend):
         Ps, Gs = self._Phi_s, self._Gam_s
         h = self.dt_s / self._sub
         tau_int = np.zeros_like(th)
+        load0 = self._tau_load
+        u1 = (kp * v_ref - load_rate) / J
         for k in range(self._sub):
             ref = ref0 + v_ref * (k * h)
+            load = load0 + load_rate * (k * h)
+            self._tau_load = load  # the friction regime's net torque
             tau_pd = kp * (ref - th) - kd * om
             sat = np.abs(tau_pd) > m.torque_limit_Nm
             tau = np.clip(tau_pd, -m.torque_limit_Nm, m.torque_limit_Nm)
             s, stuck = self._friction_regime(tau_pd, om)
             fr = m.coulomb_Nm * s
-            u_l = (kp * ref - self._tau_load - fr) / J
-            u1 = kp * v_ref / J
-            u_s = (tau - self._tau_load - fr) / J
+            u_l = (kp * ref - load - fr) / J
+            u_s = (tau - load - load_rate * (0.5 * h) - fr) / J
             th_l = Pl[0, 0] * th + Pl[0, 1] * om + Gl[0] * u_l + G1l[0] * u1
             om_l = Pl[1, 0] * th + Pl[1, 1] * om + Gl[1] * u_l + G1l[1] * u1
             th_s = th + Ps[0, 1] * om + Gs[0] * u_s
@@ -437,6 +464,7 @@ class SimRobot(RobotBackend):
             crossed = (s != 0) & (np.sign(om_n) != s) & (m.coulomb_Nm > 0)
             om_n = np.where(crossed, 0.0, om_n)
             th, om = np.where(stuck, th, th_n), np.where(stuck, 0.0, om_n)
+        self._tau_load = load0
         return th, om, tau_int
 
 
