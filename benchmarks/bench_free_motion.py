@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_free_motion.py [--plants quasistatic,cosserat,kinematic]
         [--speeds 1,3] [--drive both|off|on] [--units 1,2,3] [--json out.json]
+    .venv/bin/python benchmarks/bench_free_motion.py --onset     # 5 N·mm detection delay
 
 Per unit (1…N, the others straight) the script master steps the target as the live view's
 buttons do (a step of the target; the loop's rate limit then moves at full speed at once):
@@ -108,7 +109,7 @@ def run(plant: str, speed_factor: float, drive: bool, units: list[int]) -> dict[
     cfg = LoopConfig(safety=safety)
     native = "drive_model" in {f.name for f in dataclasses.fields(LoopConfig)}
     if native:
-        cfg = dataclasses.replace(cfg, drive_model=drive)  # type: ignore[call-arg]
+        cfg = dataclasses.replace(cfg, drive_model=drive)
     text, duration = sweep_script(units, speed)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "sweep.csv"
@@ -142,6 +143,56 @@ def run(plant: str, speed_factor: float, drive: bool, units: list[int]) -> dict[
     }
 
 
+def onset_delay(drive: bool, torque_Nmm: float = 5.0, unit: int = 3) -> dict[str, Any]:
+    """Detection delay of a contact-like ΔM step of ``torque_Nmm`` on ``unit`` at rest.
+
+    The kinematic plant's ΔM injection on the straight robot (where that plant agrees with
+    the loop's reading), 0.5 s after the start; the delay is to the first tick that reports
+    the unit (after the estimator's debounce).
+    """
+    cfg = LoopConfig()
+    native = "drive_model" in {f.name for f in dataclasses.fields(LoopConfig)}
+    if native:
+        cfg = dataclasses.replace(cfg, drive_model=drive)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "hold.csv"
+        path.write_text("t_s,mode,unit,alpha_deg,beta_deg,clutch,estop\n0,joint,1,0,0,1,0\n")
+        s = build_sim_system(
+            scene="free", plant="kinematic", master="script", script=path, realtime=False,
+            config=cfg,
+        )  # fmt: skip
+        try:
+            rt = s.runtime
+            if drive and not native:
+                rt.estimator = EmulatedDriveModel(rt)
+            rt.run_for(0.5)
+            before = sum(rt.summary()["contact_ticks_per_unit"].values())
+            dM = np.zeros((s.robot.n_units, 2))
+            dM[unit - 1, 1] = torque_Nmm * 1e-3
+            t0 = rt.clock()
+            s.backend.plant.set_delta_M(dM)
+            seen: list[float] = []
+
+            def probe() -> bool:
+                try:
+                    snap = rt.snapshot()
+                except RuntimeError:
+                    return False
+                if snap.t_s > t0 and snap.estimate.contact_unit == unit and not seen:
+                    seen.append(snap.t_s)
+                return False
+
+            rt.run_for(0.1, until=probe)
+        finally:
+            s.close()
+    return {
+        "drive_model": ("on" if native else "emulated") if drive else "off",
+        "torque_Nmm": torque_Nmm,
+        "false_contact_ticks_before": before,
+        "delay_ms": None if not seen else 1e3 * (seen[0] - t0),
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plants", default="quasistatic,cosserat,kinematic")
@@ -149,9 +200,14 @@ def main() -> None:
     ap.add_argument("--drive", choices=["both", "off", "on"], default="both")
     ap.add_argument("--units", default="1,2,3")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--onset", action="store_true", help="only the 5 N·mm onset delay")
     args = ap.parse_args()
     units = [int(u) for u in args.units.split(",")]
     drives = {"both": [False, True], "off": [False], "on": [True]}[args.drive]
+    if args.onset:
+        for d in drives:
+            print(json.dumps(onset_delay(d)), flush=True)
+        return
     results = []
     print(
         f"{'plant':12s} {'speed':>6s} {'drive':>9s} {'ticks':>7s} {'false %':>8s} "
