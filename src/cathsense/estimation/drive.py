@@ -38,7 +38,7 @@ Choices (tested in tests/estimation/test_drive.py):
   repeated time (Δt = 0) cannot be differenced: the new torque is read with the last
   sample's drive torque. After a gap longer than ``max_gap_s`` (or time running back) the
   differences restart and the speed is taken as unknown for that sample (the whole
-  Coulomb interval, and the last sample's uncertainty on top).
+  Coulomb interval, or the last sample's uncertainty if that is larger).
 
     obs = DriveObserver(DriveParams.from_robot(robot), robot.actuation)
     r = obs.update(t_s, position_rad, torque_Nm)      # (N, 3) arrays
@@ -318,8 +318,8 @@ class DriveObserver:
                 s_a = 4.58 * s_th / dt**2
                 var = var + (p.viscous_Nm_s_per_rad * s_w) ** 2 + (p.inertia_kg_m2 * s_a) ** 2
         else:
-            # speed unknown: keep the last good sample's motion terms
-            var = var + (self._last.model_std_N / self._c) ** 2
+            # speed unknown: at least the last sample's uncertainty (its motion terms)
+            var = np.maximum(var, (self._last.model_std_N / self._c) ** 2)
         if keep > 0:  # a low-pass of white reading noise shrinks its variance
             shrink = (1.0 - keep) / (1.0 + keep)
             noise = cfg.tension_noise_N * math.sqrt(shrink)
