@@ -372,7 +372,10 @@ class SimRobot(RobotBackend):
                     np.any((s != 0) & (np.sign(om) != s))
                     or np.any(
                         stuck
-                        & (np.abs(tau_end - self._tau_load - load_rate * self.dt_s) > m.coulomb_Nm)
+                        & (
+                            np.abs(tau_end - self._tau_load - load_rate * self.dt_s)
+                            > m.coulomb_Nm * (1 + 1e-6)
+                        )
                     )
                 )
             )
