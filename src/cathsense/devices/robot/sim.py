@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
 
+from cathsense.devices.robot._sim_kernel import fast_step
 from cathsense.devices.robot.base import (
     FloatArray,
     MotorState,
@@ -198,6 +199,17 @@ class SimRobot(RobotBackend):
         )
         A_sat = np.array([[0.0, 1.0], [0.0, -m.damping_Nm_s / J]])
         self._Phi, self._Gam, self._Gam1, self._Int = _zoh(A_lin, self.dt_s)
+        # the fast step's coefficients (the compiled kernel: the step runs every 0.5 ms)
+        self._fast = np.array(
+            [
+                float(x)
+                for x in (
+                *self._Phi[0], self._Gam[0], self._Gam1[0],
+                *self._Phi[1], self._Gam[1], self._Gam1[1],
+                *self._Int[0], *self._Int[1],
+                )
+            ]
+        )  # fmt: skip
         # Steps with a regime change (saturation, reversal, rest) are split so the switch
         # is found within dt/16.
         self._sub = 16
@@ -352,33 +364,20 @@ class SimRobot(RobotBackend):
         kp, kd, J = m.kp_Nm_per_rad, m.kd_Nm_s_per_rad, m.inertia_kg_m2
         v_ref = (ref - ref0) / self.dt_s
         th0, om0 = self._theta, self._omega
-        tau_pd = kp * (ref0 - th0) - kd * om0
-        s, stuck = self._friction_regime(tau_pd, om0)
-        th, om, tau_int = th0, om0, np.zeros_like(th0)
-        done = False
-        if np.abs(tau_pd).max() <= m.torque_limit_Nm:
-            u0 = (kp * ref0 - self._tau_load - m.coulomb_Nm * s) / J
-            u1 = (kp * v_ref - load_rate) / J
-            P, G, G1 = self._Phi, self._Gam, self._Gam1
-            th = np.where(stuck, th0, P[0, 0] * th0 + P[0, 1] * om0 + G[0] * u0 + G1[0] * u1)
-            om = np.where(stuck, 0.0, P[1, 0] * th0 + P[1, 1] * om0 + G[1] * u0 + G1[1] * u1)
-            tau_int = self._pd_integral(self._Int, th0, om0, u0, u1, ref0, v_ref, stuck, self.dt_s)
-            tau_end = kp * (ref - th) - kd * om
-            # exact unless a motor left the linear range, reversed or stopped, or a stuck
-            # one was pulled loose by the ramp, mid-step
-            done = bool(np.abs(tau_end).max() <= m.torque_limit_Nm) and not (
-                m.coulomb_Nm > 0
-                and (
-                    np.any((s != 0) & (np.sign(om) != s))
-                    or np.any(
-                        stuck
-                        & (
-                            np.abs(tau_end - self._tau_load - load_rate * self.dt_s)
-                            > m.coulomb_Nm * (1 + 1e-6)
-                        )
-                    )
-                )
-            )
+        shape = th0.shape
+        flat: list[FloatArray] = [np.empty(th0.size) for _ in range(3)]
+        done = fast_step(
+            np.ascontiguousarray(th0, dtype=np.float64).ravel(),
+            np.ascontiguousarray(om0, dtype=np.float64).ravel(),
+            np.ascontiguousarray(ref0, dtype=np.float64).ravel(),
+            np.ascontiguousarray(ref, dtype=np.float64).ravel(),
+            np.ascontiguousarray(self._tau_load, dtype=np.float64).ravel(),
+            np.ascontiguousarray(load_rate, dtype=np.float64).ravel(),
+            self._fast, kp, kd, J, m.coulomb_Nm, m.torque_limit_Nm, self.dt_s, *flat,
+        )  # fmt: skip
+        # exact unless a motor saturated, reversed or stopped, or a stuck one was pulled
+        # loose by the ramp, mid-step: then in pieces
+        th, om, tau_int = (x.reshape(shape) for x in flat)
         if not done:
             th, om, tau_int = self._substeps(ref0, v_ref, load_rate)
         self._theta, self._omega = th, om
