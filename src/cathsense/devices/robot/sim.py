@@ -1,25 +1,36 @@
 """The ``sim`` robot backend: position-controlled motors over a plant.
 
-Every cable motor is a rotor (inertia J, viscous damping b) under a PD position loop,
-loaded by its cable::
+Every cable motor is a rotor (inertia J, viscous damping b, Coulomb friction τ_c) under a
+PD position loop, loaded by its cable::
 
-    J·θ̈ = τ_m − b·θ̇ − τ_load,   τ_m = clip(k_p·(θ_ref − θ) − k_d·θ̇, ±τ_max),
+    J·θ̈ = τ_m − b·θ̇ − τ_c·sgn(θ̇) − τ_load,   τ_m = clip(k_p·(θ_ref − θ) − k_d·θ̇, ±τ_max),
 
-θ_ref follows the commanded set-point at most at ``max_speed_rad_s`` (the drive's
-profile generator), so set-point steps do not saturate the loop;
+θ_ref follows the commanded set-points as a cyclic-synchronous drive does: linearly
+interpolated over the interval between two commands (at most ``max_speed_rad_s``), so a
+1 kHz stream of set-points gives a smooth motion, not a staircase of 1 ms steps;
     τ_load = Actuation.torque_from_tension(T),   (T, q) = plant.tensions(θ)
 
-integrated exactly (zero-order hold of θ_ref and τ_load over each step ``dt_s``, matrix
-exponential precomputed, saturated steps with their own exact map), so any step is
-stable. The torque read-out is τ_m plus seeded Gaussian noise, quantised to
-``torque_quantum_Nm`` (a drive reporting ‰ of rated torque); at rest it equals the cable
-load, so ``tension_from_torque(read().torque_Nm)`` gives back the plant's tensions up to
-noise and the PD's steady-state error.
+integrated exactly (θ_ref a ramp, τ_load and the Coulomb torque held over each step
+``dt_s``, matrix exponentials precomputed), so any step is stable. A step in which a motor
+saturates, reverses or comes to rest is split in 16 pieces, each exact for its own regime;
+a motor at rest sticks while |τ_m − τ_load| ≤ τ_c. The torque read-out is the mean of τ_m
+since the previous read, at most over ``torque_average_s`` (a drive averages its current
+over the sync period; the integral is exact too), the position the one at the read, plus
+seeded Gaussian noise, quantised to ``torque_quantum_Nm`` (a drive reporting ‰ of rated
+torque); at rest it equals the cable load up to the Coulomb band, so
+``tension_from_torque(read().torque_Nm)`` gives back the plant's tensions up to noise,
+friction and the PD's steady-state error. In motion it also carries J·θ̈ + b·θ̇ +
+τ_c·sgn(θ̇): :mod:`cathsense.estimation.drive` takes them out.
+
+The motor parameters default to the robot description's ``drive`` (J, b, τ_c), so the
+plant and the estimator's drive model agree unless a test gives a different MotorModel.
 
 Time: with ``clock`` (default ``time.monotonic``) the model advances to the clock on
 every ``read()``/``command()``; with ``clock=None`` it advances only through
 :meth:`SimRobot.advance` (headless runs faster than real time, deterministic tests).
-The plant is evaluated every ``plant_period_s`` (a multiple of ``dt_s``) and held between.
+The plant is evaluated every ``plant_period_s`` (a multiple of ``dt_s``) and carried on
+between at the rate of its last two answers (a first-order hold: a slow plant's answer does
+not lag the motors while they move, which a held one would by up to a period).
 
     backend = SimRobot(robot, plant="kinematic", start_q=q0, clock=None)
 """
@@ -33,9 +44,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
 
+from cathsense.devices.robot._sim_kernel import fast_step
 from cathsense.devices.robot.base import (
     FloatArray,
     MotorState,
@@ -44,7 +56,7 @@ from cathsense.devices.robot.base import (
 )
 from cathsense.devices.robot.plant import Plant, make_plant
 from cathsense.kinematics import motor_angles
-from cathsense.robot import DEFAULT_ROBOT, Robot, load_robot
+from cathsense.robot import DEFAULT_ROBOT, Drive, Robot, load_robot
 
 
 @dataclass(frozen=True)
@@ -53,7 +65,10 @@ class MotorModel:
 
     The defaults give a critically damped loop (k_d + b = 2·√(k_p·J)) at
     ω_n = √(k_p/J) ≈ 7 krad/s with a steady-state error of τ_load/k_p (1 mrad at 0.1 N·m,
-    i.e. 20 N on a 5 mm drum).
+    i.e. 20 N on a 5 mm drum). coulomb_Nm: dry friction τ_c (0 here; SimRobot without a
+    MotorModel takes J, b and τ_c from the robot's ``drive``, :meth:`from_drive`).
+
+
     """
 
     inertia_kg_m2: float = 2e-6
@@ -64,25 +79,58 @@ class MotorModel:
     max_speed_rad_s: float = 10.0
     torque_noise_Nm: float = 2e-4
     torque_quantum_Nm: float = 1e-3
+    coulomb_Nm: float = 0.0
+    interpolate_s: float = 0.01
+    torque_average_s: float = 1e-3
 
     def __post_init__(self) -> None:
         for name in ("inertia_kg_m2", "kp_Nm_per_rad", "torque_limit_Nm", "max_speed_rad_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: must be > 0, got {v!r}")
-        for name in ("damping_Nm_s", "kd_Nm_s_per_rad", "torque_noise_Nm", "torque_quantum_Nm"):
+        for name in (
+            "damping_Nm_s",
+            "kd_Nm_s_per_rad",
+            "torque_noise_Nm",
+            "torque_quantum_Nm",
+            "coulomb_Nm",
+            "interpolate_s",
+            "torque_average_s",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}: must be ≥ 0, got {v!r}")
+        if self.coulomb_Nm >= self.torque_limit_Nm:
+            raise ValueError(
+                f"coulomb_Nm: must be below torque_limit_Nm = {self.torque_limit_Nm}, "
+                f"got {self.coulomb_Nm!r}"
+            )
+
+    @classmethod
+    def from_drive(cls, drive: Drive, **overrides: Any) -> MotorModel:
+        """The default motor with the description's J, b and τ_c (``overrides`` on top)."""
+        values: dict[str, Any] = {
+            "inertia_kg_m2": drive.rotor_inertia_kg_m2,
+            "damping_Nm_s": drive.viscous_Nm_s_per_rad,
+            "coulomb_Nm": drive.coulomb_Nm,
+        }
+        values.update(overrides)
+        return cls(**values)
 
 
-def _zoh(A: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
-    """Φ = e^(A·dt) and Γ = ∫₀^dt e^(A·s) ds·[0, 1]ᵀ for ẋ = A·x + [0, u]ᵀ."""
-    aug = np.zeros((3, 3))
+def _zoh(A: FloatArray, dt: float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The exact step of ẋ = A·x + [0, u₀ + u₁·t]ᵀ over dt (a constant and a ramp input).
+
+    Returns Φ = e^(A·dt) (2, 2), the responses Γ₀, Γ₁ (2,) to u₀ and u₁, and the rows
+    (2, 4) that give ∫₀^dt (θ, ω) dt from (θ₀, ω₀, u₀, u₁).
+    """
+    aug = np.zeros((6, 6))  # (θ, ω, w, y, ∫θ, ∫ω) with w = u₀ + y·t, ẏ = 0
     aug[:2, :2] = A
     aug[1, 2] = 1.0
+    aug[2, 3] = 1.0
+    aug[4, 0] = aug[5, 1] = 1.0
     E = expm(aug * dt)
-    return E[:2, :2], E[:2, 2]
+    return E[:2, :2], E[:2, 2], E[:2, 3], E[4:6, :4]
 
 
 class SimRobot(RobotBackend):
@@ -90,6 +138,7 @@ class SimRobot(RobotBackend):
 
     robot: a Robot or a robot name (default the built-in default robot).
     plant: a Plant instance, or a registered plant name (``plant_options`` go to it).
+    motor: the motors' model; default MotorModel.from_drive(robot.drive).
     start_q: (N, 2) initial joint variables; or start_motor_rad (N, 3); default straight.
     dt_s: motor integration step; plant_period_s: plant evaluation period (≥ dt_s).
     seed: seeds the torque noise.
@@ -122,7 +171,7 @@ class SimRobot(RobotBackend):
             raise ValueError(
                 f"plant: built for {self.plant.robot.n_units} units, robot has {self.n_units}"
             )
-        self.motor = motor or MotorModel()
+        self.motor = motor or MotorModel.from_drive(self.robot.drive)
         if not (math.isfinite(dt_s) and dt_s > 0):
             raise ValueError(f"dt_s: must be > 0, got {dt_s!r}")
         self.dt_s = float(dt_s)
@@ -149,11 +198,27 @@ class SimRobot(RobotBackend):
             [[0.0, 1.0], [-m.kp_Nm_per_rad / J, -(m.kd_Nm_s_per_rad + m.damping_Nm_s) / J]]
         )
         A_sat = np.array([[0.0, 1.0], [0.0, -m.damping_Nm_s / J]])
-        self._Phi, self._Gam = _zoh(A_lin, self.dt_s)
-        # Saturated steps are split so the switch back to linear is found within dt/16.
+        self._Phi, self._Gam, self._Gam1, self._Int = _zoh(A_lin, self.dt_s)
+        # the fast step's coefficients (the compiled kernel: the step runs every 0.5 ms)
+        self._fast = np.array(
+            [
+                float(x)
+                for x in (
+                *self._Phi[0], self._Gam[0], self._Gam1[0],
+                *self._Phi[1], self._Gam[1], self._Gam1[1],
+                *self._Int[0], *self._Int[1],
+                )
+            ]
+        )  # fmt: skip
+        # Steps with a regime change (saturation, reversal, rest) are split so the switch
+        # is found within dt/16.
         self._sub = 16
-        self._Phi_l16, self._Gam_l16 = _zoh(A_lin, self.dt_s / self._sub)
-        self._Phi_s, self._Gam_s = _zoh(A_sat, self.dt_s / self._sub)
+        h = self.dt_s / self._sub
+        self._Phi_l16, self._Gam_l16, self._Gam1_l16, self._Int_l16 = _zoh(A_lin, h)
+        self._Phi_s, self._Gam_s, _, _ = _zoh(A_sat, h)
+        self._rate = np.full_like(theta0, m.max_speed_rad_s)  # θ_ref's interpolation speed
+        self._t_cmd = -math.inf
+        self._ramp = False  # the set-points come as a stream: θ_ref ramps within a step
         self._theta = theta0.copy()
         self._omega = np.zeros_like(theta0)
         self._ref = theta0.copy()  # commanded set-point
@@ -164,6 +229,11 @@ class SimRobot(RobotBackend):
         self._T, self._q = self.plant.tensions(self._theta.copy())
         self._tau_load = np.asarray(self.robot.actuation.torque_from_tension(self._T))
         self._tau_m = self._tau_load.copy()  # start in equilibrium
+        self._load_base = self._tau_load.copy()  # the plant's last answer, as motor torque
+        self._load_rate = np.zeros_like(theta0)  # and its rate (first-order hold)
+        self._load_since = 0
+        self._tau_int = np.zeros_like(theta0)  # ∫τ_m dt since the last read
+        self._int_s = 0.0
         self._held = True
         self._fault: str | None = None
         self._profiling = False  # θ_ref still on its way to the set-point
@@ -186,7 +256,16 @@ class SimRobot(RobotBackend):
     def _command(self, motor_rad: FloatArray) -> None:
         self._sync_clock()
         if not self._held:
+            # a stream of set-points is interpolated over the interval since the previous
+            # command (a CSP drive); a lone one is a step (the profile generator's speed)
+            elapsed = self._t - self._t_cmd
+            self._ramp = elapsed <= self.motor.interpolate_s
+            period = max(elapsed, self.dt_s) if self._ramp else self.dt_s
+            self._t_cmd = self._t
             self._ref = motor_rad.copy()
+            self._rate = np.minimum(
+                np.abs(self._ref - self._ref_p) / period, self.motor.max_speed_rad_s
+            )
             self._profiling = True
 
     def _hold(self, reason: str | None) -> None:
@@ -203,6 +282,10 @@ class SimRobot(RobotBackend):
         self._require_open()
         self._sync_clock()
         m = self.motor
+        if self._int_s > 0:  # the mean drive torque since the previous read
+            self._tau_m = self._tau_int / self._int_s
+            self._tau_int = np.zeros_like(self._tau_int)
+            self._int_s = 0.0
         tau = self._tau_m
         if m.torque_noise_Nm > 0:
             tau = tau + self._rng.normal(0.0, m.torque_noise_Nm, tau.shape)
@@ -231,6 +314,13 @@ class SimRobot(RobotBackend):
         """The plant's last answer: (tensions_N (N, 3), q (N, 2)) — ground truth."""
         return self._T.copy(), self._q.copy()
 
+    @property
+    def load_tension_N(self) -> FloatArray:
+        """The cable tensions (N, 3) the motors are loaded with now: the plant's last
+        answer carried on at its rate (first-order hold) — ground truth for the read-out."""
+        tau = self._load_base + self._load_rate * (self._load_since * self.dt_s)
+        return np.asarray(self.robot.actuation.tension_from_torque(tau))
+
     def advance(self, duration_s: float) -> None:
         """Advance the model by ``duration_s`` (whole steps; the remainder carries over)."""
         if not (math.isfinite(duration_s) and duration_s >= 0):
@@ -250,50 +340,134 @@ class SimRobot(RobotBackend):
         m = self.motor
         if self._steps % self._plant_every == 0:
             self._T, self._q = self.plant.tensions(self._theta.copy())
-            self._tau_load = np.asarray(self.robot.actuation.torque_from_tension(self._T))
-        J = m.inertia_kg_m2
+            new = np.asarray(self.robot.actuation.torque_from_tension(self._T))
+            # first-order hold: the load goes on changing as the last two answers did, so a
+            # plant slower than the motors does not lag them (a zero-order hold would)
+            period = self._plant_every * self.dt_s
+            self._load_rate = (new - self._load_base) / period if self._steps else 0 * new
+            self._load_base, self._load_since = new, 0
+        load_rate = self._load_rate
+        self._tau_load = self._load_base + load_rate * (self._load_since * self.dt_s)
+        self._load_since += 1
+        ref0 = self._ref_p
         if self._profiling:  # once θ_ref has arrived it stays (until the next command)
-            step = m.max_speed_rad_s * self.dt_s
+            step = np.maximum(self._rate * self.dt_s, 1e-15)
             d = self._ref - self._ref_p
-            if np.abs(d).max() <= step:
+            if np.all(np.abs(d) <= step * (1 + 1e-9)):
                 self._ref_p = self._ref.copy()
                 self._profiling = False
             else:
                 self._ref_p = self._ref_p + np.clip(d, -step, step)
-        ref = self._ref_p
-        tau_pd = m.kp_Nm_per_rad * (ref - self._theta) - m.kd_Nm_s_per_rad * self._omega
-        if np.abs(tau_pd).max() <= m.torque_limit_Nm:
-            u = (m.kp_Nm_per_rad * ref - self._tau_load) / J
-            P, G = self._Phi, self._Gam
-            th = P[0, 0] * self._theta + P[0, 1] * self._omega + G[0] * u
-            om = P[1, 0] * self._theta + P[1, 1] * self._omega + G[1] * u
-            self._tau_m = tau_pd
-        else:
-            th, om, self._tau_m = self._saturated_step(ref)
+        ref = self._ref_p  # θ_ref ramps from ref0 to ref over the step
+        if not self._ramp:  # a step: the profile generator's jumps, held over each step
+            ref0 = ref
+        kp, kd, J = m.kp_Nm_per_rad, m.kd_Nm_s_per_rad, m.inertia_kg_m2
+        v_ref = (ref - ref0) / self.dt_s
+        th0, om0 = self._theta, self._omega
+        shape = th0.shape
+        flat: list[FloatArray] = [np.empty(th0.size) for _ in range(3)]
+        done = fast_step(
+            np.ascontiguousarray(th0, dtype=np.float64).ravel(),
+            np.ascontiguousarray(om0, dtype=np.float64).ravel(),
+            np.ascontiguousarray(ref0, dtype=np.float64).ravel(),
+            np.ascontiguousarray(ref, dtype=np.float64).ravel(),
+            np.ascontiguousarray(self._tau_load, dtype=np.float64).ravel(),
+            np.ascontiguousarray(load_rate, dtype=np.float64).ravel(),
+            self._fast, kp, kd, J, m.coulomb_Nm, m.torque_limit_Nm, self.dt_s, *flat,
+        )  # fmt: skip
+        # exact unless a motor saturated, reversed or stopped, or a stuck one was pulled
+        # loose by the ramp, mid-step: then in pieces
+        th, om, tau_int = (x.reshape(shape) for x in flat)
+        if not done:
+            th, om, tau_int = self._substeps(ref0, v_ref, load_rate)
         self._theta, self._omega = th, om
+        if self._int_s >= m.torque_average_s * (1 - 1e-9):  # a full window: start the next
+            self._tau_int, self._int_s = np.zeros_like(th), 0.0
+        self._tau_int = self._tau_int + tau_int
+        self._int_s += self.dt_s
         self._steps += 1
         self._t += self.dt_s
 
-    def _saturated_step(self, ref: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """One step in dt/16 pieces, each exact for its own (linear or saturated) regime."""
+    def _friction_regime(
+        self, tau_drive: FloatArray, omega: FloatArray
+    ) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """Sign of the Coulomb torque's motion (N, 3) and the motors that stick (N, 3).
+
+        A moving motor's friction opposes ω; a motor at rest sticks while the net torque
+        lies within ±τ_c, else it breaks away in the net torque's direction.
+        """
         m = self.motor
-        J = m.inertia_kg_m2
+        tau = np.clip(tau_drive, -m.torque_limit_Nm, m.torque_limit_Nm)
+        net = tau - self._tau_load
+        # a creep below 1 nrad/s is rest (a critically damped approach never reaches zero)
+        rest = np.abs(omega) <= 1e-9
+        # (with the band's edge: a sliding approach ends on it)
+        stuck = rest & (np.abs(net) <= m.coulomb_Nm * (1 + 1e-6)) & (m.coulomb_Nm > 0)
+        s = np.where(rest, np.where(stuck, 0.0, np.sign(net)), np.sign(omega))
+        return s, stuck
+
+    def _pd_integral(
+        self,
+        rows: FloatArray,
+        th0: FloatArray,
+        om0: FloatArray,
+        u0: FloatArray,
+        u1: FloatArray,
+        ref0: FloatArray,
+        v_ref: FloatArray,
+        stuck: NDArray[np.bool_],
+        h: float,
+    ) -> FloatArray:
+        """∫ τ_pd dt over a linear (unsaturated) piece of length h, exact; stuck motors
+        keep θ₀ and ω = 0."""
+        m = self.motor
+        i_th = rows[0, 0] * th0 + rows[0, 1] * om0 + rows[0, 2] * u0 + rows[0, 3] * u1
+        i_om = rows[1, 0] * th0 + rows[1, 1] * om0 + rows[1, 2] * u0 + rows[1, 3] * u1
+        i_th = np.where(stuck, th0 * h, i_th)
+        i_om = np.where(stuck, 0.0, i_om)
+        i_ref = ref0 * h + 0.5 * v_ref * h * h
+        return np.asarray(m.kp_Nm_per_rad * (i_ref - i_th) - m.kd_Nm_s_per_rad * i_om)
+
+    def _substeps(
+        self, ref0: FloatArray, v_ref: FloatArray, load_rate: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """One step in dt/16 pieces, each exact for its own regime (linear or saturated,
+        sliding or stuck); a motor whose velocity crosses zero in a piece stops there.
+        θ_ref = ref0 + v_ref·t and the load τ_load + load_rate·t over the step. Returns θ, ω
+        and ∫τ_m dt over the step."""
+        m = self.motor
+        kp, kd, J = m.kp_Nm_per_rad, m.kd_Nm_s_per_rad, m.inertia_kg_m2
         th, om = self._theta, self._omega
-        tau_sum = np.zeros_like(th)
-        Pl, Gl, Ps, Gs = self._Phi_l16, self._Gam_l16, self._Phi_s, self._Gam_s
-        for _ in range(self._sub):
-            tau_pd = m.kp_Nm_per_rad * (ref - th) - m.kd_Nm_s_per_rad * om
+        Pl, Gl, G1l = self._Phi_l16, self._Gam_l16, self._Gam1_l16
+        Ps, Gs = self._Phi_s, self._Gam_s
+        h = self.dt_s / self._sub
+        tau_int = np.zeros_like(th)
+        load0 = self._tau_load
+        u1 = (kp * v_ref - load_rate) / J
+        for k in range(self._sub):
+            ref = ref0 + v_ref * (k * h)
+            load = load0 + load_rate * (k * h)
+            self._tau_load = load  # the friction regime's net torque
+            tau_pd = kp * (ref - th) - kd * om
             sat = np.abs(tau_pd) > m.torque_limit_Nm
             tau = np.clip(tau_pd, -m.torque_limit_Nm, m.torque_limit_Nm)
-            u_l = (m.kp_Nm_per_rad * ref - self._tau_load) / J
-            u_s = (tau - self._tau_load) / J
-            th_l = Pl[0, 0] * th + Pl[0, 1] * om + Gl[0] * u_l
-            om_l = Pl[1, 0] * th + Pl[1, 1] * om + Gl[1] * u_l
+            s, stuck = self._friction_regime(tau_pd, om)
+            fr = m.coulomb_Nm * s
+            u_l = (kp * ref - load - fr) / J
+            u_s = (tau - load - load_rate * (0.5 * h) - fr) / J
+            th_l = Pl[0, 0] * th + Pl[0, 1] * om + Gl[0] * u_l + G1l[0] * u1
+            om_l = Pl[1, 0] * th + Pl[1, 1] * om + Gl[1] * u_l + G1l[1] * u1
             th_s = th + Ps[0, 1] * om + Gs[0] * u_s
             om_s = Ps[1, 1] * om + Gs[1] * u_s
-            th, om = np.where(sat, th_s, th_l), np.where(sat, om_s, om_l)
-            tau_sum += tau
-        return th, om, tau_sum / self._sub
+            th_n, om_n = np.where(sat, th_s, th_l), np.where(sat, om_s, om_l)
+            i_lin = self._pd_integral(self._Int_l16, th, om, u_l, u1, ref, v_ref, stuck, h)
+            tau_int = tau_int + np.where(sat, tau * h, i_lin)
+            # friction only decelerates: a sign change of ω ends the slide (stick check next)
+            crossed = (s != 0) & (np.sign(om_n) != s) & (m.coulomb_Nm > 0)
+            om_n = np.where(crossed, 0.0, om_n)
+            th, om = np.where(stuck, th, th_n), np.where(stuck, 0.0, om_n)
+        self._tau_load = load0
+        return th, om, tau_int
 
 
 __all__ = ["MotorModel", "SimRobot"]
