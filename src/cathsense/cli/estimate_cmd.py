@@ -27,6 +27,7 @@ from cathsense.estimation.calibration import (
 from cathsense.estimation.friction import FrictionCompensation
 from cathsense.estimation.logcsv import EstimatorInput, format_output, parse_input
 from cathsense.estimation.rod_stream import StreamRefiner
+from cathsense.render.policy import append_render_columns
 from cathsense.robot import Robot
 
 FloatArray = NDArray[np.float64]
@@ -177,7 +178,7 @@ def estimate(
     else:
         result = estimate_batch(est, data.t_s, data.q, data.tensions)
     try:
-        out_path.write_text(format_output(result), encoding="utf-8")
+        out_path.write_text(append_render_columns(format_output(result), result), encoding="utf-8")
     except OSError as exc:
         raise CLIError(f"{out_path}: cannot write: {exc}") from None
     summary: dict[str, Any] = {

@@ -27,6 +27,22 @@ goes to the next unit of the policy's order not yet shown in this cycle: "larges
 (largest |M| first), "distal" (highest unit number first), or "selected" (only
 ``selected_unit``). A unit that stays the only one continues without a new cue.
 
+Contact presence is always felt (``presence``, on by default). While the estimator
+reports a contact — a unit is passed with ``significant`` — the unit's rendering puts at
+least the level threshold + ``presence_margin_Nmm`` (the motor's calibrated detection
+threshold plus a margin, N·mm) on the motor of the torque's direction: the dominant
+axis a = argmax |M_a| and the motor of its sign. A component already above that level is
+rendered as it is; the other axes as the mapping says. Where the torque is tiny
+(|M| < ``PRESENCE_TINY_Nm``, its direction is numerical noise) the last direction shown
+is kept, and before any direction was known the palm centre (+x) is used. The unit-identity
+cue's pulses get the same floor (at cue amplitude); the cue's pauses stay off (each at most
+max(cue_off_s, cue_gap_s), only at the start of a slot) so that its pulses stay countable.
+When the estimator releases the contact (no significant unit) the command is all-off on
+that same sample: the glove is off one sample after the release (≤ 1 ms at 1 kHz, far
+within the 20 ms budget; the actuator's own spin-down, ``latency_s``, comes on top).
+The floor is why a light contact that the torque would render below threshold still
+says "contact": the glove never says "free" while the estimator reports a contact.
+
 Safety: any non-finite torque in a sample renders all-off and resets the state
 (it is treated as no contact); GloveCommand refuses non-finite values outright.
 """
@@ -48,6 +64,8 @@ FloatArray = NDArray[np.float64]
 Policy = Literal["largest", "distal", "selected"]
 POLICIES: tuple[str, ...] = ("largest", "distal", "selected")
 MAX_SMOOTHING_DELAY_S = 0.005
+#: below this |M| (N·m) the torque's direction is not used for the presence floor
+PRESENCE_TINY_Nm = 1e-9
 
 
 @dataclass(frozen=True)
@@ -159,7 +177,9 @@ class RenderSettings:
     k_Hz_per_Nmm: the article's k in f = k·|M|; saturation_Nmm: |M| above which the drive
     is at full scale; coding: None = the profile's default; smoothing_tau_s: low-pass
     time constant (≤ 5 ms); dwell_s: how long one unit is rendered before the next;
-    cue_on_s / cue_off_s / cue_gap_s: unit-cue pulse, pause and pause before the torque.
+    cue_on_s / cue_off_s / cue_gap_s: unit-cue pulse, pause and pause before the torque;
+    presence: render at least threshold + presence_margin_Nmm (N·mm, > 0) on the motor of
+    the torque's direction while a unit is in contact (module docstring).
     """
 
     profile: ActuatorProfile = field(default_factory=lambda: PROFILES["voice-coil"])
@@ -175,6 +195,8 @@ class RenderSettings:
     cue_on_s: float = 0.06
     cue_off_s: float = 0.06
     cue_gap_s: float = 0.10
+    presence: bool = True
+    presence_margin_Nmm: float = 2.5
 
     def __post_init__(self) -> None:
         def finite_pos(name: str, v: float, allow_zero: bool = False) -> None:
@@ -187,6 +209,7 @@ class RenderSettings:
         finite_pos("smoothing_tau_s", self.smoothing_tau_s, allow_zero=True)
         finite_pos("dwell_s", self.dwell_s)
         finite_pos("cue_gap_s", self.cue_gap_s, allow_zero=True)
+        finite_pos("presence_margin_Nmm", self.presence_margin_Nmm)
         if self.smoothing_tau_s > MAX_SMOOTHING_DELAY_S:
             raise ValueError(
                 f"smoothing_tau_s: {self.smoothing_tau_s} s exceeds the "
@@ -281,6 +304,38 @@ def render_torque(
     return GloveCommand(tuple(freq), tuple(amp))
 
 
+def presence_level_Nmm(settings: RenderSettings, channel: int) -> float:
+    """The least |M_a| (N·mm) rendered on ``channel`` while a contact is reported."""
+    return settings.calibration.motors[channel].threshold_Nmm + settings.presence_margin_Nmm
+
+
+def presence_channel(torque_base_Nm: Sequence[float] | FloatArray, previous: int | None) -> int:
+    """The motor of the torque's direction: the dominant axis and its sign; ``previous``
+    (or channel 0, +x) where the torque is tiny (< PRESENCE_TINY_Nm)."""
+    m = [abs(float(torque_base_Nm[a])) for a in range(3)]
+    if not math.sqrt(m[0] ** 2 + m[1] ** 2 + m[2] ** 2) >= PRESENCE_TINY_Nm:
+        return 0 if previous is None else previous
+    axis = max(range(3), key=lambda a: m[a])
+    return 2 * axis if float(torque_base_Nm[axis]) > 0.0 else 2 * axis + 1
+
+
+def with_presence(
+    cmd: GloveCommand, channel: int, settings: RenderSettings, cue: bool = False
+) -> GloveCommand:
+    """``cmd`` with ``channel`` driven at least as the mapping drives the presence level.
+
+    The mapping is non-decreasing in |M_a| (frequency and amplitude), so the element-wise
+    maximum with the level's command is the mapping of max(|M_a|, level)."""
+    floor_f, floor_a = _code_motor(presence_level_Nmm(settings, channel), channel, settings, cue)
+    f, a = cmd.frequency_Hz[channel], cmd.amplitude[channel]
+    if f >= floor_f and a >= floor_a:
+        return cmd
+    freq, amp = list(cmd.frequency_Hz), list(cmd.amplitude)
+    freq[channel], amp[channel] = max(f, floor_f), max(a, floor_a)
+    freq[channel ^ 1], amp[channel ^ 1] = 0.0, 0.0  # one motor of a pair at a time
+    return GloveCommand(tuple(freq), tuple(amp))
+
+
 # --- smoothing ----------------------------------------------------------------------------
 
 
@@ -305,7 +360,8 @@ class RenderState:
     """Renderer state between samples (start with ``RenderState()``).
 
     filtered: (unit, smoothed torque N·m) per contacted unit; unit: the unit being
-    rendered; slot_start_s / cue_pulses: its slot; visited: units shown this cycle.
+    rendered; slot_start_s / cue_pulses: its slot; visited: units shown this cycle;
+    presence_channel: the motor of the last direction the presence floor used.
     """
 
     t_s: float | None = None
@@ -314,6 +370,7 @@ class RenderState:
     slot_start_s: float = 0.0
     cue_pulses: int = 0
     visited: tuple[int, ...] = ()
+    presence_channel: int | None = None
 
 
 def _order(
@@ -366,7 +423,8 @@ def step(
     else:
         eligible = list(filtered)
     if not eligible:
-        return RenderState(t_s=t_s, filtered=ftuple), ALL_OFF
+        kept = state.presence_channel
+        return RenderState(t_s=t_s, filtered=ftuple, presence_channel=kept), ALL_OFF
 
     new = replace(state, t_s=t_s, filtered=ftuple)
     current = state.unit if state.unit in filtered and state.unit in eligible else None
@@ -385,14 +443,22 @@ def step(
 
     assert new.unit is not None
     torque = filtered[new.unit]
+    channel: int | None = None
+    if settings.presence:
+        channel = presence_channel(torque, state.presence_channel)
+        new = replace(new, presence_channel=channel)
     elapsed = t_s - new.slot_start_s
+    cue = False
     if elapsed < settings.cue_duration_s(new.cue_pulses):
         period = settings.cue_on_s + settings.cue_off_s
         k = int(elapsed // period)
-        if k < new.cue_pulses and elapsed - k * period < settings.cue_on_s:
-            return new, render_torque(torque, settings, cue=True)
-        return new, ALL_OFF
-    return new, render_torque(torque, settings)
+        if not (k < new.cue_pulses and elapsed - k * period < settings.cue_on_s):
+            return new, ALL_OFF
+        cue = True
+    cmd = render_torque(torque, settings, cue=cue)
+    if channel is not None:
+        cmd = with_presence(cmd, channel, settings, cue)
+    return new, cmd
 
 
 def render_sequence(

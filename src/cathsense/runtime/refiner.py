@@ -28,6 +28,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cathsense.render.policy import render_torque as _policy_torque
+
 FloatArray = NDArray[np.float64]
 
 
@@ -66,10 +68,8 @@ def similarity(src: FloatArray, dst: FloatArray) -> tuple[FloatArray, float]:
 
 
 def render_torque(est: Any) -> FloatArray:
-    """The torque the glove renders: about o_(c−1) where observable, else the article's."""
-    if est.observable and est.torque_origin_base is not None:
-        return np.asarray(est.torque_origin_base)
-    return np.asarray(est.torque_base)
+    """The torque the glove renders (:func:`cathsense.render.policy.render_torque`)."""
+    return _policy_torque(est).torque_base_Nm
 
 
 def _worker(conn: Any, robot_source: str, tension_noise_N: float, elements: int) -> None:

@@ -1,0 +1,147 @@
+"""The one rendering policy: which torque an estimate puts on the glove or the master.
+
+Pure code, used by the runtime loop, the study and ``cathsense estimate`` alike.
+:func:`render_torque` maps a :class:`cathsense.estimation.ContactEstimate` to a
+:class:`RenderedTorque` (frame {0}, N·m) and says what kind of value it is:
+
+* ``"observable"`` — the contact is on unit c ≥ 2 and the point-force solve succeeded:
+  the torque of the contact about o_(c−1) (PHYSICS.md §4b), the quantity the study's
+  truth measures.
+* ``"bound"`` — the torque about o_(c−1) is not observable (c = 1, or no point solve):
+  twice the article's reading, 2·N̂. Why two: with the cable lengths held, a point force
+  at arc fraction σ on a straight unit reads N̂ = (σ/2)·τ, τ its torque about o_(c−1)
+  (the mean form of eq. 17: (1/L)∫₀^{σL} F·(σL − s) ds = F·σ²L/2 against τ = F·σL), and a
+  pure moment at the end disk reads N̂ = τ. So τ = (2/σ)·N̂ for a point contact: 2·N̂ is
+  the smallest torque consistent with the reading under the point-contact hypothesis —
+  exact for a contact at the end disk (σ = 1), never above the truth of a point contact,
+  and at most twice the truth of a pure moment. No finite factor bounds every point
+  contact (2/σ grows without limit as the point nears o_(c−1) for a fixed reading), so a
+  contact nearer the base is still rendered low, by 1/σ; the value is flagged as a bound,
+  not an estimate. (On a curved unit the factor σ/2 is approximate.)
+* ``"article"`` — the article's torque itself, only when asked for (``conservative=False``).
+* ``"none"`` — no contact: zero.
+
+A non-finite torque from the estimator is never passed on: it renders zero (kind
+``"none"``), as the glove's renderer would (all-off).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+TorqueKind = Literal["observable", "article", "bound", "none"]
+TORQUE_KINDS: tuple[str, ...] = ("observable", "article", "bound", "none")
+#: τ ≥ BOUND_FACTOR · N̂ for a point contact at σ ≤ 1 (module docstring)
+BOUND_FACTOR = 2.0
+
+
+@dataclass(frozen=True)
+class RenderedTorque:
+    """What the glove and the master render for one estimate.
+
+    torque_base_Nm: (3,) N·m in frame {0}, always finite; kind: see the module
+    docstring; unit: the contacted unit (1-based, 0 = none).
+    """
+
+    torque_base_Nm: FloatArray
+    kind: TorqueKind
+    unit: int
+
+    def __post_init__(self) -> None:
+        arr = np.array(self.torque_base_Nm, dtype=np.float64)
+        if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+            raise ValueError(f"torque_base_Nm: must be a finite (3,) vector (got {arr!r})")
+        if self.kind not in TORQUE_KINDS:
+            raise ValueError(f"kind: must be one of {TORQUE_KINDS} (got {self.kind!r})")
+        arr.setflags(write=False)
+        object.__setattr__(self, "torque_base_Nm", arr)
+
+    @property
+    def is_bound(self) -> bool:
+        return self.kind == "bound"
+
+
+_NONE = RenderedTorque(np.zeros(3), "none", 0)
+
+
+def render_torque_fields(
+    unit: int,
+    torque_base: Any,
+    observable: bool,
+    torque_origin_base: Any | None,
+    conservative: bool = True,
+) -> RenderedTorque:
+    """:func:`render_torque` on the fields of an estimate (for batch arrays and logs).
+
+    unit: contacted unit (1-based, 0 = none); torque_base: (3,) the article's torque in
+    {0}; observable, torque_origin_base: (3,) or None, the point solve's torque about
+    o_(c−1) in {0}.
+    """
+    c = int(unit)
+    if c <= 0:
+        return _NONE
+    if observable and torque_origin_base is not None:
+        tq = np.asarray(torque_origin_base, dtype=np.float64)
+        if tq.shape == (3,) and np.all(np.isfinite(tq)):
+            return RenderedTorque(tq, "observable", c)
+    art = np.asarray(torque_base, dtype=np.float64)
+    if art.shape != (3,) or not np.all(np.isfinite(art)):
+        return RenderedTorque(np.zeros(3), "none", c)
+    if conservative:
+        return RenderedTorque(BOUND_FACTOR * art, "bound", c)
+    return RenderedTorque(art, "article", c)
+
+
+def render_torque(est: Any, conservative: bool = True) -> RenderedTorque:
+    """The torque to render for ``est`` (a :class:`~cathsense.estimation.ContactEstimate`
+    or anything with its fields): see the module docstring."""
+    obs = bool(est.observable)
+    return render_torque_fields(
+        est.contact_unit, est.torque_base, obs, est.torque_origin_base, conservative
+    )
+
+
+def render_torques(batch: Any, conservative: bool = True) -> tuple[FloatArray, list[str]]:
+    """:func:`render_torque` over a :class:`~cathsense.estimation.BatchEstimate` of T
+    samples: torques (T, 3) N·m in {0} and their kinds (T,)."""
+    n = int(batch.t_s.shape[0])
+    out = np.zeros((n, 3))
+    kinds: list[str] = []
+    for k in range(n):
+        obs = bool(batch.observable[k])
+        r = render_torque_fields(
+            int(batch.contact_unit[k]),
+            batch.torque_base[k],
+            obs,
+            batch.torque_origin_base[k] if obs else None,
+            conservative,
+        )
+        out[k] = r.torque_base_Nm
+        kinds.append(r.kind)
+    return out, kinds
+
+
+RENDER_COLUMNS = ("torque_render_base_x_Nm", "torque_render_base_y_Nm", "torque_render_base_z_Nm")
+
+
+def append_render_columns(csv_text: str, batch: Any) -> str:
+    """The estimate CSV ``csv_text`` (one row per sample of ``batch``) with the rendered
+    torque (``torque_render_base_{x,y,z}_Nm``) and its ``torque_kind`` appended."""
+    rows = list(csv.reader(io.StringIO(csv_text)))
+    torques, kinds = render_torques(batch)
+    if len(rows) != len(kinds) + 1:
+        raise ValueError(f"csv_text: {len(rows) - 1} rows for {len(kinds)} samples")
+    out = io.StringIO()
+    w = csv.writer(out, lineterminator="\n")
+    w.writerow([*rows[0], *RENDER_COLUMNS, "torque_kind"])
+    for row, tq, kind in zip(rows[1:], torques, kinds, strict=True):
+        w.writerow([*row, *(repr(float(v)) if math.isfinite(v) else "" for v in tq), kind])
+    return out.getvalue()
