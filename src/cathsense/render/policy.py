@@ -21,6 +21,12 @@ Pure code, used by the runtime loop, the study and ``cathsense estimate`` alike.
 * ``"article"`` — the article's torque itself, only when asked for (``conservative=False``).
 * ``"none"`` — no contact: zero.
 
+**Presence on the master** (torque feedback): :func:`with_presence_floor` raises a torque
+below ``floor_Nm`` to that norm along its own direction (the last direction shown where
+it is tiny, else +x of {0}), so that while a contact is reported the master renders at
+least a perceivable torque, as the glove renders at least its threshold plus a margin
+(:mod:`cathsense.render.vibrotactile`). No contact: nothing is raised.
+
 A non-finite torque from the estimator is never passed on: it renders zero (kind
 ``"none"``), as the glove's renderer would (all-off).
 """
@@ -127,6 +133,33 @@ def render_torques(batch: Any, conservative: bool = True) -> tuple[FloatArray, l
         out[k] = r.torque_base_Nm
         kinds.append(r.kind)
     return out, kinds
+
+
+#: below this norm (N·m) a torque's direction is numerical noise
+TINY_Nm = 1e-9
+
+
+def with_presence_floor(
+    torque_base_Nm: Any, floor_Nm: float, previous_dir: Any | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """(torque (3,), its unit direction (3,)): ``torque_base_Nm`` raised to norm
+    ``floor_Nm`` (≥ 0) where below it, along its direction, or ``previous_dir`` (else +x)
+    where it is tiny (< TINY_Nm). Call it only while a contact is reported."""
+    if not (math.isfinite(floor_Nm) and floor_Nm >= 0):
+        raise ValueError(f"floor_Nm: must be finite and >= 0 (got {floor_Nm})")
+    tq = np.asarray(torque_base_Nm, dtype=np.float64)
+    if tq.shape != (3,) or not np.all(np.isfinite(tq)):
+        raise ValueError("torque_base_Nm: must be a finite (3,) vector")
+    norm = float(np.linalg.norm(tq))
+    if norm >= TINY_Nm:
+        u = tq / norm
+    elif previous_dir is not None:
+        u = np.asarray(previous_dir, dtype=np.float64)
+    else:
+        u = np.array([1.0, 0.0, 0.0])
+    if norm >= floor_Nm:
+        return tq.copy(), u
+    return floor_Nm * u, u
 
 
 RENDER_COLUMNS = ("torque_render_base_x_Nm", "torque_render_base_y_Nm", "torque_render_base_z_Nm")

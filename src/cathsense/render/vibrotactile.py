@@ -36,7 +36,8 @@ rendered as it is; the other axes as the mapping says. Where the torque is tiny
 (|M| < ``PRESENCE_TINY_Nm``, its direction is numerical noise) the last direction shown
 is kept, and before any direction was known the palm centre (+x) is used. The unit-identity
 cue's pulses get the same floor (at cue amplitude); the cue's pauses stay off (each at most
-max(cue_off_s, cue_gap_s), only at the start of a slot) so that its pulses stay countable.
+cue_off_s + cue_gap_s, 160 ms by default, only in the cue at the start of a slot) so that
+its pulses stay countable.
 When the estimator releases the contact (no significant unit) the command is all-off on
 that same sample: the glove is off one sample after the release (≤ 1 ms at 1 kHz, far
 within the 20 ms budget; the actuator's own spin-down, ``latency_s``, comes on top).

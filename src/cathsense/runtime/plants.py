@@ -44,7 +44,7 @@ from cathsense.kinematics import (
     uv_from_pulls,
 )
 from cathsense.robot import Robot
-from cathsense.runtime.scene import Scene, SceneObstacle, penetration
+from cathsense.runtime.scene import Scene, SceneObstacle, contact_loads
 from cathsense.statics import PointLoad, QuasiStaticModel
 
 if TYPE_CHECKING:
@@ -127,30 +127,7 @@ class QuasiStaticPlant:
 
     def contacts(self, q: FloatArray) -> list[PointLoad]:
         """The obstacles' point loads (0-based units, frame {0}) at joint variables q."""
-        if not self.obstacles:
-            return []
-        frames = forward(self.robot, q)
-        loads: list[PointLoad] = []
-        n_s = len(self._sig)
-        for i in range(self.robot.n_units):
-            pts = arc_points(self.robot, q, i, self._sig, frames)[:, :3, 3]
-            for ob in self.obstacles:
-                depth, _ = penetration(ob, pts, self._r_rod)
-                k = int(np.argmax(depth))
-                if depth[k] <= 0.0:
-                    continue
-                sigma = float(self._sig[k])
-                if 0 < k < n_s - 1:  # parabola through the deepest sample and its neighbours
-                    a, b, c = depth[k - 1], depth[k], depth[k + 1]
-                    den = a - 2.0 * b + c
-                    if den < 0.0:
-                        h = self._sig[1] - self._sig[0]
-                        sigma = float(np.clip(sigma + 0.5 * h * (a - c) / den, 0.0, 1.0))
-                p = arc_points(self.robot, q, i, [sigma], frames)[0, :3, 3][None]
-                d, n = penetration(ob, p, self._r_rod)
-                if d[0] > 0.0:
-                    loads.append(PointLoad(i, sigma, force=ob.point_stiffness_N_m * d[0] * n[0]))
-        return loads
+        return contact_loads(self.robot, q, self.obstacles, self._sig, self._r_rod)
 
     def _h(self, uv: FloatArray) -> tuple[FloatArray, FloatArray, list[PointLoad]]:
         """The stretch part of the fixed point: (uv shift (N, 2), tensions (N, 3), loads)."""

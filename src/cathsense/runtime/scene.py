@@ -40,9 +40,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cathsense.kinematics import arc_points
+from cathsense.kinematics import arc_points, forward
 from cathsense.robot import Robot
 from cathsense.sim.loads import CylinderWall, Plane, Sphere
+from cathsense.statics import PointLoad
 from cathsense.util.toml_lines import TomlContext, line_index, non_negative, positive, read_text
 
 FloatArray = NDArray[np.float64]
@@ -346,11 +347,56 @@ def penetration(
     return rho + rod_radius_m - s.radius, -radial / np.maximum(rho, 1e-12)[:, None]
 
 
+def contact_loads(
+    robot: Robot,
+    q: FloatArray,
+    obstacles: tuple[SceneObstacle, ...] | list[SceneObstacle],
+    sigma_grid: FloatArray,
+    rod_radius_m: float,
+    frames: FloatArray | None = None,
+) -> list[PointLoad]:
+    """The obstacles' point-penalty loads on the backbone at joint variables q (N, 2).
+
+    Per unit and obstacle: the deepest of the backbone points at ``sigma_grid`` (K,) arc
+    fractions (ascending, uniform), refined by a parabola through it and its neighbours
+    (the depth is smooth in σ), loaded with k·depth along the obstacle's push direction.
+    Units are 0-based, forces in {0}; ``frames`` (N + 1, 4, 4) from ``forward`` if given.
+    The one contact search of the quasi-static plant (runtime and study alike).
+    """
+    if not obstacles:
+        return []
+    if frames is None:
+        frames = forward(robot, q)
+    sig = np.asarray(sigma_grid, dtype=float)
+    n_s = len(sig)
+    loads: list[PointLoad] = []
+    for i in range(robot.n_units):
+        pts = arc_points(robot, q, i, sig, frames)[:, :3, 3]
+        for ob in obstacles:
+            depth, _ = penetration(ob, pts, rod_radius_m)
+            k = int(np.argmax(depth))
+            if depth[k] <= 0.0:
+                continue
+            sigma = float(sig[k])
+            if 0 < k < n_s - 1:
+                a, b, c = depth[k - 1], depth[k], depth[k + 1]
+                den = a - 2.0 * b + c
+                if den < 0.0:
+                    h = sig[1] - sig[0]
+                    sigma = float(np.clip(sigma + 0.5 * h * (a - c) / den, 0.0, 1.0))
+            p = arc_points(robot, q, i, [sigma], frames)[0, :3, 3][None]
+            d, nrm = penetration(ob, p, rod_radius_m)
+            if d[0] > 0.0:
+                loads.append(PointLoad(i, sigma, force=ob.point_stiffness_N_m * d[0] * nrm[0]))
+    return loads
+
+
 __all__ = [
     "BUILTIN_SCENES",
     "Scene",
     "SceneFileError",
     "SceneObstacle",
+    "contact_loads",
     "load_scene",
     "parse_scene",
     "penetration",

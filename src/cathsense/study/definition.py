@@ -27,6 +27,8 @@ Layout (every table except [[scenes]] is optional; defaults shown in ``docs/stud
     glove_saturation_Nmm = 100.0
     glove_threshold_Nmm = 5.0
     glove_actuator = "voice-coil"
+    glove_presence_margin_Nmm = 2.5  # while in contact: at least threshold + this on the glove
+    master_presence_Nmm = 12.5       # while in contact: at least this torque on the master
     [estimator]
     tension_noise_N = 0.05
     [[scenes]]                       # one table per trial scene
@@ -98,6 +100,8 @@ class Feedback:
     glove_saturation_Nmm: float = 100.0
     glove_threshold_Nmm: float = 5.0
     glove_actuator: str = "voice-coil"
+    glove_presence_margin_Nmm: float = 2.5
+    master_presence_Nmm: float = 12.5
 
 
 @dataclass(frozen=True)
@@ -285,7 +289,7 @@ def parse_study(
             if val not in ACTUATORS:
                 raise ctx.fail(p, f"unknown actuator {val!r} (known: {', '.join(ACTUATORS)})")
             fb_vals[key] = val
-        elif key in ("torque_gain", "glove_threshold_Nmm"):
+        elif key in ("torque_gain", "glove_threshold_Nmm", "master_presence_Nmm"):
             fb_vals[key] = ctx.number(p, val, non_negative)
         else:
             fb_vals[key] = ctx.number(p, val, positive)

@@ -43,7 +43,8 @@ from numpy.typing import NDArray
 
 from cathsense.kinematics import forward
 from cathsense.robot import Robot
-from cathsense.study.definition import Scene, StudyDefinition
+from cathsense.study.definition import StudyDefinition
+from cathsense.study.plant import runtime_scene
 from cathsense.study.runner import (
     ChecklistRefusedError,
     Experimenter,
@@ -60,33 +61,6 @@ NO_TORQUE_MASTERS = ("web", "script", "gamepad", "spacemouse")
 
 class TrialAbortedError(RuntimeError):
     """A safety trip ended the trial; nothing was recorded (the log is kept)."""
-
-
-def runtime_scene(scene: Scene, robot: Robot) -> Any:
-    """The study scene as a :class:`cathsense.runtime.scene.Scene`: the start joint
-    variables, the driven unit selected, and the sphere placed with the runtime's own
-    ``[obstacles.touch]`` (its surface ``depth_mm`` into the backbone's surface at
-    ``contact_sigma`` of the unit, pushing along ``normal_deg``)."""
-    from cathsense.runtime.scene import parse_scene
-
-    rows = ", ".join(f"[{a!r}, {b!r}]" for a, b in scene.q_deg)
-    text = (
-        f"name = {json.dumps(scene.name)}\n"
-        f'description = "study scene {scene.name}"\n'
-        "[start]\n"
-        f"q_deg = [{rows}]\n"
-        f"selected_unit = {scene.contact_unit}\n"
-        "[[obstacles]]\n"
-        'type = "sphere"\n'
-        f"radius_mm = {scene.obstacle_radius_mm!r}\n"
-        f"stiffness_N_per_mm = {scene.stiffness_N_per_mm!r}\n"
-        "[obstacles.touch]\n"
-        f"unit = {scene.contact_unit}\n"
-        f"sigma = {scene.contact_sigma!r}\n"
-        f"normal_deg = {scene.normal_deg!r}\n"
-        f"depth_mm = {scene.depth_mm!r}\n"
-    )
-    return parse_scene(text, robot, source=f"<study scene {scene.name}>")
 
 
 def loop_config(study: StudyDefinition, condition: str, rate_Hz: float, watchdog_s: float) -> Any:

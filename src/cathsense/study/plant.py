@@ -1,86 +1,81 @@
-"""The virtual environment's plant: a position-controlled robot against compliant tissue.
+"""The virtual environment's plant: the runtime's quasi-static plant and scene, shared.
 
-Interface (what the runner needs; the runtime / Cosserat plant can replace this one)::
+Interface (what the runner needs)::
 
-    plant.step(q) -> PlantOutput(tensions (N, 3) N, truth_loads list[PointLoad], in_contact)
+    plant.step(q_setpoint) -> PlantOutput(tensions (N, 3) N, truth_loads, in_contact, q)
 
-The quasi-static plant here: the motors hold the joint variables q (N, 2) rad
-(PHYSICS.md §4, Assumption 2), spherical obstacles push on the backbone with a
-penalty force k·depth along the sphere's outward normal, applied at each unit's
-deepest point, and the cables hold q against those loads with the mean-form
-tensions of :class:`cathsense.statics.QuasiStaticModel` (plus optional Gaussian
-reading noise, clipped at zero so no tension is negative). The truth is the loads
-themselves; :func:`truth_torque` gives their moment about o_(c−1) (the "true
-torque" of PHYSICS.md §4b). Frictionless contact; the backbone is treated as a
-line (its radius is absorbed in the obstacle radius).
+The study has no plant of its own: a study scene becomes a runtime scene
+(:func:`runtime_scene`: the start joint variables, the driven unit selected, the sphere
+placed with the runtime's ``[obstacles.touch]``), and :class:`RuntimePlant` drives the
+runtime's :class:`cathsense.runtime.plants.QuasiStaticPlant` the way the 1 kHz loop
+does: the set-point q becomes motor angles θ = motor_angles(q, T_free(q)) (free-space
+cable-stretch compensation); the motors hold θ, the cables stretch under the contact's
+extra tension, so a contact pushes the robot back (docs/runtime.md); the plant answers the
+tensions (plus optional Gaussian reading noise, clipped at zero) and the joint variables
+it settled at. Each study step is quasi-static (PHYSICS.md §4, Assumption 2): the plant
+is called until its joint variables settle. The contact search is the runtime's
+(:func:`cathsense.runtime.scene.contact_loads`); the truth is the loads themselves, and
+:func:`truth_torque` gives their moment about o_(c−1) (the "true torque" of PHYSICS.md §4b).
 """
 
 from __future__ import annotations
 
-import math
+import json
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import NamedTuple, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from cathsense.kinematics import arc_points, forward
+from cathsense.kinematics import arc_points, forward, motor_angles
 from cathsense.robot import Robot
 from cathsense.statics import PointLoad, QuasiStaticModel
+from cathsense.study.definition import Scene
 
 FloatArray = NDArray[np.float64]
 
 
 class PlantOutput(NamedTuple):
-    tensions: FloatArray  # (N, 3) N, what the motors read
+    tensions: FloatArray  # (N, 3) N, what the motors read (noisy)
     truth_loads: list[PointLoad]
     in_contact: bool
+    q: FloatArray  # (N, 2) rad, the joint variables the robot is at (the loop's measured q)
+    motor_rad: FloatArray  # (N, 3) the motor set-points that held it
 
 
 class Plant(Protocol):
-    """What the study runner drives: one call per control step."""
+    """What the study runner drives: one call per control step with the set-point q."""
 
     robot: Robot
 
     def step(self, q: FloatArray) -> PlantOutput: ...
 
 
-@dataclass(frozen=True)
-class SphereObstacle:
-    """Compliant sphere: centre (3,) m in frame {0}, radius m, penalty stiffness N/m."""
+def runtime_scene(scene: Scene, robot: Robot) -> Any:
+    """The study scene as a :class:`cathsense.runtime.scene.Scene`: the start joint
+    variables, the driven unit selected, and the sphere placed with the runtime's own
+    ``[obstacles.touch]`` (its surface ``depth_mm`` into the backbone's surface at
+    ``contact_sigma`` of the unit, pushing along ``normal_deg``)."""
+    from cathsense.runtime.scene import parse_scene
 
-    centre: FloatArray
-    radius: float
-    stiffness: float
-
-    def __post_init__(self) -> None:
-        c = np.asarray(self.centre, dtype=float).reshape(3)
-        object.__setattr__(self, "centre", c)
-        if not np.all(np.isfinite(c)):
-            raise ValueError("SphereObstacle.centre must be finite")
-        if not (math.isfinite(self.radius) and self.radius > 0):
-            raise ValueError(f"SphereObstacle.radius must be > 0, got {self.radius}")
-        if not (math.isfinite(self.stiffness) and self.stiffness > 0):
-            raise ValueError(f"SphereObstacle.stiffness must be > 0, got {self.stiffness}")
-
-
-def obstacle_for_contact(
-    robot: Robot,
-    q: FloatArray,
-    unit: int,
-    sigma: float,
-    normal_angle: float,
-    depth: float,
-    radius: float,
-    stiffness: float,
-) -> SphereObstacle:
-    """A sphere that penetrates ``depth`` m into the backbone at fraction ``sigma`` of
-    ``unit`` (0-based) at joint variables q (N, 2), pushing along the cross-section
-    direction at ``normal_angle`` rad from that section's x axis."""
-    pose = arc_points(robot, q, unit, [sigma])[0]
-    n = pose[:3, :3] @ np.array([math.cos(normal_angle), math.sin(normal_angle), 0.0])
-    return SphereObstacle(pose[:3, 3] - (radius - depth) * n, radius, stiffness)
+    rows = ", ".join(f"[{a!r}, {b!r}]" for a, b in scene.q_deg)
+    text = (
+        f"name = {json.dumps(scene.name)}\n"
+        f'description = "study scene {scene.name}"\n'
+        "[start]\n"
+        f"q_deg = [{rows}]\n"
+        f"selected_unit = {scene.contact_unit}\n"
+        "[[obstacles]]\n"
+        'type = "sphere"\n'
+        f"radius_mm = {scene.obstacle_radius_mm!r}\n"
+        f"stiffness_N_per_mm = {scene.stiffness_N_per_mm!r}\n"
+        "[obstacles.touch]\n"
+        f"unit = {scene.contact_unit}\n"
+        f"sigma = {scene.contact_sigma!r}\n"
+        f"normal_deg = {scene.normal_deg!r}\n"
+        f"depth_mm = {scene.depth_mm!r}\n"
+    )
+    return parse_scene(text, robot, source=f"<study scene {scene.name}>")
 
 
 def truth_torque(robot: Robot, q: FloatArray, loads: Sequence[PointLoad]) -> FloatArray:
@@ -93,70 +88,46 @@ def truth_torque(robot: Robot, q: FloatArray, loads: Sequence[PointLoad]) -> Flo
     return out
 
 
-@dataclass
-class QuasiStaticPlant:
-    """The quasi-static plant (see the module docstring).
+class RuntimePlant:
+    """The runtime's quasi-static plant driven by set-points (see the module docstring).
 
-    samples_per_unit: grid on which each unit's deepest point is searched before a
-    parabolic refinement; tension_noise_N: std of the reading noise (0 = exact);
-    rng: its generator.
+    robot; scene: a runtime scene (:func:`runtime_scene`); tension_noise_N: std of the
+    reading noise (0 = exact); rng: its generator; settle_tol_rad / max_calls: a step calls
+    the plant until q moves less than ``settle_tol_rad`` between calls (at most
+    ``max_calls``).
     """
 
-    robot: Robot
-    obstacles: Sequence[SphereObstacle]
-    tension_noise_N: float = 0.0
-    rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
-    samples_per_unit: int = 41
-
-    def __post_init__(self) -> None:
-        self._model = QuasiStaticModel(self.robot)
-        self._sig = np.linspace(0.0, 1.0, self.samples_per_unit)
-
-    def contacts(self, q: FloatArray) -> list[PointLoad]:
-        """The obstacles' loads on the backbone at joint variables q (N, 2)."""
-        frames = forward(self.robot, q)
-        loads: list[PointLoad] = []
-        for ob in self.obstacles:
-            for i in range(self.robot.n_units):
-                pts = arc_points(self.robot, q, i, self._sig, frames)[:, :3, 3]
-                depth = ob.radius - np.linalg.norm(pts - ob.centre, axis=1)
-                k = int(np.argmax(depth))
-                if depth[k] <= 0.0:
-                    continue
-                sigma = self._refine(q, frames, i, k, depth, ob)
-                p = arc_points(self.robot, q, i, [sigma], frames)[0, :3, 3]
-                r = p - ob.centre
-                dist = float(np.linalg.norm(r))
-                d = ob.radius - dist
-                if d <= 0.0 or dist == 0.0:
-                    continue
-                loads.append(PointLoad(i, sigma, force=ob.stiffness * d * r / dist))
-        return loads
-
-    def _refine(
+    def __init__(
         self,
-        q: FloatArray,
-        frames: FloatArray,
-        unit: int,
-        k: int,
-        depth: FloatArray,
-        ob: SphereObstacle,
-    ) -> float:
-        # parabola through the best grid point and its neighbours (the depth is smooth in σ)
-        sig = self._sig
-        if k == 0 or k == len(sig) - 1:
-            return float(sig[k])
-        a, b, c = depth[k - 1], depth[k], depth[k + 1]
-        den = a - 2.0 * b + c
-        if den >= 0.0:
-            return float(sig[k])
-        h = sig[1] - sig[0]
-        return float(np.clip(sig[k] + 0.5 * h * (a - c) / den, 0.0, 1.0))
+        robot: Robot,
+        scene: Any,
+        tension_noise_N: float = 0.0,
+        rng: np.random.Generator | None = None,
+        settle_tol_rad: float = 1e-6,
+        max_calls: int = 20,
+    ) -> None:
+        from cathsense.runtime.plants import QuasiStaticPlant as _RuntimeQuasiStatic
+
+        self.robot = robot
+        self.scene = scene
+        self.plant = _RuntimeQuasiStatic(robot, scene)
+        self.tension_noise_N = tension_noise_N
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.settle_tol_rad = settle_tol_rad
+        self.max_calls = max_calls
+        self._model = QuasiStaticModel(robot)
 
     def step(self, q: FloatArray) -> PlantOutput:
-        qa = np.asarray(q, dtype=float)
-        loads = self.contacts(qa)
-        T = self._model.tensions(qa, loads)
+        qs = np.asarray(q, dtype=float)
+        theta = motor_angles(self.robot, qs, self._model.tensions(qs))
+        T, q_now = self.plant.tensions(theta)
+        for _ in range(self.max_calls - 1):
+            T, q_next = self.plant.tensions(theta)
+            moved = float(np.max(np.abs(q_next - q_now)))
+            q_now = q_next
+            if moved < self.settle_tol_rad:
+                break
+        loads = self.plant.contacts(q_now)
         if self.tension_noise_N > 0.0:
             T = np.maximum(T + self.rng.normal(0.0, self.tension_noise_N, T.shape), 0.0)
-        return PlantOutput(T, loads, bool(loads))
+        return PlantOutput(T, loads, bool(loads), q_now, theta)

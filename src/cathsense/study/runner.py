@@ -7,15 +7,18 @@ stage runs ``training_trials`` unrecorded-for-analysis trials and then the
 recorded ones; after each stage the optional raw NASA-TLX is asked.
 
 A trial: the robot starts at the scene's joint variables with the driven unit in
-contact with a compliant obstacle (:mod:`cathsense.study.plant`). Each step of
-``dt_ms``: the plant gives cable tensions, the estimator turns them into a contact
-estimate, the condition renders it (glove command, or −k·N on the master), the
-operator senses that and moves the master, the master's rotation (frame {0}) is
-mapped onto the driven unit's joint variables, until the operator presses "end"
-(or ``trial_timeout_s``). Recorded: completion time, the maximum contact torque
-(truth: moment of the contact loads about o_(c−1); estimate: the rendered
-article's torque), whether the robot was truly free at "end", the tip path, and
-the trial's MCAP log. That is the simulated operator (:class:`SimTrialRunner`); a
+contact with a compliant obstacle, in the runtime's plant and scene
+(:mod:`cathsense.study.plant`). Each step of ``dt_ms``: the plant settles at the
+set-point and gives cable tensions and joint variables, the estimator turns them into a
+contact estimate, the condition renders it through the one rendering policy
+(:func:`cathsense.render.policy.render_torque`; glove command with the presence floor,
+or −k·N on the master with its presence floor, :func:`master_torque`), the operator
+senses that and moves the master, the master's rotation (frame {0}) is mapped onto the
+driven unit's set-point, until the operator presses "end" (or ``trial_timeout_s``).
+Recorded: completion time, the maximum contact torque (truth: moment of the contact
+loads about o_(c−1); estimate: the rendered torque), whether the robot was truly free at
+"end", the tip path, the fraction of steps with the condition's channel on, and the
+trial's MCAP log. That is the simulated operator (:class:`SimTrialRunner`); a
 person at the master runs the trial in the runtime (:mod:`cathsense.study.human`).
 
 Resume: the plan of every stage is a pure function of (definition, subject), and
@@ -40,7 +43,7 @@ from numpy.typing import NDArray
 from cathsense.devices.master.base import MasterInput
 from cathsense.estimation import ContactEstimator, EstimatorConfig
 from cathsense.io.recording import estimate_payload
-from cathsense.kinematics import arc_points, forward, motor_angles, q_from_uv, uv_from_q
+from cathsense.kinematics import arc_points, forward, q_from_uv, uv_from_q
 from cathsense.render import (
     ALL_OFF,
     Calibration,
@@ -53,10 +56,11 @@ from cathsense.render import (
     step,
     torque_feedback,
 )
+from cathsense.render.policy import render_torque, with_presence_floor
 from cathsense.robot import Robot
 from cathsense.study.definition import Scene, StudyDefinition
 from cathsense.study.operator import Cue, Operator
-from cathsense.study.plant import Plant, QuasiStaticPlant, obstacle_for_contact, truth_torque
+from cathsense.study.plant import Plant, RuntimePlant, runtime_scene, truth_torque
 from cathsense.study.store import StudyStore, trial_recorder
 
 FloatArray = NDArray[np.float64]
@@ -132,7 +136,24 @@ def render_settings(study: StudyDefinition) -> RenderSettings:
         calibration=cal,
         k_Hz_per_Nmm=fb.glove_k_Hz_per_Nmm,
         saturation_Nmm=fb.glove_saturation_Nmm,
+        presence_margin_Nmm=fb.glove_presence_margin_Nmm,
     )
+
+
+def master_torque(
+    study: StudyDefinition, rendered_Nm: FloatArray, in_contact: bool, previous_dir: Any
+) -> tuple[FloatArray, Any]:
+    """The torque condition's −k·N on the master (N·m, (3,)) for the rendered torque
+    N (3,) in {0}, with the presence floor ``master_presence_Nmm`` while in contact;
+    returns it and the direction the floor used (pass it back next step)."""
+    fb = study.feedback
+    n_c = np.zeros(3)
+    if in_contact:
+        n_c, previous_dir = with_presence_floor(
+            rendered_Nm, fb.master_presence_Nmm * 1e-3 / max(fb.torque_gain, 1e-12), previous_dir
+        )
+    wrench = torque_feedback(n_c, fb.torque_gain, fb.master_max_torque_Nmm * 1e-3)
+    return np.asarray(wrench.torque_Nm, dtype=float), previous_dir
 
 
 def open_glove() -> Any:
@@ -196,11 +217,10 @@ def _log_step(
     log: Any,
     robot: Robot,
     t: float,
-    q: FloatArray,
-    frames: FloatArray,
     out: Any,
     truth_tq: FloatArray,
     est: Any,
+    rendered_Nm: FloatArray,
     glove_cmd: GloveCommand | None,
     master_tau: FloatArray | None,
     action: Any,
@@ -210,13 +230,15 @@ def _log_step(
     estimate, glove or master feedback) plus ``/truth`` and ``/operator/action``."""
     if first:
         log.write("/trial/event", t, {"event": "start"})
-    log.setpoint(t, motor_angles(robot, q), q)  # the study plant holds q (Assumption 2)
+    log.setpoint(t, out.motor_rad, out.q_setpoint)
     log.tensions(t, out.tensions)
-    log.estimate(t, estimate_payload(est))
+    log.estimate(t, estimate_payload(est, rendered_Nm if est.contact_unit else None))
     if glove_cmd is not None:
         log.glove_command(t, glove_cmd)
     if master_tau is not None:
         log.master_feedback(t, np.zeros(3), master_tau)
+    q = out.q
+    frames = forward(robot, q)
     loads = out.truth_loads
     pts = np.array(
         [arc_points(robot, q, ld.unit, [ld.sigma], frames)[0, :3, 3] for ld in loads]
@@ -228,6 +250,18 @@ def _log_step(
     log.write(
         "/operator/action", t, {"master_delta_rad": action.master_delta_rad, "end": action.end}
     )
+
+
+@dataclass(frozen=True)
+class _Step:
+    """One plant answer as the trial logs it."""
+
+    q: FloatArray
+    q_setpoint: FloatArray
+    motor_rad: FloatArray
+    tensions: FloatArray
+    truth_loads: list[Any]
+    in_contact: bool
 
 
 def run_trial(
@@ -242,22 +276,13 @@ def run_trial(
 ) -> dict[str, Any]:
     """Run one trial; returns the record's measured fields. ``log``: a
     :class:`cathsense.io.recording.Recorder` that gets every signal of every step (see
-    :func:`_log_step`), or None. ``plant``: default the quasi-static plant."""
+    :func:`_log_step`), or None. ``plant``: default the runtime's quasi-static plant in
+    the scene's runtime scene (:class:`cathsense.study.plant.RuntimePlant`)."""
     rng = np.random.default_rng(seed)
-    q = np.radians(np.array(scene.q_deg, dtype=float))
+    q_set = np.radians(np.array(scene.q_deg, dtype=float))
     c = scene.contact_unit - 1
     if plant is None:
-        ob = obstacle_for_contact(
-            robot,
-            q,
-            c,
-            scene.contact_sigma,
-            math.radians(scene.normal_deg),
-            scene.depth_mm * 1e-3,
-            scene.obstacle_radius_mm * 1e-3,
-            scene.stiffness_N_per_mm * 1e3,
-        )
-        plant = QuasiStaticPlant(robot, [ob], study.tension_noise_N, rng)
+        plant = RuntimePlant(robot, runtime_scene(scene, robot), study.tension_noise_N, rng)
     estimator = ContactEstimator(robot, EstimatorConfig(tension_noise_N=study.tension_noise_N))
     settings = render_settings(study)
     state = RenderState()
@@ -272,14 +297,17 @@ def run_trial(
     tip_prev: FloatArray | None = None
     ended_by = "timeout"
     free_at_end = False
+    on_steps = 0
+    master_dir: Any = None
     t = 0.0
     k = 0
     try:
         for k in range(n_max + 1):
             t = k * dt
-            out = plant.step(q)
+            out = plant.step(q_set)
             if k == 0 and not out.in_contact:
                 raise ValueError(f"scene {scene.name!r}: the driven unit starts out of contact")
+            q = out.q  # where the robot is (the loop's measured joint variables)
             frames = forward(robot, q)
             tip = frames[-1, :3, 3]
             if tip_prev is not None:
@@ -288,7 +316,9 @@ def run_trial(
             truth_tq = truth_torque(robot, q, out.truth_loads)
             truth = float(np.max(np.linalg.norm(truth_tq, axis=1)))
             est = estimator.update(q, out.tensions, t)
-            est_mag = float(np.linalg.norm(est.torque_base)) if est.contact_unit else 0.0
+            rendered = render_torque(est)
+            tq = rendered.torque_base_Nm
+            est_mag = float(np.linalg.norm(tq))
             max_truth = max(max_truth, truth)
             max_est = max(max_est, est_mag)
             if k == 0:
@@ -296,30 +326,22 @@ def run_trial(
             glove_cmd: GloveCommand | None = None
             master_tau: FloatArray | None = None
             if condition == "vibrotactile":
-                units = [UnitTorque(est.contact_unit, est.torque_base)] if est.contact_unit else []
+                units = [UnitTorque(est.contact_unit, tq)] if est.contact_unit else []
                 state, glove_cmd = step(settings, state, units, t)
                 assert glove is not None
                 glove.send(glove_cmd)
+                on_steps += any(a > 0 for a in glove_cmd.amplitude)
             else:
-                n_c = est.torque_base if est.contact_unit else np.zeros(3)
-                wrench = torque_feedback(n_c, fb.torque_gain, fb.master_max_torque_Nmm * 1e-3)
-                master_tau = np.asarray(wrench.torque_Nm, dtype=float)
+                master_tau, master_dir = master_torque(
+                    study, tq, bool(est.contact_unit), master_dir
+                )
+                on_steps += bool(np.any(master_tau))
             cue = Cue(t, glove_cmd, master_tau, fb.torque_gain, fb.glove_k_Hz_per_Nmm)
             action = operator.step(cue, dt)
             if log is not None:
+                shot = _Step(q, q_set, out.motor_rad, out.tensions, out.truth_loads, out.in_contact)
                 _log_step(
-                    log,
-                    robot,
-                    t,
-                    q,
-                    frames,
-                    out,
-                    truth_tq,
-                    est,
-                    glove_cmd,
-                    master_tau,
-                    action,
-                    k == 0,
+                    log, robot, t, shot, truth_tq, est, tq, glove_cmd, master_tau, action, k == 0
                 )
             if action.end:
                 ended_by = "end"
@@ -328,10 +350,11 @@ def run_trial(
             delta = np.asarray(action.master_delta_rad, dtype=float)
             if delta.shape != (3,) or not np.all(np.isfinite(delta)):
                 raise ValueError("operator: master_delta_rad must be a finite (3,) vector")
-            q = apply_master(robot, q, c, delta, frames)
+            # the master moves the driven unit's set-point (frame of the set-point's shape)
+            q_set = apply_master(robot, q_set, c, delta, forward(robot, q_set))
             if log is not None:
                 # the master as the runtime would read it: the driven unit's joint target
-                alpha, beta = float(q[c, 0]), float(q[c, 1])
+                alpha, beta = float(q_set[c, 0]), float(q_set[c, 1])
                 log.master_input(MasterInput(t, "joint", c, (alpha, beta)))
         else:
             free_at_end = not out.in_contact
@@ -349,7 +372,8 @@ def run_trial(
         "max_torque_est_Nmm": max_est * 1e3,
         "initial_torque_truth_Nmm": initial_truth * 1e3,
         "path_length_mm": path_len * 1e3,
-        "final_q_deg": np.degrees(q).round(4).tolist(),
+        "final_q_deg": np.degrees(out.q).round(4).tolist(),
+        "feedback_on_fraction": on_steps / (k + 1),
         "steps": k + 1,
     }
 
@@ -403,7 +427,7 @@ class TrialRunner(Protocol):
 
 
 class SimTrialRunner:
-    """The simulated operator in the study's plant (:func:`run_trial`), MCAP-logged."""
+    """The simulated operator in the runtime's plant (:func:`run_trial`), MCAP-logged."""
 
     def __init__(self, operator: Operator) -> None:
         self.operator = operator
@@ -421,7 +445,7 @@ class SimTrialRunner:
         settings = {
             **ctx.settings(study),
             "operator": self.operator.describe(),
-            "plant": "study quasi-static (joint variables held)",
+            "plant": "runtime quasi-static (motor angles held, cables stretch)",
             "dt_s": study.dt_ms * 1e-3,
             "trial_timeout_s": study.trial_timeout_s,
             "feedback": asdict(study.feedback),
@@ -467,7 +491,7 @@ def run_subject(
 ) -> str:
     """Run (or resume) ``subject``'s session as far as the protocol allows.
 
-    ``operator``: a simulated :class:`Operator` (run in the study plant) or any
+    ``operator``: a simulated :class:`Operator` (run in the runtime's plant) or any
     :class:`TrialRunner` (e.g. a person at the master through the runtime).
 
     Returns "done" when every stage is complete, or "rest" when the next stage must
