@@ -106,7 +106,9 @@ def test_batch_kinds_match_the_streaming_policy() -> None:
     st.lists(st.floats(-0.2, 0.2), min_size=3, max_size=3),
     st.floats(0.0, 0.05),
 )
-def test_master_presence_floor_keeps_direction_and_never_lowers(v: list[float], floor: float) -> None:
+def test_master_presence_floor_keeps_direction_and_never_lowers(
+    v: list[float], floor: float
+) -> None:
     tq, u = with_presence_floor(np.array(v), floor)
     n0, n1 = float(np.linalg.norm(v)), float(np.linalg.norm(tq))
     assert n1 >= min(floor, n0) - EXACT and n1 >= floor - 1e-12
@@ -118,7 +120,7 @@ def test_master_presence_floor_keeps_direction_and_never_lowers(v: list[float], 
 
 
 def test_master_presence_floor_of_a_tiny_torque_keeps_the_last_direction() -> None:
-    tq, u = with_presence_floor(np.zeros(3), 0.01, np.array([0.0, -1.0, 0.0]))
+    tq, _ = with_presence_floor(np.zeros(3), 0.01, np.array([0.0, -1.0, 0.0]))
     np.testing.assert_allclose(tq, [0.0, -0.01, 0.0], atol=EXACT)
 
 
@@ -144,7 +146,8 @@ def test_a_sub_threshold_contact_is_rendered_at_the_presence_level(profile: str)
     assert _presence_ok(cmd, s, ch)
     # without the floor the same contact is not felt
     off = RenderSettings(profile=get_profile(profile), unit_cue=False, presence=False)
-    assert step(off, RenderState(), [UnitTorque(2, np.array([0.0, -0.001, 0.0]))], 0.0)[1] == ALL_OFF
+    weak = [UnitTorque(2, np.array([0.0, -0.001, 0.0]))]
+    assert step(off, RenderState(), weak, 0.0)[1] == ALL_OFF
     # a torque above the level is rendered as the mapping says
     big = np.array([0.0, -0.04, 0.0])
     from cathsense.render import render_torque as glove_map

@@ -10,12 +10,14 @@ from typing import Any
 import numpy as np
 import pytest
 
-from cathsense.kinematics import forward, uv_from_q
+from cathsense.kinematics import arc_points, forward, uv_from_q
 from cathsense.robot import load_robot
+from cathsense.runtime.plants import QuasiStaticPlant as RuntimeQuasiStaticPlant
+from cathsense.runtime.scene import contact_loads, penetration
 from cathsense.statics import QuasiStaticModel
-from cathsense.study.definition import parse_study
+from cathsense.study.definition import Scene, parse_study
 from cathsense.study.operator import Cue, OperatorParams, SimulatedOperator
-from cathsense.study.plant import QuasiStaticPlant, obstacle_for_contact, truth_torque
+from cathsense.study.plant import RuntimePlant, runtime_scene, truth_torque
 from cathsense.study.runner import (
     ChecklistRefusedError,
     RestRefusedError,
@@ -25,7 +27,7 @@ from cathsense.study.runner import (
 )
 from cathsense.study.store import StudyStore
 from tests.study.conftest import small_text
-from tests.tolerances import EXACT, SOLVER
+from tests.tolerances import EXACT
 
 ROBOT = load_robot("article-3unit")
 
@@ -131,30 +133,54 @@ def test_stage_plan_is_training_then_each_scene_count_times(tmp_path: Path) -> N
     assert plan == stage_plan(st, "S01", "torque")
 
 
-def test_plant_force_and_truth_torque_on_a_straight_unit() -> None:
+def _sphere_scene(q_deg: list[list[float]], depth_mm: float, normal_deg: float = 0.0) -> Any:
+    sc = Scene("t", 3, tuple(map(tuple, q_deg)), 0.8, normal_deg, depth_mm, 0.5, 8.0, 1)
+    return runtime_scene(sc, ROBOT)
+
+
+def test_contact_search_and_truth_torque_on_a_straight_unit() -> None:
+    """The one contact search (runtime.scene.contact_loads) against the closed form: a
+    sphere d deep at σ of straight unit 3 pushes k·d along its normal; truth = σL·k·d."""
     q = np.zeros((3, 2))
     k, d, sigma = 500.0, 3e-3, 0.8
-    ob = obstacle_for_contact(ROBOT, q, 2, sigma, 0.0, d, 8e-3, k)
-    out = QuasiStaticPlant(ROBOT, [ob]).step(q)
-    assert out.in_contact and len(out.truth_loads) == 1
-    (ld,) = out.truth_loads
-    assert ld.unit == 2 and math.isclose(ld.sigma, sigma, abs_tol=SOLVER)
-    np.testing.assert_allclose(ld.force, [k * d, 0.0, 0.0], atol=SOLVER)
-    tq = truth_torque(ROBOT, q, out.truth_loads)
+    rs = _sphere_scene([[0.0, 0.0]] * 3, d * 1e3)
+    r_rod = 0.5 * max(u.backbone_diameter for u in ROBOT.units)
+    loads = contact_loads(ROBOT, q, rs.obstacles, np.linspace(0.0, 1.0, 17), r_rod)
+    (ld,) = loads
+    # the deepest point from a parabola through a 17-sample grid: σ within 1e-3
+    assert ld.unit == 2 and math.isclose(ld.sigma, sigma, abs_tol=1e-3)
+    np.testing.assert_allclose(ld.force, [k * d, 0.0, 0.0], atol=1e-2)
+    tq = truth_torque(ROBOT, q, loads)
     # force k·d along +x at height σL above o_2: moment (0, σL·k·d, 0)
-    np.testing.assert_allclose(tq[2], [0.0, sigma * 0.04 * k * d, 0.0], atol=SOLVER)
+    np.testing.assert_allclose(tq[2], [0.0, sigma * 0.04 * k * d, 0.0], rtol=2e-3, atol=1e-5)
+    # the runtime's plant searches with the same function
+    plant = RuntimeQuasiStaticPlant(ROBOT, rs)
+    (same,) = plant.contacts(q)
+    assert (same.unit, same.sigma) == (ld.unit, ld.sigma)
+    np.testing.assert_array_equal(same.force, ld.force)
+
+
+def test_runtime_plant_holds_the_set_point_in_free_space_and_yields_in_contact() -> None:
+    q = np.radians([[0.0, 20.0], [0.0, 20.0], [90.0, 30.0]])
+    free = RuntimePlant(ROBOT, _sphere_scene([[0.0, 0.0]] * 3, 3.0)).step(q)  # sphere elsewhere
+    assert not free.in_contact
+    np.testing.assert_allclose(free.q, q, atol=1e-5)
     np.testing.assert_allclose(
-        out.tensions, QuasiStaticModel(ROBOT).tensions(q, out.truth_loads), atol=EXACT
+        free.tensions, QuasiStaticModel(ROBOT).tensions(free.q), rtol=1e-3, atol=1e-3
     )
-
-
-def test_plant_is_free_away_from_the_obstacle() -> None:
-    q = np.zeros((3, 2))
-    ob = obstacle_for_contact(ROBOT, q, 2, 0.8, 0.0, 3e-3, 8e-3, 500.0)
-    # the sphere sits on the −x side (it pushes along +x): bend unit 3 towards +x
-    q_away = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 0.5]])
-    out = QuasiStaticPlant(ROBOT, [ob]).step(q_away)
-    assert not out.in_contact and out.truth_loads == []
+    rs = _sphere_scene(np.degrees(q).tolist(), 4.0)
+    out = RuntimePlant(ROBOT, rs).step(q)
+    assert out.in_contact
+    # the motors hold angles and the cables stretch: the contact pushes the robot back,
+    # so the contact is shallower than the 4 mm at the set-point
+    r_rod = 0.5 * max(u.backbone_diameter for u in ROBOT.units)
+    (ob,) = rs.obstacles
+    p = arc_points(ROBOT, out.q, 2, [0.8])[0, :3, 3][None]
+    depth, _ = penetration(ob, p, r_rod)
+    assert 0 < depth[0] < 4e-3
+    np.testing.assert_allclose(
+        out.tensions, QuasiStaticModel(ROBOT).tensions(out.q, out.truth_loads), atol=1e-3
+    )
 
 
 def test_master_rotation_maps_to_joint_variables() -> None:
