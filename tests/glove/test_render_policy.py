@@ -245,3 +245,28 @@ def test_with_the_unit_cue_the_only_gaps_in_contact_are_the_cue_pauses() -> None
         else:
             gap = 0.0
     assert 0 < longest <= s.cue_off_s + s.cue_gap_s + 1.5 * DT
+
+
+def test_a_reported_unit_that_flickers_between_neighbours_is_not_cued_again() -> None:
+    """The estimator's unit flips 2 ↔ 3 every 10 ms (a contact near the joint): after the
+    first cue the glove stays on; without contact for longer than cue_memory_s, a unit
+    is cued again."""
+    s = RenderSettings()
+    state = RenderState()
+    off_after_cue = 0
+    t_cue = s.cue_duration_s(3) + s.cue_duration_s(2)
+    for k in range(1500):
+        t = k * DT
+        unit = 2 if (k // 10) % 2 == 0 else 3
+        state, cmd = step(s, state, [UnitTorque(unit, np.array([0.02, 0.0, 0.0]))], t)
+        if t > t_cue and cmd == ALL_OFF:
+            off_after_cue += 1
+    assert off_after_cue == 0
+    # contact gone for longer than the memory, then back: cued again (pauses appear)
+    state, _ = step(s, state, [], 1.5)
+    pauses = 0
+    for k in range(int(s.cue_duration_s(2) / DT)):
+        t = 1.5 + s.cue_memory_s + 0.01 + k * DT
+        state, cmd = step(s, state, [UnitTorque(2, np.array([0.02, 0.0, 0.0]))], t)
+        pauses += cmd == ALL_OFF
+    assert pauses > 0

@@ -25,7 +25,10 @@ the unit-identity cue (i pulses of that unit's own motor pattern, at full calibr
 amplitude, for unit i), then renders the unit's torque for ``dwell_s``. The next slot
 goes to the next unit of the policy's order not yet shown in this cycle: "largest"
 (largest |M| first), "distal" (highest unit number first), or "selected" (only
-``selected_unit``). A unit that stays the only one continues without a new cue.
+``selected_unit``). A unit that stays the only one continues without a new cue. A unit
+that takes over because the shown unit left contact is not cued again if it was in
+contact within the last ``cue_memory_s`` (a reported unit that flickers between two
+neighbours would otherwise restart the cue, and its pauses, on every flicker).
 
 Contact presence is always felt (``presence``, on by default). While the estimator
 reports a contact — a unit is passed with ``significant`` — the unit's rendering puts at
@@ -180,7 +183,9 @@ class RenderSettings:
     time constant (≤ 5 ms); dwell_s: how long one unit is rendered before the next;
     cue_on_s / cue_off_s / cue_gap_s: unit-cue pulse, pause and pause before the torque;
     presence: render at least threshold + presence_margin_Nmm (N·mm, > 0) on the motor of
-    the torque's direction while a unit is in contact (module docstring).
+    the torque's direction while a unit is in contact (module docstring); cue_memory_s:
+    a unit back in contact within this time of its last contact is not cued again when
+    it takes over from a unit that left contact.
     """
 
     profile: ActuatorProfile = field(default_factory=lambda: PROFILES["voice-coil"])
@@ -198,6 +203,7 @@ class RenderSettings:
     cue_gap_s: float = 0.10
     presence: bool = True
     presence_margin_Nmm: float = 2.5
+    cue_memory_s: float = 1.0
 
     def __post_init__(self) -> None:
         def finite_pos(name: str, v: float, allow_zero: bool = False) -> None:
@@ -211,6 +217,7 @@ class RenderSettings:
         finite_pos("dwell_s", self.dwell_s)
         finite_pos("cue_gap_s", self.cue_gap_s, allow_zero=True)
         finite_pos("presence_margin_Nmm", self.presence_margin_Nmm)
+        finite_pos("cue_memory_s", self.cue_memory_s, allow_zero=True)
         if self.smoothing_tau_s > MAX_SMOOTHING_DELAY_S:
             raise ValueError(
                 f"smoothing_tau_s: {self.smoothing_tau_s} s exceeds the "
@@ -362,7 +369,8 @@ class RenderState:
 
     filtered: (unit, smoothed torque N·m) per contacted unit; unit: the unit being
     rendered; slot_start_s / cue_pulses: its slot; visited: units shown this cycle;
-    presence_channel: the motor of the last direction the presence floor used.
+    presence_channel: the motor of the last direction the presence floor used;
+    last_seen: (unit, time s) each unit was last in contact.
     """
 
     t_s: float | None = None
@@ -372,6 +380,7 @@ class RenderState:
     cue_pulses: int = 0
     visited: tuple[int, ...] = ()
     presence_channel: int | None = None
+    last_seen: tuple[tuple[int, float], ...] = ()
 
 
 def _order(
@@ -423,11 +432,17 @@ def step(
         eligible = [settings.selected_unit] if settings.selected_unit in filtered else []
     else:
         eligible = list(filtered)
+    seen = dict(state.last_seen)
+    recent = {u for u, ts in seen.items() if t_s - ts <= settings.cue_memory_s}
+    for u in filtered:
+        seen[u] = t_s
+    last_seen = tuple(sorted(seen.items()))
     if not eligible:
         kept = state.presence_channel
-        return RenderState(t_s=t_s, filtered=ftuple, presence_channel=kept), ALL_OFF
+        off = RenderState(t_s=t_s, filtered=ftuple, presence_channel=kept, last_seen=last_seen)
+        return off, ALL_OFF
 
-    new = replace(state, t_s=t_s, filtered=ftuple)
+    new = replace(state, t_s=t_s, filtered=ftuple, last_seen=last_seen)
     current = state.unit if state.unit in filtered and state.unit in eligible else None
     slot_over = (
         t_s - state.slot_start_s >= settings.cue_duration_s(state.cue_pulses) + settings.dwell_s
@@ -439,7 +454,9 @@ def step(
         if not remaining:
             visited, remaining = (), order
         pick = remaining[0]
-        cue = pick if settings.unit_cue and pick != current else 0
+        # the shown unit left contact and a unit that was in contact just before takes over
+        took_over = current is None and state.unit is not None and pick in recent
+        cue = pick if settings.unit_cue and pick != current and not took_over else 0
         new = replace(new, unit=pick, slot_start_s=t_s, cue_pulses=cue, visited=(*visited, pick))
 
     assert new.unit is not None
