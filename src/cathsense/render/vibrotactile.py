@@ -432,11 +432,11 @@ def step(
         eligible = [settings.selected_unit] if settings.selected_unit in filtered else []
     else:
         eligible = list(filtered)
-    seen = dict(state.last_seen)
-    recent = {u for u, ts in seen.items() if t_s - ts <= settings.cue_memory_s}
-    for u in filtered:
-        seen[u] = t_s
-    last_seen = tuple(sorted(seen.items()))
+    seen_at = dict(state.last_seen)
+    recent = {unit for unit, ts in seen_at.items() if t_s - ts <= settings.cue_memory_s}
+    for unit in filtered:
+        seen_at[unit] = t_s
+    last_seen = tuple(sorted(seen_at.items()))
     if not eligible:
         kept = state.presence_channel
         off = RenderState(t_s=t_s, filtered=ftuple, presence_channel=kept, last_seen=last_seen)
