@@ -9,6 +9,7 @@ import pytest
 
 from cathsense.estimation.logcsv import input_columns, output_columns
 from cathsense.kinematics import forward, motor_angles
+from cathsense.render.policy import RENDER_COLUMNS
 from cathsense.robot import load_robot
 from cathsense.statics import PointLoad, QuasiStaticModel, motor_torques_from_tensions
 
@@ -49,7 +50,8 @@ def test_estimate_end_to_end(tmp_path, joints, tensions, baseline):
     )
     assert res.returncode == 0, res.stderr
     rows = list(csv.DictReader(out.open()))
-    assert list(rows[0].keys()) == output_columns(3)
+    assert list(rows[0].keys()) == [*output_columns(3), *RENDER_COLUMNS, "torque_kind"]
+    assert rows[0]["torque_kind"] == "none" and rows[-1]["torque_kind"] == "observable"
     assert all(r["contact_unit"] == "0" for r in rows[:10])
     assert all(r["contact_unit"] == "3" for r in rows[12:])
     # planar moment about the bending axis at unit 3's end: the estimate is the applied 30 N·mm

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from cathsense.estimation.logcsv import input_columns, output_columns
 from cathsense.kinematics import forward
+from cathsense.render.policy import RENDER_COLUMNS
 from cathsense.reproduce.holds import solve_cables_held
 from cathsense.robot import load_robot
 from cathsense.sim import PointLoad, SimOptions, Simulator
@@ -91,7 +92,7 @@ def _estimate(log: Log, tmp_path: Path, *extra: str) -> Run:
     assert res.returncode == 0, res.stderr
     with out.open() as fh:
         reader = csv.DictReader(fh)
-        assert reader.fieldnames == output_columns(1)
+        assert reader.fieldnames == [*output_columns(1), *RENDER_COLUMNS, "torque_kind"]
         rows = list(reader)
     return rows, json.loads(res.stdout)
 
