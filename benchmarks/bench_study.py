@@ -1,5 +1,6 @@
-"""Synthetic 24-subject study (both conditions, 1 training + 3 recorded trials each) with the
-quasi-static plant: wall time (target ≤ 5 min) and the figures it produces.
+"""Synthetic 24-subject study (both conditions, 1 training + 3 recorded trials each) in the
+runtime's quasi-static plant (cathsense.study.plant.RuntimePlant): wall time and the figures
+it produces.
 
     .venv/bin/python benchmarks/bench_study.py [--subjects 24] [--seed 0]
 
