@@ -11,6 +11,8 @@ from cathsense.cli.main import main
 from cathsense.study.store import read_records
 
 
+# 32 trials in the runtime's quasi-static plant (~11 ms a step): 5–15 min on a loaded machine
+@pytest.mark.timeout(1800)
 def test_synthetic_four_subject_study(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "sim"
     main(["study", "simulate", "--subjects", "4", "--seed", "5", "--out", str(out)])
