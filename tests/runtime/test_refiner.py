@@ -16,6 +16,7 @@ from cathsense.estimation.rod_model import RodModel
 from cathsense.estimation.rod_solve import refine_estimate
 from cathsense.io.recording import LogReader
 from cathsense.kinematics import forward
+from cathsense.render.policy import BOUND_FACTOR
 from cathsense.reproduce.holds import solve_cables_held
 from cathsense.robot import load_robot
 from cathsense.runtime.loop import LoopConfig
@@ -91,7 +92,8 @@ def test_worker_refines_like_refine_estimate_and_the_correction_applies() -> Non
         # the live linear torque is carried onto the refined one
         corr = ref.correct(1.1, 1, render_torque(e))
         assert corr is not None
-        assert np.linalg.norm(corr - N) < 0.01 * np.linalg.norm(N)
+        # (c = 1: the rendering policy gives the bound, BOUND_FACTOR × the moment)
+        assert np.linalg.norm(corr - BOUND_FACTOR * N) < 0.01 * BOUND_FACTOR * np.linalg.norm(N)
         # another unit, or a refinement older than max_age_s: no correction
         assert ref.correct(1.1, 2, render_torque(e)) is None
         assert ref.correct(1.6, 1, render_torque(e)) is None
