@@ -33,6 +33,7 @@ from cathsense.estimation.logcsv import (
     input_columns,
     parse_input,
 )
+from cathsense.render.policy import append_render_columns
 from cathsense.robot import Robot
 
 FloatArray = NDArray[np.float64]
@@ -198,7 +199,7 @@ def estimate(
     result: BatchEstimate = estimate_batch(est, data.t_s, data.q, data.tensions)
     _check_invalid(data, result.valid, robot, str(in_path))
     try:
-        out_path.write_text(format_output(result), encoding="utf-8")
+        out_path.write_text(append_render_columns(format_output(result), result), encoding="utf-8")
     except OSError as exc:
         raise CLIError(f"{out_path}: cannot write: {exc}") from None
     summary: dict[str, Any] = {
