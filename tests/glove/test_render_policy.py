@@ -21,7 +21,6 @@ from cathsense.render.policy import (
 )
 from cathsense.render.vibrotactile import presence_channel, presence_level_Nmm
 from cathsense.robot import load_robot
-from cathsense.runtime.refiner import render_torque as refiner_render_torque
 from cathsense.statics import PointLoad, QuasiStaticModel, driving_moments
 from tests.tolerances import EXACT
 
@@ -58,9 +57,6 @@ def test_policy_kinds() -> None:
     assert none.kind == "none" and not none.torque_base_Nm.any()
     bad = render_torque(_est(2, [math.nan, 0, 0], None))  # never passes a NaN on
     assert bad.kind == "none" and np.all(np.isfinite(bad.torque_base_Nm))
-    # the runtime's helper is the same policy
-    e = _est(1, [0.01, 0.0, 0.0], None)
-    np.testing.assert_array_equal(refiner_render_torque(e), render_torque(e).torque_base_Nm)
 
 
 @pytest.mark.parametrize("sigma", [0.3, 0.6, 1.0])

@@ -75,12 +75,22 @@ def disengage_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     }
 
 
+FADE_N = 0.05
+
+
 def test_contact_detected_on_the_right_unit(disengage_run: dict[str, Any]) -> None:
     truth, units = disengage_run["truth"], disengage_run["units"]
     in_contact = [list(v.contact_units) for _, v in truth]
     # at the start the plant (ground truth) presses unit 3, and the estimator says unit 3
     assert in_contact[2] == [3] and units[2] == 3
-    assert all(u in (0, 3) for u in units)  # never another unit
+    # never another unit while the contact is above the cables' noise floor: below
+    # FADE_N (about 1 N·mm about o_2 here, under the glove's threshold) a contact near the
+    # base of unit 3 reads σ/2 of its torque on unit 3, which the noise hides, while units
+    # 1…2 still carry all of it (PHYSICS.md §4b): the most distal significant unit is then
+    # unit 2 for a few ticks on the way out
+    for u, (_, v) in zip(units, truth, strict=True):
+        f = np.linalg.norm(v.contact_forces_N, axis=1).max() if len(v.contact_forces_N) else 0
+        assert u in (0, 3) or f < FADE_N, (u, f)
     # after backing off the plant is free and the estimate released
     assert in_contact[-1] == [] and units[-1] == 0
 
@@ -148,8 +158,9 @@ def test_headless_demo_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str
     ticks = {int(u): n for u, n in s["contact_ticks_per_unit"].items()}
     assert 3 in s["contacts_detected"]
     # the contact is on unit 3; at its release units 1…2 (which a force also loads) may
-    # stay significant for a debounce or two
-    assert ticks[3] >= 0.99 * sum(ticks.values())
+    # stay significant while the fading contact is below the noise floor on unit 3
+    # (see test_contact_detected_on_the_right_unit): up to 5 % of the contact ticks
+    assert ticks[3] >= 0.95 * sum(ticks.values())
     assert s["max_torque_Nmm_per_unit"]["3"] > 2.0
     assert s["loop"]["ticks"] == 4900
     assert Path(s["log"]).is_file()

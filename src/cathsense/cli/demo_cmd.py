@@ -19,7 +19,7 @@ from typing import Any
 
 import click
 
-from cathsense.cli.common import CLIError, emit_json, refine_option, robot_option
+from cathsense.cli.common import CLIError, emit_json, robot_option
 from cathsense.cli.signals import Terminated, terminate_as_interrupt
 
 
@@ -34,9 +34,10 @@ from cathsense.cli.signals import Terminated, terminate_as_interrupt
 @click.option(
     "--plant",
     type=click.Choice(["quasistatic", "cosserat", "kinematic"]),
-    default="quasistatic",
+    default="cosserat",
     show_default=True,
-    help="Model behind the sim motors.",
+    help="Model behind the sim motors: the Cosserat rod (twists, as a real backbone does), "
+    "the quasi-static constant-curvature model (no torsion), or kinematic (no load).",
 )
 @click.option(
     "--rate",
@@ -95,11 +96,6 @@ from cathsense.cli.signals import Terminated, terminate_as_interrupt
     default=None,
     help="A `cathsense calibrate` file: calibrated baseline and friction compensation.",
 )
-@refine_option(
-    "rod: re-solve the contact estimate on the rod model with torsion in a worker "
-    "process and correct the rendered torque with it (use with --plant cosserat or a real "
-    "robot; docs/estimation.md)."
-)
 def demo(
     robot_name: str,
     scene: str,
@@ -116,7 +112,6 @@ def demo(
     port: int,
     watchdog_ms: float,
     calibration: str | None,
-    refine: str,
 ) -> None:
     """Run the simulated robot, master, glove and live view."""
     from cathsense.runtime.loop import LoopConfig, SafetyConfig
@@ -147,8 +142,6 @@ def demo(
             feedback=feedback,  # type: ignore[arg-type]
             safety=SafetyConfig(watchdog_s=watchdog_ms * 1e-3),
             calibration_path=calibration,
-            refine=refine,
-            solve_point=refine == "rod",
         )
     except ValueError as exc:
         raise CLIError(str(exc)) from None

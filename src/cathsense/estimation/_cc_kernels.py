@@ -338,6 +338,7 @@ def batch(
     chi2_on: float,
     chi2_off: float,
     debounce: int,
+    handover: int,
     form: int,
     nodes: np.ndarray,
     weights: np.ndarray,
@@ -409,7 +410,8 @@ def batch(
             else:
                 candidate = raw
                 count = 1
-            if count >= debounce:
+            need = handover if 0 < raw < reported else debounce
+            if count >= need:
                 reported = raw
                 count = 0
         unit[k] = reported

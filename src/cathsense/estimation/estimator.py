@@ -60,6 +60,12 @@ class EstimatorConfig:
     false_alarm: probability per unit and sample that noise alone is called
     significant; the χ² (2 dof) entry threshold is −2·ln(false_alarm).
     release_ratio: a significant unit stays so while χ² > release_ratio × entry.
+    handover_debounce: samples a more proximal unit must persist before it takes over
+    from the reported one. A contact on unit c also loads units 1…c−1, and as it fades
+    (or sits near o_(c−1), where unit c reads σ/2 of its torque) unit c falls below its
+    release first: without this the contact would be handed to unit c−1 on its way out.
+    A real move to a proximal unit is reported this much later (the contact itself is
+    never dropped meanwhile).
     debounce: samples a new contacted unit must persist before it is reported.
     solve_point: run the force-and-point solve for c ≥ 2.
     """
@@ -67,6 +73,7 @@ class EstimatorConfig:
     tension_noise_N: float = 0.05
     false_alarm: float = 1e-7
     release_ratio: float = 0.25
+    handover_debounce: int = 50
     debounce: int = 2
     solve_point: bool = True
 
@@ -79,6 +86,11 @@ class EstimatorConfig:
             raise ValueError(f"release_ratio must lie in (0, 1], got {self.release_ratio}")
         if self.debounce < 1:
             raise ValueError(f"debounce must be >= 1, got {self.debounce}")
+        if self.handover_debounce < self.debounce:
+            raise ValueError(
+                f"handover_debounce must be >= debounce ({self.debounce}), "
+                f"got {self.handover_debounce}"
+            )
 
     @property
     def chi2_on(self) -> float:
@@ -389,7 +401,9 @@ class ContactEstimator:
             self._candidate_count += 1
         else:
             self._candidate, self._candidate_count = raw, 1
-        if self._candidate_count >= self.config.debounce:
+        cfg = self.config
+        need = cfg.handover_debounce if 0 < raw < self._reported else cfg.debounce
+        if self._candidate_count >= need:
             self._reported, self._candidate_count = raw, 0
 
     def _hold(self, t_s: float) -> ContactEstimate:
@@ -412,7 +426,8 @@ class ContactEstimator:
         valid, unit, dM, t_loc, t_base, obs, force, sig, sig_std, t_orig = ck.batch(
             q, T, self._beta_max, self._r, self._phi, self._L, self._K_over_L, base,
             self._free_model, self._inv_var, self._chi2_on, self._chi2_off,
-            self.config.debounce, self._form, GL_NODES, GL_WEIGHTS, self.config.solve_point,
+            self.config.debounce, self.config.handover_debounce, self._form, GL_NODES,
+            GL_WEIGHTS, self.config.solve_point,
             _EYE4,
         )  # fmt: skip
         return BatchEstimate(

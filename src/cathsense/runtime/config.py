@@ -9,9 +9,11 @@ import numpy as np
 
 from cathsense.devices.master.base import MasterInput
 from cathsense.estimation import ContactEstimate, ContactEstimator, EstimatorConfig
+from cathsense.estimation.drive import DriveParams
 from cathsense.render import GloveCommand, RenderSettings
 from cathsense.robot import Robot
 from cathsense.runtime.safety import SafetyConfig, positive
+from cathsense.runtime.sensing import JointReader
 from cathsense.util.types import FloatArray
 
 Feedback = Literal["vibrotactile", "torque", "both", "none"]
@@ -27,8 +29,10 @@ class LoopConfig:
     feedback: which condition renders the estimate (glove, master torque, both, none);
     torque_feedback_gain, master_max_torque_Nm: the torque condition's −k·N and limit;
     glove_keepalive_s: resend an unchanged glove command this often;
-    tension_noise_N: the estimator's noise model; solve_point: force-and-point solve
-    every tick (off by default: the 1 kHz budget); ik_period_s: task-mode IK rate;
+    tension_noise_N: the estimator's noise model; solve_point: the point-force hypothesis
+    for c ≥ 2 every tick (the torque about o_(c−1) the glove renders); drive_model: read
+    the tensions through the motors' dynamics (cathsense.estimation.drive), with the
+    calibration's drive where the calibration file has one; ik_period_s: task-mode IK rate;
     spin_s: busy-wait this long before a slot (sleep is coarse);
     history_every: ticks per sample of the ΔM history the view plots;
     pretension_N: the slackest cable's tension in the set-points (at least the robot's
@@ -36,9 +40,6 @@ class LoopConfig:
     (the demo's Cosserat plant uses 5 N);
     pin_cpu0: in real time, keep the loop thread on CPU 0 (the plant and recorder
     workers stay off it); helps on a quiet machine, hurts when other work loads CPU 0.
-    refine: "rod" re-solves the estimate on the rod model in a worker process and corrects
-    the rendered torque with it (cathsense.runtime.refiner), at most refine_rate_Hz times
-    per second, each correction used for refine_max_age_s.
     """
 
     rate_Hz: float = 1000.0
@@ -49,7 +50,8 @@ class LoopConfig:
     master_max_torque_Nm: float = 0.3
     glove_keepalive_s: float = 0.02
     tension_noise_N: float = 0.08
-    solve_point: bool = False
+    solve_point: bool = True
+    drive_model: bool = True
     ik_period_s: float = 0.01
     spin_s: float = 3e-4
     history_every: int = 10
@@ -57,9 +59,6 @@ class LoopConfig:
     pretension_N: float = 0.0
     calibration_path: str | None = None
     pin_cpu0: bool = False
-    refine: str = "none"
-    refine_max_age_s: float = 0.25
-    refine_rate_Hz: float = 10.0
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     render: RenderSettings = field(
         default_factory=lambda: RenderSettings(
@@ -76,12 +75,6 @@ class LoopConfig:
         positive("spin_s", self.spin_s, zero_ok=True)
         positive("torque_feedback_gain", self.torque_feedback_gain, zero_ok=True)
         positive("master_max_torque_Nm", self.master_max_torque_Nm)
-        if self.refine not in ("none", "rod"):
-            raise ValueError(f"refine: expected 'none' or 'rod', got {self.refine!r}")
-        if not self.refine_rate_Hz > 0:
-            raise ValueError(f"refine_rate_Hz: must be > 0, got {self.refine_rate_Hz}")
-        if not self.refine_max_age_s > 0:
-            raise ValueError(f"refine_max_age_s: must be > 0, got {self.refine_max_age_s}")
         if self.feedback not in FEEDBACK_MODES:
             raise ValueError(f"feedback: expected one of {FEEDBACK_MODES}, got {self.feedback!r}")
         if self.history_every < 1 or self.history_len < 2:
@@ -120,6 +113,20 @@ def make_estimator(robot: Robot, config: LoopConfig) -> ContactEstimator:
     )
 
 
+def make_reader(robot: Robot, config: LoopConfig) -> JointReader:
+    """The loop's reading of motor samples: through the drive model (the calibration's
+    drive where the calibration file has one, else the description's), or not."""
+    drive: DriveParams | bool | None = None
+    if config.drive_model:
+        drive = True
+        if config.calibration_path is not None:
+            from cathsense.estimation.calibration import load_calibration
+
+            fitted = load_calibration(config.calibration_path).drive_params()
+            drive = True if fitted is None else fitted
+    return JointReader(robot, drive, config.tension_noise_N)
+
+
 @dataclass(frozen=True)
 class Snapshot:
     """The loop's latest state for the view (replaced, never mutated, every tick).
@@ -147,4 +154,4 @@ class Snapshot:
     fault_t_s: float | None = None
 
 
-__all__ = ["FEEDBACK_MODES", "Feedback", "LoopConfig", "Snapshot", "make_estimator"]
+__all__ = ["FEEDBACK_MODES", "Feedback", "LoopConfig", "Snapshot", "make_estimator", "make_reader"]

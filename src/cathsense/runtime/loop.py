@@ -34,9 +34,9 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -57,12 +57,17 @@ from cathsense.render import (
     torque_feedback,
 )
 from cathsense.render import step as render_step
+from cathsense.render.policy import render_torque
 from cathsense.robot import Robot
-from cathsense.runtime.config import FEEDBACK_MODES, LoopConfig, Snapshot, make_estimator
+from cathsense.runtime.config import (
+    FEEDBACK_MODES,
+    LoopConfig,
+    Snapshot,
+    make_estimator,
+    make_reader,
+)
 from cathsense.runtime.outputs import Outputs
-from cathsense.runtime.refiner import Refiner, render_torque
 from cathsense.runtime.safety import SafetyConfig, SafetyMonitor, positive
-from cathsense.runtime.sensing import JointReader
 from cathsense.runtime.targets import Targets, setpoint_model
 from cathsense.runtime.timing import LoopStats, VirtualClock, realtime_thread, wait_until
 from cathsense.util.types import FloatArray
@@ -84,6 +89,7 @@ class Tick:
     state: MotorState | None = None
     q: FloatArray | None = None
     tensions: FloatArray | None = None
+    tension_std: FloatArray | None = None
     t_sample: float = 0.0
     est: ContactEstimate | None = None
     torque: FloatArray | None = None
@@ -127,7 +133,7 @@ class Runtime:
         self._n = n
         self._dt = cfg.period_s
         self._start_q = None if start_q is None else np.asarray(start_q, float)
-        self.reader = JointReader(robot)
+        self.reader = make_reader(robot, cfg)
         self.targets = Targets(
             robot,
             cfg.safety,
@@ -138,8 +144,6 @@ class Runtime:
         self.outputs = Outputs(backend, master, glove, cfg.glove_keepalive_s, recorder)
         self.safety = SafetyMonitor(cfg.safety, cfg.realtime, self.outputs.safe)
         self.estimator = make_estimator(robot, cfg)
-        self.refiner: Refiner | None = None
-        self.refined_ticks = 0
         self._virtual = not cfg.realtime
         self._vclock = VirtualClock()
         self.clock: Callable[[], float] = self._vclock if self._virtual else time.monotonic
@@ -151,6 +155,7 @@ class Runtime:
         self._thread: threading.Thread | None = None
         self._opened = False
         self.contact_ticks = np.zeros(n + 1, dtype=np.int64)  # index = contact unit, 0 none
+        self.status_ticks: Counter[str] = Counter()  # ticks per estimate model_status
         self.max_torque_Nm = np.zeros(n)
         self.glove_on_ticks = np.zeros(6, dtype=np.int64)
         # history for the view: (H,) times and (H, N, 2) ΔM
@@ -178,12 +183,7 @@ class Runtime:
         """Read the robot, warm the kernels, enable the robot and send the first set-point."""
         if self._opened:
             return self
-        n, cfg = self._n, self.config
-        if cfg.refine == "rod":
-            src = self.robot.source if os.path.isfile(self.robot.source) else self.robot.name
-            self.refiner = Refiner(
-                src, cfg.tension_noise_N, max_age_s=cfg.refine_max_age_s, rate_Hz=cfg.refine_rate_Hz
-            )
+        n = self._n
         state = self.backend.read()
         q_meas, tensions = self.reader.read(state)
         q0 = q_meas if self._start_q is None else self._start_q
@@ -210,7 +210,7 @@ class Runtime:
         pressed[-1, 0] += 5.0  # a contact on the tip unit: the solve paths too
         for k in range(est.config.debounce + 1):
             out = est.update(q, pressed, 1e-3 * (k + 1))
-        torque = render_torque(out) if out.contact_unit else np.array([1e-3, 0.0, 0.0])
+        torque = render_torque(out).torque_base_Nm if out.contact_unit else np.array([1e-3, 0, 0])
         render_step(self.config.render, RenderState(), [UnitTorque(self._n, torque, True)], 0.0)
         self.targets.theta_for(self.targets.q_cmd)
 
@@ -219,8 +219,6 @@ class Runtime:
         self.stop()
         with contextlib.suppress(Exception):
             self.backend.hold(None)
-        if self.refiner is not None:
-            self.refiner.close()
 
     # -- public control ----------------------------------------------------------------------
     @property
@@ -308,15 +306,9 @@ class Runtime:
             },
             "trips": [{"t_s": t, "reason": r} for t, r in self.trips],
             "fault": self.fault,
-            "refine": None
-            if self.refiner is None
-            else {
-                "model": cfg.refine,
-                "refinements": self.refiner.count,
-                "corrected_ticks": self.refined_ticks,
-                "last_compute_ms": None
-                if self.refiner.latest is None
-                else 1e3 * self.refiner.latest.compute_s,
+            "estimator": {
+                "model_status_ticks": dict(self.status_ticks),
+                "drive_model": self.reader.observer is not None,
             },
         }
 
@@ -457,7 +449,7 @@ class Runtime:
             state = self.backend.read()
         tick.t_sample = time.perf_counter()
         tick.state = state
-        tick.q, tick.tensions = self.reader.read(state)
+        tick.q, tick.tensions, tick.tension_std = self.reader.observe(state)
 
     def _stage_check(self, tick: Tick) -> None:
         assert tick.state is not None and tick.tensions is not None
@@ -466,29 +458,23 @@ class Runtime:
 
     def _stage_estimate(self, tick: Tick) -> None:
         assert tick.q is not None and tick.tensions is not None
-        est = self.estimator.update(tick.q, tick.tensions, tick.t)
+        est = self.estimator.update(tick.q, tick.tensions, tick.t, tension_std_N=tick.tension_std)
         tick.est = est
-        c = est.contact_unit
-        self.contact_ticks[c] += 1
-        if c:
-            tb = est.torque_base
-            mag = math.sqrt(float(tb @ tb))
-            if mag > self.max_torque_Nm[c - 1]:
-                self.max_torque_Nm[c - 1] = mag
+        self.contact_ticks[est.contact_unit] += 1
+        self.status_ticks[est.model_status] += 1
 
     def _stage_render(self, tick: Tick) -> None:
         est = tick.est
         assert est is not None
         c = est.contact_unit
-        torque = render_torque(est)
-        if self.refiner is not None and c:
-            assert tick.q is not None and tick.tensions is not None
-            self.refiner.submit(tick.t, tick.q, tick.tensions, est)
-            corrected = self.refiner.correct(tick.t, c, torque)
-            if corrected is not None:
-                torque = corrected
-                self.refined_ticks += 1
+        # one policy (cathsense.render.policy): the torque about o_(c−1) where observable,
+        # else the c = 1 bound; the presence floor is inside render.step
+        torque = render_torque(est).torque_base_Nm
         tick.torque = torque
+        if c:
+            mag = math.sqrt(float(torque @ torque))
+            if mag > self.max_torque_Nm[c - 1]:
+                self.max_torque_Nm[c - 1] = mag
         units = [UnitTorque(c, torque, True)] if c else []
         self._render_state, cmd = render_step(self.config.render, self._render_state, units, tick.t)
         if self.safety.fault is not None or self.config.feedback in ("torque", "none"):
@@ -531,8 +517,7 @@ class Runtime:
         assert est is not None and tick.state is not None
         rec.motor_state(tick.state)
         rec.tensions(tick.t, tick.tensions)
-        refined = self.refiner is not None and est.contact_unit
-        rec.estimate(tick.t, estimate_payload(est, tick.torque if refined else None))
+        rec.estimate(tick.t, estimate_payload(est, tick.torque if est.contact_unit else None))
 
     def _stage_publish(self, tick: Tick) -> None:
         cfg = self.config
@@ -576,6 +561,7 @@ class Runtime:
             return
         q_meas, _ = self.reader.read(state)
         self.targets.resume_from(theta, q_meas)
+        self.reader.reset()
 
     def _snapshot_of(
         self,

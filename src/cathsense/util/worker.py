@@ -1,6 +1,6 @@
 """Worker processes beside the 1 kHz loop: one way to start, lower, talk to and end them.
 
-The plant, the recorder and the refiner each run in a process of their own, so that their
+The plant and the recorder each run in a process of their own, so that their
 compiled kernels and serialisers never hold the loop's GIL. They share one policy:
 
 - **start method**: ``fork`` where the platform has it (no re-import of the caller's
