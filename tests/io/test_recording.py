@@ -13,6 +13,7 @@ import pytest
 from cathsense.cli.main import main
 from cathsense.devices.master import MasterInput
 from cathsense.devices.robot import MotorState
+from cathsense.io.mcap_schema import BLOCKS, FOXGLOVE
 from cathsense.io.recording import CHANNELS, LogReader, Recorder, RecordingError
 from cathsense.kinematics import joints_from_motor_angles
 from cathsense.robot import load_robot, robot_to_dict
@@ -46,11 +47,16 @@ def test_every_channel_round_trips(tmp_path: Path) -> None:
         truth = _fill(rec)
     log = LogReader(path)
     assert log.truncated is None
-    assert set(log.channels) == set(CHANNELS)
-    assert all(c.message_count == 20 for c in log.channels.values())
-    assert all(c.message_encoding == "json" for c in log.channels.values())
+    assert set(log.channels) == {*CHANNELS, *BLOCKS, *FOXGLOVE}
+    recorded = set(CHANNELS) - {"/plot/contact_torque", "/plot/glove"} | set(BLOCKS)
+    assert all(log.channels[t].message_count == 20 for t in recorded)
+    assert all(log.channels[t].message_encoding == "json" for t in CHANNELS)
+    assert all(log.channels[t].message_encoding == "protobuf" for t in {*BLOCKS, *FOXGLOVE})
+    assert log.channels["/plot/glove"].message_count == 20  # one per glove command
     msgs = list(log.messages())
-    assert len(msgs) == 20 * len(CHANNELS)
+    assert len(msgs) == 20 * len(recorded) + sum(
+        log.channels[t].message_count for t in ("/plot/contact_torque", "/plot/glove")
+    )
     states = [m for topic, _, m in msgs if topic == "/robot/motor_state"]
     for k, (m, tr) in enumerate(zip(states, truth, strict=True)):
         assert m["t_s"] == pytest.approx(float(tr["t"]))

@@ -6,6 +6,7 @@ must be > 0 (got -1.0)``. Units are numbered from 1 (base) as in PHYSICS.md.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -292,3 +293,45 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
             "linear_density_kg_m": robot.gravity.linear_density_kg_m,
         }
     return out
+
+
+_DERIVED_KEYS = frozenset({"source", "bending_stiffness_Nm2", "torsional_stiffness_Nm2"})
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # a JSON string literal is a TOML basic string
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} as TOML")
+
+
+def robot_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Robot:
+    """Inverse of :func:`robot_to_dict`, through the validating parser (so a stored robot
+    is checked like a file; derived keys are recomputed)."""
+    lines: list[str] = []
+    tables: list[tuple[str, Mapping[str, Any]]] = []
+    arrays: list[tuple[str, list[Mapping[str, Any]]]] = []
+    for k, v in data.items():
+        if k in _DERIVED_KEYS or v is None:
+            continue
+        if isinstance(v, Mapping):
+            tables.append((k, v))
+        elif isinstance(v, list) and v and all(isinstance(x, Mapping) for x in v):
+            arrays.append((k, v))
+        else:
+            lines.append(f"{k} = {_toml_value(v)}")
+    for name, rows in arrays:
+        for row in rows:
+            lines.append(f"[[{name}]]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in row.items() if k not in _DERIVED_KEYS]
+    for name, table in tables:
+        lines.append(f"[{name}]")
+        lines += [f"{k} = {_toml_value(v)}" for k, v in table.items() if v is not None]
+    return parse_robot("\n".join(lines) + "\n", source=source)

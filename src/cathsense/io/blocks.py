@@ -1,0 +1,230 @@
+"""Blocks of 1 kHz samples as protobuf messages (:data:`cathsense.io.mcap_schema.BLOCKS`).
+
+Encoding and decoding are written against the protobuf wire format directly: a packed
+``repeated double`` is a tag, a length and the little-endian float64s, so a block is
+built with one ``ndarray.tobytes`` per column and read back with one ``np.frombuffer``
+(no per-sample Python work; what makes ``log export`` fast). The schema stored in the
+file is a standard ``FileDescriptorSet``, so any protobuf reader (Foxglove, the ``mcap``
+protobuf decoder) reads the same messages; ``tests/io`` checks the two agree.
+
+    buf = BlockBuffer(BLOCKS["/robot/tensions"])
+    buf.add(t_s, {"tensions_N": T})            # T (N, 3)
+    data = buf.take()                            # bytes of one TensionsBlock
+    cols = decode_block(BLOCKS["/robot/tensions"], data)   # {"t_s": (n,), "tensions_N": (n, N, 3)}
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping
+from typing import Any
+
+import numpy as np
+
+from cathsense.io.mcap_schema import BlockSpec
+
+
+class BlockError(ValueError):
+    """A block message that does not match its schema."""
+
+
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        b = n & 0x7F
+        n >>= 7
+        if n:
+            out.append(b | 0x80)
+        else:
+            out.append(b)
+            return bytes(out)
+
+
+def _read_varint(data: bytes | memoryview, pos: int) -> tuple[int, int]:
+    shift = result = 0
+    while True:
+        if pos >= len(data):
+            raise BlockError("truncated varint")
+        b = data[pos]
+        pos += 1
+        result |= (b & 0x7F) << shift
+        if not b & 0x80:
+            return result, pos
+        shift += 7
+
+
+def _field_bytes(number: int, payload: bytes) -> bytes:
+    return _varint((number << 3) | 2) + _varint(len(payload)) + payload
+
+
+class BlockBuffer:
+    """Samples of one block channel gathered until :meth:`take` encodes them."""
+
+    def __init__(self, spec: BlockSpec) -> None:
+        self.spec = spec
+        self._cols: dict[str, list[Any]] = {f.name: [] for f in spec.fields if f.kind != "count"}
+        self.n_units = 0
+        self.first_t_s: float | None = None
+
+    def __len__(self) -> int:
+        return len(self._cols["t_s"])
+
+    def add(self, t_s: float, payload: Mapping[str, Any]) -> None:
+        """One sample: ``payload`` holds every field but ``t_s`` (sparse strings: None)."""
+        if self.first_t_s is None:
+            self.first_t_s = t_s
+        self._cols["t_s"].append(t_s)
+        for f in self.spec.fields:
+            if f.kind == "count" or f.name == "t_s":
+                continue
+            v = payload.get(f.name)
+            if f.per_unit:
+                a = np.asarray(v, dtype=np.float64)
+                if a.ndim != 2 or a.shape[1] != f.per_unit:
+                    raise BlockError(
+                        f"{self.spec.topic}: {f.name}: shape {a.shape}, expected (N, 3)"
+                    )
+                if not self.n_units:
+                    self.n_units = a.shape[0]
+                elif a.shape[0] != self.n_units:
+                    raise BlockError(
+                        f"{self.spec.topic}: {f.name}: {a.shape[0]} units, the block has "
+                        f"{self.n_units}"
+                    )
+                self._cols[f.name].append(a)
+            elif f.kind == "sparse_str":
+                self._cols[f.name].append(v)
+            elif f.kind == "bool":
+                self._cols[f.name].append(bool(v))
+            elif f.kind == "u64":
+                self._cols[f.name].append(int(v if v is not None else 0))
+            else:
+                self._cols[f.name].append(np.nan if v is None else float(v))
+
+    def take(self) -> bytes:
+        """Encode the gathered samples (and start an empty block)."""
+        out = []
+        for f in self.spec.fields:
+            if f.kind == "count":
+                if self.n_units:
+                    out.append(_varint(f.number << 3) + _varint(self.n_units))
+                continue
+            col = self._cols[f.name]
+            if not col:
+                continue
+            if f.kind == "sparse_str":
+                for k, text in enumerate(col):
+                    if text:
+                        out.append(_field_bytes(f.number, _varint(k)))
+                        out.append(_field_bytes(f.number + 1, str(text).encode()))
+                continue
+            dtype = {"f64": "<f8", "u64": "<u8", "bool": "u1"}[f.kind]
+            arr = np.stack(col) if f.per_unit else np.asarray(col)
+            out.append(_field_bytes(f.number, arr.astype(dtype).tobytes()))
+        self._cols = {k: [] for k in self._cols}
+        self.first_t_s = None
+        return b"".join(out)
+
+
+def _fields(data: bytes | memoryview) -> Iterator[tuple[int, int, Any]]:
+    """(number, wire type, value): value is a memoryview for length-delimited fields."""
+    mv = memoryview(data)
+    pos, end = 0, len(mv)
+    while pos < end:
+        key, pos = _read_varint(mv, pos)
+        number, wt = key >> 3, key & 7
+        if wt == 0:
+            value, pos = _read_varint(mv, pos)
+            yield number, wt, value
+        elif wt == 2:
+            n, pos = _read_varint(mv, pos)
+            if pos + n > end:
+                raise BlockError("truncated field")
+            yield number, wt, mv[pos : pos + n]
+            pos += n
+        elif wt == 1:
+            yield number, wt, mv[pos : pos + 8]
+            pos += 8
+        elif wt == 5:
+            yield number, wt, mv[pos : pos + 4]
+            pos += 4
+        else:
+            raise BlockError(f"wire type {wt} not used by block messages")
+
+
+def decode_block(spec: BlockSpec, data: bytes | memoryview) -> dict[str, Any]:
+    """A block's columns: ``t_s`` (n,), per-unit fields (n, N, 3), others (n,); sparse
+    strings as a list of n (None where unset)."""
+    by_number = {f.number: f for f in spec.fields}
+    raw: dict[str, Any] = {}
+    n_units = 0
+    idx: list[int] = []
+    texts: list[str] = []
+    sparse = next((f for f in spec.fields if f.kind == "sparse_str"), None)
+    for number, _wt, value in _fields(data):
+        if sparse is not None and number == sparse.number + 1:
+            texts.append(bytes(value).decode())
+            continue
+        f = by_number.get(number)
+        if f is None:
+            continue  # a newer writer's field
+        if f.kind == "count":
+            n_units = int(value)
+        elif f.kind == "sparse_str":
+            v = bytes(value)
+            p = 0
+            while p < len(v):
+                k, p = _read_varint(v, p)
+                idx.append(k)
+        else:
+            dtype = {"f64": "<f8", "u64": "<u8", "bool": "u1"}[f.kind]
+            arr = np.frombuffer(value, dtype=dtype)
+            raw[f.name] = arr.astype(bool) if f.kind == "bool" else arr
+    t = raw.get("t_s", np.zeros(0))
+    n = len(t)
+    out: dict[str, Any] = {"t_s": t}
+    for f in spec.fields:
+        if f.kind in ("count",) or f.name == "t_s":
+            continue
+        if f.kind == "sparse_str":
+            col: list[str | None] = [None] * n
+            for k, text in zip(idx, texts, strict=False):
+                if k < n:
+                    col[k] = text
+            out[f.name] = col
+            continue
+        a = raw.get(f.name)
+        if a is None:
+            a = np.zeros(0)
+        if f.per_unit:
+            if n_units <= 0 or a.size != n * n_units * f.per_unit:
+                raise BlockError(
+                    f"{spec.topic}: {f.name}: {a.size} values for {n} samples of {n_units} units"
+                )
+            a = a.reshape(n, n_units, f.per_unit)
+        elif a.size != n:
+            if a.size == 0 and f.kind != "f64":
+                a = np.zeros(n, dtype=bool if f.kind == "bool" else np.uint64)
+            else:
+                raise BlockError(f"{spec.topic}: {f.name}: {a.size} values for {n} samples")
+        out[f.name] = a
+    return out
+
+
+def block_length(data: bytes | memoryview) -> int:
+    """Samples in a block (read from ``t_s``'s length, without decoding)."""
+    for number, wt, value in _fields(data):
+        if number == 1 and wt == 2:
+            return len(value) // 8
+    return 0
+
+
+def rows(spec: BlockSpec, cols: Mapping[str, Any]) -> Iterator[tuple[float, dict[str, Any]]]:
+    """A decoded block as per-sample ``(t_s, payload)`` with nested lists (as the JSON
+    channels were read)."""
+    names = [f.name for f in spec.fields if f.kind != "count" and f.name != "t_s"]
+    lists = {k: (cols[k].tolist() if isinstance(cols[k], np.ndarray) else cols[k]) for k in names}
+    for k, t in enumerate(cols["t_s"].tolist()):
+        yield t, {"t_s": t, **{name: lists[name][k] for name in names}}
+
+
+__all__ = ["BlockBuffer", "BlockError", "block_length", "decode_block", "rows"]

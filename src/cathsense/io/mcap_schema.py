@@ -1,0 +1,353 @@
+"""What a cathsense MCAP log holds: every channel, its schema, its encoding and its rate.
+
+Three kinds of channel (the topic table is in ``docs/runtime.md``, "Recordings"):
+
+- **Raw 1 kHz signals in blocks** (:data:`BLOCKS`, protobuf): ``/robot/motor_state``,
+  ``/robot/tensions``, ``/loop/timing``. One message holds up to ``block_len`` consecutive
+  samples as packed columns (``repeated double``, sample-major: position_rad of sample k,
+  unit i, cable j at ``(k·N + i)·3 + j``). Float64, nothing dropped; a block costs one
+  MCAP record instead of a hundred, and reads back into numpy at memory speed
+  (:mod:`cathsense.io.blocks`).
+- **Events and derived signals as JSON** (:data:`CHANNELS`, ``jsonschema``): master input,
+  set-points, glove commands, master feedback (each on change), the contact estimate (at
+  most ``rates_Hz["/estimate"]``, and on every change of the contacted unit), and any
+  topic a caller writes (an open schema).
+- **For Foxglove and Lichtblick** (:data:`FOXGLOVE`): ``/tf`` (``foxglove.FrameTransforms``:
+  the disk frames {0}…{N}), ``/scene`` (``foxglove.SceneUpdate``: backbone, disks, the
+  contacted unit, torque and force arrows, contact point, obstacles) and the plottable
+  JSON ``/plot/contact_torque`` and ``/plot/glove`` (N·mm, per motor), derived from the
+  raw stream by the writer (:mod:`cathsense.io.foxglove_view`).
+
+Times: a message's log time is its ``t_s`` (the loop's monotonic clock) in ns; a block's
+is its first sample's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import cache
+from typing import Any
+
+import numpy as np
+
+# -- JSON channels --------------------------------------------------------------------------
+
+
+def num_array(desc: str, depth: int = 1) -> dict[str, Any]:
+    """A JSON schema for nested number arrays (null stands for NaN)."""
+    item: dict[str, Any] = {"type": ["number", "null"]}
+    for _ in range(depth):
+        item = {"type": "array", "items": item}
+    item["description"] = desc
+    return item
+
+
+def json_schema(
+    title: str, props: dict[str, Any], required: list[str], open_: bool = False
+) -> dict[str, Any]:
+    """An object schema with the common ``t_s`` field."""
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": title,
+        "type": "object",
+        "properties": {"t_s": {"type": "number", "description": "loop clock, s"}, **props},
+        "required": ["t_s", *required],
+        "additionalProperties": open_,
+    }
+
+
+def _vec3(desc: str) -> dict[str, Any]:
+    return {
+        "type": "object",
+        "description": desc,
+        "properties": {k: {"type": "number"} for k in ("x", "y", "z", "norm")},
+        "required": ["x", "y", "z", "norm"],
+    }
+
+
+MOTOR_KEYS = (
+    "palm_centre",
+    "index_fingertip",
+    "little_finger_root",
+    "thumb_root",
+    "middle_finger_root",
+    "thenar_eminence",
+)
+
+CHANNELS: dict[str, tuple[str, dict[str, Any]]] = {
+    "/master/input": (
+        "cathsense.MasterInput",
+        json_schema(
+            "cathsense.MasterInput",
+            {
+                "mode": {"enum": ["joint", "task"]},
+                "selected_unit": {"type": "integer", "minimum": 1},
+                "joint_target": {
+                    "type": ["array", "null"],
+                    "items": {"type": "number"},
+                    "description": "[alpha, beta] rad",
+                },
+                "tip_target_m": {"type": ["array", "null"], "items": {"type": "number"}},
+                "clutch": {"type": "boolean"},
+                "estop": {"type": "boolean"},
+            },
+            ["mode", "selected_unit", "clutch", "estop"],
+        ),
+    ),
+    "/robot/setpoint": (
+        "cathsense.SetPoint",
+        json_schema(
+            "cathsense.SetPoint",
+            {
+                "motor_rad": num_array("(N, 3) motor set-points", 2),
+                "q_rad": {
+                    "type": ["array", "null"],
+                    "items": {"type": "array", "items": {"type": "number"}},
+                    "description": "(N, 2) target joint variables (alpha, beta)",
+                },
+            },
+            ["motor_rad"],
+        ),
+    ),
+    "/estimate": (
+        "cathsense.Estimate",
+        json_schema(
+            "cathsense.Estimate",
+            {
+                "contact_unit": {"type": "integer", "minimum": 0, "description": "0 = none"},
+                "valid": {"type": "boolean"},
+                "torque_base_Nm": num_array("(3,) contact torque in frame {0}"),
+                "dM_Nm": num_array("(N, 2) change of driving moments", 2),
+            },
+            [],
+            open_=True,
+        ),
+    ),
+    "/glove/command": (
+        "cathsense.GloveCommand",
+        json_schema(
+            "cathsense.GloveCommand",
+            {
+                "frequency_Hz": num_array("(6,) per motor"),
+                "amplitude": num_array("(6,) per motor, 0..1"),
+            },
+            ["frequency_Hz", "amplitude"],
+            open_=True,
+        ),
+    ),
+    "/master/feedback": (
+        "cathsense.MasterFeedback",
+        json_schema(
+            "cathsense.MasterFeedback",
+            {"force_N": num_array("(3,)"), "torque_Nm": num_array("(3,)")},
+            ["force_N", "torque_Nm"],
+        ),
+    ),
+    "/plot/contact_torque": (
+        "cathsense.ContactTorquePlot",
+        json_schema(
+            "cathsense.ContactTorquePlot",
+            {
+                "unit": {"type": "integer", "minimum": 0, "description": "0 = no contact"},
+                "estimate_Nmm": _vec3("the estimator's torque, frame {0}, N·mm"),
+                "rendered_Nmm": _vec3("the torque the feedback renders, frame {0}, N·mm"),
+            },
+            ["unit", "estimate_Nmm", "rendered_Nmm"],
+        ),
+    ),
+    "/plot/glove": (
+        "cathsense.GlovePlot",
+        json_schema(
+            "cathsense.GlovePlot",
+            {
+                k: {
+                    "type": "object",
+                    "properties": {
+                        "amplitude": {"type": "number", "minimum": 0, "maximum": 1},
+                        "frequency_Hz": {"type": "number", "minimum": 0},
+                    },
+                    "required": ["amplitude", "frequency_Hz"],
+                }
+                for k in MOTOR_KEYS
+            },
+            list(MOTOR_KEYS),
+        ),
+    ),
+}
+
+
+def open_schema(topic: str) -> tuple[str, dict[str, Any]]:
+    """Name and schema of a topic outside :data:`CHANNELS` (any object with ``t_s``)."""
+    name = "cathsense." + topic.strip("/").replace("/", ".")
+    return name, json_schema(name, {}, [], open_=True)
+
+
+# -- protobuf blocks ------------------------------------------------------------------------
+# kind: "f64" packed doubles; "u64" packed fixed64; "bool" packed bools; "count" a uint32
+# scalar; "sparse_str" (index, text) pairs for a rarely set string column.
+@dataclass(frozen=True)
+class BlockField:
+    name: str
+    number: int
+    kind: str
+    per_unit: int = 0  # values per unit per sample (3 for (N, 3)); 0 = one per sample
+
+
+@dataclass(frozen=True)
+class BlockSpec:
+    """A block channel: protobuf message ``name`` with ``fields``; ``t_s`` is field 1,
+    ``n_units`` field 2."""
+
+    topic: str
+    name: str
+    fields: tuple[BlockField, ...]
+
+    def field(self, name: str) -> BlockField:
+        return next(f for f in self.fields if f.name == name)
+
+
+_T = BlockField("t_s", 1, "f64")
+_N = BlockField("n_units", 2, "count")
+
+BLOCKS: dict[str, BlockSpec] = {
+    "/robot/motor_state": BlockSpec(
+        "/robot/motor_state",
+        "cathsense.MotorStateBlock",
+        (
+            _T,
+            _N,
+            BlockField("position_rad", 3, "f64", 3),
+            BlockField("torque_Nm", 4, "f64", 3),
+            BlockField("held", 5, "bool"),
+            BlockField("fault", 6, "sparse_str"),  # fault_index = 6, fault_text = 7
+        ),
+    ),
+    "/robot/tensions": BlockSpec(
+        "/robot/tensions",
+        "cathsense.TensionsBlock",
+        (_T, _N, BlockField("tensions_N", 3, "f64", 3)),
+    ),
+    "/loop/timing": BlockSpec(
+        "/loop/timing",
+        "cathsense.LoopTimingBlock",
+        (
+            _T,
+            _N,
+            BlockField("tick", 3, "u64"),
+            BlockField("period_s", 4, "f64"),
+            BlockField("late", 5, "bool"),
+            BlockField("compute_s", 6, "f64"),
+            BlockField("lateness_s", 7, "f64"),
+        ),
+    ),
+}
+
+
+@cache
+def block_descriptor_set() -> bytes:
+    """The serialized ``FileDescriptorSet`` of every block message (schema data)."""
+    try:
+        from google.protobuf import descriptor_pb2 as d
+    except ImportError:
+        raise ImportError("recording needs protobuf: pip install cathsense[record]") from None
+    fds = d.FileDescriptorSet()
+    f = fds.file.add(name="cathsense/blocks.proto", package="cathsense", syntax="proto3")
+    kinds = {
+        "f64": d.FieldDescriptorProto.TYPE_DOUBLE,
+        "u64": d.FieldDescriptorProto.TYPE_FIXED64,
+        "bool": d.FieldDescriptorProto.TYPE_BOOL,
+    }
+    rep, opt = d.FieldDescriptorProto.LABEL_REPEATED, d.FieldDescriptorProto.LABEL_OPTIONAL
+    for spec in BLOCKS.values():
+        m = f.message_type.add(name=spec.name.split(".", 1)[1])
+        for fl in spec.fields:
+            if fl.kind == "count":
+                m.field.add(name=fl.name, number=fl.number, type=d.FieldDescriptorProto.TYPE_UINT32)
+                m.field[-1].label = opt
+            elif fl.kind == "sparse_str":
+                m.field.add(
+                    name=f"{fl.name}_index",
+                    number=fl.number,
+                    type=d.FieldDescriptorProto.TYPE_UINT32,
+                    label=rep,
+                )
+                m.field.add(
+                    name=f"{fl.name}_text",
+                    number=fl.number + 1,
+                    type=d.FieldDescriptorProto.TYPE_STRING,
+                    label=rep,
+                )
+            else:
+                m.field.add(name=fl.name, number=fl.number, type=kinds[fl.kind], label=rep)
+    return bytes(fds.SerializeToString())
+
+
+# -- Foxglove's published schemas -----------------------------------------------------------
+FOXGLOVE = {"/tf": "FrameTransforms", "/scene": "SceneUpdate"}
+
+
+def foxglove_schema(kind: str) -> tuple[str, str, bytes]:
+    """(name, encoding, data) of a published Foxglove schema (``foxglove-sdk``)."""
+    try:
+        import foxglove.messages as fm
+    except ImportError:
+        raise ImportError(
+            "Foxglove channels need foxglove-sdk: pip install cathsense[record]"
+        ) from None
+    s = getattr(fm, kind).get_schema()
+    return str(s.name), str(s.encoding), bytes(s.data)
+
+
+# -- what the runtime records at what rate --------------------------------------------------
+RUNTIME_RATES_Hz: dict[str, float] = {
+    "/estimate": 100.0,  # and every change of contact_unit (see Recorder)
+    "/plot/contact_torque": 100.0,
+    "/scene": 20.0,
+    "/tf": 20.0,
+}
+"""Per-topic maximum rates the runtime records at (``Recorder(rates_Hz=...)``); topics
+not named are recorded in full (the raw 1 kHz blocks, events on change)."""
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Numpy arrays/scalars, tuples and dataclasses → JSON types; non-finite → null."""
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, float | np.floating):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, bool | np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, Mapping):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [to_jsonable(v) for v in obj]
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if obj is None or isinstance(obj, str):
+        return obj
+    if hasattr(obj, "value"):  # enums
+        return to_jsonable(obj.value)
+    return str(obj)
+
+
+__all__ = [
+    "BLOCKS",
+    "CHANNELS",
+    "FOXGLOVE",
+    "MOTOR_KEYS",
+    "BlockField",
+    "BlockSpec",
+    "RUNTIME_RATES_Hz",
+    "block_descriptor_set",
+    "foxglove_schema",
+    "json_schema",
+    "num_array",
+    "open_schema",
+    "to_jsonable",
+]
