@@ -124,7 +124,10 @@ def test_log_round_trips_through_export_and_estimate(
         str(LoopConfig().tension_noise_N),
     )
     rows = list(csv.DictReader(out.open()))
-    assert len(rows) == len(recorded) > 2000
+    # every tick is re-estimated; the log holds the estimate at <= 100 Hz and at every
+    # change of the contacted unit (RUNTIME_RATES_Hz): compare at the recorded ticks
+    assert len(rows) > 2000 and len(recorded) > 20
+    rows = [rows[m["motor_sample"]] for m in recorded]
     units_rec = np.array([m["contact_unit"] for m in recorded])
     units_est = np.array([int(r["contact_unit"]) for r in rows])
     np.testing.assert_array_equal(units_est, units_rec)

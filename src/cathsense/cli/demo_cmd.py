@@ -4,8 +4,8 @@
     cathsense demo --headless --duration 5 --script run.csv   # CI: JSON summary, no browser
 
 The view binds to 127.0.0.1 unless ``--host`` says otherwise. A recording goes to
-``--log`` (default ``cathsense-demo.mcap`` in the current directory; ``--no-log`` for
-none).
+``--log`` (default ``recordings/demo-<UTC time>.mcap`` under the current directory, a
+git-ignored folder in the repository; ``--no-log`` for none); its path is printed at start.
 """
 
 from __future__ import annotations
@@ -18,6 +18,16 @@ from typing import Any
 import click
 
 from cathsense.cli.common import CLIError, emit_json, refine_option, robot_option
+
+
+def default_log_path(folder: str | Path = "recordings") -> str:
+    """``recordings/demo-<UTC time>.mcap`` (the folder created; git-ignored in the repo)."""
+    import datetime as dt
+
+    d = Path(folder)
+    d.mkdir(parents=True, exist_ok=True)
+    stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%d-%H%M%S")
+    return str(d / f"demo-{stamp}.mcap")
 
 
 @click.command()
@@ -72,9 +82,8 @@ from cathsense.cli.common import CLIError, emit_json, refine_option, robot_optio
     "--log",
     "log_path",
     type=click.Path(dir_okay=False),
-    default="cathsense-demo.mcap",
-    show_default=True,
-    help="MCAP recording.",
+    default=None,
+    help="MCAP recording [default: recordings/demo-<UTC time>.mcap, created].",
 )
 @click.option("--no-log", is_flag=True, help="Do not record.")
 @click.option("--host", default="127.0.0.1", show_default=True, help="View address.")
@@ -107,7 +116,7 @@ def demo(
     duration: float | None,
     script_path: str | None,
     virtual_time: bool,
-    log_path: str,
+    log_path: str | None,
     no_log: bool,
     host: str,
     port: int,
@@ -139,7 +148,9 @@ def demo(
         )
     except ValueError as exc:
         raise CLIError(str(exc)) from None
-    record = None if no_log else log_path
+    record = None if no_log else (log_path or default_log_path())
+    if record is not None:
+        click.echo(f"recording to {record}", err=headless)
     try:
         system = build_sim_system(
             robot=robot_name,
@@ -184,8 +195,6 @@ def demo(
             f"cathsense demo: open {view.url}  (scene {system.scene.name}, "
             f"plant {plant}; Ctrl-C to stop)"
         )
-        if record:
-            click.echo(f"recording to {record}")
         try:
             end = None if duration is None else time.monotonic() + duration
             while end is None or time.monotonic() < end:

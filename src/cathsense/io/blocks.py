@@ -22,6 +22,8 @@ import numpy as np
 
 from cathsense.io.mcap_schema import BlockSpec
 
+_DTYPES = {"f64": "<f8", "f32": "<f4", "u64": "<u8", "bool": "u1"}
+
 
 class BlockError(ValueError):
     """A block message that does not match its schema."""
@@ -97,6 +99,8 @@ class BlockBuffer:
                 self._cols[f.name].append(bool(v))
             elif f.kind == "u64":
                 self._cols[f.name].append(int(v if v is not None else 0))
+            elif f.kind == "f32":
+                self._cols[f.name].append(np.nan if v is None else float(v))
             else:
                 self._cols[f.name].append(np.nan if v is None else float(v))
 
@@ -117,7 +121,7 @@ class BlockBuffer:
                         out.append(_field_bytes(f.number, _varint(k)))
                         out.append(_field_bytes(f.number + 1, str(text).encode()))
                 continue
-            dtype = {"f64": "<f8", "u64": "<u8", "bool": "u1"}[f.kind]
+            dtype = _DTYPES[f.kind]
             arr = np.stack(col) if f.per_unit else np.asarray(col)
             out.append(_field_bytes(f.number, arr.astype(dtype).tobytes()))
         self._cols = {k: [] for k in self._cols}
@@ -176,9 +180,13 @@ def decode_block(spec: BlockSpec, data: bytes | memoryview) -> dict[str, Any]:
                 k, p = _read_varint(v, p)
                 idx.append(k)
         else:
-            dtype = {"f64": "<f8", "u64": "<u8", "bool": "u1"}[f.kind]
+            dtype = _DTYPES[f.kind]
             arr = np.frombuffer(value, dtype=dtype)
-            raw[f.name] = arr.astype(bool) if f.kind == "bool" else arr
+            if f.kind == "bool":
+                arr = arr.astype(bool)
+            elif f.kind == "f32":
+                arr = arr.astype(np.float64)
+            raw[f.name] = arr
     t = raw.get("t_s", np.zeros(0))
     n = len(t)
     out: dict[str, Any] = {"t_s": t}
@@ -202,7 +210,7 @@ def decode_block(spec: BlockSpec, data: bytes | memoryview) -> dict[str, Any]:
                 )
             a = a.reshape(n, n_units, f.per_unit)
         elif a.size != n:
-            if a.size == 0 and f.kind != "f64":
+            if a.size == 0 and f.kind in ("bool", "u64"):
                 a = np.zeros(n, dtype=bool if f.kind == "bool" else np.uint64)
             else:
                 raise BlockError(f"{spec.topic}: {f.name}: {a.size} values for {n} samples")

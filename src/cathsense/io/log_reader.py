@@ -14,6 +14,7 @@ protobuf channels are skipped by ``messages`` (they are for the Foxglove app).
 from __future__ import annotations
 
 import json
+import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,8 +23,19 @@ from typing import Any
 import numpy as np
 
 from cathsense.io.blocks import block_length, decode_block, rows
+from cathsense.io.mcap_scan import (
+    OP_ATTACHMENT,
+    OP_CHANNEL,
+    OP_FOOTER,
+    OP_MESSAGE,
+    OP_METADATA,
+    OP_SCHEMA,
+    Rec,
+    ScanError,
+    records,
+)
 from cathsense.io.mcap_schema import BLOCKS
-from cathsense.io.mcap_writer import RecordingError, import_mcap
+from cathsense.io.mcap_writer import COUNTS_KEY, RecordingError
 from cathsense.robot import Robot
 from cathsense.robot.loader import robot_from_dict
 
@@ -48,78 +60,100 @@ class LogReader:
     """
 
     def __init__(self, path: str | Path) -> None:
-        import_mcap()
         self.path = Path(path)
         if not self.path.is_file():
             raise RecordingError(f"{self.path}: no such file")
         self.metadata: dict[str, dict[str, str]] = {}
         self.attachments: dict[str, bytes] = {}
         self.truncated: str | None = None
+        if not self._scan(chunks=False):  # cut short, or an older writer: count
+            self.metadata.clear()
+            self.attachments.clear()
+            self.truncated = None
+            self._scan(chunks=True)
+
+    def _scan(self, chunks: bool) -> bool:
+        """Fill channels, metadata, attachments; without ``chunks`` only from a complete
+        file's top-level records and its sample counts (False where that is not enough)."""
         counts: dict[int, int] = {}
         topics: dict[int, tuple[str, str, str]] = {}
         schemas: dict[int, str] = {}
-        from mcap.records import Attachment, Channel, Message, Metadata, Schema
-
         block_ids: set[int] = set()
-        for rec in self._records():
-            if isinstance(rec, Schema):
-                schemas[rec.id] = rec.name
-            elif isinstance(rec, Channel):
-                topics[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""), rec.message_encoding)
-                if rec.topic in BLOCKS:
-                    block_ids.add(rec.id)
-            elif isinstance(rec, Message):
-                n = block_length(rec.data) if rec.channel_id in block_ids else 1
-                counts[rec.channel_id] = counts.get(rec.channel_id, 0) + n
-            elif isinstance(rec, Metadata):
-                self.metadata[rec.name] = dict(rec.metadata)
-            elif isinstance(rec, Attachment):
-                self.attachments[rec.name] = bytes(rec.data)
+        for rec in self._records(chunks):
+            if rec.op == OP_MESSAGE:
+                cid, _t, data = rec.fields
+                counts[cid] = counts.get(cid, 0) + (block_length(data) if cid in block_ids else 1)
+            elif rec.op == OP_CHANNEL:
+                cid, sid, topic, enc = rec.fields
+                topics[cid] = (topic, schemas.get(sid, ""), enc)
+                if topic in BLOCKS:
+                    block_ids.add(cid)
+            elif rec.op == OP_SCHEMA:
+                schemas[rec.fields[0]] = rec.fields[1]
+            elif rec.op == OP_METADATA:
+                self.metadata[rec.fields[0]] = dict(rec.fields[1])
+            elif rec.op == OP_ATTACHMENT:
+                self.attachments[rec.fields[0]] = rec.fields[1]
+        stored = self.metadata.pop(COUNTS_KEY, None)
+        if not chunks:
+            if self.truncated is not None or stored is None:
+                return False
+            by_topic = {k: int(v) for k, v in stored.items()}
+            counts = {cid: by_topic.get(t, 0) for cid, (t, _s, _e) in topics.items()}
         self.channels: dict[str, ChannelInfo] = {
             t: ChannelInfo(t, s, e, counts.get(cid, 0)) for cid, (t, s, e) in topics.items()
         }
+        return True
 
-    def _records(self) -> Iterator[Any]:
-        from mcap.exceptions import McapError
-        from mcap.records import Footer
-        from mcap.stream_reader import StreamReader
+    def _records(self, chunks: bool = True) -> Iterator[Rec]:
+        """Every record (:func:`cathsense.io.mcap_scan.records`); a cut is noted in
+        ``truncated``."""
+        try:
+            data = self.path.read_bytes()
+        except OSError as exc:
+            raise RecordingError(f"{self.path}: cannot read: {exc}") from None
+        footer = False
+        try:
+            for rec in records(data, chunks=chunks):
+                if rec.op == OP_FOOTER:
+                    footer = True
+                yield rec
+        except ScanError as exc:
+            raise RecordingError(f"{self.path}: not an MCAP file ({exc})") from None
+        except (EOFError, struct.error, UnicodeDecodeError) as exc:
+            self.truncated = (
+                f"{self.path}: file ends early ({len(data)} bytes; {exc}); read up to the "
+                "last complete chunk"
+            )
+            return
+        if not footer:
+            self.truncated = f"{self.path}: file ends early (no footer); read up to the last chunk"
 
-        n = 0
-        with open(self.path, "rb") as f:
-            reader = StreamReader(f, record_size_limit=1 << 30)
-            try:
-                for rec in reader.records:
-                    n += 1
-                    yield rec
-                    if isinstance(rec, Footer):
-                        return
-            except (McapError, EOFError, ValueError, OSError, KeyError) as exc:
-                if n == 0:
-                    raise RecordingError(f"{self.path}: not an MCAP file ({exc})") from None
-                size = self.path.stat().st_size
-                self.truncated = (
-                    f"{self.path}: file ends early ({size} bytes; {type(exc).__name__}: "
-                    f"{exc}); read up to the last complete chunk"
-                )
-                return
-            except Exception as exc:  # zstd/lz4 errors on a chunk cut in the middle
-                self.truncated = f"{self.path}: damaged chunk at the end ({exc})"
-                return
-        self.truncated = f"{self.path}: file ends early (no footer); read up to the last chunk"
+    def collect(self, topics: Iterable[str]) -> dict[str, list[tuple[int, memoryview]]]:
+        """(log_time_ns, data) of every message per topic in ``topics``, in one pass."""
+        wanted = set(topics)
+        chan: dict[int, str] = {}
+        out: dict[str, list[tuple[int, memoryview]]] = {t: [] for t in wanted}
+        for rec in self._records():
+            if rec.op == OP_MESSAGE:
+                topic = chan.get(rec.fields[0])
+                if topic is not None:
+                    out[topic].append((rec.fields[1], rec.fields[2]))
+            elif rec.op == OP_CHANNEL and rec.fields[2] in wanted:
+                chan[rec.fields[0]] = rec.fields[2]
+        return out
 
-    def raw(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, bytes]]:
+    def raw(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, memoryview]]:
         """(topic, log_time_ns, data) of every message on ``topics`` (all if None)."""
-        from mcap.records import Channel, Message
-
         wanted = None if topics is None else set(topics)
         chan: dict[int, str] = {}
         for rec in self._records():
-            if isinstance(rec, Channel):
-                chan[rec.id] = rec.topic
-            elif isinstance(rec, Message):
-                topic = chan.get(rec.channel_id)
+            if rec.op == OP_MESSAGE:
+                topic = chan.get(rec.fields[0])
                 if topic is not None and (wanted is None or topic in wanted):
-                    yield topic, rec.log_time, rec.data
+                    yield topic, rec.fields[1], rec.fields[2]
+            elif rec.op == OP_CHANNEL:
+                chan[rec.fields[0]] = rec.fields[2]
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, float, dict]]:
         """Yield (topic, t_s, payload) for ``topics`` (all if None), in file order; block
@@ -133,16 +167,18 @@ class LogReader:
             info = self.channels.get(topic)
             if info is not None and info.message_encoding != "json":  # /tf, /scene
                 continue
-            payload = json.loads(data)
+            payload = json.loads(bytes(data))
             yield topic, float(payload.get("t_s", t_ns * 1e-9)), payload
 
-    def columns(self, topic: str) -> dict[str, Any]:
+    def columns(self, topic: str, data: Iterable[Any] | None = None) -> dict[str, Any]:
         """A block channel's samples as arrays sorted by time: ``t_s`` (n,), per-unit
-        fields (n, N, 3), others (n,), sparse strings as lists (None where unset)."""
+        fields (n, N, 3), others (n,), sparse strings as lists (None where unset).
+        ``data``: the channel's messages from :meth:`collect` (else the file is read)."""
         spec = BLOCKS.get(topic)
         if spec is None:
             raise RecordingError(f"{self.path}: {topic} is not a block channel")
-        parts = [decode_block(spec, data) for _, _, data in self.raw([topic])]
+        msgs = self.collect([topic])[topic] if data is None else data
+        parts = [decode_block(spec, d) for _, d in msgs]
         out: dict[str, Any] = {}
         for f in spec.fields:
             if f.kind == "count":

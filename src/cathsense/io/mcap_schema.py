@@ -186,8 +186,8 @@ def open_schema(topic: str) -> tuple[str, dict[str, Any]]:
 
 
 # -- protobuf blocks ------------------------------------------------------------------------
-# kind: "f64" packed doubles; "u64" packed fixed64; "bool" packed bools; "count" a uint32
-# scalar; "sparse_str" (index, text) pairs for a rarely set string column.
+# kind: "f64" packed doubles; "f32" packed floats; "u64" packed fixed64; "bool" packed
+# bools; "count" a uint32 scalar; "sparse_str" (index, text) pairs for a rarely set string.
 @dataclass(frozen=True)
 class BlockField:
     name: str
@@ -237,10 +237,11 @@ BLOCKS: dict[str, BlockSpec] = {
             _T,
             _N,
             BlockField("tick", 3, "u64"),
-            BlockField("period_s", 4, "f64"),
+            # float32: 0.1 ns resolution at 1 ms, half the bytes of noise-like figures
+            BlockField("period_s", 4, "f32"),
             BlockField("late", 5, "bool"),
-            BlockField("compute_s", 6, "f64"),
-            BlockField("lateness_s", 7, "f64"),
+            BlockField("compute_s", 6, "f32"),
+            BlockField("lateness_s", 7, "f32"),
         ),
     ),
 }
@@ -257,6 +258,7 @@ def block_descriptor_set() -> bytes:
     f = fds.file.add(name="cathsense/blocks.proto", package="cathsense", syntax="proto3")
     kinds = {
         "f64": d.FieldDescriptorProto.TYPE_DOUBLE,
+        "f32": d.FieldDescriptorProto.TYPE_FLOAT,
         "u64": d.FieldDescriptorProto.TYPE_FIXED64,
         "bool": d.FieldDescriptorProto.TYPE_BOOL,
     }

@@ -79,6 +79,7 @@ def _fast_default(obj: Any) -> Any:
 
 
 COMPRESSION = ("zstd", "lz4", "none")
+COUNTS_KEY = "cathsense.samples"
 
 
 class McapWriter:
@@ -126,6 +127,7 @@ class McapWriter:
         self._blocks: dict[str, BlockBuffer] = {}
         self.block_len = block_len
         self.messages_written = 0
+        self.samples: dict[str, int] = {}
         self.closed = False
         self._deriver: Any = None
         if foxglove and robot is not None:
@@ -206,6 +208,7 @@ class McapWriter:
             if buf is None:
                 buf = self._blocks[topic] = BlockBuffer(spec)
             buf.add(t_s, payload)
+            self.samples[topic] = self.samples.get(topic, 0) + 1
             if len(buf) >= self.block_len:
                 self._emit_block(topic, buf)
         else:
@@ -217,6 +220,7 @@ class McapWriter:
             except (ValueError, TypeError):  # NaN/inf or exotic types: the careful path
                 text = json.dumps(to_jsonable(body), separators=(",", ":"))
             self._raw(topic, t_s, text.encode())
+            self.samples[topic] = self.samples.get(topic, 0) + 1
         self.messages_written += 1
         if self._deriver is not None:
             for dtopic, dt_s, msg in self._deriver.feed(topic, t_s, payload):
@@ -224,6 +228,7 @@ class McapWriter:
                     self._raw(dtopic, dt_s, json.dumps(msg, separators=(",", ":")).encode())
                 else:
                     self._raw(dtopic, dt_s, msg.encode())
+                self.samples[dtopic] = self.samples.get(dtopic, 0) + 1
 
     def _emit_block(self, topic: str, buf: BlockBuffer) -> None:
         t0 = buf.first_t_s
@@ -249,9 +254,14 @@ class McapWriter:
             for topic, buf in self._blocks.items():
                 if len(buf):
                     self._emit_block(topic, buf)
+            # samples per channel (a block counts its samples): a complete file's reader
+            # needs not decompress the chunks to count them
+            self._writer.add_metadata(
+                COUNTS_KEY, {k: str(v) for k, v in sorted(self.samples.items())}
+            )
             self._writer.finish()
         finally:
             self._file.close()
 
 
-__all__ = ["COMPRESSION", "McapWriter", "RecordingError", "import_mcap", "versions"]
+__all__ = ["COMPRESSION", "COUNTS_KEY", "McapWriter", "RecordingError", "import_mcap", "versions"]

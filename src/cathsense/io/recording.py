@@ -139,6 +139,7 @@ class Recorder(Closeable):
         self._period = {k: 1.0 / v for k, v in rates.items() if k not in BLOCKS}
         self._next: dict[str, float] = {}
         self._last_unit: int | None = None
+        self._motor_samples = 0
         self._lock = threading.Lock()
         self._closed = False
 
@@ -199,8 +200,13 @@ class Recorder(Closeable):
             raise ValueError(f"t_s: must be finite, got {t_s!r}")
         if self._sink.error is not None:
             raise RecordingError(f"{self.path}: writer failed: {self._sink.error}")
+        if topic == "/robot/motor_state":
+            self._motor_samples += 1
         if not self._keep(topic, t_s, payload):
             return
+        if topic == "/estimate" and "/estimate" in self._period:
+            # the decimated estimate names the raw sample it was made from
+            payload = {**payload, "motor_sample": self._motor_samples - 1}
         conv = _listed if self._process else _snapshot
         self._sink.write(topic, float(t_s), {k: conv(v) for k, v in payload.items()})
 

@@ -127,12 +127,13 @@ def build_sim_system(
     glove = open_glove("sim", clock=mclock)
     recorder = None
     if record is not None:
-        from cathsense.io.recording import Recorder
+        from cathsense.io.recording import Recorder, RUNTIME_RATES_Hz
 
         recorder = Recorder(
             record,
             # serialising in a worker process keeps the JSON encoder off the loop's GIL
             writer="process",
+            rates_Hz=RUNTIME_RATES_Hz,
             robot=rob,
             scene=sc.to_dict(),
             settings={
