@@ -1,9 +1,15 @@
-"""The live view in headless Chromium: page, scene, glove panel, a control moves the robot."""
+"""The live view: its panels as data, and the page in headless Chromium (plots in seconds,
+the glove diagram following a contact, the fault box, controls following the robot)."""
 
 from __future__ import annotations
 
+import math
+import os
+import re
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -11,7 +17,8 @@ import pytest
 from cathsense.render import MOTOR_NAMES
 from cathsense.runtime.loop import LoopConfig, SafetyConfig
 from cathsense.runtime.system import build_sim_system
-from cathsense.ui.view import glove_html
+from cathsense.ui.glove_svg import PLACES, glove_svg
+from cathsense.ui.panels import TorqueHistory, fault_html, torque_plot_series
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = [
@@ -24,48 +31,171 @@ ARGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
+WAIT_S = 90.0  # a loaded 2-core machine: the browser, the loop and the plant share it
 
 
-def test_glove_panel_shows_every_motor() -> None:
-    text = glove_html((0.0, 0.5, 0.0, 1.0, 0.0, 0.0), (0.0, 80.0, 0.0, 200.0, 0.0, 0.0))
+def test_glove_diagram_has_every_motor_at_its_own_place() -> None:
+    text = glove_svg((0.0, 0.5, 0.0, 1.0, 0.0, 0.0), (0.0, 80.0, 0.0, 200.0, 0.0, 0.0))
+    assert text.startswith('<div id="glove-panel">') and "<svg" in text
     for name in MOTOR_NAMES:
         assert f'data-motor="{name}"' in text
-    assert 'data-motor="thumb_root" data-amplitude="1.000"' in text
+    assert 'data-motor="thumb_root" data-amplitude="1.000" data-frequency="200.0"' in text
+    assert len({(x, y) for x, y, _ in PLACES.values()}) == 6
+    # the index fingertip is the highest point, the thenar eminence the lowest (SVG y down)
+    ys = {k: v[1] for k, v in PLACES.items()}
+    assert min(ys, key=ys.__getitem__) == "index_fingertip"
+    assert max(ys, key=ys.__getitem__) == "thenar_eminence"
+    off = glove_svg((math.nan,) * 6, (0.0,) * 6)
+    assert off.count('data-amplitude="0.000"') == 6
+    with pytest.raises(ValueError, match="6 amplitudes"):
+        glove_svg((0.0,) * 5, (0.0,) * 5)
+
+
+def test_torque_history_keeps_the_newest_in_order_per_unit() -> None:
+    h = TorqueHistory(3, length=4)
+    for k in range(6):
+        unit = 3 if k % 2 else 0
+        h.add(10.0 + k, unit, [0.0, -2e-3 * k, 0.0], [0.0, -3e-3 * k, 0.0])
+    h.add(15.0, 3, [1.0, 1.0, 1.0], [1.0, 1.0, 1.0])  # the same snapshot again: ignored
+    cols = h.plot_data(t0=10.0)
+    assert len(cols) == len(torque_plot_series(3)) == 1 + 2 * 3 + 6
+    np.testing.assert_array_equal(cols[0], [2.0, 3.0, 4.0, 5.0])  # seconds since t0
+    est_u3, rend_u3 = cols[5], cols[6]
+    np.testing.assert_allclose(est_u3, [0.0, 6.0, 0.0, 10.0])  # N·mm, only in contact
+    np.testing.assert_allclose(rend_u3, [0.0, 9.0, 0.0, 15.0])
+    assert not cols[1].any() and not cols[3].any()  # units 1, 2 never in contact
+    np.testing.assert_allclose(cols[8], [0.0, -6.0, 0.0, -10.0])  # Ny estimated
+
+
+def test_fault_box_says_what_tripped_when_and_what_resets_it() -> None:
+    ok = fault_html(None, [], 0.0, None, None)
+    assert 'data-state="ok"' in ok
+    box = fault_html("robot fault: x", [(12.5, "robot fault: x")], 2.0, time.monotonic(), 1.0)
+    assert 'data-state="fault"' in box and "robot fault: x" in box
+    assert "t = 10.50 s" in box and "Reset" in box
+    assert "E-STOP pressed" in box  # pressed while another fault is latched
+    after = fault_html(None, [(12.5, "robot fault: x")], 2.0, None, None)
+    assert "last trip" in after
+
+
+def _wait(cond: Callable[[], Any], what: str, timeout_s: float = WAIT_S) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        v = cond()
+        if v:
+            return v
+        time.sleep(0.1)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+def _artifact_dir(tmp_path: Path) -> Path:
+    d = Path(os.environ.get("CATHSENSE_TEST_ARTIFACTS", str(tmp_path)))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
 
 
 @pytest.mark.skipif(
     not Path(CHROMIUM).exists(), reason=f"{CHROMIUM} not installed (apt-get install chromium)"
 )
-def test_browser_view_loads_and_a_control_moves_the_robot() -> None:
+def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path: Path) -> None:
     from playwright.sync_api import sync_playwright
 
     from cathsense.ui.view import LiveView
 
-    # the browser and the view share this process and its GIL: a generous watchdog
-    cfg = LoopConfig(safety=SafetyConfig(watchdog_s=2.0))
+    # the browser and the view share this machine and this process's GIL: a generous
+    # watchdog, and every wait on the page a long one
+    cfg = LoopConfig(safety=SafetyConfig(watchdog_s=3.0))
     s = build_sim_system(scene="disengage", master="web", config=cfg, realtime=True)
     view = LiveView(s, host="127.0.0.1", port=0)
     s.runtime.start()
+    web = s.web_state
+    assert web is not None
     try:
-        assert view.url.startswith("http://127.0.0.1:")
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
             try:
-                page = browser.new_page()
+                page = browser.new_page(viewport={"width": 1500, "height": 1500})
+                page.set_default_timeout(WAIT_S * 1e3)
                 page.goto(view.url)
-                page.wait_for_selector("#glove-panel", timeout=30000)
-                assert page.locator(".glove-motor").count() == 6
+                page.wait_for_selector("#glove-panel")
+                assert page.locator("circle.glove-motor").count() == 6
                 assert page.locator("canvas").count() >= 1  # the 3D scene
-                page.get_by_text("ΔM per unit").wait_for(timeout=10000)
-                beta0 = s.runtime.snapshot().q_measured[2, 1]
-                page.get_by_role("button", name="beta +5 deg").click()
-                deadline = time.monotonic() + 10.0
-                while time.monotonic() < deadline:
-                    if s.runtime.snapshot().q_measured[2, 1] - beta0 > np.radians(3.0):
-                        break
-                    time.sleep(0.05)
+
+                def amplitudes() -> list[float]:
+                    loc = page.locator("circle.glove-motor")
+                    return [
+                        float(loc.nth(i).get_attribute("data-amplitude") or 0) for i in range(6)
+                    ]
+
+                # back unit 3 off the tissue: no contact, the glove goes quiet
+                web.set_joint_target(2, math.radians(225.0), math.radians(45.0))
+                _wait(lambda: s.runtime.snapshot().estimate.contact_unit == 0, "release")
                 assert s.runtime.fault is None, s.runtime.fault
-                assert s.runtime.snapshot().q_measured[2, 1] - beta0 > np.radians(3.0)
+                _wait(lambda: max(amplitudes()) == 0.0, "the glove diagram all off")
+                # and press it in again: a contact is made, the diagram lights up
+                web.set_joint_target(2, math.radians(90.0), math.radians(30.0))
+                _wait(
+                    lambda: s.runtime.snapshot().estimate.contact_unit == 3 or s.runtime.fault,
+                    "contact",
+                )
+                assert s.runtime.fault is None, s.runtime.fault
+                lit = _wait(lambda: max(amplitudes()) > 0 and amplitudes(), "a motor on")
+                on = {MOTOR_NAMES[c] for c in range(6) if lit[c] > 0}
+                assert on, lit
+
+                # the torque plot: x in seconds (uPlot's default would print dates)
+                plot = page.locator(".uplot", has_text="Contact torque")
+                plot.wait_for()
+                time.sleep(1.0)  # a few more samples
+                box = plot.locator(".u-over").bounding_box()
+                assert box is not None
+                page.mouse.move(box["x"] + 0.8 * box["width"], box["y"] + 0.5 * box["height"])
+                x_text = _wait(
+                    lambda: (
+                        re.sub(
+                            r"^t \(s\)\s*:?\s*",
+                            "",
+                            plot.locator(".u-legend .u-series").first.inner_text().strip(),
+                        ).strip()
+                        not in ("", "--")
+                        and plot.locator(".u-legend .u-series").first.inner_text()
+                    ),
+                    "a cursor value on the torque plot",
+                )
+                value = re.sub(r"^t \(s\)\s*:?\s*", "", x_text.strip()).strip()
+                assert re.fullmatch(r"-?\d+(\.\d+)?", value), x_text  # not "12/31/69 …"
+                assert 0.0 <= float(value) < 3600.0
+                est_u3 = plot.locator(".u-legend .u-series", has_text="|N| est. u3")
+                assert est_u3.count() == 1
+                shots = _artifact_dir(tmp_path)
+                page.mouse.move(5, 5)
+                page.screenshot(path=str(shots / "view.png"))
+
+                # e-stop: the fault box says what tripped; reset: the sliders follow the robot
+                page.get_by_role("button", name="E-STOP").click()
+                page.locator('#fault-panel[data-state="fault"]').wait_for()
+                assert "e-stop" in page.locator("#fault-panel").inner_text()
+                page.get_by_role("button", name="Reset").click()
+                _wait(lambda: s.runtime.fault is None, f"reset ({s.runtime.trips})")
+                page.locator('#fault-panel[data-state="ok"]').wait_for()
+
+                def at_target() -> bool:
+                    q = s.runtime.snapshot().q_target[2]
+                    return (
+                        abs(view._alpha.value - math.degrees(q[0])) < 1e-6
+                        and abs(view._beta.value - math.degrees(q[1])) < 1e-6
+                    )
+
+                _wait(at_target, "the sliders at the robot's target")
+                time.sleep(1.0)
+                assert at_target()  # and they stay there
+                beta0 = s.runtime.snapshot().q_measured[2, 1]
+                page.get_by_role("button", name="beta -5 deg").click()
+                _wait(
+                    lambda: beta0 - s.runtime.snapshot().q_measured[2, 1] > math.radians(3.0),
+                    "the robot to follow the button",
+                )
+                assert s.runtime.fault is None, s.runtime.fault
             finally:
                 browser.close()
     finally:

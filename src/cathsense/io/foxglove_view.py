@@ -7,8 +7,8 @@ motor state, tensions, estimate and glove command and emits, at most at the rate
   frames {0}…{N} of ``forward(robot, q)``, q from the motor angles and tensions
   (``joints_from_motor_angles``), metres;
 - ``/scene`` (``foxglove.SceneUpdate``, frame ``world``): the backbone (the contacted
-  unit drawn thick and red), the disks, the contact-torque arrow at o_(c−1) (2 mm per
-  N·mm, at least 15 mm) with its value as text, the force arrow and a sphere at the
+  unit drawn thick and red), the disks, the contact-torque arrow at o_(c−1) (4 mm per
+  N·mm, at least 20 mm) with its value as text, the force arrow and a sphere at the
   contact point where the estimate locates it, and the scene's obstacles;
 - ``/plot/contact_torque`` and ``/plot/glove`` (JSON, N·mm and per motor; plot paths such
   as ``/plot/contact_torque.estimate_Nmm.norm``).
@@ -30,8 +30,8 @@ from cathsense.kinematics import arc_points, backbone_points, forward, joints_fr
 from cathsense.robot import Robot
 
 UNIT_RGB = [(230, 80, 60), (60, 160, 230), (90, 200, 90), (220, 180, 40), (180, 90, 220)]
-TORQUE_ARROW_M_PER_NMM = 2e-3
-MIN_ARROW_M = 15e-3
+TORQUE_ARROW_M_PER_NMM = 4e-3
+MIN_ARROW_M = 20e-3
 FORCE_ARROW_M_PER_N = 20e-3
 
 
@@ -76,6 +76,16 @@ def quat_axis_to(axis: np.ndarray, direction: np.ndarray) -> tuple[float, float,
 def unit_rgb(unit: int) -> tuple[int, int, int]:
     """The colour of unit ``unit`` (1-based), shared by the view and the recording."""
     return UNIT_RGB[(unit - 1) % len(UNIT_RGB)]
+
+
+def rendered_torque(est: Mapping[str, Any]) -> Any:
+    """The torque the feedback rendered, from an ``/estimate`` payload (as
+    ``runtime.refiner.render_torque``, or the refiner's correction where recorded)."""
+    if est.get("rendered_torque_Nm") is not None:
+        return est["rendered_torque_Nm"]
+    if est.get("observable") and est.get("torque_origin_base_Nm") is not None:
+        return est["torque_origin_base_Nm"]
+    return est.get("torque_base_Nm")
 
 
 def _vec3(v: Any, scale: float) -> dict[str, float]:
@@ -134,7 +144,7 @@ class FoxgloveDeriver:
             if self._due("/plot/contact_torque", t_s):
                 c = int(payload.get("contact_unit") or 0)
                 est = payload.get("torque_base_Nm") if c else None
-                rend = payload.get("rendered_torque_Nm", est) if c else None
+                rend = rendered_torque(payload) if c else None
                 out.append(
                     (
                         "/plot/contact_torque",
@@ -253,9 +263,7 @@ class FoxgloveDeriver:
                     color=self._colour((220, 30, 30)),
                 )
             )
-            tq = np.nan_to_num(
-                np.asarray(est.get("rendered_torque_Nm", est.get("torque_base_Nm")), float)
-            )
+            tq = np.nan_to_num(np.asarray(rendered_torque(est), float))
             mag_Nmm = float(np.linalg.norm(tq)) * 1e3
             o = frames[c - 1, :3, 3]
             if mag_Nmm > 0:
@@ -362,4 +370,4 @@ class FoxgloveDeriver:
         return sph, cubes, cyl
 
 
-__all__ = ["FoxgloveDeriver", "quat_axis_to", "quat_from_matrix", "unit_rgb"]
+__all__ = ["FoxgloveDeriver", "quat_axis_to", "quat_from_matrix", "rendered_torque", "unit_rgb"]

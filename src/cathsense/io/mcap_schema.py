@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from cathsense.render.layout import MOTOR_NAMES
+
 # -- JSON channels --------------------------------------------------------------------------
 
 
@@ -68,14 +70,7 @@ def _vec3(desc: str) -> dict[str, Any]:
     }
 
 
-MOTOR_KEYS = (
-    "palm_centre",
-    "index_fingertip",
-    "little_finger_root",
-    "thumb_root",
-    "middle_finger_root",
-    "thenar_eminence",
-)
+MOTOR_KEYS = MOTOR_NAMES  # the glove channels, in order (cathsense.render.layout)
 
 CHANNELS: dict[str, tuple[str, dict[str, Any]]] = {
     "/master/input": (

@@ -1,16 +1,22 @@
 """Live browser view of the running system (viser).
 
-Shows the backbone and disks, the scene's obstacles, one contact-torque arrow per unit
-(coloured by unit, drawn at o_(c−1), length ∝ |N|), the glove with its six motors' live
-intensity, live plots of every unit's |ΔM|, and the device and loop status. Controls
-write into the ``web`` master's state: unit selector, α/β sliders and ±5° buttons for
-the selected unit, mode, clutch, e-stop and reset, and a transform gizmo for the tip
-target in task mode. Binds to 127.0.0.1 unless ``host`` says otherwise.
+Shows the backbone (each unit in its colour; the contacted unit thick and red) with a
+frame at the tip, the disks and the scene's obstacles; for a contact the torque arrow at
+o_(c−1) (4 mm per N·mm, at least 20 mm) labelled with its value, and the sim plant's
+contact points and forces (red); the glove as a hand diagram with the six motors at their
+places (:mod:`cathsense.ui.glove_svg`); a plot of the contact torque over time (seconds
+since the view opened: |N| per unit, estimated solid and rendered dashed, and the
+components of both) and one of every unit's |ΔM|; the fault state (what tripped, when,
+what resets it) and the loop status. Controls write into the ``web`` master's state:
+unit selector, α/β sliders and ±5° buttons for the selected unit, mode, clutch, e-stop
+and reset, and a transform gizmo for the tip target in task mode. When a fault clears,
+the sliders are set from the robot's target (the loop holds where the robot is).
+Binds to 127.0.0.1 unless ``host`` says otherwise.
 
 For user-study trials (``cathsense study run --operator master``): ``banner`` shows a
 trial banner, ``on_end`` adds the subject's "End" button, and ``show_feedback=False``
-hides everything that would show the contact (torque arrows, glove panel, ΔM plot,
-contact status), so the condition's channel is the subject's only feedback.
+hides everything that would show the contact (torque arrows, glove, plots, contact
+status), so the condition's channel is the subject's only feedback.
 
     view = LiveView(system, host="127.0.0.1", port=8080)   # system: runtime.system.SimSystem
     print(view.url); ...; view.close()
@@ -18,46 +24,35 @@ contact status), so the condition's channel is the subject's only feedback.
 
 from __future__ import annotations
 
-import html
 import math
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
+from cathsense.io.foxglove_view import quat_axis_to, unit_rgb
 from cathsense.kinematics import backbone_points, forward
-from cathsense.render import MOTOR_NAMES
 from cathsense.sim.loads import CylinderWall, Plane, Sphere
+from cathsense.ui.glove_svg import glove_svg
+from cathsense.ui.panels import SECONDS_AXIS, TorqueHistory, fault_html, torque_plot_series
 
 SCALE = 10.0  # scene units per metre: the robot is ~1 unit long, a comfortable camera scale
-UNIT_COLOURS = [(230, 80, 60), (60, 160, 230), (90, 200, 90), (220, 180, 40), (180, 90, 220)]
-_LABELS = {
-    "palm_centre": "palm centre (+x)",
-    "index_fingertip": "index fingertip (−x)",
-    "little_finger_root": "little-finger root (+y)",
-    "thumb_root": "thumb root (−y)",
-    "middle_finger_root": "middle-finger root (+z)",
-    "thenar_eminence": "thenar eminence (−z)",
-}
+TORQUE_ARROW_PER_NMM = 4e-3 * SCALE  # 4 mm per N·mm
+MIN_ARROW = 20e-3 * SCALE
+FORCE_ARROW_PER_N = 20e-3 * SCALE
+CONTACT_RGB = (220, 30, 30)
+SAMPLES_PER_UNIT = 12
 
 
 def _colour(unit: int) -> tuple[int, int, int]:
-    return UNIT_COLOURS[(unit - 1) % len(UNIT_COLOURS)]
+    return unit_rgb(unit)
 
 
 def glove_html(amplitudes: tuple[float, ...], frequencies: tuple[float, ...]) -> str:
-    """The glove panel: one cell per motor, its background brightness = amplitude."""
-    cells = []
-    for name, a, f in zip(MOTOR_NAMES, amplitudes, frequencies, strict=True):
-        g = int(255 - 200 * a)
-        cells.append(
-            f'<div class="glove-motor" data-motor="{name}" data-amplitude="{a:.3f}" '
-            f'style="margin:2px;padding:4px;border-radius:4px;font-size:12px;'
-            f'background:rgb(255,{g},{g})">{html.escape(_LABELS[name])}: '
-            f"{a:.2f} @ {f:.0f} Hz</div>"
-        )
-    return '<div id="glove-panel"><b>Glove</b>' + "".join(cells) + "</div>"
+    """The glove panel (the hand diagram of :func:`cathsense.ui.glove_svg.glove_svg`)."""
+    return glove_svg(amplitudes, frequencies)
 
 
 class LiveView:
@@ -89,6 +84,14 @@ class LiveView:
         self.show_feedback = show_feedback
         self._banner_text = banner
         self._on_end = on_end
+        first = self.runtime.snapshot()
+        # the plots' x: seconds since the first tick the view saw (set in update())
+        self.t0 = float(first.t_s)
+        self._t0_set = False
+        self.history = TorqueHistory(self.robot.n_units)
+        self._last_fault: str | None = first.fault
+        self._follow = False  # sliders follow the robot's target (after a reset)
+        self._estop_pressed_at: float | None = None
         self._build_scene()
         self._build_gui()
         self._thread = threading.Thread(target=self._run, name="cathsense-view", daemon=True)
@@ -102,6 +105,13 @@ class LiveView:
     def _build_scene(self) -> None:
         sc = self.server.scene
         sc.add_grid("/ground", width=4.0, height=4.0, cell_size=0.1, plane="xy")
+        # the camera close enough that a short tip unit's bend shows
+        mid = forward(self.robot, self.runtime.snapshot().q_measured)[:, :3, 3].mean(axis=0)
+        look = mid * SCALE
+        reach = float(np.sum(self.robot.lengths)) * SCALE
+        self.server.initial_camera.look_at = tuple(look)
+        self.server.initial_camera.position = tuple(look + reach * np.array([1.1, -1.1, 0.6]))
+        self.server.initial_camera.up = (0.0, 0.0, 1.0)
         for k, ob in enumerate(self.system.scene.obstacles):
             s = ob.shape
             name = f"/obstacles/{k}"
@@ -169,16 +179,19 @@ class LiveView:
         self._clutch = gui.add_checkbox("Clutch engaged", True)
         self._estop = gui.add_button("E-STOP", color="red")
         self._reset = gui.add_button("Reset")
+        self._fault = gui.add_html(fault_html(None, [], self.t0, None, None))
         self._status = gui.add_markdown("status")
-        self._glove = self._plot = None
+        self._glove = self._plot = self._torque_plot = None
         if self.show_feedback:
             self._glove = gui.add_html(glove_html((0.0,) * 6, (0.0,) * 6))
+            self._torque_plot = self._make_torque_plot()
             self._plot = self._make_plot()
         self._syncing = False
 
         def push(_: Any = None) -> None:
             if self._syncing or self.state is None:
                 return
+            self._follow = False
             u = int(self._unit.value) - 1
             self.state.set_joint_target(
                 u, math.radians(self._alpha.value), math.radians(self._beta.value)
@@ -199,17 +212,7 @@ class LiveView:
 
         @self._unit.on_update
         def _(_: Any) -> None:
-            u = int(self._unit.value) - 1
-            qt = self.runtime.snapshot().q_target[u]
-            self._syncing = True
-            try:
-                self._beta.max = math.degrees(float(self.robot.beta_max[u]))
-                self._alpha.value = math.degrees(qt[0])  # type: ignore[misc]
-                self._beta.value = math.degrees(qt[1])  # type: ignore[misc]
-            finally:
-                self._syncing = False
-            if self.state is not None:
-                self.state.set_joint_target(u, float(qt[0]), float(qt[1]))
+            self.sync_controls(self.runtime.snapshot().q_target)
 
         @self._mode.on_update
         def _(_: Any) -> None:
@@ -229,15 +232,32 @@ class LiveView:
 
         @self._estop.on_click
         def _(_: Any) -> None:
+            self._estop_pressed_at = time.monotonic()
             if self.state is not None:
                 self.state.press_estop()
             self.runtime.estop("e-stop (browser)")
 
         @self._reset.on_click
         def _(_: Any) -> None:
+            self._estop_pressed_at = None
             if self.state is not None:
                 self.state.release_estop()
             self.runtime.reset()
+
+    def sync_controls(self, q_target: np.ndarray, to_master: bool = True) -> None:
+        """Set the α/β sliders to the selected unit's target (the robot's); with
+        ``to_master`` also make it the web master's target (a unit change)."""
+        u = int(self._unit.value) - 1
+        qt = np.asarray(q_target)[u]
+        self._syncing = True
+        try:
+            self._beta.max = math.degrees(float(self.robot.beta_max[u]))
+            self._alpha.value = math.degrees(float(qt[0]))  # type: ignore[misc]
+            self._beta.value = math.degrees(float(qt[1]))  # type: ignore[misc]
+        finally:
+            self._syncing = False
+        if to_master and self.state is not None:
+            self.state.set_joint_target(u, float(qt[0]), float(qt[1]))
 
     def _make_plot(self) -> Any:
         from viser import uplot
@@ -248,7 +268,26 @@ class LiveView:
             for i in range(1, n + 1)
         ]
         data = tuple(np.zeros(2) for _ in range(n + 1))
-        return self.server.gui.add_uplot(data, tuple(series), title="ΔM per unit", aspect=1.6)
+        return self.server.gui.add_uplot(
+            data,
+            tuple(series),
+            title="ΔM per unit (N·mm) over t (s)",
+            aspect=1.6,
+            scales=SECONDS_AXIS,  # type: ignore[arg-type]
+            axes=({"label": "t (s)"}, {"label": "|ΔM| (N·mm)"}),
+        )
+
+    def _make_torque_plot(self) -> Any:
+        series = torque_plot_series(self.robot.n_units)
+        data = tuple(np.zeros(2) for _ in series)
+        return self.server.gui.add_uplot(
+            data,
+            series,  # type: ignore[arg-type]
+            title="Contact torque (N·mm) over t (s)",
+            aspect=1.3,
+            scales=SECONDS_AXIS,  # type: ignore[arg-type]
+            axes=({"label": "t (s)"}, {"label": "N (N·mm)"}),
+        )
 
     # -- update loop -----------------------------------------------------------------------
     def _run(self) -> None:
@@ -261,23 +300,63 @@ class LiveView:
     def update(self) -> None:
         """Push the latest state to every client (the view thread calls this)."""
         snap = self.runtime.snapshot()
+        if not self._t0_set and snap.tick > 0:
+            self.t0, self._t0_set = float(snap.t_s), True
         sc = self.server.scene
         view = getattr(self.system.backend.plant, "view", None)
         pv = view() if view is not None else None
-        pts = pv.backbone_m if pv is not None else backbone_points(self.robot, snap.q_measured, 12)
-        seg = np.stack([pts[:-1], pts[1:]], axis=1) * SCALE
-        sc.add_line_segments("/robot/backbone", seg, colors=(40, 40, 40), thickness=0.01)
         q = pv.q if pv is not None else snap.q_measured
+        pts = (
+            pv.backbone_m
+            if pv is not None
+            else backbone_points(self.robot, snap.q_measured, SAMPLES_PER_UNIT)
+        )
+        seg = np.stack([pts[:-1], pts[1:]], axis=1) * SCALE
+        # each unit in its colour (where the backbone's samples follow the units)
+        n = self.robot.n_units
+        per = len(seg) // n if len(seg) % n == 0 else 0
+        cols = np.array(
+            [_colour(min(k // per, n - 1) + 1) if per else (40, 40, 40) for k in range(len(seg))],
+            dtype=np.uint8,
+        )
+        sc.add_line_segments(
+            "/robot/backbone", seg, colors=cols[:, None, :].repeat(2, 1), thickness=0.015
+        )
         frames = forward(self.robot, q)
         disks = frames[1:, :3, 3] * SCALE
-        cols = np.array([_colour(i) for i in range(1, self.robot.n_units + 1)], dtype=np.uint8)
-        sc.add_point_cloud("/robot/disks", disks, colors=cols, point_size=0.05)
+        dcols = np.array([_colour(i) for i in range(1, n + 1)], dtype=np.uint8)
+        sc.add_point_cloud(
+            "/robot/disks", disks, colors=dcols, point_size=0.035, point_shape="circle"
+        )
+        tip = frames[-1]
+        sc.add_frame(
+            "/robot/tip",
+            axes_length=0.12,
+            axes_radius=0.006,
+            position=tuple(tip[:3, 3] * SCALE),
+            wxyz=_wxyz_of(tip[:3, :3]),
+        )
         est = snap.estimate
         if self.show_feedback:
-            self._update_feedback(snap, frames)
+            self._update_feedback(snap, frames, pts, pv, per)
+        if snap.fault is None and self._last_fault is not None:
+            # after a reset the loop holds where the robot is: the sliders follow its
+            # target until the operator moves one (the master's target is left alone:
+            # re-sending it here raced the loop's own restart of the targets)
+            self._follow = True
+            self._estop_pressed_at = None
+        if self._follow and snap.fault is None:
+            self.sync_controls(snap.q_target, to_master=False)
+        self._last_fault = snap.fault
+        self._fault.content = fault_html(
+            snap.fault,
+            list(getattr(self.runtime, "trips", [])),
+            self.t0,
+            getattr(self.runtime, "trip_wall_s", None),
+            self._estop_pressed_at,
+        )
         loop = self.runtime.stats
         late = loop.late / loop.ticks if loop.ticks else 0.0
-        status = "**FAULT: " + html.escape(snap.fault) + "**" if snap.fault else "running"
         contact = (
             f"  \ncontact: {('unit ' + str(est.contact_unit)) if est.contact_unit else 'none'}, "
             f"|N| {np.linalg.norm(est.torque_base) * 1e3:.1f} N·mm"
@@ -285,7 +364,8 @@ class LiveView:
             else ""
         )
         self._status.content = (
-            f"**Status:** {status}  \n"
+            f"**Status:** {'FAULT' if snap.fault else 'running'}, "
+            f"t = {snap.t_s - self.t0:.1f} s  \n"
             f"robot {'held' if snap.held else 'following'}, master "
             f"{type(self.system.master).__name__}, glove {self.system.glove.interface}  \n"
             f"loop {self.runtime.config.rate_Hz:.0f} Hz, ticks {loop.ticks}, late "
@@ -298,32 +378,82 @@ class LiveView:
         if self._banner is not None:
             self._banner.content = text
 
-    def _update_feedback(self, snap: Any, frames: np.ndarray) -> None:
-        """Torque arrows, glove panel and ΔM plot (hidden with ``show_feedback=False``)."""
+    def _update_feedback(
+        self, snap: Any, frames: np.ndarray, pts: np.ndarray, pv: Any, per: int
+    ) -> None:
+        """Contact, torque arrow and label, glove, plots (hidden with ``show_feedback=False``)."""
+        from cathsense.runtime.refiner import render_torque
+
         sc = self.server.scene
         est = snap.estimate
-        for i in range(1, self.robot.n_units + 1):
-            name = f"/torque/unit{i}"
-            if est.contact_unit == i:
-                o = frames[i - 1, :3, 3] * SCALE
-                tip = o + np.asarray(est.torque_base) * 1e3 * 0.02  # 0.02 units per N·mm
+        c = int(est.contact_unit)
+        rendered = np.asarray(render_torque(est), float) if c else np.zeros(3)
+        if snap.tick > 0:
+            self.history.add(float(snap.t_s), c, est.torque_base, rendered)
+        mag = float(np.linalg.norm(rendered)) * 1e3
+        if c and mag > 0 and np.all(np.isfinite(rendered)):
+            o = frames[c - 1, :3, 3] * SCALE
+            length = max(MIN_ARROW, TORQUE_ARROW_PER_NMM * mag)
+            tip = o + rendered / np.linalg.norm(rendered) * length
+            sc.add_arrows(
+                "/contact/torque",
+                np.stack([o, tip])[None],
+                colors=_colour(c),
+                shaft_radius=0.012,
+                head_radius=0.03,
+                head_length=0.06,
+            )
+            sc.add_label(
+                "/contact/torque_label",
+                f"unit {c}: |N| = {mag:.1f} N·mm",
+                position=tuple(tip),
+                font_screen_scale=1.2,
+            )
+            if per:
+                seg = pts[(c - 1) * per : c * per + 1] * SCALE
+                hl = np.stack([seg[:-1], seg[1:]], axis=1)
+                sc.add_line_segments("/contact/unit", hl, colors=CONTACT_RGB, thickness=0.025)
+        else:
+            for name in ("/contact/torque", "/contact/torque_label", "/contact/unit"):
+                sc.remove_by_name(name)
+        # where the contacts are and how hard they push (the sim plant's ground truth)
+        points = np.zeros((0, 3)) if pv is None else np.asarray(pv.contact_points_m)
+        forces = np.zeros((0, 3)) if pv is None else np.asarray(pv.contact_forces_N)
+        if len(points):
+            sc.add_point_cloud(
+                "/contact/points",
+                points * SCALE,
+                colors=np.array([CONTACT_RGB] * len(points), dtype=np.uint8),
+                point_size=0.045,
+                point_shape="circle",
+            )
+            ends = []
+            for p, f in zip(points, forces, strict=True):
+                fn = float(np.linalg.norm(f))
+                if fn > 0:
+                    ends.append([p * SCALE, (p + f / fn * max(0.015, 0.02 * fn)) * SCALE])
+            if ends:
                 sc.add_arrows(
-                    name,
-                    np.stack([o, tip])[None],
-                    colors=_colour(i),
-                    shaft_radius=0.005,
-                    head_radius=0.012,
-                    head_length=0.03,
+                    "/contact/force",
+                    np.array(ends),
+                    colors=CONTACT_RGB,
+                    shaft_radius=0.008,
+                    head_radius=0.02,
+                    head_length=0.04,
                 )
-            else:
-                sc.add_arrows(name, np.zeros((1, 2, 3)), colors=_colour(i), visible=False)
+        else:
+            sc.remove_by_name("/contact/points")
+            sc.remove_by_name("/contact/force")
         g = snap.glove
         assert self._glove is not None and self._plot is not None
+        assert self._torque_plot is not None
         self._glove.content = glove_html(g.amplitude, g.frequency_Hz)
+        if self.history.count >= 2:
+            self._torque_plot.data = self.history.plot_data(self.t0)
         t, dM = self.runtime.dM_history()
         if len(t) >= 2:
-            mag = np.hypot(dM[..., 0], dM[..., 1]) * 1e3
-            self._plot.data = (t - t[-1], *[mag[:, i] for i in range(self.robot.n_units)])
+            mag_dM = np.hypot(dM[..., 0], dM[..., 1]) * 1e3
+            self._plot.data = (t - self.t0, *[mag_dM[:, i] for i in range(self.robot.n_units)])
 
     def close(self) -> None:
         self._stop.set()
@@ -333,16 +463,13 @@ class LiveView:
 
 def _wxyz_z_to(direction: np.ndarray) -> tuple[float, float, float, float]:
     """Quaternion (w, x, y, z) rotating +z onto ``direction``."""
-    d = np.asarray(direction, float)
-    d = d / np.linalg.norm(d)
-    z = np.array([0.0, 0.0, 1.0])
-    c = float(z @ d)
-    if c < -1 + 1e-12:
-        return (0.0, 1.0, 0.0, 0.0)
-    axis = np.cross(z, d)
-    w = math.sqrt((1 + c) / 2)
-    xyz = axis / (2 * w)
-    return (w, float(xyz[0]), float(xyz[1]), float(xyz[2]))
+    return quat_axis_to(np.array([0.0, 0.0, 1.0]), direction)
+
+
+def _wxyz_of(R: np.ndarray) -> tuple[float, float, float, float]:
+    from cathsense.io.foxglove_view import quat_from_matrix
+
+    return quat_from_matrix(R)
 
 
 __all__ = ["SCALE", "LiveView", "glove_html"]
