@@ -225,7 +225,8 @@ class McapWriter:
         if self._deriver is not None:
             for dtopic, dt_s, msg in self._deriver.feed(topic, t_s, payload):
                 if isinstance(msg, dict):
-                    self._raw(dtopic, dt_s, json.dumps(msg, separators=(",", ":")).encode())
+                    body = {"t_s": dt_s, **msg}
+                    self._raw(dtopic, dt_s, json.dumps(body, separators=(",", ":")).encode())
                 else:
                     self._raw(dtopic, dt_s, msg.encode())
                 self.samples[dtopic] = self.samples.get(dtopic, 0) + 1
