@@ -169,7 +169,23 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
                 assert est_u3.count() == 1
                 shots = _artifact_dir(tmp_path)
                 page.mouse.move(5, 5)
+                # the "software WebGL" notice of a GPU-less browser would cover the scene
+                notice = page.get_by_role("alert").get_by_role("button")
+                if notice.count():
+                    notice.first.click(timeout=5000)
                 page.screenshot(path=str(shots / "view.png"))
+
+                # a button moves the robot
+                beta0 = s.runtime.snapshot().q_measured[2, 1]
+                page.get_by_role("button", name="beta +5 deg").click()
+                _wait(
+                    lambda: (
+                        s.runtime.snapshot().q_measured[2, 1] - beta0 > math.radians(3.0)
+                        or s.runtime.fault
+                    ),
+                    "the robot to follow the button",
+                )
+                assert s.runtime.fault is None, s.runtime.fault
 
                 # e-stop: the fault box says what tripped; reset: the sliders follow the robot
                 page.get_by_role("button", name="E-STOP").click()
@@ -189,13 +205,6 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
                 _wait(at_target, "the sliders at the robot's target")
                 time.sleep(1.0)
                 assert at_target()  # and they stay there
-                beta0 = s.runtime.snapshot().q_measured[2, 1]
-                page.get_by_role("button", name="beta -5 deg").click()
-                _wait(
-                    lambda: beta0 - s.runtime.snapshot().q_measured[2, 1] > math.radians(3.0),
-                    "the robot to follow the button",
-                )
-                assert s.runtime.fault is None, s.runtime.fault
             finally:
                 browser.close()
     finally:

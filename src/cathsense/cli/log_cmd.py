@@ -182,7 +182,7 @@ def _write_table(table: Table, path: Path, fmt: str) -> None:
     if fmt == "parquet":
         import pyarrow.parquet as pq
 
-        pq.write_table(t, path, compression="zstd")
+        pq.write_table(t, path, compression="snappy")
         return
     import pyarrow.csv as pc
 

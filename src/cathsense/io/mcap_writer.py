@@ -102,7 +102,7 @@ class McapWriter:
         fsync: bool = False,
         foxglove: bool = True,
         rates_Hz: Mapping[str, float] | None = None,
-        block_len: int = 100,
+        block_len: int = 1000,
     ) -> None:
         import_mcap()
         from mcap.writer import CompressionType, Writer

@@ -6,7 +6,7 @@ synchronous writer), :mod:`.sinks` (inline, thread, worker process), :mod:`.log_
 (:class:`LogReader`). Files open in Foxglove and Lichtblick as they are.
 
 What is recorded at what rate (``docs/runtime.md``, "Recordings"): the raw 1 kHz signals
-(motor state, tensions, loop timing) in full, 100 samples per protobuf block; events
+(motor state, tensions, loop timing) in full, up to 1000 samples (1 s) per protobuf block; events
 (master input, set-points, glove, master feedback) on change; the estimate at most
 ``rates_Hz["/estimate"]`` (the runtime: 100 Hz, :data:`RUNTIME_RATES_Hz`) and at every
 change of the contacted unit — it is recomputed from the raw data by ``cathsense
@@ -100,7 +100,7 @@ class Recorder(Closeable):
         batch_period_s: float = 0.01,
         rates_Hz: Mapping[str, float] | None = None,
         foxglove: bool = True,
-        block_len: int = 100,
+        block_len: int = 1000,
     ) -> None:
         import_mcap()
         if compression not in COMPRESSION:

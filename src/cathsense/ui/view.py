@@ -340,12 +340,13 @@ class LiveView:
         if self.show_feedback:
             self._update_feedback(snap, frames, pts, pv, per)
         if snap.fault is None and self._last_fault is not None:
-            # after a reset the loop holds where the robot is: the sliders follow its
-            # target until the operator moves one (the master's target is left alone:
-            # re-sending it here raced the loop's own restart of the targets)
+            # after a reset the loop holds where the robot is: the sliders and the web
+            # master's target take the robot's target, and the sliders keep following it
+            # until the operator moves one
+            self.sync_controls(snap.q_target)
             self._follow = True
             self._estop_pressed_at = None
-        if self._follow and snap.fault is None:
+        elif self._follow and snap.fault is None:
             self.sync_controls(snap.q_target, to_master=False)
         self._last_fault = snap.fault
         self._fault.content = fault_html(
