@@ -78,6 +78,20 @@ def test_fault_box_says_what_tripped_when_and_what_resets_it() -> None:
     assert "last trip" in after
 
 
+def test_a_move_after_a_reset_goes_through_the_clutch_anchor() -> None:
+    from cathsense.ui.view import _uv, master_for_target
+
+    # the loop: robot_uv = r0 + scale · (master_uv − m0), anchored at the reset
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        scale = float(rng.uniform(0.3, 2.0))
+        m0, r0 = rng.uniform(0.1, 1.0, 2), rng.uniform(0.1, 1.0, 2)
+        target = (float(rng.uniform(-3, 3)), float(rng.uniform(0.05, 1.2)))
+        master = master_for_target(target, r0 - scale * m0, scale)
+        assert master[1] >= 0
+        np.testing.assert_allclose(r0 + scale * (_uv(master) - m0), _uv(target), atol=1e-12)
+
+
 def _wait(cond: Callable[[], Any], what: str, timeout_s: float = WAIT_S) -> Any:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -205,6 +219,18 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
                 _wait(at_target, "the sliders at the robot's target")
                 time.sleep(1.0)
                 assert at_target()  # and they stay there
+                # the next move starts from where the robot is (no jump)
+                b0 = s.runtime.snapshot().q_target[2, 1]
+                page.get_by_role("button", name="beta -5 deg").click()
+                _wait(
+                    lambda: (
+                        s.runtime.snapshot().q_target[2, 1] < b0 - math.radians(4.0)
+                        or s.runtime.fault
+                    ),
+                    "the target to move 5 deg",
+                )
+                assert s.runtime.fault is None, s.runtime.fault
+                assert s.runtime.snapshot().q_target[2, 1] > b0 - math.radians(6.0)
             finally:
                 browser.close()
     finally:

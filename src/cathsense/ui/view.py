@@ -91,6 +91,7 @@ class LiveView:
         self.history = TorqueHistory(self.robot.n_units)
         self._last_fault: str | None = first.fault
         self._follow = False  # sliders follow the robot's target (after a reset)
+        self._offset_uv: np.ndarray | None = None  # robot uv − scale·master uv after a reset
         self._estop_pressed_at: float | None = None
         self._build_scene()
         self._build_gui()
@@ -191,11 +192,19 @@ class LiveView:
         def push(_: Any = None) -> None:
             if self._syncing or self.state is None:
                 return
-            self._follow = False
             u = int(self._unit.value) - 1
-            self.state.set_joint_target(
-                u, math.radians(self._alpha.value), math.radians(self._beta.value)
-            )
+            want = (math.radians(self._alpha.value), math.radians(self._beta.value))
+            scale = float(self.runtime.config.safety.motion_scale)
+            if self._follow:  # the first move after a reset: where the anchor maps from
+                self._follow = False
+                jt = self.state.snapshot(0.0).joint_target
+                if jt is not None:
+                    q = self.runtime.snapshot().q_target[u]
+                    self._offset_uv = _uv(q) - scale * _uv(jt)
+            if self._offset_uv is not None:
+                want = master_for_target(want, self._offset_uv, scale)
+            with contextlib.suppress(ValueError):  # beyond the master's range: no move
+                self.state.set_joint_target(u, *want)
 
         self._alpha.on_update(push)
         self._beta.on_update(push)
@@ -257,6 +266,7 @@ class LiveView:
         finally:
             self._syncing = False
         if to_master and self.state is not None:
+            self._offset_uv = None  # the master's target is the robot's again
             self.state.set_joint_target(u, float(qt[0]), float(qt[1]))
 
     def _make_plot(self) -> Any:
@@ -340,13 +350,15 @@ class LiveView:
         if self.show_feedback:
             self._update_feedback(snap, frames, pts, pv, per)
         if snap.fault is None and self._last_fault is not None:
-            # after a reset the loop holds where the robot is: the sliders and the web
-            # master's target take the robot's target, and the sliders keep following it
-            # until the operator moves one
-            self.sync_controls(snap.q_target)
+            # after a reset the loop holds where the robot is: the sliders follow the
+            # robot's target until the operator moves one; that move is then mapped
+            # through the loop's clutch anchor (master_for_target), so the robot moves
+            # from where it is. (Re-sending the master's target here instead made the
+            # loop's target jump into the tissue: a tension trip.)
             self._follow = True
+            self._offset_uv = None
             self._estop_pressed_at = None
-        elif self._follow and snap.fault is None:
+        if self._follow and snap.fault is None:
             self.sync_controls(snap.q_target, to_master=False)
         self._last_fault = snap.fault
         self._fault.content = fault_html(
@@ -462,6 +474,20 @@ class LiveView:
         self.server.stop()
 
 
+def _uv(q: Any) -> np.ndarray:
+    """(u, v) = β (cos α, sin α) of one unit's (α, β): the loop's joint space."""
+    return np.array([q[1] * math.cos(q[0]), q[1] * math.sin(q[0])])
+
+
+def master_for_target(
+    target_q: tuple[float, float], offset_uv: np.ndarray, scale: float
+) -> tuple[float, float]:
+    """The web master's (α, β) that moves the robot's target to ``target_q`` when the loop
+    maps master motion as robot_uv = offset_uv + scale · master_uv (its clutch anchor)."""
+    uv = (_uv(target_q) - offset_uv) / scale
+    return (math.atan2(float(uv[1]), float(uv[0])), float(math.hypot(uv[0], uv[1])))
+
+
 def _wxyz_z_to(direction: np.ndarray) -> tuple[float, float, float, float]:
     """Quaternion (w, x, y, z) rotating +z onto ``direction``."""
     return quat_axis_to(np.array([0.0, 0.0, 1.0]), direction)
@@ -473,4 +499,4 @@ def _wxyz_of(R: np.ndarray) -> tuple[float, float, float, float]:
     return quat_from_matrix(R)
 
 
-__all__ = ["SCALE", "LiveView", "glove_html"]
+__all__ = ["SCALE", "LiveView", "glove_html", "master_for_target"]
