@@ -24,6 +24,7 @@ status), so the condition's channel is the subject's only feedback.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
