@@ -3,6 +3,7 @@ the glove diagram following a contact, the fault box, controls following the rob
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
@@ -186,7 +187,9 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
                 # the "software WebGL" notice of a GPU-less browser would cover the scene
                 notice = page.get_by_role("alert").get_by_role("button")
                 if notice.count():
-                    notice.first.click(timeout=5000)
+                    with contextlib.suppress(Exception):  # cosmetic: may be animating away
+                        notice.first.click(timeout=5000, force=True)
+                    time.sleep(0.5)
                 page.screenshot(path=str(shots / "view.png"))
 
                 # a button moves the robot
