@@ -147,8 +147,45 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
                 _wait(lambda: s.runtime.snapshot().estimate.contact_unit == 0, "release")
                 assert s.runtime.fault is None, s.runtime.fault
                 _wait(lambda: max(amplitudes()) == 0.0, "the glove diagram all off")
+                # out of contact: e-stop, the fault box says what tripped; reset, the sliders
+                # follow the robot. (Reset while pressed into the tissue can trip the
+                # tension limit at once: a runtime matter, not the view's.)
+                page.get_by_role("button", name="E-STOP").click()
+                page.locator('#fault-panel[data-state="fault"]').wait_for()
+                assert "e-stop" in page.locator("#fault-panel").inner_text()
+                page.get_by_role("button", name="Reset").click()
+                _wait(lambda: s.runtime.fault is None, f"reset ({s.runtime.trips})")
+                page.locator('#fault-panel[data-state="ok"]').wait_for()
+
+                def at_target() -> bool:
+                    q = s.runtime.snapshot().q_target[2]
+                    return (
+                        abs(view._alpha.value - math.degrees(q[0])) < 1e-6
+                        and abs(view._beta.value - math.degrees(q[1])) < 1e-6
+                    )
+
+                _wait(at_target, "the sliders at the robot's target")
+                time.sleep(1.0)
+                assert at_target()  # and they stay there
+                # the next move starts from where the robot is (no jump)
+                b0 = s.runtime.snapshot().q_target[2, 1]
+                page.get_by_role("button", name="beta -5 deg").click()
+                _wait(
+                    lambda: (
+                        s.runtime.snapshot().q_target[2, 1] < b0 - math.radians(4.0)
+                        or s.runtime.fault
+                    ),
+                    "the target to move 5 deg",
+                )
+                assert s.runtime.fault is None, s.runtime.fault
+                assert s.runtime.snapshot().q_target[2, 1] > b0 - math.radians(6.0)
                 # and press it in again: a contact is made, the diagram lights up
-                web.set_joint_target(2, math.radians(90.0), math.radians(30.0))
+                back = (math.radians(90.0), math.radians(30.0))
+                if view._offset_uv is not None:  # through the anchor the reset left
+                    from cathsense.ui.view import master_for_target
+
+                    back = master_for_target(back, view._offset_uv, 1.0)
+                web.set_joint_target(2, *back)
                 _wait(
                     lambda: s.runtime.snapshot().estimate.contact_unit == 3 or s.runtime.fault,
                     "contact",
@@ -204,36 +241,6 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
                 )
                 assert s.runtime.fault is None, s.runtime.fault
 
-                # e-stop: the fault box says what tripped; reset: the sliders follow the robot
-                page.get_by_role("button", name="E-STOP").click()
-                page.locator('#fault-panel[data-state="fault"]').wait_for()
-                assert "e-stop" in page.locator("#fault-panel").inner_text()
-                page.get_by_role("button", name="Reset").click()
-                _wait(lambda: s.runtime.fault is None, f"reset ({s.runtime.trips})")
-                page.locator('#fault-panel[data-state="ok"]').wait_for()
-
-                def at_target() -> bool:
-                    q = s.runtime.snapshot().q_target[2]
-                    return (
-                        abs(view._alpha.value - math.degrees(q[0])) < 1e-6
-                        and abs(view._beta.value - math.degrees(q[1])) < 1e-6
-                    )
-
-                _wait(at_target, "the sliders at the robot's target")
-                time.sleep(1.0)
-                assert at_target()  # and they stay there
-                # the next move starts from where the robot is (no jump)
-                b0 = s.runtime.snapshot().q_target[2, 1]
-                page.get_by_role("button", name="beta -5 deg").click()
-                _wait(
-                    lambda: (
-                        s.runtime.snapshot().q_target[2, 1] < b0 - math.radians(4.0)
-                        or s.runtime.fault
-                    ),
-                    "the target to move 5 deg",
-                )
-                assert s.runtime.fault is None, s.runtime.fault
-                assert s.runtime.snapshot().q_target[2, 1] > b0 - math.radians(6.0)
             finally:
                 browser.close()
     finally:
