@@ -143,11 +143,15 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
                     ]
 
                 # back unit 3 off the tissue: no contact, the glove goes quiet
-                web.set_joint_target(2, math.radians(225.0), math.radians(45.0))
-                _wait(
-                    lambda: s.runtime.snapshot().estimate.contact_unit == 0 or s.runtime.fault,
-                    f"release (q {np.degrees(s.runtime.snapshot().q_measured[2])})",
-                )
+                away = (math.radians(225.0), math.radians(45.0))
+
+                def released() -> bool:
+                    # set again while waiting: the page's first connection may send the
+                    # sliders' values once
+                    web.set_joint_target(2, *away)
+                    return s.runtime.snapshot().estimate.contact_unit == 0 or bool(s.runtime.fault)
+
+                _wait(released, "release")
                 assert s.runtime.fault is None, s.runtime.fault
                 _wait(lambda: max(amplitudes()) == 0.0, "the glove diagram all off")
                 # out of contact: e-stop, the fault box says what tripped; reset, the sliders
