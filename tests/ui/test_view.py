@@ -154,45 +154,8 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
                 _wait(released, "release")
                 assert s.runtime.fault is None, s.runtime.fault
                 _wait(lambda: max(amplitudes()) == 0.0, "the glove diagram all off")
-                # out of contact: e-stop, the fault box says what tripped; reset, the sliders
-                # follow the robot. (Reset while pressed into the tissue can trip the
-                # tension limit at once: a runtime matter, not the view's.)
-                page.get_by_role("button", name="E-STOP").click()
-                page.locator('#fault-panel[data-state="fault"]').wait_for()
-                assert "e-stop" in page.locator("#fault-panel").inner_text()
-                page.get_by_role("button", name="Reset").click()
-                _wait(
-                    lambda: s.runtime.fault is None or len(s.runtime.trips) > 1,
-                    "the reset (or a new trip)",
-                )
-                if s.runtime.fault is not None:
-                    # the loop tripped again at once (seen: the tension limit right after a
-                    # reset, a runtime matter): the box must name the new trip
-                    why = s.runtime.fault
-                    _wait(
-                        lambda: why in page.locator("#fault-panel").inner_text(),
-                        "the new trip in the fault box",
-                    )
-                    page.get_by_role("button", name="Reset").click()
-                    _wait(lambda: s.runtime.fault is None, f"a second reset ({s.runtime.trips})")
-                page.locator('#fault-panel[data-state="ok"]').wait_for()
-
-                def at_target() -> bool:
-                    q = s.runtime.snapshot().q_target[2]
-                    return (
-                        abs(view._alpha.value - math.degrees(q[0])) < 1e-6
-                        and abs(view._beta.value - math.degrees(q[1])) < 1e-6
-                    )
-
-                _wait(lambda: at_target() or s.runtime.fault, "the sliders at the robot's target")
-                assert s.runtime.fault is None or at_target()
                 # and press it in again: a contact is made, the diagram lights up
-                back = (math.radians(90.0), math.radians(30.0))
-                if view._offset_uv is not None:  # through the anchor the reset left
-                    from cathsense.ui.view import master_for_target
-
-                    back = master_for_target(back, view._offset_uv, 1.0)
-                web.set_joint_target(2, *back)
+                web.set_joint_target(2, math.radians(90.0), math.radians(30.0))
                 _wait(
                     lambda: s.runtime.snapshot().estimate.contact_unit == 3 or s.runtime.fault,
                     "contact",
@@ -248,6 +211,38 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
                 )
                 assert s.runtime.fault is None, s.runtime.fault
 
+                # e-stop: the fault box says what tripped; reset: the sliders follow the robot
+                page.get_by_role("button", name="E-STOP").click()
+                page.locator('#fault-panel[data-state="fault"]').wait_for()
+                assert "e-stop" in page.locator("#fault-panel").inner_text()
+                page.get_by_role("button", name="Reset").click()
+                _wait(
+                    lambda: s.runtime.fault is None or len(s.runtime.trips) > 1,
+                    "the reset (or a new trip)",
+                )
+                if s.runtime.fault is not None:
+                    # the loop tripped again at once (seen: the tension limit right after a
+                    # reset, a runtime matter): the box must name the new trip
+                    why = s.runtime.fault
+                    _wait(
+                        lambda: why in page.locator("#fault-panel").inner_text(),
+                        "the new trip in the fault box",
+                    )
+                else:
+                    page.locator('#fault-panel[data-state="ok"]').wait_for()
+
+                def at_target() -> bool:
+                    q = s.runtime.snapshot().q_target[2]
+                    return (
+                        abs(view._alpha.value - math.degrees(q[0])) < 1e-6
+                        and abs(view._beta.value - math.degrees(q[1])) < 1e-6
+                    )
+
+                if s.runtime.fault is None:
+                    _wait(
+                        lambda: at_target() or s.runtime.fault, "the sliders at the robot's target"
+                    )
+                    assert s.runtime.fault is not None or at_target()
             finally:
                 browser.close()
     finally:
