@@ -4,8 +4,8 @@
     cathsense demo --headless --duration 5 --script run.csv   # CI: JSON summary, no browser
 
 The view binds to 127.0.0.1 unless ``--host`` says otherwise. A recording goes to
-``--log`` (default ``cathsense-demo.mcap`` in the current directory; ``--no-log`` for
-none).
+``--log`` (default ``recordings/demo-<UTC time>.mcap`` under the current directory, a
+git-ignored folder in the repository; ``--no-log`` for none); its path is printed at start.
 """
 
 from __future__ import annotations
@@ -21,6 +21,16 @@ import click
 
 from cathsense.cli.common import CLIError, emit_json, robot_option
 from cathsense.cli.signals import Terminated, terminate_as_interrupt
+
+
+def default_log_path(folder: str | Path = "recordings") -> str:
+    """``recordings/demo-<UTC time>.mcap`` (the folder created; git-ignored in the repo)."""
+    import datetime as dt
+
+    d = Path(folder)
+    d.mkdir(parents=True, exist_ok=True)
+    stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%d-%H%M%S")
+    return str(d / f"demo-{stamp}.mcap")
 
 
 @click.command()
@@ -76,9 +86,8 @@ from cathsense.cli.signals import Terminated, terminate_as_interrupt
     "--log",
     "log_path",
     type=click.Path(dir_okay=False),
-    default="cathsense-demo.mcap",
-    show_default=True,
-    help="MCAP recording.",
+    default=None,
+    help="MCAP recording [default: recordings/demo-<UTC time>.mcap, created].",
 )
 @click.option("--no-log", is_flag=True, help="Do not record.")
 @click.option("--host", default="127.0.0.1", show_default=True, help="View address.")
@@ -106,7 +115,7 @@ def demo(
     duration: float | None,
     script_path: str | None,
     virtual_time: bool,
-    log_path: str,
+    log_path: str | None,
     no_log: bool,
     host: str,
     port: int,
@@ -122,7 +131,7 @@ def demo(
     for option, value in (("--watchdog-ms", watchdog_ms), ("--rate", rate_hz)):
         if not (math.isfinite(value) and value > 0):
             raise CLIError(f"{option}: must be finite and > 0 (got {value:g})")
-    if not no_log:
+    if not no_log and log_path is not None:
         folder = Path(log_path).parent
         if not folder.is_dir():
             raise CLIError(f"--log: {log_path}: no such directory {str(folder)!r}")
@@ -147,7 +156,9 @@ def demo(
         raise CLIError(str(exc)) from None
     # from here on SIGTERM shuts down as Ctrl-C does (the workers also exit with us)
     with terminate_as_interrupt():
-        record = None if no_log else log_path
+        record = None if no_log else (log_path or default_log_path())
+        if record is not None:
+            click.echo(f"recording to {record}", err=headless)
         try:
             system = build_sim_system(
                 robot=robot_name,
@@ -213,8 +224,6 @@ def _serve(
             f"cathsense demo: open {view.url}  (scene {system.scene.name}, "
             f"plant {plant}; Ctrl-C to stop)"
         )
-        if record:
-            click.echo(f"recording to {record}")
         try:
             end = None if duration is None else time.monotonic() + duration
             seen = 0
