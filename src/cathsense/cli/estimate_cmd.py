@@ -24,6 +24,7 @@ from cathsense.estimation.calibration import (
     fit_calibration,
     load_calibration,
 )
+from cathsense.estimation.drive import DriveObserver, DriveParams, ObserverConfig
 from cathsense.estimation.estimator import check_sample
 from cathsense.estimation.friction import FrictionCompensation
 from cathsense.estimation.logcsv import (
@@ -33,6 +34,7 @@ from cathsense.estimation.logcsv import (
     input_columns,
     parse_input,
 )
+from cathsense.kinematics import joints_from_motor_angles
 from cathsense.render.policy import append_render_columns
 from cathsense.robot import Robot
 
@@ -121,6 +123,14 @@ def _read(path: Path) -> str:
     "constant-curvature mean form (eq. 17), the article's base form, or the linearised "
     "Cosserat rod (~10 ms per new configuration).",
 )
+@click.option(
+    "--drive-model/--no-drive-model",
+    default=True,
+    show_default=True,
+    help="Where the log has motor angles and torques: read the tensions through each "
+    "motor's dynamics (the robot's [drive], or the calibration's), with a per-sample "
+    "tension std in the significance test, as the live loop does.",
+)
 @refine_option(
     "Deprecated, no effect: the default --model rod solves every sample on the rod model."
 )
@@ -141,6 +151,7 @@ def estimate(
     tension_noise_n: float,
     no_point: bool,
     model_name: str,
+    drive_model: bool,
     refine: str,
     refine_every: int,
 ) -> None:
@@ -165,7 +176,8 @@ def estimate(
     if not (math.isfinite(tension_noise_n) and tension_noise_n > 0):
         raise CLIError(f"--tension-noise-n: must be finite and > 0 (got {tension_noise_n})")
     robot = get_robot(robot_name)
-    data = parse_input(_read(in_path), robot, source=str(in_path))
+    text = _read(in_path)
+    data = parse_input(text, robot, source=str(in_path))
     config = EstimatorConfig(tension_noise_N=tension_noise_n, solve_point=not no_point)
     calib_fn = None
     friction: FrictionCompensation | None = None
@@ -196,7 +208,20 @@ def estimate(
                 f"--tare-rows {tare_rows}: the tare rows contain empty or non-finite tensions"
             )
         est.tare(tare)
-    result: BatchEstimate = estimate_batch(est, data.t_s, data.q, data.tensions)
+    drive = None
+    if drive_model and has_motor_columns(text, robot):
+        params = None if calibration is None else load_calibration(calibration).drive_params()
+        drive = read_through_drive(robot, data.t_s, *motor_columns(text, robot, str(in_path)),
+                                   params, tension_noise_n)  # fmt: skip
+    if drive is None:
+        result: BatchEstimate = estimate_batch(est, data.t_s, data.q, data.tensions)
+    else:
+        q, T, T_std = drive
+        estimates = [
+            est.update(q[k], T[k], float(data.t_s[k]), tension_std_N=T_std[k])
+            for k in range(data.t_s.shape[0])
+        ]
+        result = BatchEstimate.from_estimates(estimates, robot.n_units, friction is not None)
     _check_invalid(data, result.valid, robot, str(in_path))
     try:
         out_path.write_text(append_render_columns(format_output(result), result), encoding="utf-8")
@@ -210,6 +235,7 @@ def estimate(
         "out": str(out_path),
     }
     summary["model"] = model_name
+    summary["drive_model"] = drive is not None
     if result.model_status is not None:
         summary["fallback_rows"] = int((result.model_status == "rod-fallback-linear").sum())
     emit_json(summary)
@@ -333,6 +359,40 @@ def calibrate(
         }
     report["quality"] = cal.quality
     emit_json(report)
+
+
+def has_motor_columns(text: str, robot: Robot) -> bool:
+    """The log's header names every motor angle and motor torque."""
+    header = {h.strip() for h in text.split("\n", 1)[0].split(",")}
+    return set(input_columns(robot.n_units, joints=False, tensions=False)[1:]) <= header
+
+
+def read_through_drive(
+    robot: Robot,
+    t_s: FloatArray,
+    theta: FloatArray,
+    tau: FloatArray,
+    params: DriveParams | None,
+    tension_noise_N: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(q (T, N, 2), tensions (T, N, 3), their std (T, N, 3)): the samples read through
+    the drive model as the loop reads them (its observer; q from the same sample's motor
+    angles and the observed tensions). A sample it cannot read is NaN (held over)."""
+    obs = DriveObserver(
+        params if params is not None else DriveParams.from_robot(robot),
+        robot.actuation,
+        ObserverConfig(tension_noise_N=tension_noise_N),
+    )
+    n_t, n = t_s.shape[0], robot.n_units
+    q = np.full((n_t, n, 2), np.nan)
+    T = np.full((n_t, n, 3), np.nan)
+    T_std = np.full((n_t, n, 3), tension_noise_N)
+    for k in range(n_t):
+        r = obs.update(float(t_s[k]), theta[k], tau[k])
+        if r.valid and np.all(np.isfinite(theta[k])):
+            T[k], T_std[k] = r.tension_N, r.tension_std_N
+            q[k] = joints_from_motor_angles(robot, theta[k], r.tension_N)
+    return q, T, T_std
 
 
 def motor_columns(text: str, robot: Robot, source: str) -> tuple[FloatArray, FloatArray]:
