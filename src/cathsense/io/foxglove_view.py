@@ -79,8 +79,8 @@ def unit_rgb(unit: int) -> tuple[int, int, int]:
 
 
 def rendered_torque(est: Mapping[str, Any]) -> Any:
-    """The torque the feedback rendered, from an ``/estimate`` payload (as
-    ``runtime.refiner.render_torque``, or the refiner's correction where recorded)."""
+    """The torque the feedback rendered, from an ``/estimate`` payload (its
+    ``rendered_torque_Nm``, the loop's ``render.policy`` value; else as that policy)."""
     if est.get("rendered_torque_Nm") is not None:
         return est["rendered_torque_Nm"]
     if est.get("observable") and est.get("torque_origin_base_Nm") is not None:

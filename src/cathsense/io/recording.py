@@ -42,8 +42,7 @@ from cathsense.util.closing import Closeable
 def estimate_payload(est: Any, rendered_Nm: Any = None) -> dict[str, Any]:
     """A contact estimate (``cathsense.estimation.ContactEstimate``) as ``/estimate`` records it.
 
-    rendered_Nm (3,): the torque the feedback rendered, where it differs in kind from the
-    estimate's (the rod-model correction of the runtime's refiner)."""
+    rendered_Nm (3,): the torque the feedback rendered (``cathsense.render.policy``)."""
     out: dict[str, Any] = {
         "contact_unit": int(est.contact_unit),
         "valid": bool(est.valid),

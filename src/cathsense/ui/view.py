@@ -396,12 +396,11 @@ class LiveView:
         self, snap: Any, frames: np.ndarray, pts: np.ndarray, pv: Any, per: int
     ) -> None:
         """Contact, torque arrow and label, glove, plots (hidden with ``show_feedback=False``)."""
-        from cathsense.runtime.refiner import render_torque
-
         sc = self.server.scene
         est = snap.estimate
         c = int(est.contact_unit)
-        rendered = np.asarray(render_torque(est), float) if c else np.zeros(3)
+        # what the glove renders (cathsense.render.policy, computed by the loop's tick)
+        rendered = np.asarray(snap.rendered_torque_Nm, float) if c else np.zeros(3)
         if snap.tick > 0:
             self.history.add(float(snap.t_s), c, est.torque_base, rendered)
         mag = float(np.linalg.norm(rendered)) * 1e3
