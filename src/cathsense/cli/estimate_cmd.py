@@ -37,8 +37,7 @@ from cathsense.estimation.logcsv import (
 from cathsense.kinematics import joints_from_motor_angles
 from cathsense.render.policy import append_render_columns
 from cathsense.robot import Robot
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 
 def observation_model(robot: Robot, name: str) -> ObservationModel:

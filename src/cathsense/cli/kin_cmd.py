@@ -17,12 +17,10 @@ from typing import Any
 
 import click
 import numpy as np
-from numpy.typing import NDArray
 
 from cathsense.cli.common import CLIError, emit_json, get_robot, parse_matrix, parse_q, robot_option
 from cathsense.robot import Robot
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 q_option = click.option(
     "--q",

@@ -10,13 +10,11 @@ import math
 
 import click
 import numpy as np
-from numpy.typing import NDArray
 
 from cathsense.cli.common import get_robot, robot_option
 from cathsense.cli.plot_cmd import check_out_path
 from cathsense.robot import Robot
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 
 def representative_q(robot: Robot) -> FloatArray:

@@ -60,8 +60,8 @@ from cathsense.kinematics import uv_from_q
 from cathsense.robot import Robot
 from cathsense.statics import QuasiStaticModel, driving_moments
 from cathsense.statics.quasistatic import elastic_moments, unit_to_cumulative
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 FORMAT = "cathsense-calibration"
 VERSION = 2
 READABLE_VERSIONS = (1, 2)

@@ -9,15 +9,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cathsense._kernels import mean as mk
 from cathsense.estimation.observation import LoadSensitivity
 from cathsense.kinematics import forward, uv_from_q
 from cathsense.robot import Robot
 from cathsense.statics.quasistatic import GL_NODES, GL_WEIGHTS, LoadForm, form_code
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 
 def cumulative_to_unit_axis0(G: FloatArray) -> FloatArray:

@@ -51,11 +51,10 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from cathsense.robot import Actuation, Drive, Robot
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 
 def _field(x: ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:

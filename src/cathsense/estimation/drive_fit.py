@@ -37,8 +37,7 @@ from cathsense.errors import CathsenseError
 from cathsense.estimation.drive import DriveParams
 from cathsense.robot import Robot
 from cathsense.statics import QuasiStaticModel
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 MAX_COND = 1e4
 MAX_REL_STD = 0.2

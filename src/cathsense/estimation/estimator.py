@@ -43,8 +43,8 @@ from cathsense.estimation.solve import solve_point_force, solve_pure_moment
 from cathsense.robot import Robot
 from cathsense.statics import QuasiStaticModel, driving_moments
 from cathsense.statics.quasistatic import GL_NODES, GL_WEIGHTS, form_code
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 BaselineMode = Literal["model", "tare", "calibrated"]
 BaselineFn = Callable[[FloatArray], FloatArray]  # q (N, 2) -> baseline M (N, 2)
 EstimatorModel = Literal["rod", "linear"]

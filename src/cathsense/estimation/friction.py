@@ -44,8 +44,8 @@ from numpy.typing import ArrayLike, NDArray
 from cathsense.kinematics import cable_pulls, joints_from_pulls
 from cathsense.kinematics.driving import cable_free_lengths
 from cathsense.robot import Robot
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int8]
 
 STICK = 0  # direction code of a sticking (or not yet moving) cable

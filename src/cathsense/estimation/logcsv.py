@@ -31,8 +31,7 @@ from cathsense.estimation.estimator import BatchEstimate, check_sample
 from cathsense.kinematics import joints_from_motor_angles
 from cathsense.robot import Robot
 from cathsense.statics import tensions_from_motor_torques
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 
 class LogFormatError(CathsenseError, ValueError):

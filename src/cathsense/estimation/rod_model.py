@@ -35,8 +35,8 @@ from numpy.typing import NDArray
 from cathsense.errors import CathsenseError
 from cathsense.estimation import _rod_kernels as rk
 from cathsense.robot import Robot
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 HOLDS = {"cables": 0, "end-disk": 1}
 

@@ -21,14 +21,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cathsense.estimation.estimator import ContactEstimate
 from cathsense.estimation.rod_model import RodModel, RodSolveError
 from cathsense.kinematics import arc_points, forward
 from cathsense.statics.loads import PointLoad
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 
 @dataclass(frozen=True)

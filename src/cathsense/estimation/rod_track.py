@@ -34,8 +34,8 @@ from cathsense.errors import CathsenseError
 from cathsense.estimation import _track_kernels as tk
 from cathsense.estimation.rod_model import HOLDS, RodModel
 from cathsense.kinematics import arc_points
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 KIND_MOMENT = tk.KIND_MOMENT
 KIND_FORCE = tk.KIND_FORCE
 

@@ -17,12 +17,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cathsense._kernels.mean import point_pose
 from cathsense.estimation.observation import LoadSensitivity
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 SensFn = Callable[[int, float], LoadSensitivity]
 
 

@@ -28,12 +28,11 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cathsense.robot import Robot
 from cathsense.statics import QuasiStaticModel, driving_moments
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 PARAMETERS = ("youngs_modulus", "hole_radius", "length")
 FD_STEP = 1e-4  # relative step of the finite differences (the tensions are smooth in it)
 

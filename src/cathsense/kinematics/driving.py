@@ -10,12 +10,11 @@ which is linear in (u, v); the exact inverse goes unit by unit.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from cathsense.kinematics.forward import q_from_uv, uv_from_q
 from cathsense.robot import Robot
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 
 def _hole_dirs(robot: Robot) -> FloatArray:

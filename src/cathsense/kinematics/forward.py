@@ -7,12 +7,12 @@ singularity-free pair (u_i, v_i) = (β_i cos α_i, β_i sin α_i) is used.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from cathsense._kernels import kinematics as _kernels
 from cathsense.robot import Robot
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 _EYE4 = np.eye(4)
 
 

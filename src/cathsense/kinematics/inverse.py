@@ -16,8 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 from cathsense.kinematics.forward import forward_uv, q_from_uv, uv_from_q
 from cathsense.kinematics.jacobian import jacobian_uv
 from cathsense.robot import Robot
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 
 @dataclass(frozen=True)

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from cathsense._kernels import kinematics as _kernels
 from cathsense.kinematics.forward import forward_uv, uv_from_q
 from cathsense.robot import Robot
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 
 def _unit_derivs(uv: FloatArray, L: FloatArray) -> FloatArray:

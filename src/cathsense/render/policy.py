@@ -40,9 +40,9 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
+
 TorqueKind = Literal["observable", "article", "bound", "none"]
 TORQUE_KINDS: tuple[str, ...] = ("observable", "article", "bound", "none")
 #: τ ≥ BOUND_FACTOR · N̂ for a point contact at σ ≤ 1 (module docstring)

@@ -59,12 +59,11 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cathsense.render.actuators import CODINGS, PROFILES, ActuatorProfile, Coding
 from cathsense.render.layout import MOTOR_NAMES, N_MOTORS
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 Policy = Literal["largest", "distal", "selected"]
 POLICIES: tuple[str, ...] = ("largest", "distal", "selected")
 MAX_SMOOTHING_DELAY_S = 0.005

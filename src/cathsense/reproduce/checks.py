@@ -23,7 +23,6 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cathsense.estimation import (
     ConstantCurvatureObservation,
@@ -40,8 +39,8 @@ from cathsense.reproduce.holds import solve_cables_held
 from cathsense.robot import Robot
 from cathsense.sim import PointLoad, SimOptions, SimResult, Simulator
 from cathsense.statics import QuasiStaticModel, driving_moments, motor_torques_from_tensions
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 Progress = Callable[[int], None]
 NMM = 1e-3  # N·m per N·mm
 

@@ -16,16 +16,13 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cathsense.errors import CathsenseError
 from cathsense.kinematics import q_from_uv, uv_from_pulls, uv_from_q
 from cathsense.robot import Robot
 from cathsense.sim import PointLoad, SimResult, Simulator
 from cathsense.sim.results import ConvergenceError, ImpossibleRequestError
-
-FloatArray = NDArray[np.float64]
-
+from cathsense.util.types import FloatArray
 
 MAX_STEP_RAD = 0.2
 FAR_BRANCH_RAD = 1.5  # > any twist-induced gap seen (0.6 rad at 60 N·mm in D)

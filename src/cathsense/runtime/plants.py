@@ -46,12 +46,11 @@ from cathsense.kinematics import (
 from cathsense.robot import Robot
 from cathsense.runtime.scene import Scene, SceneObstacle, contact_loads
 from cathsense.statics import PointLoad, QuasiStaticModel
+from cathsense.util.types import FloatArray
 from cathsense.util.worker import start_method, start_worker
 
 if TYPE_CHECKING:
     from cathsense.sim import SimResult
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cathsense.errors import CathsenseError
 from cathsense.kinematics import arc_points, forward
@@ -46,8 +45,8 @@ from cathsense.robot import Robot
 from cathsense.sim.loads import CylinderWall, Plane, Sphere
 from cathsense.statics import PointLoad
 from cathsense.util.toml_lines import TomlContext, line_index, non_negative, positive, read_text
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 Shape = Plane | Sphere | CylinderWall
 BUILTIN_SCENES = ("disengage", "free", "vessel")
 OBSTACLE_TYPES = ("sphere", "plane", "cylinder")

@@ -43,8 +43,8 @@ from numpy.typing import NDArray
 from cathsense.sim.model import SimOptions
 from cathsense.sim.problem import Problem
 from cathsense.sim.results import FrictionState, SimResult, SimulationError
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 # one motors-hold solve of a problem: (problem, initial guess, warm start) -> result
 RunFn = Callable[[Problem, Callable[[], FloatArray], bool], SimResult]

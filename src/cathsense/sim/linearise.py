@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
-from numpy.typing import NDArray
 
 from cathsense.estimation.observation import LoadSensitivity
 from cathsense.robot import Robot
@@ -26,8 +25,7 @@ from cathsense.sim.results import SimResult, SimulationError
 from cathsense.sim.rod import NB, rk4_step
 from cathsense.sim.shoot import joint_uv, tensions_from_x
 from cathsense.sim.solve import Simulator
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 
 @njit(cache=True)

@@ -9,7 +9,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
+
 IntArray = NDArray[np.int64]
 
 

@@ -7,7 +7,6 @@ from typing import Any
 
 import numpy as np
 from numba import njit
-from numpy.typing import NDArray
 
 from cathsense.kinematics import joints_from_rotation
 from cathsense.robot import Robot
@@ -16,8 +15,7 @@ from cathsense.sim.results import ContactReport, ContactState, LoadReport, SimRe
 from cathsense.sim.rod import contact_force, contact_normal, friction_force, solve_uv
 from cathsense.sim.shoot import tensions_from_x
 from cathsense.statics import driving_moments
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 
 @njit(cache=True)

@@ -19,8 +19,8 @@ from cathsense.kinematics import cable_free_lengths
 from cathsense.robot import Robot
 from cathsense.sim.loads import Grid, Obstacle, PointLoad
 from cathsense.sim.model import SimOptions
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 MODES = {"tensions": 0, "joints": 1, "motors": 2}
 
 

@@ -8,8 +8,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cathsense.errors import CathsenseError
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 

@@ -17,7 +17,6 @@ from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cathsense.kinematics import arc_points, cable_pulls, forward, joints_from_pulls
 from cathsense.robot import Robot
@@ -37,9 +36,7 @@ from cathsense.sim.results import (
 from cathsense.sim.rod import NB
 from cathsense.sim.shoot import jacobian, residual
 from cathsense.statics import QuasiStaticModel, joints_from_tensions
-
-FloatArray = NDArray[np.float64]
-
+from cathsense.util.types import FloatArray
 
 PreviousContact = SimResult | ContactState | None
 

@@ -17,15 +17,15 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from cathsense._kernels import mean as mk
 from cathsense.kinematics import forward, uv_from_q
 from cathsense.robot import Robot
 from cathsense.statics.cables import driving_moments, tensions_from_moments
 from cathsense.statics.loads import PointLoad, gravity_loads
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 LoadForm = Literal["mean", "base"]
 
 GL_ORDER = 12

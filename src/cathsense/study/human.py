@@ -39,7 +39,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cathsense.errors import CathsenseError
 from cathsense.kinematics import forward
@@ -54,8 +53,8 @@ from cathsense.study.runner import (
     truth_payload,
 )
 from cathsense.study.store import fsync_path, set_aside
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 #: masters whose ``render_wrench`` cannot reach the hand (known without importing drivers)
 NO_TORQUE_MASTERS = ("web", "script", "gamepad", "spacemouse")
 

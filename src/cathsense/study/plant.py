@@ -25,14 +25,12 @@ from collections.abc import Sequence
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cathsense.kinematics import arc_points, forward, motor_angles
 from cathsense.robot import Robot
 from cathsense.statics import PointLoad, QuasiStaticModel
 from cathsense.study.definition import Scene
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 
 class PlantOutput(NamedTuple):

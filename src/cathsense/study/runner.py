@@ -38,7 +38,6 @@ from pathlib import Path
 from typing import Any, Protocol, cast
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cathsense.devices.master.base import MasterInput
 from cathsense.errors import CathsenseError
@@ -63,8 +62,8 @@ from cathsense.study.definition import Scene, StudyDefinition
 from cathsense.study.operator import Cue, Operator
 from cathsense.study.plant import Plant, RuntimePlant, runtime_scene, truth_torque
 from cathsense.study.store import StudyStore, trial_recorder
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 LOG_FORMAT = "mcap"  # per-trial logs through cathsense.io.recording (old folders: "jsonl")
 
 

@@ -24,16 +24,15 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cathsense.kinematics import arc_points, forward
 from cathsense.robot import Robot
 from cathsense.sweep.lab import perturbed_robot, robot_of_case
 from cathsense.sweep.spec import SweepSpec
+from cathsense.util.types import FloatArray
 
 __all__ = ["Truth", "columns", "perturbed_robot", "run_case", "run_cases", "simulate_contact"]
 
-FloatArray = NDArray[np.float64]
 # [friction] mu acts on the cables (motor side T_end·exp(μΘλ), cathsense.sweep.press)
 FRICTION_APPLIED = True
 

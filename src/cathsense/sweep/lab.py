@@ -45,8 +45,7 @@ from cathsense.estimation.calibration import Calibration, CalibrationError, fit_
 from cathsense.estimation.friction import plant_motor_tensions
 from cathsense.robot import Robot
 from cathsense.sweep.spec import SweepSpec
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 
 @dataclass(frozen=True)

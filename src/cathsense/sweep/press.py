@@ -33,7 +33,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cathsense.estimation import (
     ContactEstimate,
@@ -55,8 +54,8 @@ from cathsense.kinematics import arc_points, q_from_uv, uv_from_q
 from cathsense.statics import QuasiStaticModel
 from cathsense.sweep.lab import LabCalibration, TrueRobot
 from cathsense.sweep.spec import SweepSpec
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 # Switch of the χ² test's covariance: False gives the estimator one effective tension std
 # (EstimatorConfig.tension_noise_N = the largest unit's), True passes the per-cable std
 # (N, 3) with every sample (ContactEstimator.update(..., tension_std_N=...), once the

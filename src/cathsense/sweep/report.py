@@ -21,8 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cathsense.sweep.store import read_results
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 ERRORS = {
     "torque_err_rel": "torque error (relative)",
     "article_torque_err_rel": "article's torque vs true torque (relative)",

@@ -19,12 +19,11 @@ from typing import Any
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from cathsense.kinematics import arc_points, backbone_points, forward
 from cathsense.robot import Robot
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 _MM = 1e3
 _CIRCLE_SEGMENTS = 40

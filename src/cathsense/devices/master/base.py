@@ -23,14 +23,14 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from cathsense.devices.registry import MissingExtraError as MissingExtraError
 from cathsense.devices.registry import import_extra as _import_extra
 from cathsense.errors import CathsenseError
 from cathsense.util.closing import Openable
+from cathsense.util.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 Mode = Literal["joint", "task"]
 
 

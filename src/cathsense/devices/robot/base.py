@@ -32,13 +32,12 @@ from abc import abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from cathsense.devices.registry import MissingExtraError as MissingExtraError
 from cathsense.errors import CathsenseError
 from cathsense.util.closing import Openable
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 
 class RobotBackendError(CathsenseError, RuntimeError):

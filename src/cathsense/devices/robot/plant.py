@@ -27,12 +27,11 @@ import importlib
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from cathsense.kinematics import pulls_from_motor_angles, q_from_uv, uv_from_pulls
 from cathsense.robot import Robot
-
-FloatArray = NDArray[np.float64]
+from cathsense.util.types import FloatArray
 
 
 @runtime_checkable
