@@ -129,6 +129,7 @@ def test_log_round_trips_through_export_and_estimate(
         str(d / "csv" / "estimator_input.csv"),
         "--out",
         str(out),
+        "--drive-model",
         "--tension-noise-n",
         str(LoopConfig().tension_noise_N),
     )

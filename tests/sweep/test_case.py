@@ -120,7 +120,8 @@ def test_rod_observation_recovers_a_twisting_moment_that_cc_misses() -> None:
     cases = 3
     cc_extra = TWISTING_MOMENT + "[estimator]\nobservation = 'cc'\n"
     cc = run_cases(small_spec(cases=cases, extra=cc_extra), 0, cases)
-    rod = run_cases(small_spec(cases=cases, extra=TWISTING_MOMENT), 0, cases)  # the default
+    rod_extra = TWISTING_MOMENT + "[estimator]\nobservation = 'rod'\n"  # the default
+    rod = run_cases(small_spec(cases=cases, extra=rod_extra), 0, cases)
     for a, b in zip(cc, rod, strict=True):
         assert a["status"] == b["status"] == "ok", (a["message"], b["message"])
         assert a["unit_ok"] and b["unit_ok"]

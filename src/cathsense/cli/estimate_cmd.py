@@ -124,11 +124,11 @@ def _read(path: Path) -> str:
 )
 @click.option(
     "--drive-model/--no-drive-model",
-    default=True,
+    default=False,
     show_default=True,
-    help="Where the log has motor angles and torques: read the tensions through each "
-    "motor's dynamics (the robot's [drive], or the calibration's), with a per-sample "
-    "tension std in the significance test, as the live loop does.",
+    help="Read the tensions through each motor's dynamics (the robot's [drive], or the "
+    "calibration's), with a per-sample tension std in the significance test, as the live "
+    "loop does (needs the motor angles and torques, sampled as the loop samples them).",
 )
 @refine_option(
     "Deprecated, no effect: the default --model rod solves every sample on the rod model."
@@ -208,7 +208,9 @@ def estimate(
             )
         est.tare(tare)
     drive = None
-    if drive_model and has_motor_columns(text, robot):
+    if drive_model and not has_motor_columns(text, robot):
+        raise CLIError(f"--drive-model: {in_path}: needs the motor angle and torque columns")
+    if drive_model:
         params = None if calibration is None else load_calibration(calibration).drive_params()
         drive = read_through_drive(robot, data.t_s, *motor_columns(text, robot, str(in_path)),
                                    params, tension_noise_n)  # fmt: skip

@@ -99,8 +99,11 @@ def make_estimator(robot: Robot, config: LoopConfig) -> ContactEstimator:
     est_cfg = EstimatorConfig(
         tension_noise_N=config.tension_noise_N, solve_point=config.solve_point
     )
+    # on a virtual clock the rod Jacobians are rebuilt in the tick (deterministic runs);
+    # in real time in a worker thread, so that a rebuild never holds up a tick
+    bg = config.realtime
     if config.calibration_path is None:
-        return ContactEstimator(robot, est_cfg, baseline="model")
+        return ContactEstimator(robot, est_cfg, baseline="model", rod_background=bg)
     from cathsense.estimation.calibration import load_calibration
 
     cal = load_calibration(config.calibration_path)
@@ -110,6 +113,7 @@ def make_estimator(robot: Robot, config: LoopConfig) -> ContactEstimator:
         baseline="calibrated",
         calibration=cal.baseline(robot),
         friction=cal.friction_compensation(),
+        rod_background=bg,
     )
 
 

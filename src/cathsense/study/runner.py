@@ -283,7 +283,10 @@ def run_trial(
     c = scene.contact_unit - 1
     if plant is None:
         plant = RuntimePlant(robot, runtime_scene(scene, robot), study.tension_noise_N, rng)
-    estimator = ContactEstimator(robot, EstimatorConfig(tension_noise_N=study.tension_noise_N))
+    # rod Jacobians rebuilt in the tick, not in a worker thread: a trial replays exactly
+    estimator = ContactEstimator(
+        robot, EstimatorConfig(tension_noise_N=study.tension_noise_N), rod_background=False
+    )
     settings = render_settings(study)
     state = RenderState()
     fb = study.feedback
