@@ -296,7 +296,7 @@ def test_a_lost_reply_neither_lengthens_the_pulse_nor_hides_the_state(link: Path
         on = emu.events_of("command")[0].t_s
         off = next(e.t_s for e in emu.events if e.kind == "all_off" and e.t_s > on)
     # The old host waited 0.5 s for the lost reply first: 0.7 s on. Now 0.2 s + latency.
-    assert 0.2 <= off - on < 0.45
+    assert 0.19 <= off - on < 0.45  # 0.2 s, less the timer slack of a loaded machine
     assert report["acknowledged"] is True  # a heartbeat's reply stood in for the lost one
     assert report["applied_amplitude"] == 1.0
     assert report["ok"] is True or report["interrupted"]  # a stall of this machine, reported

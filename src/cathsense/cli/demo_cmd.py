@@ -20,7 +20,7 @@ from typing import Any
 import click
 
 from cathsense.cli.common import CLIError, emit_json, robot_option
-from cathsense.cli.signals import Terminated, terminate_as_interrupt
+from cathsense.cli.signals import TERMINATED, Terminated, check_terminated, terminate_as_interrupt
 
 
 def default_log_path(folder: str | Path = "recordings") -> str:
@@ -172,6 +172,9 @@ def demo(
             )
         except (SceneFileError, ValueError, OSError) as exc:
             raise CLIError(str(exc)) from None
+        if TERMINATED.is_set():  # SIGTERM during the start: shut down before serving
+            system.close()
+            raise Terminated()
         _serve(system, plant, headless, duration, record, host, port)
 
 
@@ -200,7 +203,9 @@ def _serve(
             if length is None:
                 length = float(getattr(system.master, "duration_s", 0.0)) + 0.5
             t0 = time.monotonic()
-            rt.run_for(length)  # SIGTERM or Ctrl-C: the finally below shuts down
+            # SIGTERM ends the run at a tick boundary; the finally below shuts down
+            rt.run_for(length, until=TERMINATED.is_set)
+            check_terminated()
             wall = time.monotonic() - t0
             out: dict[str, Any] = {
                 "scene": system.scene.name,
@@ -229,6 +234,7 @@ def _serve(
             seen = 0
             while end is None or time.monotonic() < end:
                 time.sleep(0.2)
+                check_terminated()
                 seen = _report_trips(rt, seen)
         except Terminated:
             raise

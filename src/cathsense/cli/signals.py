@@ -21,21 +21,35 @@ class Terminated(KeyboardInterrupt):
     exit_code = 128 + signal.SIGTERM
 
 
-def _raise(signum: int, frame: Any) -> None:
-    raise Terminated()
+TERMINATED = threading.Event()  # set by SIGTERM inside terminate_as_interrupt()
+
+
+def _flag(signum: int, frame: Any) -> None:
+    # only a flag: an exception raised here could land inside a compiled (numba) call,
+    # which turns it into a SystemError; the loops poll the flag and raise Terminated
+    TERMINATED.set()
+
+
+def check_terminated() -> None:
+    """Raise :class:`Terminated` if SIGTERM arrived (call it where it is safe to stop)."""
+    if TERMINATED.is_set():
+        raise Terminated()
 
 
 @contextmanager
 def terminate_as_interrupt() -> Iterator[None]:
-    """Within this block SIGTERM raises :class:`Terminated` in the main thread."""
+    """Within this block SIGTERM sets :data:`TERMINATED`; :func:`check_terminated` raises
+    :class:`Terminated` from it, and so does leaving the block."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.signal(signal.SIGTERM, _raise)
+    TERMINATED.clear()
+    old = signal.signal(signal.SIGTERM, _flag)
     try:
         yield
+        check_terminated()
     finally:
         signal.signal(signal.SIGTERM, old)
 
 
-__all__ = ["Terminated", "terminate_as_interrupt"]
+__all__ = ["TERMINATED", "Terminated", "check_terminated", "terminate_as_interrupt"]
