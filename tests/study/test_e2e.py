@@ -8,17 +8,27 @@ from pathlib import Path
 import pytest
 
 from cathsense.cli.main import main
+from cathsense.cli.study_cmd import builtin_study_text
 from cathsense.study.store import read_records
 
 
-# 32 trials in the runtime's quasi-static plant (~11 ms a step): 5–15 min on a loaded machine
+def _one_scene_study(path: Path) -> Path:
+    """The built-in study, 4 subjects, with only its first scene (16 trials, not 32: the
+    suite's time; every scene is run by the benchmark and by ``study simulate``)."""
+    head, first, *_ = builtin_study_text(4, 5).split("[[scenes]]")
+    path.write_text(head + "[[scenes]]" + first, encoding="utf-8")
+    return path
+
+
+# 16 trials in the runtime's quasi-static plant (~11 ms a step): 2–8 min on a loaded machine
 @pytest.mark.timeout(1800)
 def test_synthetic_four_subject_study(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "sim"
-    main(["study", "simulate", "--subjects", "4", "--seed", "5", "--out", str(out)])
+    study = ["--study", str(_one_scene_study(tmp_path / "study.toml"))]
+    main(["study", "simulate", "--subjects", "4", "--seed", "5", "--out", str(out), *study])
     recs = read_records(out / "records.jsonl")
     trials = [r for r in recs if r["kind"] == "trial"]
-    assert len(trials) == 4 * 2 * (1 + 3)  # subjects × conditions × (training + recorded)
+    assert len(trials) == 4 * 2 * (1 + 1)  # subjects × conditions × (training + recorded)
     firsts = [r["order"][0] for r in recs if r["kind"] == "stage_start" and r["stage"] == 1]
     assert sorted(firsts) == ["torque", "torque", "vibrotactile", "vibrotactile"]
     for r in trials:
@@ -39,6 +49,6 @@ def test_synthetic_four_subject_study(tmp_path: Path, capsys: pytest.CaptureFixt
     assert res["n_subjects"] == 4
     assert (out / "report.md").is_file() and (out / "fig14.png").is_file()
     # rerunning resumes (nothing left to do) and appends no trial
-    main(["study", "simulate", "--subjects", "4", "--seed", "5", "--out", str(out)])
-    assert len([r for r in read_records(out / "records.jsonl") if r["kind"] == "trial"]) == 32
+    main(["study", "simulate", "--subjects", "4", "--seed", "5", "--out", str(out), *study])
+    assert len([r for r in read_records(out / "records.jsonl") if r["kind"] == "trial"]) == 16
     assert "completion_time_s" in capsys.readouterr().out

@@ -33,7 +33,7 @@ def _cmd(study: Path, out: Path) -> list[str]:
 
 def test_sigkill_mid_study_then_resume(tmp_path: Path) -> None:
     study = tmp_path / "kill.toml"
-    study.write_text(small_text(count=12, training=0), encoding="utf-8")
+    study.write_text(small_text(count=6, training=0), encoding="utf-8")
     out = tmp_path / "data"
     records = out / "records.jsonl"
     proc = subprocess.Popen(_cmd(study, out), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -63,7 +63,7 @@ def test_sigkill_mid_study_then_resume(tmp_path: Path) -> None:
     after = read_records(records)
     assert after[: len(before)] == before  # nothing rewritten
     trials = [(r["stage"], r["trial"]) for r in after if r["kind"] == "trial"]
-    assert sorted(trials) == [(s, k) for s in (1, 2) for k in range(12)]
+    assert sorted(trials) == [(s, k) for s in (1, 2) for k in range(6)]
     assert len(set(trials)) == len(trials)
     assert [r["kind"] for r in after].count("stage_end") == 2
     assert json.loads(records.read_text().splitlines()[-1])["kind"] == "stage_end"

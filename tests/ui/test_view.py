@@ -93,14 +93,30 @@ def test_a_move_after_a_reset_goes_through_the_clutch_anchor() -> None:
         np.testing.assert_allclose(r0 + scale * (_uv(master) - m0), _uv(target), atol=1e-12)
 
 
-def _wait(cond: Callable[[], Any], what: str, timeout_s: float = WAIT_S) -> Any:
+def _wait(
+    cond: Callable[[], Any],
+    what: str,
+    timeout_s: float = WAIT_S,
+    state: Callable[[], str] | None = None,
+) -> Any:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         v = cond()
         if v:
             return v
         time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+    where = f"; {state()}" if state is not None else ""
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}{where}")
+
+
+def _state(s: Any) -> str:
+    """What the loop is doing, for a failure message."""
+    snap = s.runtime.snapshot()
+    return (
+        f"tick {snap.tick}, contact unit {snap.estimate.contact_unit}, "
+        f"glove {tuple(round(a, 3) for a in snap.glove.amplitude)}, fault {snap.fault!r}, "
+        f"trips {list(getattr(s.runtime, 'trips', []))}"
+    )
 
 
 def _artifact_dir(tmp_path: Path) -> Path:
@@ -159,9 +175,21 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
                 _wait(
                     lambda: s.runtime.snapshot().estimate.contact_unit == 3 or s.runtime.fault,
                     "contact",
+                    state=lambda: _state(s),
                 )
                 assert s.runtime.fault is None, s.runtime.fault
-                lit = _wait(lambda: max(amplitudes()) > 0 and amplitudes(), "a motor on")
+                # the loop's own glove output first (a fault or a released contact shows here)
+                _wait(
+                    lambda: max(s.runtime.snapshot().glove.amplitude) > 0 or s.runtime.fault,
+                    "the loop's glove on",
+                    state=lambda: _state(s),
+                )
+                assert s.runtime.fault is None, s.runtime.fault
+                lit = _wait(
+                    lambda: max(amplitudes()) > 0 and amplitudes(),
+                    "a motor on",
+                    state=lambda: f"{_state(s)}; page {amplitudes()}; view {view.last_error!r}",
+                )
                 on = {MOTOR_NAMES[c] for c in range(6) if lit[c] > 0}
                 assert on, lit
 
@@ -245,6 +273,37 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
                     assert s.runtime.fault is not None or at_target()
             finally:
                 browser.close()
+    finally:
+        view.close()
+        s.close()
+
+
+def test_a_failing_scene_update_does_not_freeze_the_glove_diagram(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from dataclasses import replace
+
+    from cathsense.render import GloveCommand
+    from cathsense.ui.view import LiveView
+
+    s = build_sim_system(scene="disengage", master="web", realtime=False)
+    view = LiveView(s, host="127.0.0.1", port=0)
+    try:
+        view._stop.set()  # this test drives update() itself
+        view._thread.join(timeout=5.0)
+        lit = GloveCommand((0.0, 150.0, 0.0, 0.0, 0.0, 0.0), (0.0, 0.5, 0.0, 0.0, 0.0, 0.0))
+        snap = replace(s.runtime.snapshot(), glove=lit)
+        monkeypatch.setattr(s.runtime, "snapshot", lambda: snap)
+
+        def broken(_: Any) -> None:
+            raise RuntimeError("the scene failed")
+
+        monkeypatch.setattr(view, "_update_scene", broken)
+        with pytest.raises(RuntimeError, match="the scene failed"):
+            view.update()
+        assert isinstance(view.last_error, RuntimeError)
+        assert view._glove is not None
+        assert 'data-amplitude="0.500"' in view._glove.content
     finally:
         view.close()
         s.close()

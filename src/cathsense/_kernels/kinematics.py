@@ -151,3 +151,21 @@ def forward_q(q: np.ndarray, L: np.ndarray, T_0: np.ndarray) -> np.ndarray:
             unit_transform_uv(beta * math.cos(a), beta * math.sin(a), L[i], T_i)
             compose(out[b, i], T_i, out[b, i + 1])
     return out
+
+
+@njit(cache=True)
+def arc_poses(
+    T_0_prev: np.ndarray, alpha: float, beta: float, L: float, sigma: np.ndarray
+) -> np.ndarray:
+    """Poses (M, 4, 4) in {0} at arc fractions ``sigma`` (M,) of one unit whose base frame
+    is ``T_0_prev``: the sub-arc of fraction σ is the same arc with β and L scaled by σ."""
+    M = sigma.shape[0]
+    out = np.empty((M, 4, 4))
+    T_s = np.empty((4, 4))
+    u = beta * math.cos(alpha)
+    v = beta * math.sin(alpha)
+    for m in range(M):
+        s = sigma[m]
+        unit_transform_uv(s * u, s * v, s * L, T_s)
+        compose(T_0_prev, T_s, out[m])
+    return out

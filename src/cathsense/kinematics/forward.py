@@ -78,13 +78,11 @@ def arc_points(
     β scaled by σ. Returns (M, 4, 4) in frame {0}.
     """
     q = np.asarray(q, dtype=float)
-    sig = np.atleast_1d(np.asarray(sigma, dtype=float))
-    T_0_prev = (forward(robot, q) if frames is None else frames)[unit]
-    q_sub = np.stack([np.full_like(sig, q[unit, 0]), q[unit, 1] * sig], axis=-1)
-    T_prev_s = unit_transform(q_sub, 1.0)
-    # unit_transform with L = 1 gives p for length 1 at angle σβ; scale to length σL
-    T_prev_s[:, :3, 3] *= (sig * robot.lengths[unit])[:, None]
-    return np.einsum("ij,mjk->mik", T_0_prev, T_prev_s)
+    sig = np.ascontiguousarray(np.atleast_1d(np.asarray(sigma, dtype=float)))
+    T_0_prev = np.ascontiguousarray((forward(robot, q) if frames is None else frames)[unit])
+    return _kernels.arc_poses(
+        T_0_prev, float(q[unit, 0]), float(q[unit, 1]), float(robot.lengths[unit]), sig
+    )
 
 
 def backbone_points(robot: Robot, q: ArrayLike, samples_per_unit: int = 20) -> FloatArray:

@@ -81,6 +81,7 @@ class LiveView:
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.host, self.port = host, self.server.get_port()
         self._stop = threading.Event()
+        self.last_error: Exception | None = None
         self._period = 1.0 / rate_Hz
         self.show_feedback = show_feedback
         self._banner_text = banner
@@ -305,51 +306,36 @@ class LiveView:
         while not self._stop.wait(self._period):
             try:
                 self.update()
-            except Exception:
+            except Exception as exc:
+                # a client that went away mid-update must not stop the view; the error is
+                # kept for a failure report (and the next update starts afresh)
+                self.last_error = exc
                 continue
 
     def update(self) -> None:
-        """Push the latest state to every client (the view thread calls this)."""
+        """Push the latest state to every client (the view thread calls this).
+
+        The panels (glove, plots, fault box, status) and the 3-D scene are updated
+        separately: a failure in one is kept in ``last_error`` and never freezes the other
+        (the glove diagram must follow the loop whatever the scene does)."""
         snap = self.runtime.snapshot()
         if not self._t0_set and snap.tick > 0:
             self.t0, self._t0_set = float(snap.t_s), True
-        sc = self.server.scene
-        view = getattr(self.system.backend.plant, "view", None)
-        pv = view() if view is not None else None
-        q = pv.q if pv is not None else snap.q_measured
-        pts = (
-            pv.backbone_m
-            if pv is not None
-            else backbone_points(self.robot, snap.q_measured, SAMPLES_PER_UNIT)
-        )
-        seg = np.stack([pts[:-1], pts[1:]], axis=1) * SCALE
-        # each unit in its colour (where the backbone's samples follow the units)
-        n = self.robot.n_units
-        per = len(seg) // n if len(seg) % n == 0 else 0
-        cols = np.array(
-            [_colour(min(k // per, n - 1) + 1) if per else (40, 40, 40) for k in range(len(seg))],
-            dtype=np.uint8,
-        )
-        sc.add_line_segments(
-            "/robot/backbone", seg, colors=cols[:, None, :].repeat(2, 1), thickness=0.015
-        )
-        frames = forward(self.robot, q)
-        disks = frames[1:, :3, 3] * SCALE
-        dcols = np.array([_colour(i) for i in range(1, n + 1)], dtype=np.uint8)
-        sc.add_point_cloud(
-            "/robot/disks", disks, colors=dcols, point_size=0.035, point_shape="circle"
-        )
-        tip = frames[-1]
-        sc.add_frame(
-            "/robot/tip",
-            axes_length=0.12,
-            axes_radius=0.006,
-            position=tuple(tip[:3, 3] * SCALE),
-            wxyz=_wxyz_of(tip[:3, :3]),
-        )
+        error: Exception | None = None
+        for part in (self._update_panels, self._update_scene):
+            try:
+                part(snap)
+            except Exception as exc:
+                error = exc
+        if error is not None:
+            self.last_error = error
+            raise error
+
+    def _update_panels(self, snap: Any) -> None:
+        """Glove diagram, torque and ΔM plots, fault box, status, and the controls."""
         est = snap.estimate
         if self.show_feedback:
-            self._update_feedback(snap, frames, pts, pv, per)
+            self._update_feedback_panels(snap)
         if snap.fault is None and self._last_fault is not None:
             # after a reset the loop holds where the robot is: the sliders follow the
             # robot's target until the operator moves one; that move is then mapped
@@ -387,22 +373,78 @@ class LiveView:
             f"{loop.compute.quantile(0.5) * 1e3:.3f} ms" + contact
         )
 
+    def _update_scene(self, snap: Any) -> None:
+        """The backbone, disks and tip frame, and (with feedback) the contact markers."""
+        sc = self.server.scene
+        view = getattr(self.system.backend.plant, "view", None)
+        pv = view() if view is not None else None
+        q = pv.q if pv is not None else snap.q_measured
+        pts = (
+            pv.backbone_m
+            if pv is not None
+            else backbone_points(self.robot, snap.q_measured, SAMPLES_PER_UNIT)
+        )
+        seg = np.stack([pts[:-1], pts[1:]], axis=1) * SCALE
+        # each unit in its colour (where the backbone's samples follow the units)
+        n = self.robot.n_units
+        per = len(seg) // n if len(seg) % n == 0 else 0
+        cols = np.array(
+            [_colour(min(k // per, n - 1) + 1) if per else (40, 40, 40) for k in range(len(seg))],
+            dtype=np.uint8,
+        )
+        sc.add_line_segments(
+            "/robot/backbone", seg, colors=cols[:, None, :].repeat(2, 1), thickness=0.015
+        )
+        frames = forward(self.robot, q)
+        disks = frames[1:, :3, 3] * SCALE
+        dcols = np.array([_colour(i) for i in range(1, n + 1)], dtype=np.uint8)
+        sc.add_point_cloud(
+            "/robot/disks", disks, colors=dcols, point_size=0.035, point_shape="circle"
+        )
+        tip = frames[-1]
+        sc.add_frame(
+            "/robot/tip",
+            axes_length=0.12,
+            axes_radius=0.006,
+            position=tuple(tip[:3, 3] * SCALE),
+            wxyz=_wxyz_of(tip[:3, :3]),
+        )
+        if self.show_feedback:
+            self._update_feedback_scene(snap, frames, pts, pv, per)
+
     def set_banner(self, text: str) -> None:
         """Replace the trial banner (only if the view was made with one)."""
         if self._banner is not None:
             self._banner.content = text
 
-    def _update_feedback(
+    def _rendered(self, snap: Any) -> tuple[int, np.ndarray]:
+        """(contact unit, rendered torque (3,) N·m): what the glove renders
+        (cathsense.render.policy, computed by the loop's tick); zeros without a contact."""
+        c = int(snap.estimate.contact_unit)
+        return c, (np.asarray(snap.rendered_torque_Nm, float) if c else np.zeros(3))
+
+    def _update_feedback_panels(self, snap: Any) -> None:
+        """The glove diagram and the torque and ΔM plots."""
+        c, rendered = self._rendered(snap)
+        if snap.tick > 0:
+            self.history.add(float(snap.t_s), c, snap.estimate.torque_base, rendered)
+        g = snap.glove
+        assert self._glove is not None and self._plot is not None
+        assert self._torque_plot is not None
+        self._glove.content = glove_html(g.amplitude, g.frequency_Hz)
+        if self.history.count >= 2:
+            self._torque_plot.data = self.history.plot_data(self.t0)
+        t, dM = self.runtime.dM_history()
+        if len(t) >= 2:
+            mag_dM = np.hypot(dM[..., 0], dM[..., 1]) * 1e3
+            self._plot.data = (t - self.t0, *[mag_dM[:, i] for i in range(self.robot.n_units)])
+
+    def _update_feedback_scene(
         self, snap: Any, frames: np.ndarray, pts: np.ndarray, pv: Any, per: int
     ) -> None:
-        """Contact, torque arrow and label, glove, plots (hidden with ``show_feedback=False``)."""
+        """The torque arrow and its label, the contacted unit, the contact points, forces."""
         sc = self.server.scene
-        est = snap.estimate
-        c = int(est.contact_unit)
-        # what the glove renders (cathsense.render.policy, computed by the loop's tick)
-        rendered = np.asarray(snap.rendered_torque_Nm, float) if c else np.zeros(3)
-        if snap.tick > 0:
-            self.history.add(float(snap.t_s), c, est.torque_base, rendered)
+        c, rendered = self._rendered(snap)
         mag = float(np.linalg.norm(rendered)) * 1e3
         if c and mag > 0 and np.all(np.isfinite(rendered)):
             o = frames[c - 1, :3, 3] * SCALE
@@ -457,16 +499,6 @@ class LiveView:
         else:
             sc.remove_by_name("/contact/points")
             sc.remove_by_name("/contact/force")
-        g = snap.glove
-        assert self._glove is not None and self._plot is not None
-        assert self._torque_plot is not None
-        self._glove.content = glove_html(g.amplitude, g.frequency_Hz)
-        if self.history.count >= 2:
-            self._torque_plot.data = self.history.plot_data(self.t0)
-        t, dM = self.runtime.dM_history()
-        if len(t) >= 2:
-            mag_dM = np.hypot(dM[..., 0], dM[..., 1]) * 1e3
-            self._plot.data = (t - self.t0, *[mag_dM[:, i] for i in range(self.robot.n_units)])
 
     def close(self) -> None:
         self._stop.set()
