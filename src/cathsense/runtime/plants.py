@@ -11,9 +11,11 @@ contact forces, ground truth for the live view and tests).
   loads with the mean-form tensions of :class:`cathsense.statics.QuasiStaticModel`
   (eq. 17). The motors hold motor angles, not joint variables: the cables stretch under
   their tension (T·ℓ/EA), so a contact pushes the robot back. The joint variables solve
-  q = joints_from_motor_angles(θ, T(q)) by relaxed fixed-point iteration, ``iterations``
-  per call from the previous call's answer — the plant settles over a few calls, which at
-  100–200 Hz is a few ms, faster than the robot's quasi-static motion (Assumption 2).
+  q = joints_from_motor_angles(θ, T(q)) by Broyden's method from the previous call's
+  answer: at least ``iterations`` per call, more (up to ``max_iterations``) until the step
+  is below ``tolerance_rad``, and the finite-difference Jacobian again when the residual
+  grows (a contact made or lost between calls). Every answer is then the balance at its
+  motor angles, also when they jump (a starved worker), never a transient of the solver.
 - :class:`CosseratPlant` (the reference simulator, Cosserat rod with compliant obstacles,
   ``Simulator.solve_motors``): 2–5 ms per warm solve, so it runs in a worker **process**
   (its compiled kernels hold the GIL, which would stall a 1 kHz loop in a thread). Every
@@ -114,7 +116,10 @@ class QuasiStaticPlant:
         self._lock = threading.Lock()
         self._view: PlantView | None = None
         self.evaluations = 0
+        self.h_evaluations = 0  # of the balance (the cost of the solve)
         self.max_step_rad = 0.05
+        self.max_iterations = 30  # per call, while the step is above tolerance_rad
+        self.tolerance_rad = 1e-5
         self._last: tuple[FloatArray, FloatArray] | None = None
         self._J = np.eye(2 * robot.n_units)
         self._ppr = robot.actuation.pull_per_rad
@@ -131,10 +136,24 @@ class QuasiStaticPlant:
 
     def _h(self, uv: FloatArray) -> tuple[FloatArray, FloatArray, list[PointLoad]]:
         """The stretch part of the fixed point: (uv shift (N, 2), tensions (N, 3), loads)."""
+        self.h_evaluations += 1
         q = q_from_uv(uv)
         loads = self.contacts(q)
         T = self._model.tensions(q, loads)
         return uv_from_pulls(self.robot, cable_stretch(self.robot, T)), T, loads
+
+    def _jacobian(self, uv: FloatArray) -> FloatArray:
+        """The residual's Jacobian (2N, 2N) at uv by forward differences (θ-independent)."""
+        n = self.robot.n_units
+        h0, _, _ = self._h(uv)
+        J = np.empty((2 * n, 2 * n))
+        eps = 1e-5
+        for k in range(2 * n):
+            d = np.zeros(2 * n)
+            d[k] = eps
+            hk, _, _ = self._h(uv + d.reshape(n, 2))
+            J[:, k] = -(hk - h0).ravel() / eps - d / eps
+        return J
 
     def tensions(self, motor_rad: FloatArray) -> tuple[FloatArray, FloatArray]:
         theta = np.asarray(motor_rad, dtype=float)
@@ -148,35 +167,36 @@ class QuasiStaticPlant:
         # straight-robot length would (kinematics.driving): with the last call's tensions
         # (exact at rest, a step behind in a transient; it is ~1 % of the stretch)
         base = base + uv_from_pulls(self.robot, theta * self._ppr * self._T_last / self._EA)
+        first = self._uv is None
         if self._uv is None:
             self._uv = base.copy()
-            h0, _, _ = self._h(self._uv)
-            J = np.empty((2 * n, 2 * n))
-            eps = 1e-5
-            for k in range(2 * n):
-                d = np.zeros(2 * n)
-                d[k] = eps
-                hk, _, _ = self._h(self._uv + d.reshape(n, 2))
-                J[:, k] = -(hk - h0).ravel() / eps - d / eps
-            self._J = J
-            first = True
-        else:
-            first = False
+            self._J = self._jacobian(self._uv)
         uv = self._uv
         T = np.zeros((n, 3))
         loads: list[PointLoad] = []
         q_eval = q_from_uv(uv)
-        for _ in range(100 if first else self.iterations):
+        refreshed = first
+        r_prev = np.inf
+        for k in range(100 if first else self.max_iterations):
             h, T, loads = self._h(uv)
             q_eval = q_from_uv(uv)
             rest = (-h - uv).ravel()  # the θ-independent part of the residual
             r = base.ravel() + rest
-            if self._last is not None:
+            r_norm = float(np.max(np.abs(r)))
+            if r_norm > r_prev and not refreshed:
+                # the residual grew: Broyden's Jacobian no longer describes the balance
+                # (a contact made or lost between calls); the finite-difference one,
+                # once per call, before it can drive a limit cycle through the tissue
+                self._J = self._jacobian(uv)
+                self._last = None
+                refreshed = True
+            elif self._last is not None:
                 s_prev, rest_prev = self._last
                 y = rest - rest_prev
                 ss = float(s_prev @ s_prev)
                 if ss > 1e-24:
                     self._J += np.outer(y - self._J @ s_prev, s_prev) / ss
+            r_prev = r_norm
             try:
                 step = -np.linalg.solve(self._J, r)
             except np.linalg.LinAlgError:
@@ -186,7 +206,8 @@ class QuasiStaticPlant:
                 step *= self.max_step_rad / big
             uv = uv + step.reshape(n, 2)
             self._last = (step, rest)
-            if first and big < 1e-10:
+            # ``iterations`` per call while it tracks; more until it has settled
+            if k + 1 >= self.iterations and big < (1e-10 if first else self.tolerance_rad):
                 break
         if not (np.all(np.isfinite(uv)) and np.all(np.isfinite(T))):
             raise FloatingPointError("quasi-static plant: non-finite state")
