@@ -167,7 +167,7 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
                     web.set_joint_target(2, *away)
                     return s.runtime.snapshot().estimate.contact_unit == 0 or bool(s.runtime.fault)
 
-                _wait(released, "release")
+                _wait(released, "release", state=lambda: _state(s))
                 assert s.runtime.fault is None, s.runtime.fault
                 _wait(lambda: max(amplitudes()) == 0.0, "the glove diagram all off")
                 # and press it in again: a contact is made, the diagram lights up

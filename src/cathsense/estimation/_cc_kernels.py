@@ -339,6 +339,7 @@ def batch(
     chi2_off: float,
     debounce: int,
     handover: int,
+    release: int,
     form: int,
     nodes: np.ndarray,
     weights: np.ndarray,
@@ -368,6 +369,7 @@ def batch(
     sig_std = np.full(n_s, np.nan)
     t_orig = np.full((n_s, 3), np.nan)
     on = np.zeros(n, dtype=np.bool_)
+    below = np.zeros(n, dtype=np.int64)
     w = np.sqrt(inv_var)
     uv = np.empty((n, 2))
     frames = np.empty((n + 1, 4, 4))
@@ -399,7 +401,13 @@ def batch(
         have_last = True
         raw = 0
         for i in range(n):
-            on[i] = chi2[i] > (chi2_off if on[i] else chi2_on)
+            if on[i]:
+                # released after ``release`` samples in a row below the release level
+                below[i] = below[i] + 1 if chi2[i] <= chi2_off else 0
+                on[i] = below[i] < release
+            else:
+                on[i] = chi2[i] > chi2_on
+                below[i] = 0
             if on[i]:
                 raw = i + 1
         if raw == reported:

@@ -67,6 +67,10 @@ class EstimatorConfig:
     A real move to a proximal unit is reported this much later (the contact itself is
     never dropped meanwhile).
     debounce: samples a new contacted unit must persist before it is reported.
+    release_debounce: samples in a row a significant unit's χ² must stay below its
+    release level before the unit is released. One dip below the level is noise at a
+    light contact (and the unit would then need the entry level to come back: a contact
+    let go while it still touches); a run of them is evidence that it has gone.
     solve_point: run the force-and-point solve for c ≥ 2.
     """
 
@@ -75,6 +79,7 @@ class EstimatorConfig:
     release_ratio: float = 0.25
     handover_debounce: int = 50
     debounce: int = 2
+    release_debounce: int = 1
     solve_point: bool = True
 
     def __post_init__(self) -> None:
@@ -86,6 +91,8 @@ class EstimatorConfig:
             raise ValueError(f"release_ratio must lie in (0, 1], got {self.release_ratio}")
         if self.debounce < 1:
             raise ValueError(f"debounce must be >= 1, got {self.debounce}")
+        if self.release_debounce < 1:
+            raise ValueError(f"release_debounce must be >= 1, got {self.release_debounce}")
         if self.handover_debounce < self.debounce:
             raise ValueError(
                 f"handover_debounce must be >= debounce ({self.debounce}), "
@@ -214,6 +221,7 @@ class ContactEstimator:
         self._tare_M: FloatArray | None = None
         self._std = dM_noise_std(robot, self.config.tension_noise_N)
         self._on = np.zeros(robot.n_units, dtype=bool)
+        self._below = np.zeros(robot.n_units, dtype=np.int64)  # samples below release
         # constants of the compiled fast path
         self._beta_max = robot.beta_max
         self._r = robot.hole_radii
@@ -277,6 +285,7 @@ class ContactEstimator:
     def reset(self) -> None:
         """Forget every state: significance, reported unit, the held estimate, tracking."""
         self._on[:] = False
+        self._below[:] = 0
         if self._rod is not None:
             self._rod.reset()
         self._reported = self._candidate = self._candidate_count = 0
@@ -341,11 +350,16 @@ class ContactEstimator:
         )
         if code != ck.STATUS_OK:
             return self._hold(t_s)
-        on = self._on
+        on, below = self._on, self._below
         raw = 0
         for i in range(n):
             x = chi2[i]
-            on[i] = x > (self._chi2_off if on[i] else self._chi2_on)
+            if on[i]:
+                below[i] = below[i] + 1 if x <= self._chi2_off else 0
+                on[i] = below[i] < self.config.release_debounce
+            else:
+                on[i] = x > self._chi2_on
+                below[i] = 0
             if on[i]:
                 raw = i + 1
         w = self._w if inv_var is self._inv_var else np.sqrt(inv_var)
@@ -426,7 +440,8 @@ class ContactEstimator:
         valid, unit, dM, t_loc, t_base, obs, force, sig, sig_std, t_orig = ck.batch(
             q, T, self._beta_max, self._r, self._phi, self._L, self._K_over_L, base,
             self._free_model, self._inv_var, self._chi2_on, self._chi2_off,
-            self.config.debounce, self.config.handover_debounce, self._form, GL_NODES,
+            self.config.debounce, self.config.handover_debounce, self.config.release_debounce,
+            self._form, GL_NODES,
             GL_WEIGHTS, self.config.solve_point,
             _EYE4,
         )  # fmt: skip

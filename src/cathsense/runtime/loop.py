@@ -163,6 +163,7 @@ class Runtime:
         self._hist_dM = np.zeros((cfg.history_len, n, 2))
         self._hist_k = 0
         self._snap_parts: tuple[Any, ...] | None = None
+        self._setpoint_t: float | None = None  # the last tick that moved the command
         self._snap: tuple[Any, Snapshot] | None = None
         self.stages: list[tuple[str, Stage]] = [
             ("requests", self._stage_requests),
@@ -431,7 +432,8 @@ class Runtime:
 
     def _stage_setpoint(self, tick: Tick) -> None:
         if self.safety.fault is None:
-            self.targets.step()
+            last, self._setpoint_t = self._setpoint_t, tick.t
+            self.targets.step(None if last is None else tick.t - last)
             self._send_setpoint(tick.t)
 
     def _send_setpoint(self, t: float) -> None:
@@ -551,6 +553,7 @@ class Runtime:
     def _resume(self, t: float) -> None:
         """After a cleared trip: re-enable and hold where the robot is (Targets.resume_from)."""
         self._render_state = RenderState()
+        self._setpoint_t = None
         self.outputs.glove_down_since = None
         with self.outputs.lock:
             self.backend.enable()

@@ -39,6 +39,8 @@ from cathsense.util.types import FloatArray
 # After a reset the held motor angles' remainder fades at this rate: 20 µrad per 1 ms tick
 # is k_p·δ ≈ 2 mN·m of the sim drive's position loop (≈ 0.4 N of cable tension).
 RESET_OFFSET_RATE_RAD_S = 0.02
+#: the most periods one tick's command moves after a late tick (a stall is not caught up)
+MAX_CATCHUP_PERIODS = 5
 
 
 def setpoint_model(robot: Robot, pretension_N: float) -> QuasiStaticModel:
@@ -184,11 +186,19 @@ class Targets:
         return uv * s[:, None]
 
     # -- q_target → q_cmd → θ ------------------------------------------------------------
-    def step(self) -> None:
-        """Move q_cmd towards q_target by at most one tick's rate limit."""
+    def step(self, elapsed_s: float | None = None) -> None:
+        """Move q_cmd towards q_target at the speed limit over ``elapsed_s`` since the last
+        tick (default one period), capped at MAX_CATCHUP_PERIODS periods: a loop made late
+        by a busy machine moves the robot at the commanded speed, and a stall never turns
+        into a jump."""
         if self.q_target is self._cmd_reached:
             return
-        step = self.safety.max_joint_speed_rad_s * self._dt
+        dt = (
+            self._dt
+            if elapsed_s is None
+            else min(max(elapsed_s, 0.0), MAX_CATCHUP_PERIODS * self._dt)
+        )
+        step = self.safety.max_joint_speed_rad_s * dt
         cur = uv_from_q(self.q_cmd)
         d = uv_from_q(self.q_target) - cur
         norm = float(np.max(np.hypot(d[:, 0], d[:, 1])))

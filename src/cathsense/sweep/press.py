@@ -219,11 +219,12 @@ def tension_std(spec: SweepSpec, lab: LabCalibration | None, q: FloatArray) -> F
 class CumulativeTest:
     """``[estimator] test = "cumulative"``: the contacted unit from the cumulative moments'
     χ² (:func:`cathsense.estimation.uncertainty.cumulative_chi2`) with the estimator's
-    own entry threshold, release ratio and debounce, sample by sample."""
+    own entry threshold, release ratio and debounces, sample by sample."""
 
     def __init__(self, cfg: EstimatorConfig, cov_S: FloatArray) -> None:
         self.cfg, self.cov = cfg, cov_S
         self.on = np.zeros(cov_S.shape[0], dtype=bool)
+        self.below = np.zeros(cov_S.shape[0], dtype=np.int64)
         self.reported = self.candidate = self.count = 0
 
     def update(self, dM: FloatArray, extra_var: FloatArray | None = None) -> int:
@@ -233,8 +234,13 @@ class CumulativeTest:
         chi2 = cumulative_chi2(dM, cov)
         on_th = self.cfg.chi2_on
         raw = 0
+        off_th = on_th * self.cfg.release_ratio
         for i in range(chi2.size):
-            self.on[i] = chi2[i] > (on_th * self.cfg.release_ratio if self.on[i] else on_th)
+            if self.on[i]:  # released after release_debounce samples in a row below
+                self.below[i] = self.below[i] + 1 if chi2[i] <= off_th else 0
+                self.on[i] = self.below[i] < self.cfg.release_debounce
+            else:
+                self.on[i], self.below[i] = chi2[i] > on_th, 0
             if self.on[i]:
                 raw = i + 1
         if raw == self.reported:
