@@ -29,7 +29,17 @@ def test_builtin_study_loads_with_24_subjects_and_3_recorded_trials() -> None:
     assert st.conditions == ("torque", "vibrotactile")
     assert st.recorded_trials == 3
     assert st.rest_min == 60.0
+    assert st.release_debounce == 10
     assert st.balanced
+
+
+def test_release_debounce_is_read_and_checked() -> None:
+    text = small_text().replace("[[scenes]]", "[estimator]\nrelease_debounce = 4\n[[scenes]]", 1)
+    assert parse_study(text, "s.toml").release_debounce == 4
+    bad = text.replace("release_debounce = 4", "release_debounce = 0")
+    line = bad.splitlines().index("release_debounce = 0") + 1
+    with pytest.raises(StudyFileError, match=rf"s\.toml:{line}: estimator\.release_debounce"):
+        parse_study(bad, "s.toml")
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 6])

@@ -31,6 +31,7 @@ Layout (every table except [[scenes]] is optional; defaults shown in ``docs/stud
     master_presence_Nmm = 12.5       # while in contact: at least this torque on the master
     [estimator]
     tension_noise_N = 0.05
+    release_debounce = 10      # samples (of dt_ms) below the release level to let go
     [[scenes]]                       # one table per trial scene
     name = "unit3-lateral"
     contact_unit = 3                 # 1-based; the unit in contact and driven by the master
@@ -105,6 +106,11 @@ class Feedback:
     master_presence_Nmm: float = 12.5
 
 
+#: samples of ``dt_ms`` a unit must stay below its release level before it is released
+#: (EstimatorConfig.release_debounce): 0.2 s at the default 20 ms
+RELEASE_DEBOUNCE = 10
+
+
 @dataclass(frozen=True)
 class StudyDefinition:
     name: str
@@ -121,6 +127,7 @@ class StudyDefinition:
     feedback: Feedback
     tension_noise_N: float
     scenes: tuple[Scene, ...]
+    release_debounce: int = RELEASE_DEBOUNCE
     source: str = "<string>"
     sha256: str = ""
 
@@ -297,8 +304,13 @@ def parse_study(
     feedback = Feedback(**fb_vals)
     if feedback.glove_threshold_Nmm >= feedback.glove_saturation_Nmm:
         raise ctx.fail(("feedback", "glove_threshold_Nmm"), "must be below glove_saturation_Nmm")
-    est = ctx.table(("estimator",), data.get("estimator", {}), {"tension_noise_N"})
+    est = ctx.table(
+        ("estimator",), data.get("estimator", {}), {"tension_noise_N", "release_debounce"}
+    )
     noise = ctx.number(("estimator", "tension_noise_N"), est.get("tension_noise_N", 0.05), positive)
+    release = ctx.integer(
+        ("estimator", "release_debounce"), est.get("release_debounce", RELEASE_DEBOUNCE), 1
+    )
     raw_scenes = data.get("scenes")
     if not isinstance(raw_scenes, list) or not raw_scenes:
         raise ctx.fail(("scenes",), "missing field 'scenes': at least one [[scenes]] table")
@@ -333,6 +345,7 @@ def parse_study(
         dt_ms=ctx.number(("protocol", "dt_ms"), pro.get("dt_ms", 20.0), positive),
         feedback=feedback,
         tension_noise_N=noise,
+        release_debounce=release,
         scenes=scenes,
         source=source,
         sha256=hashlib.sha256(text.encode("utf-8")).hexdigest(),

@@ -285,7 +285,11 @@ def run_trial(
         plant = RuntimePlant(robot, runtime_scene(scene, robot), study.tension_noise_N, rng)
     # rod Jacobians rebuilt in the tick, not in a worker thread: a trial replays exactly
     estimator = ContactEstimator(
-        robot, EstimatorConfig(tension_noise_N=study.tension_noise_N), rod_background=False
+        robot,
+        EstimatorConfig(
+            tension_noise_N=study.tension_noise_N, release_debounce=study.release_debounce
+        ),
+        rod_background=False,
     )
     settings = render_settings(study)
     state = RenderState()
@@ -453,6 +457,7 @@ class SimTrialRunner:
             "trial_timeout_s": study.trial_timeout_s,
             "feedback": asdict(study.feedback),
             "tension_noise_N": study.tension_noise_N,
+            "release_debounce": study.release_debounce,
         }
         with trial_recorder(
             ctx.log_path,
