@@ -43,7 +43,8 @@ def test_synthetic_four_subject_study(tmp_path: Path, capsys: pytest.CaptureFixt
             for r in recs
             if r["kind"] == "stage_start" and r["subject"] == sid and r["stage"] == 2
         )
-        assert start2["clock_s"] - end1["clock_s"] >= 3600.0
+        # (the clock's float sum: 259258.6 + 3600 − 259258.6 is 3600 less an ulp or so)
+        assert start2["clock_s"] - end1["clock_s"] >= 3600.0 - 1e-6
         assert start2["clock"] == "virtual"
     res = json.loads((out / "analysis.json").read_text())
     assert res["n_subjects"] == 4
