@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cathsense.devices.robot.plant import register_plant
+from cathsense.devices.robot.plant import fd_stiffness, register_plant
 from cathsense.kinematics import (
     arc_points,
     backbone_points,
@@ -343,6 +343,13 @@ def _worker(
         return
     while True:
         msg = conn.recv()
+        if isinstance(msg, tuple):  # ("stiffness", θ): asked once, before any answer
+            try:
+                K = fd_stiffness(plant, msg[1])
+                conn.send(("stiffness", K))
+            except Exception as exc:
+                conn.send(("error", f"{type(exc).__name__}: {exc}"))
+            continue
         while conn.poll():  # only the newest set of motor angles matters
             msg = conn.recv()
         if msg is None:
@@ -441,6 +448,9 @@ class ProcessPlant:
         self._conn = self._worker.conn
         self._T: FloatArray | None = None
         self._q: FloatArray | None = None
+        # the motor angles the newest answer belongs to, and those of the request posted
+        self.answer_motor_rad: FloatArray | None = None
+        self._posted: FloatArray | None = None
         self._view: PlantView | None = None
         self._busy = False
         self._req_seq = 0
@@ -462,6 +472,7 @@ class ProcessPlant:
         self._busy = False
         if msg[0] == "ok":
             self._T, self._q, self._view = np.asarray(msg[1]), np.asarray(msg[2]), msg[3]
+            self.answer_motor_rad = self._posted
             self.answers += 1
         else:
             self._failures += 1
@@ -483,6 +494,7 @@ class ProcessPlant:
                 self._wait(self.first_timeout_s)
             if not self._busy:
                 self._conn.send(theta)
+                self._posted = theta
                 self._busy = True
             if self._T is None or self.blocking:
                 self._wait(self.first_timeout_s)
@@ -502,14 +514,33 @@ class ProcessPlant:
                 self._T = vals[: 3 * n].reshape(n, 3)
                 self._q = vals[3 * n :].reshape(n, 2)
                 self._ans_seen = a
+                # one request in flight at a time: the answer is to the last one posted
+                self.answer_motor_rad = self._posted
                 self.answers += 1
         if int(ctl[_ANS_REQ]) == self._req_seq:  # the worker is idle: post these angles
             ctl[_REQ] = self._req_seq + 1  # odd: writing
             self._req[:] = np.ravel(motor_rad)
+            self._posted = np.array(motor_rad, dtype=float)
             self._req_seq += 2
             ctl[_REQ] = self._req_seq
         assert self._T is not None and self._q is not None
         return self._T.copy(), self._q.copy()
+
+    def stiffness(self, motor_rad: FloatArray) -> FloatArray:
+        """∂T/∂θ (3N, 3N) at ``motor_rad`` by the worker's finite differences (2·3N
+        solves); only before the first ``tensions`` call (the worker then serves answers)."""
+        if self._T is not None:
+            raise RuntimeError(f"{self.kind} plant: stiffness only before the first answer")
+        with self._pipe_lock:
+            self._conn.send(("stiffness", np.array(motor_rad, dtype=float)))
+            if not self._conn.poll(self.first_timeout_s):
+                raise RuntimeError(
+                    f"{self.kind} plant: no stiffness within {self.first_timeout_s:g} s"
+                )
+            msg = self._conn.recv()
+        if msg[0] != "stiffness":
+            raise RuntimeError(f"{self.kind} plant: stiffness failed: {msg[1]}")
+        return np.asarray(msg[1], dtype=float)
 
     def view(self) -> PlantView | None:
         if self._shared and self._T is not None:

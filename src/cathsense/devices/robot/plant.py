@@ -66,6 +66,25 @@ def moments_from_tensions(robot: Robot, tensions_N: ArrayLike) -> FloatArray:
     return np.stack([(-r * T * np.sin(phi)).sum(axis=1), (r * T * np.cos(phi)).sum(axis=1)], -1)
 
 
+def fd_stiffness(plant: Plant, motor_rad: FloatArray, step_rad: float = 1e-4) -> FloatArray:
+    """∂T/∂θ (3N, 3N) of ``plant`` by central differences at ``motor_rad`` (N, 3).
+
+    Row 3i + j is cable j of unit i's tension, column the same for the motor angle. A
+    stateful plant (a warm start) is left at θ − step on its last column: call
+    ``tensions(motor_rad)`` after it where that matters.
+    """
+    theta = np.asarray(motor_rad, dtype=float)
+    n3 = theta.size
+    K = np.zeros((n3, n3))
+    for j in range(n3):
+        e = np.zeros(n3)
+        e[j] = step_rad
+        tp = np.asarray(plant.tensions((theta.ravel() + e).reshape(theta.shape))[0], float)
+        tm = np.asarray(plant.tensions((theta.ravel() - e).reshape(theta.shape))[0], float)
+        K[:, j] = (tp - tm).ravel() / (2 * step_rad)
+    return K
+
+
 class KinematicPlant:
     """Testing plant: kinematics + free-space stiffness, nothing else (module docstring).
 
@@ -161,6 +180,7 @@ __all__ = [
     "PLANTS",
     "KinematicPlant",
     "Plant",
+    "fd_stiffness",
     "make_plant",
     "moments_from_tensions",
     "register_plant",

@@ -29,8 +29,14 @@ Time: with ``clock`` (default ``time.monotonic``) the model advances to the cloc
 every ``read()``/``command()``; with ``clock=None`` it advances only through
 :meth:`SimRobot.advance` (headless runs faster than real time, deterministic tests).
 The plant is evaluated every ``plant_period_s`` (a multiple of ``dt_s``) and carried on
-between at the rate of its last two answers (a first-order hold: a slow plant's answer does
-not lag the motors while they move, which a held one would by up to a period).
+between **in the motor angles**, not in time: T(θ) ≈ T_a + K·(θ − θ_a), with θ_a the angles
+the answer T_a belongs to (a plant in a worker answers older angles: it says which through
+``answer_motor_rad``) and K = ∂T/∂θ (3N, 3N), from the plant's ``stiffness(θ)`` where it
+has one (else by finite differences of a synchronous plant) and kept current by Broyden's
+update from consecutive answers. A slow plant's answer then neither lags the motors while
+they move nor runs on after they stop (a hold in time does one or the other: the
+read-out's tension would disagree with the angles for a plant period at every start and
+stop, which the estimator reads as a contact).
 
     backend = SimRobot(robot, plant="kinematic", start_q=q0, clock=None)
 """
@@ -54,7 +60,7 @@ from cathsense.devices.robot.base import (
     RobotBackend,
     check_motor_array,
 )
-from cathsense.devices.robot.plant import Plant, make_plant
+from cathsense.devices.robot.plant import Plant, fd_stiffness, make_plant
 from cathsense.kinematics import motor_angles
 from cathsense.robot import DEFAULT_ROBOT, Drive, Robot, load_robot
 
@@ -131,6 +137,14 @@ def _zoh(A: FloatArray, dt: float) -> tuple[FloatArray, FloatArray, FloatArray, 
     aug[4, 0] = aug[5, 1] = 1.0
     E = expm(aug * dt)
     return E[:2, :2], E[:2, 2], E[:2, 3], E[4:6, :4]
+
+
+# Below this angle change between two answers the secant is the plant's rounding, not its
+# stiffness (a warm solve's tolerance over a tiny step), and is not learned.
+_SECANT_MIN_RAD = 1e-4
+# How far from an answer's angles it is carried on linearly (≈ 20 ms at 3× the default
+# joint speed limit): far enough for a plant period, not for a stalled worker.
+_CARRY_MAX_RAD = 1e-2
 
 
 class SimRobot(RobotBackend):
@@ -226,12 +240,11 @@ class SimRobot(RobotBackend):
         self._tau_m = np.zeros_like(theta0)
         self._t = clock() if clock is not None else 0.0
         self._steps = 0
+        self._K = self._initial_stiffness()  # ∂T/∂θ (3N, 3N), Broyden-updated
         self._T, self._q = self.plant.tensions(self._theta.copy())
+        self._T_a, self._theta_a = np.array(self._T, dtype=float), self._answer_angles()
         self._tau_load = np.asarray(self.robot.actuation.torque_from_tension(self._T))
         self._tau_m = self._tau_load.copy()  # start in equilibrium
-        self._load_base = self._tau_load.copy()  # the plant's last answer, as motor torque
-        self._load_rate = np.zeros_like(theta0)  # and its rate (first-order hold)
-        self._load_since = 0
         self._tau_int = np.zeros_like(theta0)  # ∫τ_m dt since the last read
         self._int_s = 0.0
         self._held = True
@@ -318,8 +331,43 @@ class SimRobot(RobotBackend):
     def load_tension_N(self) -> FloatArray:
         """The cable tensions (N, 3) the motors are loaded with now: the plant's last
         answer carried on at its rate (first-order hold) — ground truth for the read-out."""
-        tau = self._load_base + self._load_rate * (self._load_since * self.dt_s)
-        return np.asarray(self.robot.actuation.tension_from_torque(tau))
+        return self._carried_tensions()
+
+    # -- the plant's answer carried on in the motor angles (module docstring) -----------
+    def _answer_angles(self) -> FloatArray:
+        th = getattr(self.plant, "answer_motor_rad", None)
+        return np.array(self._theta if th is None else th, dtype=float)
+
+    def _initial_stiffness(self) -> FloatArray:
+        """∂T/∂θ (3N, 3N) at the start angles: the plant's own, or finite differences of
+        a synchronous plant; zero (learned from the answers) for an asynchronous one."""
+        n3 = 3 * self.n_units
+        stiffness = getattr(self.plant, "stiffness", None)
+        if stiffness is not None:
+            K = np.asarray(stiffness(self._theta.copy()), dtype=float)
+            if K.shape != (n3, n3) or not np.isfinite(K).all():
+                raise ValueError(f"plant.stiffness: expected finite ({n3}, {n3}), got {K.shape}")
+            return K
+        if hasattr(self.plant, "answer_motor_rad"):
+            return np.zeros((n3, n3))
+        return fd_stiffness(self.plant, self._theta)
+
+    def _take_answer(self) -> None:
+        self._T, self._q = self.plant.tensions(self._theta.copy())
+        T = np.array(self._T, dtype=float)
+        theta = self._answer_angles()
+        d_th = (theta - self._theta_a).ravel()
+        nn = float(d_th @ d_th)
+        if nn > _SECANT_MIN_RAD**2:  # Broyden: K keeps the newest secant exactly
+            d_T = (T - self._T_a).ravel()
+            self._K += np.outer(d_T - self._K @ d_th, d_th) / nn
+        self._T_a, self._theta_a = T, theta
+
+    def _carried_tensions(self) -> FloatArray:
+        # a starved worker's answer may lie far behind: the linearisation is trusted only
+        # so far from the angles it was made at (beyond, the answer is held there)
+        d_th = np.clip((self._theta - self._theta_a).ravel(), -_CARRY_MAX_RAD, _CARRY_MAX_RAD)
+        return np.asarray(self._T_a + (self._K @ d_th).reshape(self._theta.shape))
 
     def advance(self, duration_s: float) -> None:
         """Advance the model by ``duration_s`` (whole steps; the remainder carries over)."""
@@ -339,16 +387,13 @@ class SimRobot(RobotBackend):
     def _step(self) -> None:
         m = self.motor
         if self._steps % self._plant_every == 0:
-            self._T, self._q = self.plant.tensions(self._theta.copy())
-            new = np.asarray(self.robot.actuation.torque_from_tension(self._T))
-            # first-order hold: the load goes on changing as the last two answers did, so a
-            # plant slower than the motors does not lag them (a zero-order hold would)
-            period = self._plant_every * self.dt_s
-            self._load_rate = (new - self._load_base) / period if self._steps else 0 * new
-            self._load_base, self._load_since = new, 0
-        load_rate = self._load_rate
-        self._tau_load = self._load_base + load_rate * (self._load_since * self.dt_s)
-        self._load_since += 1
+            self._take_answer()
+        act = self.robot.actuation
+        self._tau_load = np.asarray(act.torque_from_tension(self._carried_tensions()))
+        # the load's rate over the step follows the motors: K·θ̇ (an explicit ramp)
+        load_rate = np.asarray(
+            act.torque_from_tension((self._K @ self._omega.ravel()).reshape(self._omega.shape))
+        )
         ref0 = self._ref_p
         if self._profiling:  # once θ_ref has arrived it stays (until the next command)
             step = np.maximum(self._rate * self.dt_s, 1e-15)
