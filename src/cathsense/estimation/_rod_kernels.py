@@ -26,14 +26,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from cathsense._kernels.jit import njit
+from cathsense.util.types import FloatArray, IntArray
 
 GP0 = 0.5 - 0.5 / math.sqrt(3.0)
 GP1 = 0.5 + 0.5 / math.sqrt(3.0)
 
 
 @njit(cache=True)
-def exp_pose(u0, u1, u2, t, R, p):  # type: ignore[no-untyped-def]
+def exp_pose(u0: float, u1: float, u2: float, t: float, R: FloatArray, p: FloatArray) -> None:
     """Pose (R (3, 3), p (3,)) after arc length t at constant strain u, unit tangent e_z."""
     w0, w1, w2 = u0 * t, u1 * t, u2 * t
     th2 = w0 * w0 + w1 * w1 + w2 * w2
@@ -64,7 +66,7 @@ def exp_pose(u0, u1, u2, t, R, p):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def nodes(z, el_h, Rn, pn):  # type: ignore[no-untyped-def]
+def nodes(z: FloatArray, el_h: FloatArray, Rn: FloatArray, pn: FloatArray) -> None:
     """Poses of every element boundary: Rn (ne+1, 3, 3), pn (ne+1, 3), from the base."""
     ne = el_h.size
     Re = np.empty((3, 3))
@@ -84,9 +86,11 @@ def nodes(z, el_h, Rn, pn):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def residual(  # type: ignore[no-untyped-def]
-    z, el_unit, el_h, unit_first, K, tau, b, ld_node, ld_F, ld_N, hold, Rn, pn, out
-):
+def residual(
+    z: FloatArray, el_unit: IntArray, el_h: FloatArray, unit_first: IntArray, K: FloatArray,
+    tau: FloatArray, b: FloatArray, ld_node: IntArray, ld_F: FloatArray, ld_N: FloatArray,
+    hold: int, Rn: FloatArray, pn: FloatArray, out: FloatArray,
+) -> None:  # fmt: skip
     """The model's residual (see the module docstring) into out (3·ne + 2·N,)."""
     ne = el_h.size
     N = K.shape[0]
@@ -155,10 +159,11 @@ def residual(  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def newton(  # type: ignore[no-untyped-def]
-    z, scale, el_unit, el_h, unit_first, K, tau, b, ld_node, ld_F, ld_N, hold, max_iter, tol,
-    Jinv, have_J,
-):  # fmt: skip
+def newton(
+    z: FloatArray, scale: FloatArray, el_unit: IntArray, el_h: FloatArray, unit_first: IntArray,
+    K: FloatArray, tau: FloatArray, b: FloatArray, ld_node: IntArray, ld_F: FloatArray,
+    ld_N: FloatArray, hold: int, max_iter: int, tol: float, Jinv: FloatArray, have_J: bool,
+) -> int:  # fmt: skip
     """Solve residual(z) = 0 in place by damped Newton (forward-difference Jacobian).
 
     scale (n,): each unknown's natural size (steps and the stopping test are relative to
@@ -229,7 +234,9 @@ def newton(  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def load_points(z, el_h, ld_node):  # type: ignore[no-untyped-def]
+def load_points(
+    z: FloatArray, el_h: FloatArray, ld_node: IntArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:  # fmt: skip
     """Positions (nl, 3) of the loads and the unit-boundary poses are read from the nodes."""
     ne = el_h.size
     Rn = np.empty((ne + 1, 3, 3))

@@ -28,13 +28,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from cathsense._kernels.jit import njit
 from cathsense.sim.rod import NB, apply_loads, mechanics
+from cathsense.util.types import FloatArray, IntArray
 
 
 @njit(cache=True)
-def rhs_free(y, kbt, kse, cres, fd, obs, dy, fc):  # type: ignore[no-untyped-def]
+def rhs_free(
+    y: FloatArray, kbt: FloatArray, kse: FloatArray, cres: FloatArray, fd: FloatArray,
+    obs: FloatArray, dy: FloatArray, fc: FloatArray,
+) -> None:  # fmt: skip
     """dy/ds inside a span: the backbone is loaded only by external loads (see module doc)."""
     R = y[3:12]
     nb0 = y[12] - cres[0]
@@ -55,7 +59,10 @@ def rhs_free(y, kbt, kse, cres, fd, obs, dy, fc):  # type: ignore[no-untyped-def
 
 
 @njit(cache=True)
-def rk4_free(y, h, kbt, kse, cres, fd, obs, work):  # type: ignore[no-untyped-def]
+def rk4_free(
+    y: FloatArray, h: float, kbt: FloatArray, kse: FloatArray, cres: FloatArray, fd: FloatArray,
+    obs: FloatArray, work: FloatArray,
+) -> None:  # fmt: skip
     """One RK4 step of :func:`rhs_free`, in place; work (6, ns) scratch."""
     ns = y.shape[0]
     k1, k2, k3, k4, yt, fc = work[0], work[1], work[2], work[3], work[4], work[5]
@@ -74,7 +81,11 @@ def rk4_free(y, h, kbt, kse, cres, fd, obs, work):  # type: ignore[no-untyped-de
 
 
 @njit(cache=True)
-def integrate_disks(y0, s_nodes, step_unit, dnode, kbt, kse, rm, T, fd, obs, lnode, lloc, lflt, Y):  # type: ignore[no-untyped-def]
+def integrate_disks(
+    y0: FloatArray, s_nodes: FloatArray, step_unit: IntArray, dnode: IntArray, kbt: FloatArray,
+    kse: FloatArray, rm: FloatArray, T: FloatArray, fd: FloatArray, obs: FloatArray,
+    lnode: IntArray, lloc: IntArray, lflt: FloatArray, Y: FloatArray,
+) -> None:  # fmt: skip
     """Shoot from the base with straight chords between the disks at nodes ``dnode``.
 
     Same contract as :func:`cathsense.sim.rod.integrate`. A span whose fixed point fails to

@@ -14,8 +14,8 @@ interface (cathsense.estimation.observation); it re-linearises when q changes.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from cathsense._kernels.jit import njit
 from cathsense.estimation.observation import LoadSensitivity
 from cathsense.robot import Robot
 from cathsense.sim.loads import PointLoad
@@ -25,11 +25,14 @@ from cathsense.sim.results import SimResult, SimulationError
 from cathsense.sim.rod import NB, rk4_step
 from cathsense.sim.shoot import joint_uv, tensions_from_x
 from cathsense.sim.solve import Simulator
-from cathsense.util.types import FloatArray
+from cathsense.util.types import FloatArray, IntArray
 
 
 @njit(cache=True)
-def step_jacobian(y, h, unit, kbt, kse, rm, T, fd, obs, uv, dscale):  # type: ignore[no-untyped-def]
+def step_jacobian(
+    y: FloatArray, h: float, unit: int, kbt: FloatArray, kse: FloatArray, rm: FloatArray,
+    T: FloatArray, fd: FloatArray, obs: FloatArray, uv: FloatArray, dscale: FloatArray,
+) -> FloatArray:  # fmt: skip
     """Central-difference Jacobian (NB, NB) of one RK4 step in the mechanical state."""
     ns = y.shape[0]
     work = np.empty((6, ns))
@@ -52,7 +55,11 @@ def step_jacobian(y, h, unit, kbt, kse, rm, T, fd, obs, uv, dscale):  # type: ig
 
 
 @njit(cache=True)
-def adjoint(Y, s, step_unit, bnode, kbt, kse, rm, T, fd, obs, lnode, lloc, lflt, fs, Lt, dscale):  # type: ignore[no-untyped-def]
+def adjoint(
+    Y: FloatArray, s: FloatArray, step_unit: IntArray, bnode: IntArray, kbt: FloatArray,
+    kse: FloatArray, rm: FloatArray, T: FloatArray, fd: FloatArray, obs: FloatArray,
+    lnode: IntArray, lloc: IntArray, lflt: FloatArray, fs: float, Lt: float, dscale: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:  # fmt: skip
     """λ after (K+1, nr, NB) and before (K+1, nr, NB) each node's loads; uv guesses (K+1, 6)."""
     K = step_unit.shape[0]
     N = bnode.shape[0] - 1

@@ -6,8 +6,8 @@ import math
 from typing import Any
 
 import numpy as np
-from numba import njit
 
+from cathsense._kernels.jit import njit
 from cathsense.kinematics import joints_from_rotation
 from cathsense.robot import Robot
 from cathsense.sim.problem import KernelParams, Problem
@@ -15,11 +15,14 @@ from cathsense.sim.results import ContactReport, ContactState, LoadReport, SimRe
 from cathsense.sim.rod import contact_force, contact_normal, friction_force, solve_uv
 from cathsense.sim.shoot import tensions_from_x
 from cathsense.statics import driving_moments
-from cathsense.util.types import FloatArray
+from cathsense.util.types import FloatArray, IntArray
 
 
 @njit(cache=True)
-def node_strains(Y, step_unit, kbt, kse, rm, T):  # type: ignore[no-untyped-def]
+def node_strains(
+    Y: FloatArray, step_unit: IntArray, kbt: FloatArray, kse: FloatArray, rm: FloatArray,
+    T: FloatArray,
+) -> FloatArray:  # fmt: skip
     """(u, v) at every node (K+1, 6), with the unit of the step leaving the node."""
     K = step_unit.shape[0]
     out = np.zeros((K + 1, 6))
@@ -39,7 +42,7 @@ def node_strains(Y, step_unit, kbt, kse, rm, T):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def node_contacts(Y, obs):  # type: ignore[no-untyped-def]
+def node_contacts(Y: FloatArray, obs: FloatArray) -> FloatArray:
     """Force per length (n_obs, K+1, 3) of each obstacle at the nodes."""
     out = np.zeros((obs.shape[0], Y.shape[0], 3))
     f = np.empty(3)
@@ -51,7 +54,9 @@ def node_contacts(Y, obs):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def node_friction(Y, obs, fric):  # type: ignore[no-untyped-def]
+def node_friction(
+    Y: FloatArray, obs: FloatArray, fric: FloatArray,
+) -> tuple[FloatArray, FloatArray]:  # fmt: skip
     """Friction point forces (n_obs, K+1, 3) in N the rod felt at the nodes, and the updated
     anchors (K+1, 3): a node in frictional contact keeps its anchor while its tangential lag
     (to the obstacle pushing hardest) is below that obstacle's slip lag δ_s, else the anchor

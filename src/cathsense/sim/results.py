@@ -28,7 +28,7 @@ class ConvergenceError(SimulationError):
         self.residual = residual
         self.iterations = iterations
 
-    def __reduce__(self):  # type: ignore[no-untyped-def]
+    def __reduce__(self) -> tuple[type[ConvergenceError], tuple[str, float, int]]:
         # picklable with its arguments, so a worker process can report it
         return (type(self), (self.hold, self.residual, self.iterations))
 

@@ -36,13 +36,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from cathsense._kernels.jit import njit
+from cathsense.util.types import FloatArray, IntArray
 
 NB = 18  # size of the mechanical part of the state
 
 
 @njit(cache=True)
-def sym3_inv(a00, a01, a02, a11, a12, a22):  # type: ignore[no-untyped-def]
+def sym3_inv(
+    a00: float, a01: float, a02: float, a11: float, a12: float, a22: float,
+) -> tuple[float, float, float, float, float, float]:  # fmt: skip
     """Inverse of a symmetric 3×3 matrix as its six upper entries (Cramer's rule)."""
     c00 = a11 * a22 - a12 * a12
     c01 = a02 * a12 - a01 * a22
@@ -55,7 +59,10 @@ def sym3_inv(a00, a01, a02, a11, a12, a22):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def solve_uv(mh0, mh1, mh2, nh0, nh1, nh2, kbt, kse, rm, T, unit, uv):  # type: ignore[no-untyped-def]
+def solve_uv(
+    mh0: float, mh1: float, mh2: float, nh0: float, nh1: float, nh2: float, kbt: FloatArray,
+    kse: FloatArray, rm: FloatArray, T: FloatArray, unit: int, uv: FloatArray,
+) -> int:  # fmt: skip
     """Strains (u, v) in the material frame from the composite wrench (material frame).
 
     mh, nh: the composite moment and force in the material frame;
@@ -183,7 +190,7 @@ def solve_uv(mh0, mh1, mh2, nh0, nh1, nh2, kbt, kse, rm, T, unit, uv):  # type: 
 
 
 @njit(cache=True)
-def _pen(d, eps):  # type: ignore[no-untyped-def]
+def _pen(d: float, eps: float) -> float:
     """C¹ smoothed penetration of a signed distance d (negative inside)."""
     x = -d
     if x <= 0.0:
@@ -194,7 +201,9 @@ def _pen(d, eps):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def contact_normal(px, py, pz, obs, o):  # type: ignore[no-untyped-def]
+def contact_normal(
+    px: float, py: float, pz: float, obs: FloatArray, o: int,
+) -> tuple[float, float, float, float]:  # fmt: skip
     """(f, nx, ny, nz): obstacle o's normal force per length f >= 0 (N/m) at centreline point
     p and the unit direction n it pushes in (f = 0 where n is undefined)."""
     typ = int(obs[o, 0])
@@ -229,7 +238,7 @@ def contact_normal(px, py, pz, obs, o):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def contact_force(px, py, pz, obs, out):  # type: ignore[no-untyped-def]
+def contact_force(px: float, py: float, pz: float, obs: FloatArray, out: FloatArray) -> None:
     """Total obstacle normal force per length (N/m) at centreline point p into out (3,)."""
     out[0] = out[1] = out[2] = 0.0
     for o in range(obs.shape[0]):
@@ -240,7 +249,10 @@ def contact_force(px, py, pz, obs, out):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def friction_force(px, py, pz, ax, ay, az, w, obs, o, out):  # type: ignore[no-untyped-def]
+def friction_force(
+    px: float, py: float, pz: float, ax: float, ay: float, az: float, w: float, obs: FloatArray,
+    o: int, out: FloatArray,
+) -> float:  # fmt: skip
     """Friction point force (N) of obstacle o on a node at p with anchor a and weight w (m),
     into out (3,); returns the normal force w·f_n (N) it is bounded by (times μ).
 
@@ -274,7 +286,9 @@ def friction_force(px, py, pz, ax, ay, az, w, obs, o, out):  # type: ignore[no-u
 
 
 @njit(cache=True)
-def apply_friction(y, node, fric, obs, fc):  # type: ignore[no-untyped-def]
+def apply_friction(
+    y: FloatArray, node: int, fric: FloatArray, obs: FloatArray, fc: FloatArray,
+) -> None:  # fmt: skip
     """The friction point forces of every obstacle at grid node ``node`` (in place, like a
     point load: the composite force drops by them; at the centreline, so no moment)."""
     for o in range(obs.shape[0]):
@@ -286,7 +300,10 @@ def apply_friction(y, node, fric, obs, fc):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def mechanics(y, u0, u1, u2, v0, v1, v2, fd, obs, dy, fc):  # type: ignore[no-untyped-def]
+def mechanics(
+    y: FloatArray, u0: float, u1: float, u2: float, v0: float, v1: float, v2: float, fd: FloatArray,
+    obs: FloatArray, dy: FloatArray, fc: FloatArray,
+) -> None:  # fmt: skip
     """dy[0:18] from the strains (u, v): kinematics and the composite balance (external loads:
     distributed dead load fd (3,) N/m and the obstacles); fc (3,) scratch."""
     R = y[3:12]
@@ -315,7 +332,10 @@ def mechanics(y, u0, u1, u2, v0, v1, v2, fd, obs, dy, fc):  # type: ignore[no-un
 
 
 @njit(cache=True)
-def rhs(y, unit, kbt, kse, rm, T, fd, obs, uv, dy, fc):  # type: ignore[no-untyped-def]
+def rhs(
+    y: FloatArray, unit: int, kbt: FloatArray, kse: FloatArray, rm: FloatArray, T: FloatArray,
+    fd: FloatArray, obs: FloatArray, uv: FloatArray, dy: FloatArray, fc: FloatArray,
+) -> None:  # fmt: skip
     """dy/ds of the state (see module docstring); uv (6,) is the warm guess, updated;
     fc (3,) scratch."""
     R = y[3:12]
@@ -345,7 +365,11 @@ def rhs(y, unit, kbt, kse, rm, T, fd, obs, uv, dy, fc):  # type: ignore[no-untyp
 
 
 @njit(cache=True)
-def rk4_step(y, h, unit, kbt, kse, rm, T, fd, obs, uv, out, work):  # type: ignore[no-untyped-def]
+def rk4_step(
+    y: FloatArray, h: float, unit: int, kbt: FloatArray, kse: FloatArray, rm: FloatArray,
+    T: FloatArray, fd: FloatArray, obs: FloatArray, uv: FloatArray, out: FloatArray,
+    work: FloatArray,
+) -> None:  # fmt: skip
     """One classical RK4 step of length h from y into out; work (6, ns) scratch."""
     ns = y.shape[0]
     k1 = work[0]
@@ -369,7 +393,9 @@ def rk4_step(y, h, unit, kbt, kse, rm, T, fd, obs, uv, out, work):  # type: igno
 
 
 @njit(cache=True)
-def apply_loads(y, node, lnode, lloc, lflt):  # type: ignore[no-untyped-def]
+def apply_loads(
+    y: FloatArray, node: int, lnode: IntArray, lloc: IntArray, lflt: FloatArray,
+) -> None:  # fmt: skip
     """Point loads at grid node ``node``: the composite wrench drops by the load (in place).
 
     lnode (nl,) node index, lloc (nl,) 1 if (F, N) are in the local material frame,
@@ -392,7 +418,11 @@ def apply_loads(y, node, lnode, lloc, lflt):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def integrate(y0, s_nodes, step_unit, kbt, kse, rm, T, fd, obs, lnode, lloc, lflt, fric, Y):  # type: ignore[no-untyped-def]
+def integrate(
+    y0: FloatArray, s_nodes: FloatArray, step_unit: IntArray, kbt: FloatArray, kse: FloatArray,
+    rm: FloatArray, T: FloatArray, fd: FloatArray, obs: FloatArray, lnode: IntArray, lloc: IntArray,
+    lflt: FloatArray, fric: FloatArray, Y: FloatArray,
+) -> None:  # fmt: skip
     """Shoot from the base: Y (K+1, ns) receives the state after the loads at each node.
 
     kbt, kse: (N, 3) per unit; fric (K+1, 4) or (0, 4): obstacle friction (module docstring).

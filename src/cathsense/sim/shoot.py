@@ -30,14 +30,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from cathsense._kernels.jit import njit
 from cathsense.sim.disks import integrate_disks
 from cathsense.sim.rod import NB, integrate
+from cathsense.util.types import FloatArray, IntArray
 
 
 @njit(cache=True)
-def tensions_from_x(x, mode, up, phi, Tg, sc):  # type: ignore[no-untyped-def]
+def tensions_from_x(
+    x: FloatArray, mode: int, up: FloatArray, phi: FloatArray, Tg: FloatArray, sc: FloatArray,
+) -> FloatArray:  # fmt: skip
     """Cable tensions (N, 3) implied by the unknowns x of the given hold."""
     N = up.shape[0]
     fs, Lt, tmin = sc[0], sc[1], sc[2]
@@ -65,7 +68,7 @@ def tensions_from_x(x, mode, up, phi, Tg, sc):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def joint_uv(Ra, Rb, out, o):  # type: ignore[no-untyped-def]
+def joint_uv(Ra: FloatArray, Rb: FloatArray, out: FloatArray, o: int) -> None:
     """(u, v) of the end-disk z-axis of Rb seen in frame Ra (row-major 9-vectors) → out[o:o+2]."""
     zx = Ra[0] * Rb[2] + Ra[3] * Rb[5] + Ra[6] * Rb[8]
     zy = Ra[1] * Rb[2] + Ra[4] * Rb[5] + Ra[7] * Rb[8]
@@ -80,10 +83,12 @@ def joint_uv(Ra, Rb, out, o):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def residual(  # type: ignore[no-untyped-def]
-    x, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, dnode, fd, obs, lnode,
-    lloc, lflt, fric, Y, res,
-):  # fmt: skip
+def residual(
+    x: FloatArray, mode: int, up: FloatArray, phi: FloatArray, rm: FloatArray, Tg: FloatArray,
+    target: FloatArray, mot: FloatArray, sc: FloatArray, s_nodes: FloatArray, step_unit: IntArray,
+    bnode: IntArray, dnode: IntArray, fd: FloatArray, obs: FloatArray, lnode: IntArray,
+    lloc: IntArray, lflt: FloatArray, fric: FloatArray, Y: FloatArray, res: FloatArray,
+) -> None:  # fmt: skip
     """Scaled shooting residual into res; Y (K+1, ns) receives the shot states.
 
     dnode: the guide-disk nodes of the discrete tendon path (empty: continuous path);
@@ -140,10 +145,12 @@ def residual(  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def jacobian(  # type: ignore[no-untyped-def]
-    x, mode, up, phi, rm, Tg, target, mot, sc, s_nodes, step_unit, bnode, dnode, fd, obs, lnode,
-    lloc, lflt, fric, Y, central, h,
-):  # fmt: skip
+def jacobian(
+    x: FloatArray, mode: int, up: FloatArray, phi: FloatArray, rm: FloatArray, Tg: FloatArray,
+    target: FloatArray, mot: FloatArray, sc: FloatArray, s_nodes: FloatArray, step_unit: IntArray,
+    bnode: IntArray, dnode: IntArray, fd: FloatArray, obs: FloatArray, lnode: IntArray,
+    lloc: IntArray, lflt: FloatArray, fric: FloatArray, Y: FloatArray, central: bool, h: float,
+) -> FloatArray:  # fmt: skip
     """Finite-difference Jacobian of ``residual`` in x (scaled, so one step size h fits all)."""
     n = x.shape[0]
     J = np.empty((n, n))

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import replace
+from typing import Protocol
 
 import numpy as np
 
@@ -39,6 +40,12 @@ from cathsense.statics import QuasiStaticModel, joints_from_tensions
 from cathsense.util.types import FloatArray
 
 PreviousContact = SimResult | ContactState | None
+
+
+class ShootingJacobian(Protocol):
+    """The finite-difference Jacobian (n, n) of a shooting residual at x (n,)."""
+
+    def __call__(self, x: FloatArray, central: bool = False, h: float = 1e-7) -> FloatArray: ...
 
 
 class Simulator:
@@ -289,7 +296,9 @@ class Simulator:
             x[6:] = M.reshape(-1) / (fs * Lt)
         return x
 
-    def kernel_funcs(self, prob: Problem, Y: FloatArray):  # type: ignore[no-untyped-def]
+    def kernel_funcs(
+        self, prob: Problem, Y: FloatArray
+    ) -> tuple[Callable[[FloatArray], FloatArray], ShootingJacobian]:
         """(residual f(x), Jacobian jac(x)) of ``prob``, shooting through the states Y."""
         kp, g = self.kp, prob.grid
         # fmt: off
@@ -304,8 +313,7 @@ class Simulator:
             return r
 
         def jac(x: FloatArray, central: bool = False, h: float = 1e-7) -> FloatArray:
-            J: FloatArray = jacobian(x, *args, central, h)
-            return J
+            return jacobian(x, *args, central, h)
 
         return f, jac
 
