@@ -47,7 +47,7 @@ LINEAR_MIN_REL = 0.05
 
 
 def _plane_dir() -> Vec:
-    """Unit moment direction ⊥ z_0 in the bending plane (reproduce.checks._moment_dirs)."""
+    """Unit moment direction ⊥ z_0 in the bending plane (reproduce._common.moment_dirs)."""
     R = forward(R1, Q)[0, :3, :3]
     a = Q[0, 0]
     return R @ np.array([math.cos(a), math.sin(a), 0.0])

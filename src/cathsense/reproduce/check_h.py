@@ -54,15 +54,8 @@ from cathsense.estimation.friction import (
     stretch_tension,
 )
 from cathsense.kinematics import forward, joints_from_motor_angles, motor_angles
-from cathsense.reproduce.checks import (
-    E_PHASES,
-    E_PRETENSION_N,
-    E_READS,
-    NMM,
-    Progress,
-    _noop,
-    _normal_force_dir,
-)
+from cathsense.reproduce._common import NMM, Progress, noop, normal_force_dir
+from cathsense.reproduce.check_e import E_PHASES, E_PRETENSION_N, E_READS
 from cathsense.robot import Robot
 from cathsense.sim import PointLoad, SimOptions, SimResult, Simulator
 from cathsense.statics import QuasiStaticModel, driving_moments, motor_torques_from_tensions
@@ -174,7 +167,7 @@ def _phase(
     for b, tau in zip(betas, taus, strict=True):
         q = np.radians(np.array([[a_deg, b]]))
         thetas.append(motor_angles(robot, q, pre.tensions(q)))
-        d, p = _normal_force_dir(robot, q, c, sigma, angle=0.0)
+        d, p = normal_force_dir(robot, q, c, sigma, angle=0.0)
         lever = float(np.linalg.norm(np.cross(p - forward(robot, q)[c, :3, 3], d)))
         loads.append((PointLoad(c, sigma, force=tau * NMM / lever * d),) if tau > 0 else ())
     results, T_m = _plant(robot, options, plant, thetas, loads)
@@ -225,7 +218,7 @@ def _phase_error(ph: dict[str, Any], name: str, certain_only: bool) -> float | N
 
 
 def check_H(
-    robot: Robot, options: SimOptions, progress: Progress = _noop, seed: int = 9
+    robot: Robot, options: SimOptions, progress: Progress = noop, seed: int = 9
 ) -> dict[str, Any]:
     """E's protocol under cable friction μ = 0.1, 0.2; see the module docstring."""
     by_plant: dict[str, Any] = {}

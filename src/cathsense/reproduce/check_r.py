@@ -18,15 +18,15 @@ from typing import Any
 import numpy as np
 
 from cathsense.kinematics import forward
-from cathsense.reproduce.checks import (
+from cathsense.reproduce._common import (
     MODELS,
     NMM,
+    Bench,
     Progress,
-    _Bench,
-    _eq19,
-    _noop,
-    _normal_force_dir,
-    _pct,
+    eq19,
+    noop,
+    normal_force_dir,
+    pct,
 )
 from cathsense.reproduce.holds import HoldError
 from cathsense.robot import Robot
@@ -47,7 +47,7 @@ def _draw(rng: np.random.Generator, n_units: int) -> tuple[np.ndarray, int, str,
 
 
 def check_R(
-    robot: Robot, options: SimOptions, progress: Progress = _noop, seed: int = 11
+    robot: Robot, options: SimOptions, progress: Progress = noop, seed: int = 11
 ) -> dict[str, Any]:
     rng = np.random.default_rng(seed)
     sim = Simulator(robot, options)
@@ -83,19 +83,19 @@ def _case(
     sigma: float,
     case: dict[str, Any],
 ) -> None:
-    bench = _Bench(robot, sim, q)
+    bench = Bench(robot, sim, q)
     if kind == "moment":
         R = forward(robot, q)[c, :3, :3]
         N = mag * NMM * (R[:, :2] @ np.array([math.cos(angle), math.sin(angle)]))
         _, dM, ests = bench.estimates(PointLoad(c, 1.0, moment=N))
         case["applied_Nmm"] = (N / NMM).tolist()
-        case["eq19_error_pct"] = _pct(float(np.linalg.norm(_eq19(robot, q, dM, c) - N)), mag * NMM)
+        case["eq19_error_pct"] = pct(float(np.linalg.norm(eq19(robot, q, dM, c) - N)), mag * NMM)
         for m in MODELS:
             e = ests[m]
             case[f"{m}_unit"] = e.contact_unit
-            case[f"{m}_error_pct"] = _pct(float(np.linalg.norm(e.torque_base - N)), mag * NMM)
+            case[f"{m}_error_pct"] = pct(float(np.linalg.norm(e.torque_base - N)), mag * NMM)
     else:
-        d, p = _normal_force_dir(robot, q, c, sigma, angle)
+        d, p = normal_force_dir(robot, q, c, sigma, angle)
         lever = float(np.linalg.norm(np.cross(p - forward(robot, q)[c, :3, 3], d)))
         F = mag * NMM / lever * d
         res, dM, ests = bench.estimates(PointLoad(c, sigma, force=F))
@@ -107,11 +107,11 @@ def _case(
             case[f"{m}_unit"] = e.contact_unit
             case[f"{m}_observable"] = bool(e.observable)
             if e.observable and e.torque_origin_base is not None and e.force_base is not None:
-                case[f"{m}_torque_error_pct"] = _pct(
+                case[f"{m}_torque_error_pct"] = pct(
                     float(np.linalg.norm(e.torque_origin_base - truth)), tn
                 )
                 case[f"{m}_point_error_pct"] = 100.0 * abs(float(e.contact_s or 0.0) - sigma)
-                case[f"{m}_force_error_pct"] = _pct(
+                case[f"{m}_force_error_pct"] = pct(
                     abs(float(np.linalg.norm(e.force_base)) - float(np.linalg.norm(F))),
                     float(np.linalg.norm(F)),
                 )
