@@ -97,6 +97,12 @@ PROFILES: dict[str, ActuatorProfile] = {
 }
 
 
+def quantise_amplitude(a: float, levels: int) -> float:
+    """Amplitude ``a`` (0–1) on an actuator's ``levels``-step scale, never 0 while on."""
+    q = round(a * (levels - 1))
+    return max(q, 1) / (levels - 1)
+
+
 def get_profile(name: str) -> ActuatorProfile:
     """Built-in profile by name (case-insensitive): ERM, LRA or voice-coil."""
     for key, prof in PROFILES.items():

@@ -49,6 +49,9 @@ says "contact": the glove never says "free" while the estimator reports a contac
 
 Safety: any non-finite torque in a sample renders all-off and resets the state
 (it is treated as no contact); GloveCommand refuses non-finite values outright.
+
+The command types are :mod:`cathsense.render.commands`, the calibration routine's pulses
+:mod:`cathsense.render.pulses`; both are re-exported here.
 """
 
 from __future__ import annotations
@@ -56,12 +59,18 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from typing import Literal
 
-import numpy as np
-
-from cathsense.render.actuators import CODINGS, PROFILES, ActuatorProfile, Coding
+from cathsense.render.actuators import (
+    CODINGS,
+    PROFILES,
+    ActuatorProfile,
+    Coding,
+    quantise_amplitude,
+)
+from cathsense.render.commands import ALL_OFF, GloveCommand, MotorCommand, UnitTorque
 from cathsense.render.layout import MOTOR_NAMES, N_MOTORS
+from cathsense.render.pulses import Pulse, calibration_sequence
 from cathsense.util.types import FloatArray
 
 Policy = Literal["largest", "distal", "selected"]
@@ -69,79 +78,6 @@ POLICIES: tuple[str, ...] = ("largest", "distal", "selected")
 MAX_SMOOTHING_DELAY_S = 0.005
 #: below this |M| (N·m) the torque's direction is not used for the presence floor
 PRESENCE_TINY_Nm = 1e-9
-
-
-@dataclass(frozen=True)
-class UnitTorque:
-    """The renderer's input for one unit in one sample.
-
-    unit: 1-based unit number (1 = base, N = tip, as PHYSICS.md); torque_base_Nm: (3,)
-    contact torque in the base frame {0}, N·m; significant: whether the estimator
-    judged the unit in contact. Non-finite torques are accepted here and rendered off.
-    """
-
-    unit: int
-    torque_base_Nm: FloatArray
-    significant: bool = True
-
-    def __post_init__(self) -> None:
-        if isinstance(self.unit, bool) or not isinstance(self.unit, int | np.integer):
-            raise ValueError(f"unit: must be an integer unit number (got {self.unit!r})")
-        if self.unit < 1:
-            raise ValueError(f"unit: unit numbers start at 1 (got {self.unit})")
-        arr = np.asarray(self.torque_base_Nm, dtype=np.float64)
-        if arr.shape != (3,):
-            raise ValueError(f"torque_base_Nm: must have shape (3,) (got {arr.shape})")
-        object.__setattr__(self, "unit", int(self.unit))
-        object.__setattr__(self, "torque_base_Nm", arr)
-
-
-@dataclass(frozen=True)
-class MotorCommand:
-    name: str
-    frequency_Hz: float
-    amplitude: float
-
-
-@dataclass(frozen=True)
-class GloveCommand:
-    """Six motor commands in channel order (MOTOR_NAMES). Always finite, f ≥ 0, 0 ≤ a ≤ 1."""
-
-    frequency_Hz: tuple[float, ...]
-    amplitude: tuple[float, ...]
-
-    def __post_init__(self) -> None:
-        if len(self.frequency_Hz) != N_MOTORS or len(self.amplitude) != N_MOTORS:
-            raise ValueError(f"GloveCommand: needs {N_MOTORS} frequencies and amplitudes")
-        for ch in range(N_MOTORS):
-            f = self.frequency_Hz[ch]
-            a = self.amplitude[ch]
-            if not (math.isfinite(f) and f >= 0.0):
-                raise ValueError(f"frequency_Hz[{ch}] ({MOTOR_NAMES[ch]}): must be finite >= 0")
-            if not (math.isfinite(a) and 0.0 <= a <= 1.0):
-                raise ValueError(f"amplitude[{ch}] ({MOTOR_NAMES[ch]}): must lie in [0, 1]")
-
-    @property
-    def motors(self) -> tuple[MotorCommand, ...]:
-        return tuple(
-            MotorCommand(n, f, a)
-            for n, f, a in zip(MOTOR_NAMES, self.frequency_Hz, self.amplitude, strict=True)
-        )
-
-    @property
-    def active(self) -> tuple[bool, ...]:
-        return tuple(a > 0.0 for a in self.amplitude)
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "motors": [
-                {"name": m.name, "frequency_Hz": m.frequency_Hz, "amplitude": m.amplitude}
-                for m in self.motors
-            ]
-        }
-
-
-ALL_OFF = GloveCommand((0.0,) * N_MOTORS, (0.0,) * N_MOTORS)
 
 
 @dataclass(frozen=True)
@@ -255,14 +191,6 @@ class RenderSettings:
         return pulses * (self.cue_on_s + self.cue_off_s) + self.cue_gap_s if pulses > 0 else 0.0
 
 
-# --- static mapping -----------------------------------------------------------------------
-
-
-def _quantise(a: float, levels: int) -> float:
-    q = round(a * (levels - 1))
-    return max(q, 1) / (levels - 1)
-
-
 def _code_motor(mag_Nmm: float, ch: int, s: RenderSettings, cue: bool) -> tuple[float, float]:
     cal = s.calibration.motors[ch]
     if not mag_Nmm > cal.threshold_Nmm:
@@ -276,7 +204,7 @@ def _code_motor(mag_Nmm: float, ch: int, s: RenderSettings, cue: bool) -> tuple[
     else:
         ramp = (x - cal.threshold_Nmm) / (s.saturation_Nmm - cal.threshold_Nmm)
         amp = cal.gain * (p.amplitude_min + (1.0 - p.amplitude_min) * ramp)
-    amp = _quantise(min(1.0, max(p.amplitude_min, amp)), p.amplitude_levels)
+    amp = quantise_amplitude(min(1.0, max(p.amplitude_min, amp)), p.amplitude_levels)
     if coding == "amplitude":
         f = p.nominal_frequency_Hz * amp if p.frequency_tracks_amplitude else p.nominal_frequency_Hz
     else:
@@ -494,51 +422,29 @@ def render_sequence(
     return out
 
 
-# --- calibration routine ------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Pulse:
-    """One step of the calibration routine: at ``start_s`` send ``command`` (then off)."""
-
-    start_s: float
-    duration_s: float
-    channel: int
-    level: float
-    command: GloveCommand
-
-
-def calibration_sequence(
-    profile: ActuatorProfile,
-    pulse_s: float = 0.3,
-    gap_s: float = 0.2,
-    levels: Sequence[float] = (1.0,),
-    channels: Sequence[int] = tuple(range(N_MOTORS)),
-) -> tuple[Pulse, ...]:
-    """Pulse each motor in turn at each amplitude of ``levels`` (a staircase for thresholds).
-
-    Pulses run at the profile's nominal frequency; all other motors are off. Between
-    pulses the glove is all-off for ``gap_s``.
-    """
-    if not (math.isfinite(pulse_s) and pulse_s >= max(profile.latency_s, 1e-3)):
-        raise ValueError(f"pulse_s: must be >= the actuator latency {profile.latency_s} s")
-    if not (math.isfinite(gap_s) and gap_s >= 0):
-        raise ValueError("gap_s: must be finite and >= 0")
-    out: list[Pulse] = []
-    t = 0.0
-    for ch in channels:
-        if not 0 <= ch < N_MOTORS:
-            raise ValueError(f"channels: {ch} is not a channel 0..{N_MOTORS - 1}")
-        for level in levels:
-            if not (math.isfinite(level) and 0 < level <= 1):
-                raise ValueError(f"levels: {level} must lie in (0, 1]")
-            a = _quantise(max(profile.amplitude_min, level), profile.amplitude_levels)
-            f = profile.nominal_frequency_Hz * a if profile.frequency_tracks_amplitude else None
-            freq = [0.0] * N_MOTORS
-            amp = [0.0] * N_MOTORS
-            lo, hi = profile.band_Hz
-            freq[ch] = min(hi, max(lo, f if f is not None else profile.nominal_frequency_Hz))
-            amp[ch] = a
-            out.append(Pulse(t, pulse_s, ch, a, GloveCommand(tuple(freq), tuple(amp))))
-            t += pulse_s + gap_s
-    return tuple(out)
+__all__ = [
+    "ALL_OFF",
+    "MAX_SMOOTHING_DELAY_S",
+    "MOTOR_NAMES",
+    "N_MOTORS",
+    "POLICIES",
+    "Calibration",
+    "GloveCommand",
+    "MotorCalibration",
+    "MotorCommand",
+    "PRESENCE_TINY_Nm",
+    "Policy",
+    "Pulse",
+    "RenderSettings",
+    "RenderState",
+    "UnitTorque",
+    "calibration_sequence",
+    "presence_channel",
+    "presence_level_Nmm",
+    "render_sequence",
+    "render_torque",
+    "smoothing_alpha",
+    "smoothing_group_delay_s",
+    "step",
+    "with_presence",
+]

@@ -45,14 +45,9 @@ from cathsense.kinematics import forward
 from cathsense.robot import Robot
 from cathsense.study.definition import StudyDefinition
 from cathsense.study.plant import runtime_scene
-from cathsense.study.runner import (
-    ChecklistRefusedError,
-    Experimenter,
-    TrialContext,
-    render_settings,
-    truth_payload,
-)
+from cathsense.study.runner import ChecklistRefusedError, Experimenter, TrialContext
 from cathsense.study.store import fsync_path, set_aside
+from cathsense.study.trial import render_settings, truth_payload
 from cathsense.util.types import FloatArray
 
 #: masters whose ``render_wrench`` cannot reach the hand (known without importing drivers)
