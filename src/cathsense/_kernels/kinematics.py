@@ -12,8 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from cathsense._kernels.jit import njit
+from numba import njit
 
 _SERIES_BELOW = 1e-2  # x = β²: below this the 5-term series is exact to ~1e-17
 

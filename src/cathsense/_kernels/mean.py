@@ -14,8 +14,8 @@ trigonometric in s, so a dozen nodes reach machine precision.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from cathsense._kernels.jit import njit
 from cathsense._kernels.kinematics import compose, unit_transform_uv
 
 FORM_MEAN = 0

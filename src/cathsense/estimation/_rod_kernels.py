@@ -26,8 +26,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
-from cathsense._kernels.jit import njit
 from cathsense.util.types import FloatArray, IntArray
 
 GP0 = 0.5 - 0.5 / math.sqrt(3.0)

@@ -28,8 +28,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
-from cathsense._kernels.jit import njit
 from cathsense.sim.rod import NB, apply_loads, mechanics
 from cathsense.util.types import FloatArray, IntArray
 

@@ -14,8 +14,8 @@ interface (cathsense.estimation.observation); it re-linearises when q changes.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from cathsense._kernels.jit import njit
 from cathsense.estimation.observation import LoadSensitivity
 from cathsense.robot import Robot
 from cathsense.sim.loads import PointLoad

@@ -6,8 +6,8 @@ import math
 from typing import Any
 
 import numpy as np
+from numba import njit
 
-from cathsense._kernels.jit import njit
 from cathsense.kinematics import joints_from_rotation
 from cathsense.robot import Robot
 from cathsense.sim.problem import KernelParams, Problem

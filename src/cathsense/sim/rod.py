@@ -36,8 +36,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
-from cathsense._kernels.jit import njit
 from cathsense.util.types import FloatArray, IntArray
 
 NB = 18  # size of the mechanical part of the state

@@ -30,8 +30,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
-from cathsense._kernels.jit import njit
 from cathsense.sim.disks import integrate_disks
 from cathsense.sim.rod import NB, integrate
 from cathsense.util.types import FloatArray, IntArray
