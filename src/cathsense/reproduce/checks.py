@@ -5,14 +5,8 @@ reference solve; nothing here is fitted to the cases. Each function returns a
 JSON-ready dict: ``max_error_pct``, ``cases`` (inputs, truth, estimate) and any
 extra summaries.
 
-C and D hold each unit's cable lengths, as a position-controlled robot does
-(PHYSICS.md §4; :mod:`cathsense.reproduce.holds`). Their estimators:
-
-- ``eq19``: the article's bare −ΔM_c (eq. 19), mapped to frame {0};
-- ``cc-mean``: the linear constant-curvature mean-form solve (no torsion);
-- ``rod`` (scored): the same hypotheses on the estimator's nonlinear rod model with
-  torsion (:mod:`cathsense.estimation.rod_model`), written from PHYSICS.md and
-  sharing no code with the reference.
+C and D hold each unit's cable lengths, as a position-controlled robot does, and score
+three estimators (eq. 19, ``cc-mean`` and the scored ``rod``: :mod:`.check_cd`).
 
 The checks live one idea to a module (:mod:`.check_ab`, :mod:`.check_cd`, :mod:`.check_e`,
 :mod:`.finding`) with their shared pieces in :mod:`._common`; this module keeps the names

@@ -18,6 +18,9 @@ trial banner, ``on_end`` adds the subject's "End" button, and ``show_feedback=Fa
 hides everything that would show the contact (torque arrows, glove, plots, contact
 status), so the condition's channel is the subject's only feedback.
 
+The 3-D scene's drawing is :mod:`cathsense.ui.scene3d`; the panels' content
+:mod:`cathsense.ui.panels` and :mod:`cathsense.ui.glove_svg`.
+
     view = LiveView(system, host="127.0.0.1", port=8080)   # system: runtime.system.SimSystem
     print(view.url); ...; view.close()
 """
@@ -33,22 +36,17 @@ from typing import Any
 
 import numpy as np
 
-from cathsense.io.foxglove_view import quat_axis_to, unit_rgb
 from cathsense.kinematics import backbone_points, forward
-from cathsense.sim.loads import CylinderWall, Plane, Sphere
 from cathsense.ui.glove_svg import glove_svg
 from cathsense.ui.panels import SECONDS_AXIS, TorqueHistory, fault_html, torque_plot_series
-
-SCALE = 10.0  # scene units per metre: the robot is ~1 unit long, a comfortable camera scale
-TORQUE_ARROW_PER_NMM = 4e-3 * SCALE  # 4 mm per N·mm
-MIN_ARROW = 20e-3 * SCALE
-FORCE_ARROW_PER_N = 20e-3 * SCALE
-CONTACT_RGB = (220, 30, 30)
-SAMPLES_PER_UNIT = 12
-
-
-def _colour(unit: int) -> tuple[int, int, int]:
-    return unit_rgb(unit)
+from cathsense.ui.scene3d import (
+    SAMPLES_PER_UNIT,
+    SCALE,
+    add_obstacles,
+    colour,
+    draw_contact,
+    draw_robot,
+)
 
 
 def glove_html(amplitudes: tuple[float, ...], frequencies: tuple[float, ...]) -> str:
@@ -115,37 +113,7 @@ class LiveView:
         self.server.initial_camera.look_at = tuple(look)
         self.server.initial_camera.position = tuple(look + reach * np.array([1.1, -1.1, 0.6]))
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
-        for k, ob in enumerate(self.system.scene.obstacles):
-            s = ob.shape
-            name = f"/obstacles/{k}"
-            if isinstance(s, Sphere):
-                sc.add_icosphere(
-                    name,
-                    radius=float(s.radius) * SCALE,
-                    color=(240, 150, 150),
-                    position=tuple(np.asarray(s.centre) * SCALE),
-                    opacity=0.6,
-                )
-            elif isinstance(s, Plane):
-                n = np.asarray(s.normal, float)
-                sc.add_box(
-                    name,
-                    color=(240, 150, 150),
-                    dimensions=(1.0, 1.0, 0.002),
-                    wxyz=_wxyz_z_to(n),
-                    position=tuple(np.asarray(s.point) * SCALE),
-                    opacity=0.5,
-                )
-            elif isinstance(s, CylinderWall):
-                sc.add_cylinder(
-                    name,
-                    radius=float(s.radius) * SCALE,
-                    height=3.0,
-                    color=(240, 150, 150),
-                    wxyz=_wxyz_z_to(np.asarray(s.axis)),
-                    position=tuple(np.asarray(s.point) * SCALE),
-                    opacity=0.25,
-                )
+        add_obstacles(sc, self.system.scene.obstacles)
         self._tip_gizmo = sc.add_transform_controls("/tip_target", scale=0.2, visible=False)
 
         @self._tip_gizmo.on_update
@@ -276,7 +244,7 @@ class LiveView:
 
         n = self.robot.n_units
         series = [uplot.Series(label="t (s)")] + [
-            uplot.Series(label=f"|dM| unit {i} (N·mm)", stroke="rgb({},{},{})".format(*_colour(i)))
+            uplot.Series(label=f"|dM| unit {i} (N·mm)", stroke="rgb({},{},{})".format(*colour(i)))
             for i in range(1, n + 1)
         ]
         data = tuple(np.zeros(2) for _ in range(n + 1))
@@ -384,31 +352,7 @@ class LiveView:
             if pv is not None
             else backbone_points(self.robot, snap.q_measured, SAMPLES_PER_UNIT)
         )
-        seg = np.stack([pts[:-1], pts[1:]], axis=1) * SCALE
-        # each unit in its colour (where the backbone's samples follow the units)
-        n = self.robot.n_units
-        per = len(seg) // n if len(seg) % n == 0 else 0
-        cols = np.array(
-            [_colour(min(k // per, n - 1) + 1) if per else (40, 40, 40) for k in range(len(seg))],
-            dtype=np.uint8,
-        )
-        sc.add_line_segments(
-            "/robot/backbone", seg, colors=cols[:, None, :].repeat(2, 1), thickness=0.015
-        )
-        frames = forward(self.robot, q)
-        disks = frames[1:, :3, 3] * SCALE
-        dcols = np.array([_colour(i) for i in range(1, n + 1)], dtype=np.uint8)
-        sc.add_point_cloud(
-            "/robot/disks", disks, colors=dcols, point_size=0.035, point_shape="circle"
-        )
-        tip = frames[-1]
-        sc.add_frame(
-            "/robot/tip",
-            axes_length=0.12,
-            axes_radius=0.006,
-            position=tuple(tip[:3, 3] * SCALE),
-            wxyz=_wxyz_of(tip[:3, :3]),
-        )
+        frames, per = draw_robot(sc, self.robot, q, pts)
         if self.show_feedback:
             self._update_feedback_scene(snap, frames, pts, pv, per)
 
@@ -443,62 +387,8 @@ class LiveView:
         self, snap: Any, frames: np.ndarray, pts: np.ndarray, pv: Any, per: int
     ) -> None:
         """The torque arrow and its label, the contacted unit, the contact points, forces."""
-        sc = self.server.scene
         c, rendered = self._rendered(snap)
-        mag = float(np.linalg.norm(rendered)) * 1e3
-        if c and mag > 0 and np.all(np.isfinite(rendered)):
-            o = frames[c - 1, :3, 3] * SCALE
-            length = max(MIN_ARROW, TORQUE_ARROW_PER_NMM * mag)
-            tip = o + rendered / np.linalg.norm(rendered) * length
-            sc.add_arrows(
-                "/contact/torque",
-                np.stack([o, tip])[None],
-                colors=_colour(c),
-                shaft_radius=0.012,
-                head_radius=0.03,
-                head_length=0.06,
-            )
-            sc.add_label(
-                "/contact/torque_label",
-                f"unit {c}: |N| = {mag:.1f} N·mm",
-                position=tuple(tip),
-                font_screen_scale=1.2,
-            )
-            if per:
-                seg = pts[(c - 1) * per : c * per + 1] * SCALE
-                hl = np.stack([seg[:-1], seg[1:]], axis=1)
-                sc.add_line_segments("/contact/unit", hl, colors=CONTACT_RGB, thickness=0.025)
-        else:
-            for name in ("/contact/torque", "/contact/torque_label", "/contact/unit"):
-                sc.remove_by_name(name)
-        # where the contacts are and how hard they push (the sim plant's ground truth)
-        points = np.zeros((0, 3)) if pv is None else np.asarray(pv.contact_points_m)
-        forces = np.zeros((0, 3)) if pv is None else np.asarray(pv.contact_forces_N)
-        if len(points):
-            sc.add_point_cloud(
-                "/contact/points",
-                points * SCALE,
-                colors=np.array([CONTACT_RGB] * len(points), dtype=np.uint8),
-                point_size=0.045,
-                point_shape="circle",
-            )
-            ends = []
-            for p, f in zip(points, forces, strict=True):
-                fn = float(np.linalg.norm(f))
-                if fn > 0:
-                    ends.append([p * SCALE, (p + f / fn * max(0.015, 0.02 * fn)) * SCALE])
-            if ends:
-                sc.add_arrows(
-                    "/contact/force",
-                    np.array(ends),
-                    colors=CONTACT_RGB,
-                    shaft_radius=0.008,
-                    head_radius=0.02,
-                    head_length=0.04,
-                )
-        else:
-            sc.remove_by_name("/contact/points")
-            sc.remove_by_name("/contact/force")
+        draw_contact(self.server.scene, c, rendered, frames, pts, pv, per)
 
     def close(self) -> None:
         self._stop.set()
@@ -518,17 +408,6 @@ def master_for_target(
     maps master motion as robot_uv = offset_uv + scale · master_uv (its clutch anchor)."""
     uv = (_uv(target_q) - offset_uv) / scale
     return (math.atan2(float(uv[1]), float(uv[0])), float(math.hypot(uv[0], uv[1])))
-
-
-def _wxyz_z_to(direction: np.ndarray) -> tuple[float, float, float, float]:
-    """Quaternion (w, x, y, z) rotating +z onto ``direction``."""
-    return quat_axis_to(np.array([0.0, 0.0, 1.0]), direction)
-
-
-def _wxyz_of(R: np.ndarray) -> tuple[float, float, float, float]:
-    from cathsense.io.foxglove_view import quat_from_matrix
-
-    return quat_from_matrix(R)
 
 
 __all__ = ["SCALE", "LiveView", "glove_html", "master_for_target"]
