@@ -19,6 +19,7 @@ from cathsense.devices.robot.plant import (
 from cathsense.devices.robot.sim import MotorModel, SimRobot
 from cathsense.kinematics import motor_angles
 from cathsense.robot import load_robot
+from cathsense.statics import QuasiStaticModel
 from tests.tolerances import EXACT, SOLVER
 
 ROBOT = load_robot("article-3unit")
@@ -44,7 +45,9 @@ q_strategy = arrays(
 @given(q_strategy)
 def test_kinematic_plant_satisfies_the_free_space_balance(q: np.ndarray) -> None:
     plant = KinematicPlant(ROBOT)
-    T, q_out = plant.tensions(motor_angles(ROBOT, q))
+    # the motor angles that hold q with the cables stretched by the balance's tensions
+    held = motor_angles(ROBOT, q, QuasiStaticModel(ROBOT).tensions(q, []))
+    T, q_out = plant.tensions(held)
     M = moments_from_tensions(ROBOT, T)
     S = np.cumsum(M[::-1], axis=0)[::-1]  # Σ_{k ≥ i} M_k
     K_over_L = ROBOT.bending_stiffness / ROBOT.lengths
@@ -71,7 +74,7 @@ def test_delta_M_injection_shows_in_the_cable_moments() -> None:
 def test_motors_track_and_torque_reads_the_cable_load() -> None:
     b = _sim(motor=QUIET)
     b.enable()
-    theta = motor_angles(ROBOT, Q)
+    theta = motor_angles(ROBOT, Q, QuasiStaticModel(ROBOT).tensions(Q, []))  # stretch in
     b.command(theta)
     b.advance(0.5)
     s = b.read()

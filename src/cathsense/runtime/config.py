@@ -39,7 +39,11 @@ class LoopConfig:
     min_tension): an elastic plant needs a margin so model error never slackens a cable
     (the demo's Cosserat plant uses 5 N);
     pin_cpu0: in real time, keep the loop thread on CPU 0 (the plant and recorder
-    workers stay off it); helps on a quiet machine, hurts when other work loads CPU 0.
+    workers stay off it); helps on a quiet machine, hurts when other work loads CPU 0;
+    onset_confirm_s: how long a new contacted unit must persist before it is reported
+    (the estimator's ``debounce``, in ticks): the drive model's residual is correlated
+    over a few ms in motion, so a run of 2 significant ticks can still be noise; 6 ms
+    keeps detection within 10 ms of a contact's onset.
     """
 
     rate_Hz: float = 1000.0
@@ -59,6 +63,7 @@ class LoopConfig:
     pretension_N: float = 0.0
     calibration_path: str | None = None
     pin_cpu0: bool = False
+    onset_confirm_s: float = 0.006
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     render: RenderSettings = field(
         default_factory=lambda: RenderSettings(
@@ -74,6 +79,7 @@ class LoopConfig:
         positive("ik_period_s", self.ik_period_s, zero_ok=True)
         positive("spin_s", self.spin_s, zero_ok=True)
         positive("torque_feedback_gain", self.torque_feedback_gain, zero_ok=True)
+        positive("onset_confirm_s", self.onset_confirm_s)
         positive("master_max_torque_Nm", self.master_max_torque_Nm)
         if self.feedback not in FEEDBACK_MODES:
             raise ValueError(f"feedback: expected one of {FEEDBACK_MODES}, got {self.feedback!r}")
@@ -96,8 +102,12 @@ def _default_calibration() -> Any:
 def make_estimator(robot: Robot, config: LoopConfig) -> ContactEstimator:
     """The loop's estimator: the model baseline, or a calibration file's baseline and
     friction compensation (``cathsense calibrate``) when ``config.calibration_path`` is set."""
+    debounce = max(1, round(config.onset_confirm_s * config.rate_Hz))
     est_cfg = EstimatorConfig(
-        tension_noise_N=config.tension_noise_N, solve_point=config.solve_point
+        tension_noise_N=config.tension_noise_N,
+        solve_point=config.solve_point,
+        debounce=debounce,
+        handover_debounce=max(EstimatorConfig.handover_debounce, debounce),
     )
     # on a virtual clock the rod Jacobians are rebuilt in the tick (deterministic runs);
     # in real time in a worker thread, so that a rebuild never holds up a tick

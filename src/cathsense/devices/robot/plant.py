@@ -15,10 +15,11 @@ robot)``; ``register_plant("quasistatic", "module:Class")`` adds one. A plant cl
 robot as its first argument and keyword options after it; it may keep state between calls
 (e.g. a warm start) and may expose more (contacts, the backbone) for the view.
 
-:class:`KinematicPlant` is a **testing plant**: constant-curvature kinematics and the
-free-space stiffness balance only — no contact, no friction, no cable stretch, no
-gravity. It exists so the device layer and the loop can run before the quasi-static
-model and the Cosserat solver are wired in; it is not a reference for anything.
+:class:`KinematicPlant` is a **testing plant**: constant-curvature kinematics, the
+free-space stiffness balance and the cables' stretch under it (as the loop reads it) —
+no contact, no friction, no gravity. It is fast (one 2N × 2N solve a call, in the
+caller's thread) and agrees with the loop's own model at rest, so what it shows in
+motion is the drives' and the reading's doing; it is not a reference for anything.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cathsense.kinematics import pulls_from_motor_angles, q_from_uv, uv_from_pulls
+from cathsense.kinematics import cable_stretch, pulls_from_motor_angles, q_from_uv, uv_from_pulls
 from cathsense.robot import Robot
 from cathsense.util.types import FloatArray
 
@@ -88,14 +89,17 @@ def fd_stiffness(plant: Plant, motor_rad: FloatArray, step_rad: float = 1e-4) ->
 class KinematicPlant:
     """Testing plant: kinematics + free-space stiffness, nothing else (module docstring).
 
-    The joint variables come from the motor angles through the driving-space map. The
-    bending moment a unit needs, K_i·(β_i/L_i)·(−sin α_i, cos α_i) = K_i/L_i·(−v_i, u_i),
-    is carried by the cables of units i…N (PHYSICS.md §4, free space), so unit i's own
-    cables carry M_i = m_i − m_(i+1). ``delta_M_Nm`` (N, 2), settable at any time, is added
-    to every M_i to imitate what a contact does to the readings (a test injection, not a
-    contact model). Everything before the pretension is linear in θ, so it is one
-    precomputed matrix (built by probing :mod:`cathsense.kinematics`, so it cannot drift
-    from it).
+    The joint variables come from the motor angles through the driving-space map, less
+    the stretch of the cables under their tensions (``kinematics.driving``, the map the
+    loop's reading inverts). The bending moment a unit needs, K_i·(β_i/L_i)·(−sin α_i,
+    cos α_i) = K_i/L_i·(−v_i, u_i), is carried by the cables of units i…N (PHYSICS.md §4,
+    free space), so unit i's own cables carry M_i = m_i − m_(i+1); the slackest cable of
+    each unit carries the minimum tension. For a given slackest cable per unit all of it
+    is affine in (u, v), so each call is one linear solve, repeated if the slackest cable
+    changed. ``delta_M_Nm`` (N, 2), settable at any time, is added to every M_i of the
+    answer to imitate what a contact does to the readings (a test injection, not a contact
+    model: the shape does not yield to it). The maps are built by probing
+    :mod:`cathsense.kinematics`, so they cannot drift from it.
     """
 
     def __init__(self, robot: Robot, delta_M_Nm: ArrayLike | None = None) -> None:
@@ -112,8 +116,12 @@ class KinematicPlant:
             e = np.zeros(2 * n)
             e[k] = 1.0
             self._T_of_M[:, k] = self._tensions_linear(e.reshape(n, 2)).ravel()
-        self._T_of_theta = self._T_of_M @ self._M_of_uv() @ self._uv_of_theta  # (3N, 3N)
+        self._T_of_uv = self._T_of_M @ self._M_of_uv()  # (3N, 2N), before the pretension
+        # stretch: uv = A_θ·θ∘(1 + T/EA) − A_T·T (kinematics.driving, as the loop reads it)
+        self._uv_of_T = uv_from_pulls(robot, cable_stretch(robot, basis)).reshape(3 * n, 2 * n).T
+        self._inv_EA = 1.0 / robot.cables.axial_stiffness
         self._t_min = robot.cables.min_tension
+        self._slackest = np.zeros(n, dtype=np.int64)  # per unit, from the last call
 
     def _tensions_linear(self, M: FloatArray) -> FloatArray:
         """The pretension-free part of tensions_from_moments, (N, 2) → (N, 3)."""
@@ -146,12 +154,26 @@ class KinematicPlant:
     def tensions(self, motor_rad: FloatArray) -> tuple[FloatArray, FloatArray]:
         n = self.robot.n_units
         th = np.asarray(motor_rad, dtype=float).reshape(3 * n)
-        T = self._T_of_theta @ th
+        a = self._uv_of_theta @ th
+        B = self._uv_of_theta * (th * self._inv_EA)[None, :] - self._uv_of_T  # uv = a + B·T
+        C = self._T_of_uv
+        for _ in range(3 * n + 1):  # the slackest cable per unit settles in a step or two
+            # T = P·C·uv + t_min, P subtracting each unit's slackest cable from its three
+            P = np.eye(3 * n)
+            for i, j in enumerate(self._slackest):
+                P[3 * i : 3 * i + 3, 3 * i + j] -= 1.0
+            D = P @ C
+            uv = np.linalg.solve(np.eye(2 * n) - B @ D, a + B @ np.full(3 * n, self._t_min))
+            slackest = np.argmin((C @ uv).reshape(n, 3), axis=1)
+            if np.array_equal(slackest, self._slackest):
+                break
+            self._slackest = slackest
+        T_lin = C @ uv
         if self.delta_M_Nm.any():
-            T = T + self._T_of_M @ self.delta_M_Nm.reshape(2 * n)
-        T = T.reshape(n, 3)
-        T += self._t_min - T.min(axis=1, keepdims=True)
-        return T, q_from_uv((self._uv_of_theta @ th).reshape(n, 2))
+            T_lin = T_lin + self._T_of_M @ self.delta_M_Nm.reshape(2 * n)
+        T = T_lin.reshape(n, 3)
+        T = T + (self._t_min - T.min(axis=1, keepdims=True))
+        return T, q_from_uv(uv.reshape(n, 2))
 
 
 PLANTS: dict[str, str] = {

@@ -141,7 +141,7 @@ def _zoh(A: FloatArray, dt: float) -> tuple[FloatArray, FloatArray, FloatArray, 
 
 # Below this angle change between two answers the secant is the plant's rounding, not its
 # stiffness (a warm solve's tolerance over a tiny step), and is not learned.
-_SECANT_MIN_RAD = 1e-4
+_SECANT_MIN_RAD = 1e-5
 # How far from an answer's angles it is carried on linearly (≈ 20 ms at 3× the default
 # joint speed limit): far enough for a plant period, not for a stalled worker.
 _CARRY_MAX_RAD = 1e-2
