@@ -25,37 +25,18 @@ exported up to its last complete chunk, with a warning.
 
 from __future__ import annotations
 
-import csv
-import json
-import math
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 import numpy as np
 
 from cathsense.cli.common import CLIError, emit_json
 
-
-def _fmt(v: Any) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, bool):
-        return "1" if v else "0"
-    if isinstance(v, float):
-        return repr(v) if math.isfinite(v) else ""
-    return str(v)
-
-
-def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
-    if isinstance(value, list):
-        for k, v in enumerate(value):
-            _flatten(f"{prefix}_{k}", v, out)
-    elif isinstance(value, dict):
-        for k, v in value.items():
-            _flatten(f"{prefix}_{k}" if prefix else str(k), v, out)
-    else:
-        out[prefix] = value
+if TYPE_CHECKING:
+    from cathsense.io.export import Table
 
 
 def _open_log(path: str) -> Any:
@@ -93,102 +74,6 @@ def info(log_path: str) -> None:
             "attachments": sorted(reader.attachments),
         }
     )
-
-
-# -- tables ---------------------------------------------------------------------------------
-Table = dict[str, Any]  # column name → (n,) array (float, int, bool) or list of str | None
-
-
-def _block_table(cols: dict[str, Any]) -> Table:
-    """A block channel's columns flattened: (n, N, 3) → ``name_i_j`` (0-based)."""
-    out: Table = {}
-    for name, v in cols.items():
-        if isinstance(v, np.ndarray) and v.ndim == 3:
-            for i in range(v.shape[1]):
-                for j in range(v.shape[2]):
-                    out[f"{name}_{i}_{j}"] = v[:, i, j]
-        else:
-            out[name] = v
-    return out
-
-
-def _json_table(items: list[dict[str, Any]]) -> Table:
-    """JSON messages as columns, one key at a time: numeric arrays through numpy (None
-    → NaN, a missing key → NaN), everything else through the generic flattening."""
-    keys: dict[str, None] = {}
-    for item in items:
-        keys.update(dict.fromkeys(item))
-    out: Table = {}
-    for key in keys:
-        vals = [m.get(key) for m in items]
-        sample = next((v for v in vals if v is not None), None)
-        if isinstance(sample, list):
-            try:
-                fill = np.full(np.shape(sample), np.nan)
-                arr = np.array([fill if v is None else v for v in vals], dtype=float)
-            except (ValueError, TypeError):
-                arr = None
-            if arr is not None and arr.ndim >= 2:
-                flat = arr.reshape(len(vals), -1)
-                for c, idx in enumerate(np.ndindex(*arr.shape[1:])):
-                    out[key + "".join(f"_{i}" for i in idx)] = flat[:, c]
-                continue
-        if isinstance(sample, list | dict):
-            rows: list[dict[str, Any]] = []
-            for v in vals:
-                f: dict[str, Any] = {}
-                _flatten(key, v, f)
-                rows.append(f)
-            sub: dict[str, None] = {}
-            for r in rows:
-                sub.update(dict.fromkeys(r))
-            out.update({k: [r.get(k) for r in rows] for k in sub})
-        else:
-            out[key] = vals
-    return out
-
-
-def _write_table(table: Table, path: Path, fmt: str) -> None:
-    """Write ``table`` as CSV (floats in shortest round-trip form, NaN and None empty,
-    booleans 1/0) or Parquet."""
-    try:
-        import pyarrow as pa
-    except ImportError:
-        pa = None
-    if pa is None:
-        if fmt == "parquet":
-            raise CLIError("--parquet needs pyarrow: pip install cathsense[export]")
-        cols = [np.asarray(v).tolist() if isinstance(v, np.ndarray) else v for v in table.values()]
-        with open(path, "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(table)
-            for row in zip(*cols, strict=True):
-                w.writerow([_fmt(v) for v in row])
-        return
-    arrays = {}
-    for k, v in table.items():
-        if isinstance(v, np.ndarray):
-            if v.dtype == bool and fmt == "csv":
-                v = v.astype(np.int8)
-            arrays[k] = pa.array(v, from_pandas=v.dtype.kind == "f")  # NaN → null
-        else:
-            vals = [(int(x) if fmt == "csv" else x) if isinstance(x, bool) else x for x in v]
-            vals = [None if isinstance(x, float) and not math.isfinite(x) else x for x in vals]
-            try:
-                arrays[k] = pa.array(vals)
-            except (pa.ArrowInvalid, pa.ArrowTypeError):  # mixed kinds: as text
-                arrays[k] = pa.array([None if x is None else str(x) for x in vals])
-    t = pa.table(arrays)
-    if fmt == "parquet":
-        import pyarrow.parquet as pq
-
-        pq.write_table(t, path, compression="snappy")
-        return
-    import pyarrow.csv as pc
-
-    with open(path, "wb") as f:
-        f.write((",".join(table) + "\n").encode())
-        pc.write_csv(t, f, pc.WriteOptions(include_header=False, quoting_style="needed"))
 
 
 def _latest_at(t_src: np.ndarray, t_rows: np.ndarray) -> np.ndarray:
@@ -229,6 +114,7 @@ def export(
 ) -> None:
     """Write the estimator's input table (and one table per channel) from LOG.mcap."""
     from cathsense.estimation.logcsv import input_columns
+    from cathsense.io.export import block_table, json_messages_table, write_tables
     from cathsense.io.mcap_schema import BLOCKS
 
     if (csv_dir is None) == (parquet_dir is None):
@@ -249,7 +135,7 @@ def export(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
 
-    # the file is read once: every channel the export needs
+    # the file is read once, for the channels this export needs
     # (the /plot/ channels repeat /estimate and /glove/command for Foxglove's plots)
     blocks = [tp for tp in BLOCKS if tp in reader.channels and reader.channels[tp].message_count]
     json_topics = [
@@ -257,7 +143,10 @@ def export(
         for tp, c in reader.channels.items()
         if c.message_encoding == "json" and c.message_count and not tp.startswith("/plot/")
     ]
-    msgs = reader.collect(blocks + ([] if no_channels else json_topics))
+    if no_channels:
+        blocks = [tp for tp in blocks if tp == "/robot/motor_state" or use_tensions]
+        json_topics = []
+    msgs = reader.collect(blocks + json_topics)
     ms = reader.columns("/robot/motor_state", msgs["/robot/motor_state"])
     t, theta, tau = ms["t_s"], ms["position_rad"], ms["torque_Nm"]
     n_units = theta.shape[1]
@@ -285,20 +174,29 @@ def export(
     else:
         second = tau.reshape(len(t), -1)
     cols = input_columns(n_units, joints, use_tensions)
-    data = np.concatenate([t[:, None], first, second], axis=1)[keep]
+    data = np.concatenate([t[None], first.T, second.T], axis=0)[:, keep]  # a row per column
     path = out / f"estimator_input.{fmt}"
-    _write_table({c: data[:, i] for i, c in enumerate(cols)}, path, fmt)
-    n_tables = 0
-    if not no_channels:
-        tables: dict[str, Table] = {
-            tp: _block_table(ms if tp == "/robot/motor_state" else reader.columns(tp, msgs[tp]))
-            for tp in blocks
-        }
-        for tp in json_topics:
-            tables[tp] = _json_table([json.loads(bytes(d)) for _, d in msgs[tp]])
-        for topic, table in tables.items():
-            _write_table(table, out / (topic.strip("/").replace("/", "_") + f".{fmt}"), fmt)
-        n_tables = len(tables)
+    jobs: list[tuple[Callable[[], Table], Path]] = [
+        (lambda: {c: data[i] for i, c in enumerate(cols)}, path)
+    ]
+    for tp in blocks if not no_channels else []:
+        cols_of = (
+            (lambda: ms) if tp == "/robot/motor_state" else partial(reader.columns, tp, msgs[tp])
+        )
+        jobs.append((partial(_compose, block_table, cols_of), _table_path(out, tp, fmt)))
+    for tp in json_topics:
+        datas = [d for _, d in msgs[tp]]
+        jobs.append((partial(json_messages_table, datas), _table_path(out, tp, fmt)))
+    write_tables(jobs, fmt)
+    n_tables = len(jobs) - 1
     click.echo(
         f"wrote {path} ({int(keep.sum())} rows, {len(cols)} columns) and {n_tables} channel tables"
     )
+
+
+def _compose(f: Callable[[Any], Table], g: Callable[[], Any]) -> Table:
+    return f(g())
+
+
+def _table_path(out: Path, topic: str, fmt: str) -> Path:
+    return out / (topic.strip("/").replace("/", "_") + f".{fmt}")

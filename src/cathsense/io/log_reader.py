@@ -13,6 +13,7 @@ protobuf channels are skipped by ``messages`` (they are for the Foxglove app).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import struct
 from collections.abc import Iterable, Iterator
@@ -32,6 +33,7 @@ from cathsense.io.mcap_scan import (
     OP_SCHEMA,
     Rec,
     ScanError,
+    collect,
     records,
 )
 from cathsense.io.mcap_schema import BLOCKS
@@ -108,39 +110,47 @@ class LogReader:
     def _records(self, chunks: bool = True) -> Iterator[Rec]:
         """Every record (:func:`cathsense.io.mcap_scan.records`); a cut is noted in
         ``truncated``."""
-        try:
-            data = self.path.read_bytes()
-        except OSError as exc:
-            raise RecordingError(f"{self.path}: cannot read: {exc}") from None
+        data = self._read()
         footer = False
-        try:
+        with self._tolerant(len(data)):
             for rec in records(data, chunks=chunks):
                 if rec.op == OP_FOOTER:
                     footer = True
                 yield rec
+            if not footer:
+                self._no_footer()
+
+    def _no_footer(self) -> None:
+        self.truncated = f"{self.path}: file ends early (no footer); read up to the last chunk"
+
+    def _read(self) -> bytes:
+        try:
+            return self.path.read_bytes()
+        except OSError as exc:
+            raise RecordingError(f"{self.path}: cannot read: {exc}") from None
+
+    @contextlib.contextmanager
+    def _tolerant(self, size: int) -> Iterator[None]:
+        """Turn a scan's errors into :class:`RecordingError` (not MCAP) or a note in
+        ``truncated`` (a cut or damaged record: what was read before it stays)."""
+        try:
+            yield
         except ScanError as exc:
             raise RecordingError(f"{self.path}: not an MCAP file ({exc})") from None
         except (EOFError, struct.error, UnicodeDecodeError) as exc:
             self.truncated = (
-                f"{self.path}: file ends early ({len(data)} bytes; {exc}); read up to the "
+                f"{self.path}: file ends early ({size} bytes; {exc}); read up to the "
                 "last complete chunk"
             )
-            return
-        if not footer:
-            self.truncated = f"{self.path}: file ends early (no footer); read up to the last chunk"
 
     def collect(self, topics: Iterable[str]) -> dict[str, list[tuple[int, memoryview]]]:
-        """(log_time_ns, data) of every message per topic in ``topics``, in one pass."""
-        wanted = set(topics)
-        chan: dict[int, str] = {}
-        out: dict[str, list[tuple[int, memoryview]]] = {t: [] for t in wanted}
-        for rec in self._records():
-            if rec.op == OP_MESSAGE:
-                topic = chan.get(rec.fields[0])
-                if topic is not None:
-                    out[topic].append((rec.fields[1], rec.fields[2]))
-            elif rec.op == OP_CHANNEL and rec.fields[2] in wanted:
-                chan[rec.fields[0]] = rec.fields[2]
+        """(log_time_ns, data) of every message per topic in ``topics``, in one pass
+        (:func:`cathsense.io.mcap_scan.collect`: no per-record objects)."""
+        data = self._read()
+        out: dict[str, list[tuple[int, memoryview]]] = {t: [] for t in topics}
+        with self._tolerant(len(data)):
+            if not collect(data, out):
+                self._no_footer()
         return out
 
     def raw(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, memoryview]]:

@@ -27,6 +27,9 @@ OP_ATTACHMENT, OP_METADATA, OP_DATA_END = 0x09, 0x0C, 0x0F
 _U8 = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
 _CHUNK = struct.Struct("<QQQI")
+_HEAD = struct.Struct("<BQH")  # a record's opcode and length, and a message's channel id
+_TIME = struct.Struct("<IQ")  # a message's sequence and log time (after the channel id)
+_MSG_HEAD = _MSG.size
 
 
 class ScanError(CathsenseError, ValueError):
@@ -64,7 +67,7 @@ def _decompress(kind: str, data: memoryview, size: int) -> bytes | memoryview:
     if kind == "zstd":
         import zstandard
 
-        return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=size)
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
     if kind == "lz4":
         import lz4.frame
 
@@ -102,18 +105,7 @@ def _records(
                 cid, _seq, log_time, _pub = _MSG.unpack_from(mv, p)
                 yield Rec(op, (cid, log_time, mv[p + _MSG.size : q]))
         elif op == OP_CHUNK and chunks:
-            _t0, _t1, size, _crc = _CHUNK.unpack_from(mv, p)
-            kind, r = _string(mv, p + _CHUNK.size)
-            (nrec,) = struct.unpack_from("<Q", mv, r)
-            r += 8
-            if r + nrec > q:
-                raise EOFError(f"chunk at byte {p - 9} damaged")
-            try:
-                inner = memoryview(_decompress(kind, mv[r : r + nrec], size))
-            except ScanError:
-                raise
-            except Exception as exc:  # zstd/lz4 errors on a damaged chunk
-                raise EOFError(f"chunk at byte {p - 9} damaged ({exc})") from None
+            inner = _chunk(mv, p, q)
             yield from _records(inner, 0, len(inner), want, chunks, top=False)
         elif op == OP_CHANNEL:
             cid, sid = struct.unpack_from("<HH", mv, p)
@@ -141,6 +133,78 @@ def _records(
         p = q
 
 
+Messages = dict[str, list[tuple[int, memoryview]]]
+
+
+def collect(data: bytes, out: Messages) -> bool:
+    """Append ``(log_time_ns, data)`` of every message on the topics keyed in ``out`` to
+    their lists, in file order, in one pass that touches nothing else (no record objects;
+    a message of another channel costs one ``unpack_from``). True if the footer was
+    reached. Raises :class:`EOFError` at a cut or damaged record, as :func:`records`
+    does (``out`` keeps what was read before it), :class:`ScanError` if ``data`` is not
+    MCAP."""
+    mv = memoryview(data)
+    if bytes(mv[:8]) != MAGIC:
+        raise ScanError("no MCAP magic at the start")
+    return _collect(mv, 8, len(mv), out, {}, top=True)
+
+
+def _collect(
+    mv: memoryview,
+    p: int,
+    end: int,
+    out: Messages,
+    chan: dict[int, list[tuple[int, memoryview]] | None],
+    top: bool,
+) -> bool:
+    """The loop of :func:`collect` over ``mv[p:end]``; True at the footer. ``chan`` maps
+    a channel id to its topic's list in ``out`` (None: not wanted)."""
+    head, tail, stamp = _HEAD.unpack_from, _U8.unpack_from, _TIME.unpack_from
+    while p < end:
+        if p + 11 <= end:
+            op, n, cid = head(mv, p)
+        elif p + 9 <= end:
+            op, n = tail(mv, p)
+            cid = -1
+        else:
+            raise EOFError(f"record header cut at byte {p}")
+        q = p + 9 + n
+        if q > end:
+            raise EOFError(
+                f"record (opcode {op:#x}) at byte {p} cut: {n} bytes, {end - p - 9} left"
+            )
+        if op == OP_MESSAGE:
+            sink = chan.get(cid)
+            if sink is not None:
+                sink.append((stamp(mv, p + 11)[1], mv[p + 9 + _MSG_HEAD : q]))
+        elif op == OP_CHUNK:
+            inner = _chunk(mv, p + 9, q)
+            _collect(inner, 0, len(inner), out, chan, top=False)
+        elif op == OP_CHANNEL:
+            topic, _ = _string(mv, p + 13)
+            chan[cid] = out.get(topic)
+        elif op == OP_FOOTER and top:
+            return True
+        p = q
+    return False
+
+
+def _chunk(mv: memoryview, p: int, q: int) -> memoryview:
+    """A chunk record's content ``mv[p:q]`` decompressed."""
+    _t0, _t1, size, _crc = _CHUNK.unpack_from(mv, p)
+    kind, r = _string(mv, p + _CHUNK.size)
+    (nrec,) = struct.unpack_from("<Q", mv, r)
+    r += 8
+    if r + nrec > q:
+        raise EOFError(f"chunk at byte {p - 9} damaged")
+    try:
+        return memoryview(_decompress(kind, mv[r : r + nrec], size))
+    except ScanError:
+        raise
+    except Exception as exc:  # zstd/lz4 errors on a damaged chunk
+        raise EOFError(f"chunk at byte {p - 9} damaged ({exc})") from None
+
+
 __all__ = [
     "MAGIC",
     "OP_ATTACHMENT",
@@ -149,7 +213,9 @@ __all__ = [
     "OP_MESSAGE",
     "OP_METADATA",
     "OP_SCHEMA",
+    "Messages",
     "Rec",
     "ScanError",
+    "collect",
     "records",
 ]
