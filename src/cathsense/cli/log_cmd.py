@@ -122,7 +122,8 @@ def export(
     fmt, out_dir = ("csv", csv_dir) if csv_dir is not None else ("parquet", parquet_dir)
     assert out_dir is not None
     reader = _open_log(log_path)
-    if reader.truncated:
+    warned = bool(reader.truncated)
+    if warned:
         click.echo(f"warning: {reader.truncated}", err=True)
     info = reader.channels.get("/robot/motor_state")
     if info is None or not info.message_count:
@@ -147,6 +148,8 @@ def export(
         blocks = [tp for tp in blocks if tp == "/robot/motor_state" or use_tensions]
         json_topics = []
     msgs = reader.collect(blocks + json_topics)
+    if reader.truncated and not warned:  # a damaged chunk in a complete file
+        click.echo(f"warning: {reader.truncated}", err=True)
     ms = reader.columns("/robot/motor_state", msgs["/robot/motor_state"])
     t, theta, tau = ms["t_s"], ms["position_rad"], ms["torque_Nm"]
     n_units = theta.shape[1]

@@ -102,15 +102,17 @@ def json_table(items: list[dict[str, Any]]) -> Table:
 def json_messages_table(messages: Sequence[bytes | memoryview]) -> Table:
     """:func:`json_table` of the JSON ``messages`` (one object each), through Arrow's
     JSON reader where pyarrow is installed and the messages allow it."""
-    table = _arrow_json_table(messages) if messages else None
+    table = arrow_json_table(messages) if messages else None
     if table is None:
         table = json_table([json.loads(bytes(m)) for m in messages])
     return table
 
 
-def _arrow_json_table(messages: Sequence[bytes | memoryview]) -> Table | None:
-    """The columns of :func:`json_table` from one Arrow parse, or None where this path
-    would not give the same columns and values."""
+def arrow_json_table(messages: Sequence[bytes | memoryview]) -> Table | None:
+    """The columns of :func:`json_table` from one Arrow parse of the JSON ``messages``
+    (one object each), or None where this path would not give the same columns and
+    values, or pyarrow is missing. (Integers beyond 64 bits, which :func:`write_table`
+    cannot write from :func:`json_table`'s lists, come out as floats.)"""
     try:
         import pyarrow as pa
         import pyarrow.json as pj
@@ -131,9 +133,19 @@ def _arrow_json_table(messages: Sequence[bytes | memoryview]) -> Table | None:
     n = len(messages)
     if parsed.num_rows != n:  # an empty message (skipped as a blank line)
         return None
+    try:
+        return _arrow_columns(parsed, n)
+    except pa.ArrowException:  # an Arrow corner case: the per-message path
+        return None
+
+
+def _arrow_columns(parsed: Any, n: int) -> Table | None:
+    """:func:`arrow_json_table`'s columns from the parsed ``pyarrow.Table``."""
+    import pyarrow as pa
+
     out: Table = {}
     for name, chunked in zip(parsed.column_names, parsed.columns, strict=True):
-        col = chunked.combine_chunks()
+        col = chunked.chunk(0) if chunked.num_chunks == 1 else chunked.combine_chunks()
         kind = col.type
         if pa.types.is_list(kind):
             dense = _dense_lists(col, n)
@@ -164,25 +176,31 @@ def _dense_lists(col: Any, n: int) -> np.ndarray | None:
     import pyarrow as pa
     import pyarrow.compute as pc
 
+    # Arrow's JSON reader builds invalid offsets for a null inside a nested list (a
+    # null list in a list): full validation catches them (ArrowInvalid)
+    col.validate(full=True)
     valid = col.is_valid().to_numpy(zero_copy_only=False)
     shape: list[int] = []
     cur = col
-    top = True
+    count = int(valid.sum())  # lists expected at this level
     while pa.types.is_list(cur.type):
-        if not top and cur.null_count:
+        if shape and (len(cur) != count or cur.null_count):  # an inner level
             return None
         lengths = pc.unique(pc.list_value_length(cur).drop_null()).to_pylist()
         if len(lengths) != 1:
             return None
         shape.append(int(lengths[0]))
+        count *= shape[-1]
         cur = cur.flatten()  # the values of the valid lists
-        top = False
     kind = cur.type
-    if pa.types.is_null(kind):
-        values = np.full(len(cur), np.nan)
+    size = count
+    if pa.types.is_null(kind):  # (a null array's flatten keeps no length to trust)
+        values = np.full(size, np.nan)
     elif pa.types.is_float64(kind) or pa.types.is_int64(kind) or pa.types.is_boolean(kind):
         values = pc.cast(cur, pa.float64(), safe=False).to_numpy(zero_copy_only=False)
     else:
+        return None
+    if len(values) != size:
         return None
     dense = np.full((n, *shape), np.nan)
     if dense.size:
@@ -289,6 +307,7 @@ def write_tables(jobs: Sequence[tuple[Callable[[], Table], Path]], fmt: str) -> 
 __all__ = [
     "ExportError",
     "Table",
+    "arrow_json_table",
     "block_table",
     "json_messages_table",
     "json_table",
