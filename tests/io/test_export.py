@@ -19,6 +19,7 @@ from cathsense.cli.main import main
 from cathsense.devices.master import MasterInput
 from cathsense.devices.robot import MotorState
 from cathsense.io.export import arrow_json_table, json_messages_table, json_table, write_table
+from cathsense.io.mcap_scan import OP_CHANNEL, Messages, collect, records
 from cathsense.io.mcap_schema import BLOCKS, RUNTIME_RATES_Hz
 from cathsense.io.recording import LogReader, Recorder
 from cathsense.robot import load_robot
@@ -308,3 +309,26 @@ def test_a_damaged_chunk_or_a_file_that_is_not_mcap(
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert "junk.mcap" in err and err.count("\n") == 1
+
+
+def test_the_indexed_scan_reads_what_the_walk_reads(tmp_path: Path) -> None:
+    full = tmp_path / "full.mcap"
+    _record(full, 1500)
+    data = full.read_bytes()
+    ids = {r.fields[0]: r.fields[2] for r in records(data) if r.op == OP_CHANNEL}
+    every = sorted(set(ids.values()))
+    for cut in (len(data), len(data) // 2, len(data) - 300):
+        for topics in (["/robot/motor_state"], ["/robot/tensions", "/estimate"], every):
+            walked: Messages = {t: [] for t in topics}
+            indexed: Messages = {t: [] for t in topics}
+            ends = []
+            for out, channels in ((walked, None), (indexed, ids)):
+                try:
+                    ends.append(collect(data[:cut], out, channels))
+                except EOFError as exc:
+                    ends.append(str(exc))
+            assert ends[0] == ends[1], (cut, topics)
+            assert {t: [(s, bytes(m)) for s, m in v] for t, v in walked.items()} == {
+                t: [(s, bytes(m)) for s, m in v] for t, v in indexed.items()
+            }, (cut, topics)
+            assert walked[topics[0]], (cut, topics)

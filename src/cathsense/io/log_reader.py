@@ -105,6 +105,7 @@ class LogReader:
         self.channels: dict[str, ChannelInfo] = {
             t: ChannelInfo(t, s, e, counts.get(cid, 0)) for cid, (t, s, e) in topics.items()
         }
+        self._topic_of = {cid: t for cid, (t, _s, _e) in topics.items()}
         return True
 
     def _records(self, chunks: bool = True) -> Iterator[Rec]:
@@ -145,11 +146,12 @@ class LogReader:
 
     def collect(self, topics: Iterable[str]) -> dict[str, list[tuple[int, memoryview]]]:
         """(log_time_ns, data) of every message per topic in ``topics``, in one pass
-        (:func:`cathsense.io.mcap_scan.collect`: no per-record objects)."""
+        (:func:`cathsense.io.mcap_scan.collect`: no per-record objects; with the channel
+        ids of the first scan, a chunk is read through its message index)."""
         data = self._read()
         out: dict[str, list[tuple[int, memoryview]]] = {t: [] for t in topics}
         with self._tolerant(len(data)):
-            if not collect(data, out):
+            if not collect(data, out, self._topic_of):
                 self._no_footer()
         return out
 

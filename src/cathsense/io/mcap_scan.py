@@ -15,21 +15,25 @@ chunks hold compressed records). The tests check the scan against the ``mcap`` r
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from cathsense.errors import CathsenseError
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x02, 0x03, 0x04, 0x05, 0x06
-OP_ATTACHMENT, OP_METADATA, OP_DATA_END = 0x09, 0x0C, 0x0F
+OP_MESSAGE_INDEX, OP_ATTACHMENT, OP_METADATA, OP_DATA_END = 0x07, 0x09, 0x0C, 0x0F
 _U8 = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
 _CHUNK = struct.Struct("<QQQI")
 _HEAD = struct.Struct("<BQH")  # a record's opcode and length, and a message's channel id
 _TIME = struct.Struct("<IQ")  # a message's sequence and log time (after the channel id)
 _MSG_HEAD = _MSG.size
+_MSG_FULL = struct.Struct("<BQHIQ")  # a message record up to its log time
+_Sinks = dict[int, "list[tuple[int, memoryview]] | None"]
 
 
 class ScanError(CathsenseError, ValueError):
@@ -136,17 +140,113 @@ def _records(
 Messages = dict[str, list[tuple[int, memoryview]]]
 
 
-def collect(data: bytes, out: Messages) -> bool:
+def collect(data: bytes, out: Messages, channels: Mapping[int, str] | None = None) -> bool:
     """Append ``(log_time_ns, data)`` of every message on the topics keyed in ``out`` to
     their lists, in file order, in one pass that touches nothing else (no record objects;
     a message of another channel costs one ``unpack_from``). True if the footer was
     reached. Raises :class:`EOFError` at a cut or damaged record, as :func:`records`
     does (``out`` keeps what was read before it), :class:`ScanError` if ``data`` is not
-    MCAP."""
+    MCAP.
+
+    ``channels`` (every channel id → topic, e.g. from the summary): a chunk followed by
+    its message indexes is then read at the wanted messages' offsets only (numpy over
+    the index), and not decompressed at all if it holds none of them; a chunk without
+    indexes (a crash's last one) or whose index does not match it is walked."""
     mv = memoryview(data)
     if bytes(mv[:8]) != MAGIC:
         raise ScanError("no MCAP magic at the start")
-    return _collect(mv, 8, len(mv), out, {}, top=True)
+    if channels is None:
+        return _collect(mv, 8, len(mv), out, {}, top=True)
+    chan = {cid: out.get(topic) for cid, topic in channels.items()}
+    return _collect_indexed(mv, out, chan)
+
+
+def _collect_indexed(mv: memoryview, out: Messages, chan: _Sinks) -> bool:
+    """:func:`collect`'s top level where every channel id is known: each chunk is read
+    once the message index records after it are seen."""
+    p, end = 8, len(mv)
+    pending: tuple[int, int] | None = None  # the last chunk's content
+    index: dict[int, memoryview] = {}  # its message indexes: channel id → entries
+    try:
+        while p < end:
+            if p + 9 > end:
+                raise EOFError(f"record header cut at byte {p}")
+            op, n = _U8.unpack_from(mv, p)
+            q = p + 9 + n
+            if q > end:
+                raise EOFError(
+                    f"record (opcode {op:#x}) at byte {p} cut: {n} bytes, {end - p - 9} left"
+                )
+            if op == OP_MESSAGE_INDEX and pending is not None and n >= 6:
+                (cid,) = struct.unpack_from("<H", mv, p + 9)
+                index[cid] = mv[p + 15 : q]
+                p = q
+                continue
+            if pending is not None:
+                _chunk_messages(mv, pending, index, out, chan)
+                pending, index = None, {}
+            if op == OP_CHUNK:
+                pending = (p + 9, q)
+            elif op in (OP_MESSAGE, OP_CHANNEL, OP_FOOTER) and _collect(
+                mv, p, q, out, chan, top=True
+            ):
+                return True
+            p = q
+    except EOFError:
+        if pending is not None:  # what came before the cut (its index may be cut: walked)
+            _chunk_messages(mv, pending, {}, out, chan)
+        raise
+    if pending is not None:  # the file's last record: its index may be incomplete
+        _chunk_messages(mv, pending, {}, out, chan)
+    return False
+
+
+_ENTRY = np.dtype([("log_time", "<u8"), ("offset", "<u8")])
+
+
+def _chunk_messages(
+    mv: memoryview, chunk: tuple[int, int], index: dict[int, memoryview], out: Messages,
+    chan: _Sinks,
+) -> None:  # fmt: skip
+    """The wanted messages of one chunk, through its message ``index`` where it has one."""
+    wanted = [cid for cid in index if chan.get(cid) is not None]
+    if index and not wanted:
+        return  # nothing wanted in this chunk: not even decompressed
+    inner = _chunk(mv, *chunk)
+    n_wanted = sum(len(index[c]) for c in wanted)
+    # through the index when it skips most of the chunk (else the walk is as quick)
+    if 3 * n_wanted < sum(map(len, index.values())) and all(
+        len(index[c]) % _ENTRY.itemsize == 0 for c in wanted
+    ):
+        found = _indexed(inner, index, wanted, chan)
+        if found is not None:
+            for sink, item in found:
+                sink.append(item)
+            return
+    _collect(inner, 0, len(inner), out, chan, top=False)
+
+
+def _indexed(
+    inner: memoryview, index: dict[int, memoryview], wanted: list[int], chan: _Sinks
+) -> list[tuple[list[tuple[int, memoryview]], tuple[int, memoryview]]] | None:
+    """(sink, message) in file order from the index entries, or None if an entry does
+    not point at a message of its channel."""
+    offsets = np.concatenate([np.frombuffer(index[c], _ENTRY)["offset"] for c in wanted])
+    owners = np.concatenate(
+        [np.full(len(index[c]) // _ENTRY.itemsize, c, dtype=np.int64) for c in wanted]
+    )
+    order = np.argsort(offsets, kind="stable")
+    head, end, found = _MSG_FULL.unpack_from, len(inner), []
+    for o, c in zip(offsets[order].tolist(), owners[order].tolist(), strict=True):
+        if o + _MSG_FULL.size > end:
+            return None
+        op, n, cid, _seq, log_time = head(inner, o)
+        if op != OP_MESSAGE or cid != c or o + 9 + n > end:
+            return None
+        sink = chan[cid]
+        assert sink is not None
+        found.append((sink, (log_time, inner[o + 9 + _MSG_HEAD : o + 9 + n])))
+    return found
 
 
 def _collect(
@@ -154,7 +254,7 @@ def _collect(
     p: int,
     end: int,
     out: Messages,
-    chan: dict[int, list[tuple[int, memoryview]] | None],
+    chan: _Sinks,
     top: bool,
 ) -> bool:
     """The loop of :func:`collect` over ``mv[p:end]``; True at the footer. ``chan`` maps
