@@ -187,9 +187,10 @@ def export(
             (lambda: ms) if tp == "/robot/motor_state" else partial(reader.columns, tp, msgs[tp])
         )
         jobs.append((partial(_compose, block_table, cols_of), _table_path(out, tp, fmt)))
-    for tp in json_topics:
+    # the JSON channels first, the largest at the front (the longest jobs start early)
+    for tp in sorted(json_topics, key=lambda tp: sum(len(d) for _, d in msgs[tp])):
         datas = [d for _, d in msgs[tp]]
-        jobs.append((partial(json_messages_table, datas), _table_path(out, tp, fmt)))
+        jobs.insert(0, (partial(json_messages_table, datas), _table_path(out, tp, fmt)))
     write_tables(jobs, fmt)
     n_tables = len(jobs) - 1
     click.echo(
