@@ -7,7 +7,7 @@ one column per key, numeric lists spread over ``key_i`` / ``key_i_j`` columns
 (:func:`json_table`).
 
 :func:`json_messages_table` parses a JSON channel in one call to Arrow's JSON reader (the
-messages joined as newline-delimited JSON; ~7× ``json.loads`` per message) and builds the
+messages joined as newline-delimited JSON; ~4× ``json.loads`` per message) and builds the
 same columns as :func:`json_table` from the Arrow arrays; messages outside what that
 path reproduces exactly (objects in values, ragged lists, mixed types, strings Arrow
 reads as timestamps, …) go through :func:`json_table`. :func:`write_tables` writes
