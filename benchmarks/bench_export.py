@@ -143,6 +143,8 @@ def main_bench() -> int:
         print(f"{log.name}: {mb:.2f} MB; load {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
         print(f"{'export':28s} {'wall s':>7s} {'MB/s':>6s} {'CPU s':>6s} {'MB/CPU-s':>9s}")
         short = []
+        for fmt in ("--parquet", "--csv"):  # warm-up: the imports are not timed
+            time_export(log, (fmt, "--no-channels"), 1)
         for mode in MODES:
             wall, cpu = time_export(log, mode, args.repeats)
             print(f"{' '.join(mode):28s} {wall:7.3f} {mb / wall:6.1f} {cpu:6.3f} {mb / cpu:9.1f}")
