@@ -1,5 +1,6 @@
 """The contact estimator: analytic cases, round trips, noise and bad input (issue 3)."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -116,6 +117,39 @@ def test_noise_no_false_contact_and_fast_detection(robot3):
         est.reset()
         hits = [est.update(q, T1 + rng.normal(0, sigma_T, T1.shape)).contact_unit for _ in range(5)]
         assert hits[-1] == c + 1, hits
+
+
+def test_one_sample_above_entry_over_a_bias_is_no_contact_with_an_onset_streak(robot3):
+    """A bias between the release and entry levels (a motor stuck in its Coulomb band)
+    with one sample above entry: held as a contact by the hysteresis with onset_streak 1,
+    not reported with a streak; a load above entry for the streak is reported then."""
+    q = np.array([[0.3, 0.5], [1.0, 0.4], [-2.0, 0.6]])
+    T0 = _measure(robot3, q, [])
+    frames = forward(robot3, q)
+
+    def pressed(m_Nm: float) -> np.ndarray:  # a pure moment on unit 1's end disk
+        N = frames[0, :3, :2] @ np.array([m_Nm, 0.0])
+        return _measure(robot3, q, [PointLoad(0, 1.0, moment=N)])
+
+    cfg = EstimatorConfig(tension_noise_N=0.05, solve_point=False)
+    chi2_1 = ContactEstimator(robot3, cfg, model="linear").update(q, pressed(1e-3)).chi2[0]
+
+    def at(chi2: float) -> np.ndarray:  # χ² is quadratic in the moment
+        return pressed(1e-3 * math.sqrt(chi2 / chi2_1))
+
+    on, off = cfg.chi2_on, cfg.chi2_on * cfg.release_ratio
+    bias, spike = at(0.5 * (on + off)), at(1.5 * on)
+    for streak, reported in ((1, True), (6, False)):
+        c = dataclasses.replace(cfg, debounce=streak, onset_streak=streak)
+        est = ContactEstimator(robot3, c, model="linear")
+        units = [est.update(q, T).contact_unit for T in [T0] * 5 + [spike] + [bias] * 50]
+        assert (max(units) > 0) == reported, (streak, units)
+    c = dataclasses.replace(cfg, debounce=6, onset_streak=6)
+    est = ContactEstimator(robot3, c, model="linear")
+    units = [est.update(q, T).contact_unit for T in [T0] * 5 + [spike] * 10]
+    assert max(units[:10]) == 0 and units[10] == 1, units
+    with pytest.raises(ValueError, match="onset_streak"):
+        EstimatorConfig(onset_streak=0)
 
 
 @pytest.mark.parametrize(

@@ -72,6 +72,12 @@ class EstimatorConfig:
     light contact (and the unit would then need the entry level to come back: a contact
     let go while it still touches); a run of them is evidence that it has gone.
     solve_point: run the force-and-point solve for c ≥ 2.
+    onset_streak: samples in a row a unit's χ² must stay above the entry level before
+    the release level (the hysteresis) applies to it. With 1 a single sample above entry
+    makes a unit significant until it falls below the release level: a reading with a
+    slowly varying bias (a motor stuck in its Coulomb band after a move) then holds a
+    false contact for as long as the bias sits between the two levels. The loop uses its
+    onset confirmation here; offline the default 1 keeps the compiled batch path.
     """
 
     tension_noise_N: float = 0.05
@@ -80,6 +86,7 @@ class EstimatorConfig:
     handover_debounce: int = 50
     debounce: int = 2
     release_debounce: int = 1
+    onset_streak: int = 1
     solve_point: bool = True
 
     def __post_init__(self) -> None:
@@ -93,6 +100,8 @@ class EstimatorConfig:
             raise ValueError(f"debounce must be >= 1, got {self.debounce}")
         if self.release_debounce < 1:
             raise ValueError(f"release_debounce must be >= 1, got {self.release_debounce}")
+        if self.onset_streak < 1:
+            raise ValueError(f"onset_streak must be >= 1, got {self.onset_streak}")
         if self.handover_debounce < self.debounce:
             raise ValueError(
                 f"handover_debounce must be >= debounce ({self.debounce}), "
@@ -222,6 +231,8 @@ class ContactEstimator:
         self._std = dM_noise_std(robot, self.config.tension_noise_N)
         self._on = np.zeros(robot.n_units, dtype=bool)
         self._below = np.zeros(robot.n_units, dtype=np.int64)  # samples below release
+        self._streak = np.zeros(robot.n_units, dtype=np.int64)  # samples above entry
+        self._confirmed = np.zeros(robot.n_units, dtype=bool)  # hysteresis applies
         # constants of the compiled fast path
         self._beta_max = robot.beta_max
         self._r = robot.hole_radii
@@ -286,6 +297,8 @@ class ContactEstimator:
         """Forget every state: significance, reported unit, the held estimate, tracking."""
         self._on[:] = False
         self._below[:] = 0
+        self._streak[:] = 0
+        self._confirmed[:] = False
         if self._rod is not None:
             self._rod.reset()
         self._reported = self._candidate = self._candidate_count = 0
@@ -350,16 +363,20 @@ class ContactEstimator:
         )
         if code != ck.STATUS_OK:
             return self._hold(t_s)
-        on, below = self._on, self._below
+        on, below, streak, held_on = self._on, self._below, self._streak, self._confirmed
+        confirm = self.config.onset_streak
         raw = 0
         for i in range(n):
             x = chi2[i]
-            if on[i]:
+            streak[i] = streak[i] + 1 if x > self._chi2_on else 0
+            if on[i] and held_on[i]:  # confirmed: held down to the release level
                 below[i] = below[i] + 1 if x <= self._chi2_off else 0
                 on[i] = below[i] < self.config.release_debounce
-            else:
+                held_on[i] = on[i]
+            else:  # not yet confirmed: only above the entry level
                 on[i] = x > self._chi2_on
                 below[i] = 0
+                held_on[i] = on[i] and streak[i] >= confirm
             if on[i]:
                 raw = i + 1
         w = self._w if inv_var is self._inv_var else np.sqrt(inv_var)
@@ -602,7 +619,8 @@ def estimate_batch(
         )
     fresh = estimator._reported == 0 and estimator._last is None
     linear = estimator._rod is None
-    if linear and estimator._cc is not None and fresh and estimator._friction is None:
+    plain = estimator._friction is None and estimator.config.onset_streak == 1
+    if linear and estimator._cc is not None and fresh and plain:
         return estimator._batch_compiled(t, qa, T)
     return _batch_streaming(estimator, t, qa, T)
 

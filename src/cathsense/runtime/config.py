@@ -40,10 +40,12 @@ class LoopConfig:
     (the demo's Cosserat plant uses 5 N);
     pin_cpu0: in real time, keep the loop thread on CPU 0 (the plant and recorder
     workers stay off it); helps on a quiet machine, hurts when other work loads CPU 0;
-    onset_confirm_s: how long a new contacted unit must persist before it is reported
-    (the estimator's ``debounce``, in ticks): the drive model's residual is correlated
-    over a few ms in motion, so a run of 2 significant ticks can still be noise; 6 ms
-    keeps detection within 10 ms of a contact's onset.
+    onset_confirm_s: how long a unit's χ² must stay above the entry level before it is
+    reported and held by the hysteresis (the estimator's ``debounce`` and
+    ``onset_streak``, in ticks): the drive model's residual is correlated over a few ms
+    in motion, and a motor stuck in its Coulomb band after a move reads a bias that can
+    sit between the release and entry levels, so one sample above entry is no contact;
+    6 ms keeps detection within 10 ms of a contact's onset.
     """
 
     rate_Hz: float = 1000.0
@@ -107,6 +109,7 @@ def make_estimator(robot: Robot, config: LoopConfig) -> ContactEstimator:
         tension_noise_N=config.tension_noise_N,
         solve_point=config.solve_point,
         debounce=debounce,
+        onset_streak=debounce,
         handover_debounce=max(EstimatorConfig.handover_debounce, debounce),
     )
     # on a virtual clock the rod Jacobians are rebuilt in the tick (deterministic runs);

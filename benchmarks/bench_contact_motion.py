@@ -1,0 +1,183 @@
+"""Contact in motion (issue 16): identification and torque while pressing and moving.
+
+    .venv/bin/python benchmarks/bench_contact_motion.py [--plants quasistatic,cosserat]
+        [--json out.json]
+
+The disengagement scene (unit 3 pressed sideways into a compliant sphere), virtual time,
+the loop as the demo runs it (drive model on, the default speed limit):
+
+- **moving**: unit 3 slides along the tissue at the speed limit, β 30° → 12° → 43° → 30°
+  (the script steps the target; the loop's rate limit moves at full speed), then backs
+  off in α until the contact is lost and presses back in, three times;
+- **at rest**: the same contact held still at β = 14°, 18°, …, 42° (1 s each, the
+  estimate averaged over its last 0.2 s).
+
+Reported per plant:
+- identification: of the ticks where the plant has a contact on unit 3 only, more than
+  10 ms after each onset, the share the estimator reports on unit 3 (target 100 %);
+- onset: the delay from the plant's contact onset to the estimator's report (≤ 10 ms);
+- false contact: ticks reported while the plant has none (after a 10 ms release margin);
+- torque while moving vs at rest at the same β (within ±0.2° of the hold's measured
+  β, at speed): |τ_moving − τ_rest| / |τ_rest| of the rendered torque, median / max
+  (target ≤ 5 %).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cathsense.runtime.loop import LoopConfig
+from cathsense.runtime.system import build_sim_system
+
+HEADER = "t_s,mode,unit,alpha_deg,beta_deg,clutch,estop"
+MARGIN_S = 0.010
+REST_BETAS = [14.0 + 4.0 * k for k in range(8)]
+
+
+def moving_script() -> tuple[str, float]:
+    """Slide along the tissue, then back off in α and press back in three times."""
+    rows = [HEADER, "0,joint,3,90,30,1,0"]
+    t = 0.3
+    for a, b, hold in [(90, 12, 1.0), (90, 43, 1.6), (90, 30, 0.8)]:
+        rows.append(f"{t:.3f},joint,3,{a},{b},1,0")
+        t += hold
+    for _ in range(3):
+        for a, hold in [(150, 0.8), (90, 0.8)]:
+            rows.append(f"{t:.3f},joint,3,{a},30,1,0")
+            t += hold
+    return "\n".join(rows) + "\n", t
+
+
+def rest_script() -> tuple[str, float]:
+    rows = [HEADER, "0,joint,3,90,30,1,0"]
+    t = 0.3
+    for b in REST_BETAS:
+        rows.append(f"{t:.3f},joint,3,90,{b:g},1,0")
+        t += 1.0
+    return "\n".join(rows) + "\n", t
+
+
+def _run(plant: str, script: str, duration: float) -> dict[str, np.ndarray]:
+    rec: dict[str, list[Any]] = {k: [] for k in ("t", "q3", "unit", "tau", "truth")}
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "s.csv"
+        path.write_text(script)
+        s = build_sim_system(
+            scene="disengage", plant=plant, master="script", script=path, realtime=False,
+            config=LoopConfig(),
+        )  # fmt: skip
+        rt = s.runtime
+
+        def probe() -> bool:
+            try:
+                sn = rt.snapshot()
+            except RuntimeError:
+                return False
+            view = s.backend.plant.view()
+            units = () if view is None else tuple(int(u) for u in view.contact_units)
+            rec["t"].append(sn.t_s)
+            rec["q3"].append(np.degrees(sn.q_measured[2]))
+            rec["unit"].append(sn.estimate.contact_unit)
+            rec["tau"].append(1e3 * np.asarray(sn.rendered_torque_Nm))
+            rec["truth"].append(3 if units and set(units) == {3} else (0 if not units else -1))
+            return False
+
+        try:
+            rt.run_for(duration, until=probe)
+        finally:
+            s.close()
+    return {k: np.asarray(v) for k, v in rec.items()}
+
+
+def _identification(r: dict[str, np.ndarray]) -> dict[str, Any]:
+    t, truth, unit = r["t"], r["truth"], r["unit"]
+    onsets = [k for k in range(1, len(t)) if truth[k] == 3 and truth[k - 1] != 3]
+    if truth[0] == 3:
+        onsets = [0, *onsets]
+    since_on = np.full(len(t), np.inf)
+    since_off = np.full(len(t), np.inf)
+    last_on = last_off = -np.inf
+    for k in range(len(t)):
+        if truth[k] == 3 and (k == 0 or truth[k - 1] != 3):
+            last_on = t[k]
+        if truth[k] != 3 and k > 0 and truth[k - 1] == 3:
+            last_off = t[k]
+        since_on[k], since_off[k] = t[k] - last_on, t[k] - last_off
+    scored = (truth == 3) & (since_on > MARGIN_S)
+    free = (truth == 0) & (since_off > MARGIN_S)
+    delays = []
+    for k in onsets[1:] if truth[0] == 3 else onsets:
+        hit = np.nonzero((unit[k:] == 3))[0]
+        delays.append(None if hit.size == 0 else 1e3 * (t[k + hit[0]] - t[k]))
+    return {
+        "contact_ticks": int(scored.sum()),
+        "identified_fraction": float(np.mean(unit[scored] == 3)) if scored.any() else None,
+        "free_ticks": int(free.sum()),
+        "false_contact_ticks": int(np.sum(unit[free] != 0)),
+        "onset_delays_ms": delays,
+    }
+
+
+def _torque_vs_rest(moving: dict[str, np.ndarray], rest: dict[str, np.ndarray]) -> dict[str, Any]:
+    t_r, b_r = rest["t"], rest["q3"][:, 1]
+    errs = []
+    speed = np.abs(np.gradient(moving["q3"][:, 1], moving["t"]))  # °/s of unit 3's β
+    for k, _b in enumerate(REST_BETAS):
+        t_end = 0.3 + (k + 1) * 1.0
+        sel = (t_r > t_end - 0.2) & (t_r <= t_end - 1e-9)
+        tau_rest = rest["tau"][sel].mean(axis=0)
+        beta_rest = float(b_r[sel].mean())
+        near = (np.abs(moving["q3"][:, 1] - beta_rest) < 0.2) & (speed > 5.0)
+        near &= moving["unit"] == 3
+        if not near.any() or np.linalg.norm(tau_rest) == 0:
+            continue
+        d = np.linalg.norm(moving["tau"][near] - tau_rest, axis=1) / np.linalg.norm(tau_rest)
+        errs.append((beta_rest, float(np.linalg.norm(tau_rest)), float(d.max()), int(near.sum())))
+    worst = [e[2] for e in errs]
+    return {
+        "holds": [
+            {"beta_deg": b, "rest_Nmm": m, "worst_rel": w, "ticks": n} for b, m, w, n in errs
+        ],
+        "median_rel": float(np.median(worst)) if worst else None,
+        "max_rel": float(np.max(worst)) if worst else None,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--plants", default="quasistatic,cosserat")
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args()
+    out = []
+    for plant in args.plants.split(","):
+        moving = _run(plant, *moving_script())
+        rest = _run(plant, *rest_script())
+        res = {"plant": plant, **_identification(moving), **_torque_vs_rest(moving, rest)}
+        out.append(res)
+        delays = [d for d in res["onset_delays_ms"] if d is not None]
+        print(
+            f"{plant:12s} identified {100 * (res['identified_fraction'] or 0):.2f} % of "
+            f"{res['contact_ticks']} contact ticks; false {res['false_contact_ticks']} of "
+            f"{res['free_ticks']} free ticks; onsets {len(res['onset_delays_ms'])}, delay "
+            f"max {max(delays) if delays else float('nan'):.1f} ms; torque moving vs rest "
+            f"median {100 * (res['median_rel'] or float('nan')):.2f} %, "
+            f"max {100 * (res['max_rel'] or float('nan')):.2f} %",
+            flush=True,
+        )
+        for h in res["holds"]:
+            print(
+                f"    β {h['beta_deg']:5.1f}°  rest {h['rest_Nmm']:6.2f} N·mm  "
+                f"worst {100 * h['worst_rel']:5.2f} %  ({h['ticks']} ticks)"
+            )
+    if args.json is not None:
+        args.json.write_text(json.dumps(out, indent=2, default=float))
+
+
+if __name__ == "__main__":
+    main()
