@@ -5,6 +5,9 @@ pays no Python overhead per unit. The σ-derivative of the force design matrix
 is analytic: ∂G_F/∂σ = G_N(σ)·L_c·[t_c]× (the boundary term of the split
 integral vanishes because the lever arm is zero at the load point), and the
 normal-plane basis E = R_c[:, :2] moves as ∂E/∂σ = −t_c·(u_c, v_c).
+
+ΔM's weights are 2 × 2 per unit (:mod:`cathsense.estimation.dm_noise`): the χ² test takes
+the information matrix C_k⁻¹ (N, 2, 2), the solves the whitening C_k^(−1/2) (N, 2, 2).
 """
 
 from __future__ import annotations
@@ -125,12 +128,15 @@ def _design(
     dA: np.ndarray,
     pose: np.ndarray,
 ) -> None:
-    """Whitened ΔM design A (2(c+1), 2) in the normal-plane force, and ∂A/∂σ."""
+    """Whitened ΔM design A (2(c+1), 2) in the normal-plane force, and ∂A/∂σ; w (N, 2, 2)
+    the whitening of each unit's ΔM."""
     GF, GN = load_sensitivity(frames, uv, L, c, sigma, form, nodes, weights)
     point_pose(frames, uv, L, c, sigma, pose)
     t0, t1, t2 = pose[0, 2], pose[1, 2], pose[2, 2]
     Lc = L[c]
     # Q-space sensitivities for rows i ≤ c: G (2, 3) in F, Gs = ∂G/∂σ = GN·Lc·[t]×
+    a_raw = np.empty((2, 2))
+    da_raw = np.empty((2, 2))
     for i in range(c + 1):
         for r in range(2):
             for k in range(2):
@@ -154,8 +160,12 @@ def _design(
                     da += sgn * Lc * (n0 * c0 + n1 * c1 + n2 * c2)
                     # G·∂E/∂σ with ∂E_k/∂σ = −t·uv_c[k]
                     da += sgn * (-(g0 * t0 + g1 * t1 + g2 * t2) * uv[c, k])
-                A[2 * i + r, k] = w[i] * a
-                dA[2 * i + r, k] = w[i] * da
+                a_raw[r, k] = a
+                da_raw[r, k] = da
+        for r in range(2):
+            for k in range(2):
+                A[2 * i + r, k] = w[i, r, 0] * a_raw[0, k] + w[i, r, 1] * a_raw[1, k]
+                dA[2 * i + r, k] = w[i, r, 0] * da_raw[0, k] + w[i, r, 1] * da_raw[1, k]
 
 
 @njit(cache=True)
@@ -174,14 +184,15 @@ def point_solve(
 ) -> tuple[np.ndarray, float, float, np.ndarray, float, int]:
     """Force ⟂ backbone and its point on unit c ≥ 1 (0-based) from ΔM (N, 2).
 
-    w: (N,) whitening 1/std of each unit's ΔM. Returns (force_base (3,), σ,
-    σ_std, torque about o_c (3,), cost, iterations).
+    w: (N, 2, 2) whitening C^(−1/2) of each unit's ΔM (1/std times the identity for an
+    isotropic noise). Returns (force_base (3,), σ, σ_std, torque about o_c (3,), cost,
+    iterations).
     """
     m = 2 * (c + 1)
     y = np.empty(m)
     for i in range(c + 1):
-        y[2 * i] = w[i] * dM[i, 0]
-        y[2 * i + 1] = w[i] * dM[i, 1]
+        y[2 * i] = w[i, 0, 0] * dM[i, 0] + w[i, 0, 1] * dM[i, 1]
+        y[2 * i + 1] = w[i, 1, 0] * dM[i, 0] + w[i, 1, 1] * dM[i, 1]
     A = np.empty((m, 2))
     dA = np.empty((m, 2))
     pose = np.empty((4, 4))
@@ -265,7 +276,7 @@ def delta_into(
     K_over_L: np.ndarray,
     baseline: np.ndarray,
     use_model: bool,
-    inv_var: np.ndarray,
+    info: np.ndarray,
     uv: np.ndarray,
     dM: np.ndarray,
     chi2: np.ndarray,
@@ -274,6 +285,7 @@ def delta_into(
     so the batch loop can write straight into its output rows).
 
     use_model: the baseline is the free-space model at q; else ``baseline`` (N, 2).
+    info (N, 2, 2): each unit's ΔM information matrix, χ²_i = ΔM_iᵀ info_i ΔM_i.
     """
     n = q.shape[0]
     for i in range(n):
@@ -297,7 +309,11 @@ def delta_into(
             by = baseline[i, 1]
         dM[i, 0] = mx - bx
         dM[i, 1] = my - by
-        chi2[i] = (dM[i, 0] ** 2 + dM[i, 1] ** 2) * inv_var[i]
+        dx = dM[i, 0]
+        dy = dM[i, 1]
+        chi2[i] = dx * (info[i, 0, 0] * dx + info[i, 0, 1] * dy) + dy * (
+            info[i, 1, 0] * dx + info[i, 1, 1] * dy
+        )
 
 
 @njit(cache=True)
@@ -310,16 +326,18 @@ def step(
     K_over_L: np.ndarray,
     baseline: np.ndarray,
     use_model: bool,
-    inv_var: np.ndarray,
+    info: np.ndarray,
 ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-    """One sample's (status, ΔM (N, 2), χ² (N,), uv (N, 2)); zeros when invalid."""
+    """One sample's (status, ΔM (N, 2), χ² (N,), uv (N, 2)); zeros when invalid.
+
+    info (N, 2, 2): ΔM's information matrix per unit (:func:`delta_into`)."""
     n = q.shape[0]
     dM = np.zeros((n, 2))
     chi2 = np.zeros(n)
     uv = np.zeros((n, 2))
     status = sample_status(q, T, beta_max)
     if status == STATUS_OK:
-        delta_into(q, T, r, phi, K_over_L, baseline, use_model, inv_var, uv, dM, chi2)
+        delta_into(q, T, r, phi, K_over_L, baseline, use_model, info, uv, dM, chi2)
     return status, dM, chi2, uv
 
 
@@ -334,7 +352,8 @@ def batch(
     K_over_L: np.ndarray,
     baseline: np.ndarray,
     use_model: bool,
-    inv_var: np.ndarray,
+    info: np.ndarray,
+    whiten: np.ndarray,
     chi2_on: float,
     chi2_off: float,
     debounce: int,
@@ -351,7 +370,8 @@ def batch(
 ]:  # fmt: skip
     """The streaming estimator over a whole log, compiled; same state machine.
 
-    q (S, N, 2), T (S, N, 3); baseline (S, N, 2) used where not use_model.
+    q (S, N, 2), T (S, N, 3); baseline (S, N, 2) used where not use_model; info and
+    whiten (S, N, 2, 2): each sample's ΔM information and whitening per unit.
     Returns valid (S,), unit (S,), dM (S, N, 2), torque_local (S, 2),
     torque_base (S, 3), observable (S,), force (S, 3), sigma (S,), sigma_std (S,),
     torque_origin (S, 3). Invalid samples hold the previous valid outputs.
@@ -370,7 +390,6 @@ def batch(
     t_orig = np.full((n_s, 3), np.nan)
     on = np.zeros(n, dtype=np.bool_)
     below = np.zeros(n, dtype=np.int64)
-    w = np.sqrt(inv_var)
     uv = np.empty((n, 2))
     frames = np.empty((n + 1, 4, 4))
     T_i = np.empty((4, 4))
@@ -395,7 +414,7 @@ def batch(
                 t_orig[k] = t_orig[k - 1]
             continue
         delta_into(
-            q[k], T[k], r, phi, K_over_L, baseline[k], use_model, inv_var, uv, dM_out[k], chi2
+            q[k], T[k], r, phi, K_over_L, baseline[k], use_model, info[k], uv, dM_out[k], chi2
         )
         valid[k] = True
         have_last = True
@@ -436,7 +455,7 @@ def batch(
             continue
         if solve_point and c >= 1:
             f, s, s_std, tq, _, _ = point_solve(
-                frames, uv, L, c, dM_out[k], w, form, nodes, weights, 10, 30
+                frames, uv, L, c, dM_out[k], whiten[k], form, nodes, weights, 10, 30
             )
             good = math.isfinite(s)
             for j in range(3):

@@ -35,6 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from cathsense._kernels import kinematics as kk
 from cathsense.estimation import _cc_kernels as ck
 from cathsense.estimation.cc_model import ConstantCurvatureObservation
+from cathsense.estimation.dm_noise import DMWeights, isotropic_weights, sample_weights
 from cathsense.estimation.friction import FrictionCompensation, FrictionState
 from cathsense.estimation.observation import LoadSensitivity, ObservationModel
 from cathsense.estimation.rod_model import RodModel
@@ -230,6 +231,7 @@ class ContactEstimator:
         self._K_over_L = robot.bending_stiffness / robot.lengths
         self._inv_var = 1.0 / self._std**2
         self._w = 1.0 / self._std
+        self._weights = isotropic_weights(self._std**2)  # ΔM's 2 × 2 weights (dm_noise)
         self._chi2_on = self.config.chi2_on
         self._chi2_off = self.config.chi2_on * self.config.release_ratio
         no_gravity = robot.gravity is None or robot.gravity.linear_density_kg_m == 0.0
@@ -305,31 +307,31 @@ class ContactEstimator:
 
         tension_std_N: this sample's per-cable tension std (N, 3) N (e.g. a drive
         observer's, inflated during motion); it replaces the configured noise in the χ²
-        test and the solves' weights. A wrong shape raises ValueError; a non-finite or
-        negative std makes the sample invalid (the last estimate is held).
+        test and the solves' weights, as ΔM's full 2 × 2 covariance per unit
+        (:mod:`.dm_noise`). A wrong shape raises ValueError; a non-finite or negative std
+        makes the sample invalid (the last estimate is held).
         """
         qa = np.ascontiguousarray(q, dtype=float)
         T = np.ascontiguousarray(tensions, dtype=float)
         n = self.robot.n_units
         if qa.shape != (n, 2) or T.shape != (n, 3):
             return self._hold(t_s)
-        inv_var, uncertain = self._inv_var, False
+        uncertain, sd, extra_cov = False, None, None
         if tension_std_N is not None:
             sd = np.asarray(tension_std_N, dtype=float)
             if sd.shape != (n, 3):
                 raise ValueError(f"tension_std_N: expected shape ({n}, 3), got {sd.shape}")
             if not (np.all(np.isfinite(sd)) and np.all(sd >= 0)):
                 return self._hold(t_s)
-            inv_var = 1.0 / dM_noise_var(self.robot, sd)
         if self._friction is not None:
             if ck.sample_status(qa, T, self._beta_max) != ck.STATUS_OK:
                 return self._hold(t_s)
             comp = self._friction.step(qa, T)
             T, uncertain = comp.tensions_N, comp.sticking
-            # a sticking cable's end tension is an interval: widen ΔM's noise by its
-            # half-width (conservatively along both moment components)
-            widen = self._r**2 * np.sum(comp.extra_std_N**2, axis=1)
-            inv_var = 1.0 / (1.0 / inv_var + widen)
+            # a sticking cable's end tension is an interval: ΔM's noise widened by its
+            # half-width (unit policy: on both components; cable policy: along the cable)
+            extra_cov = comp.extra_cov_Nm2
+        wts = sample_weights(self.robot, self._weights, sd, extra_cov)
         use_model = self._free_model
         if use_model:
             base = self._no_baseline
@@ -346,7 +348,7 @@ class ContactEstimator:
             self._K_over_L,
             base,
             use_model,
-            inv_var,
+            wts.info,
         )
         if code != ck.STATUS_OK:
             return self._hold(t_s)
@@ -362,7 +364,7 @@ class ContactEstimator:
                 below[i] = 0
             if on[i]:
                 raw = i + 1
-        w = self._w if inv_var is self._inv_var else np.sqrt(inv_var)
+        w = wts
         held: tuple[dict[str, Any], str, float] | None = None
         if self._rod is not None and 0 < raw < self._reported:
             # a fading contact: keep its unit while the rod hypothesis on it still fits
@@ -392,10 +394,11 @@ class ContactEstimator:
         return est
 
     def _rod_fields(
-        self, c: int, dM: FloatArray, q: FloatArray, uv: FloatArray, T: FloatArray, w: FloatArray
+        self, c: int, dM: FloatArray, q: FloatArray, uv: FloatArray, T: FloatArray, w: DMWeights
     ) -> tuple[dict[str, Any], str, float]:
         """The rod model's estimate fields for a contact on unit c (0-based), its status and
-        the best hypothesis' misfit χ²; linear values where a hypothesis failed."""
+        the best hypothesis' misfit χ²; linear values where a hypothesis failed. The rod
+        takes one weight per unit (w.iso, conservative where ΔM's noise is anisotropic)."""
         assert self._rod is not None
         cache: list[dict[str, Any]] = []
 
@@ -405,7 +408,7 @@ class ContactEstimator:
             return cache[0]
 
         sample = self._rod.sample(q, T, uv)
-        return self._rod.estimate(c, sample, dM, w, linear)
+        return self._rod.estimate(c, sample, dM, w.iso, linear)
 
     def _debounce(self, raw: int) -> None:
         if raw == self._reported:
@@ -439,7 +442,8 @@ class ContactEstimator:
                     base[k] = self.baseline_moments(q[k])
         valid, unit, dM, t_loc, t_base, obs, force, sig, sig_std, t_orig = ck.batch(
             q, T, self._beta_max, self._r, self._phi, self._L, self._K_over_L, base,
-            self._free_model, self._inv_var, self._chi2_on, self._chi2_off,
+            self._free_model, np.repeat(self._weights.info[None], n_t, axis=0),
+            np.repeat(self._weights.whiten[None], n_t, axis=0), self._chi2_on, self._chi2_off,
             self.config.debounce, self.config.handover_debounce, self.config.release_debounce,
             self._form, GL_NODES,
             GL_WEIGHTS, self.config.solve_point,
@@ -451,10 +455,10 @@ class ContactEstimator:
         )  # fmt: skip
 
     def _solve(
-        self, c: int, dM: FloatArray, q: FloatArray, uv: FloatArray, w: FloatArray
+        self, c: int, dM: FloatArray, q: FloatArray, uv: FloatArray, w: DMWeights
     ) -> dict[str, Any]:
-        """Linear estimate fields for contact on unit c (0-based), ΔM weights w (N,);
-        {} when unsolvable."""
+        """Linear estimate fields for contact on unit c (0-based), ΔM weights w; {} when
+        unsolvable."""
         point = c >= 1 and self.config.solve_point
         if self._cc is not None and not point:
             # the 1 kHz path: one compiled call for frames and the pure-moment solve
@@ -471,7 +475,7 @@ class ContactEstimator:
                 return {}
             out: dict[str, Any] = {"torque_local": n_loc, "torque_base": n_base}
             force, sigma, sigma_std, torque, _, _ = ck.point_solve(
-                frames, uv, self._L, c, dM, w, self._form, GL_NODES, GL_WEIGHTS, 10, 30
+                frames, uv, self._L, c, dM, w.whiten, self._form, GL_NODES, GL_WEIGHTS, 10, 30
             )
         else:
             sens = _sens_fn(self.observation, q, frames, uv)
@@ -482,7 +486,7 @@ class ContactEstimator:
             out = {"torque_local": moment.torque_local, "torque_base": moment.torque_base}
             if not point:
                 return out
-            sol = solve_point_force(sens, frames, uv, self._L, dM, c, 1.0 / w)
+            sol = solve_point_force(sens, frames, uv, self._L, dM, c, 1.0 / w.iso, whiten=w.whiten)
             force, sigma, sigma_std, torque = (
                 sol.force_base,
                 sol.sigma,

@@ -28,9 +28,18 @@ Choices this module makes (tested in tests/friction/):
   the half-width as an extra tension uncertainty. The estimator inflates its noise
   with it (a higher significance threshold) and marks the sample uncertain. So a
   reversal can never make the estimate worse than no compensation.
-- **Unit policy.** A unit is compensated all or nothing (:func:`unit_policy`): while
-  any of its cables sticks, its three cables are read uncompensated with the stick
-  interval as noise. A partly compensated unit can read a worse moment than none.
+- **Unit policy** (``stick_policy="unit"``, the default). A unit is compensated all or
+  nothing (:func:`unit_policy`): while any of its cables sticks, its three cables are
+  read uncompensated with the stick interval as noise. A partly compensated unit can read
+  a worse moment than none when μ is off.
+- **Cable policy** (``stick_policy="cable"``). Only the stuck cable is read
+  uncompensated; the sliding cables of its unit are compensated as usual. The stuck
+  cable's end tension is unknown inside its stick interval, and its moment error is
+  r_k·δ·v_kj, along that cable's own direction v_kj = (−sin φ, cos φ) only: the interval's
+  half-width is ΔM's extra std along v_kj (a rank-one covariance r_k² h² v vᵀ,
+  :attr:`Compensated.extra_cov_Nm2`), not across it, so a contact whose ΔM lies along a
+  sliding cable is still seen. The half-width bounds the unknown friction force; it is
+  not a fitted value (the reading stays the interval's centre).
 """
 
 from __future__ import annotations
@@ -41,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from cathsense.estimation.dm_noise import dM_cov, isotropic_cov
 from cathsense.kinematics import cable_pulls, joints_from_pulls
 from cathsense.kinematics.driving import cable_free_lengths
 from cathsense.robot import Robot
@@ -49,6 +59,7 @@ from cathsense.util.types import FloatArray
 IntArray = NDArray[np.int8]
 
 STICK = 0  # direction code of a sticking (or not yet moving) cable
+STICK_POLICIES = ("unit", "cable")
 
 
 @dataclass(frozen=True)
@@ -216,7 +227,8 @@ class FrictionCompensation:
     the direction (m); None: :func:`stick_travel_m` per cable and sample, at least
     ``min_band_m``. noise_m: a retreat smaller than this is pull-reading noise, not a
     reversal. mu_std: the calibration's standard error of μ, added to the tension
-    noise as T·Θ·mu_std.
+    noise as T·Θ·mu_std. stick_policy: "unit" (a unit with a stuck cable is read
+    uncompensated, :func:`unit_policy`) or "cable" (only the stuck cable; module doc).
     """
 
     capstan: CapstanFriction
@@ -226,8 +238,11 @@ class FrictionCompensation:
     min_band_m: float = 20e-6
     noise_m: float = 5e-6
     mu_std: float = 0.0
+    stick_policy: str = "unit"
 
     def __post_init__(self) -> None:
+        if self.stick_policy not in STICK_POLICIES:
+            raise ValueError(f"stick_policy: expected 'unit' or 'cable', got {self.stick_policy!r}")
         if not (math.isfinite(self.shaft_wrap_rad) and self.shaft_wrap_rad >= 0):
             raise ValueError(f"shaft_wrap_rad: must be finite and >= 0, got {self.shaft_wrap_rad}")
         if not 0.0 <= self.own_fraction <= 1.0:
@@ -318,13 +333,16 @@ def pull_directions(
 @dataclass(frozen=True)
 class Compensated:
     """One sample's friction-compensated tensions (N, 3), extra noise std (N, 3) N, the
-    tracker's directions (N, 3), and the units read uncompensated (N,) bool (some of their
-    cables stick: :meth:`FrictionState.step`)."""
+    tracker's directions (N, 3), the units read uncompensated (N,) bool (some of their
+    cables stick, unit policy: :meth:`FrictionState.step`), and the extra std's ΔM
+    covariance (N, 2, 2) N²·m² (unit policy: isotropic, the trace r_k² Σ_j h_kj² on both
+    components; cable policy: r_k² Σ_j h_kj² v_kj v_kjᵀ)."""
 
     tensions_N: FloatArray
     extra_std_N: FloatArray
     direction: IntArray
     fallback: NDArray[np.bool_] | None = None
+    extra_cov_Nm2: FloatArray | None = None
 
     @property
     def sticking(self) -> bool:
@@ -362,9 +380,11 @@ class FrictionState:
     def step(self, q: FloatArray, tension_motor_N: FloatArray) -> Compensated:
         """Compensate one valid sample: q (N, 2), motor-side tensions (N, 3).
 
-        Units with a sticking cable are read uncompensated (:func:`unit_policy`), with the
-        stick interval's half-width as extra noise on all their cables: a sliding cable's
-        end tension lies inside that interval too.
+        Unit policy: units with a sticking cable are read uncompensated
+        (:func:`unit_policy`), with the stick interval's half-width as extra noise on all
+        their cables (a sliding cable's end tension lies inside that interval too), taken
+        isotropic in ΔM. Cable policy: only the sticking cables are read uncompensated,
+        their half-width as extra noise along their own direction in ΔM.
         """
         wrap = self.comp.wrap(self.robot, q)
         band = self.comp.band(self.robot, tension_motor_N, wrap)
@@ -375,13 +395,21 @@ class FrictionState:
         travel = stick_travel_m(self.robot, tension_motor_N, self.comp.capstan.mu_stick, wrap)
         noise = np.minimum(self.comp.noise_m, 0.0625 * travel)
         d = self.tracker.update(cable_pulls(self.robot, q), band, noise)
-        d_use, fallback = unit_policy(d)
+        if self.comp.stick_policy == "cable":
+            d_use, fallback = d, np.zeros(self.robot.n_units, dtype=bool)
+        else:
+            d_use, fallback = unit_policy(d)
         cap = self.comp.capstan
         T = cap.end_tension(tension_motor_N, wrap, d_use.astype(float))
         extra = np.where(d_use == STICK, cap.stick_half_width(tension_motor_N, wrap), 0.0)
         if self.comp.mu_std > 0:
             extra = np.hypot(extra, T * wrap * self.comp.mu_std)
-        return Compensated(T, np.asarray(extra, dtype=np.float64), d, fallback)
+        extra = np.asarray(extra, dtype=np.float64)
+        if self.comp.stick_policy == "cable":
+            cov = dM_cov(self.robot, extra, floor_N=0.0)
+        else:
+            cov = isotropic_cov(self.robot.hole_radii**2 * np.sum(extra**2, axis=1))
+        return Compensated(T, extra, d, fallback, cov)
 
 
 def plant_motor_tensions(

@@ -22,6 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from cathsense.estimation.dm_noise import whiten_residual
 from cathsense.estimation.estimator import ContactEstimate
 from cathsense.estimation.rod_model import RodModel, RodSolveError
 from cathsense.kinematics import arc_points, forward
@@ -106,12 +107,19 @@ class _Observer:
         return st.moments_Nm - self.free, st.load_points_m[0], st.T_0_i[:, :3, 3]
 
     def residual(
-        self, load: PointLoad, dM: FloatArray, unit: int, dM_std: FloatArray
+        self, load: PointLoad, dM: FloatArray, unit: int, weight: FloatArray
     ) -> FloatArray:
-        """The weighted misfit of ΔM over the units 1…c the contact changes, (2(c+1),)."""
+        """The weighted misfit of ΔM over the units 1…c the contact changes, (2(c+1),);
+        weight: :func:`_weight` of ΔM's noise."""
         d, _, _ = self(load)
-        w = 1.0 / np.asarray(dM_std, float)[: unit + 1, None]
-        return np.asarray(((d[: unit + 1] - dM[: unit + 1]) * w).ravel())
+        return whiten_residual(d[: unit + 1] - dM[: unit + 1], weight[: unit + 1])
+
+
+def _weight(dM_std: FloatArray, whiten: FloatArray | None) -> FloatArray:
+    """Each unit's weight: its 2 × 2 whitening (N, 2, 2) where given, else 1/dM_std (N,)."""
+    if whiten is not None:
+        return np.asarray(whiten, dtype=float)
+    return np.asarray(1.0 / np.asarray(dM_std, dtype=float))
 
 
 def solve_moment(
@@ -122,16 +130,20 @@ def solve_moment(
     unit: int,
     dM_std: FloatArray,
     torque0_base: FloatArray,
+    whiten: FloatArray | None = None,
 ) -> RodEstimate:
     """Pure moment ⊥ z_(c−1) at the end disk of ``unit`` (0-based) from ΔM (N, 2).
 
-    dM_std (N,): ΔM's noise per unit; torque0_base (3,): the starting estimate.
+    dM_std (N,): ΔM's noise per unit; torque0_base (3,): the starting estimate; whiten
+    (N, 2, 2): each unit's whitening of ΔM, in place of dM_std where given
+    (:mod:`.dm_noise`).
     """
     obs = _Observer(model, q, tensions)
     R = forward(model.robot, q)[unit, :3, :2]
+    wt = _weight(dM_std, whiten)
 
     def resid(n: FloatArray) -> FloatArray:
-        return obs.residual(PointLoad(unit, 1.0, moment=R @ n), dM, unit, dM_std)
+        return obs.residual(PointLoad(unit, 1.0, moment=R @ n), dM, unit, wt)
 
     n0 = R.T @ np.asarray(torque0_base, float)
     s = max(float(np.linalg.norm(n0)), 1e-6)
@@ -150,13 +162,16 @@ def solve_force(
     force0_base: FloatArray,
     sigma0: float,
     sigma_known: bool = False,
+    whiten: FloatArray | None = None,
 ) -> RodEstimate:
     """A force normal to the backbone at σ of ``unit`` (0-based), from ΔM (N, 2).
 
     σ is solved for (start sigma0) unless ``sigma_known``. The normal plane is that of
-    the unloaded constant-curvature shape at q, as the estimator knows it.
+    the unloaded constant-curvature shape at q, as the estimator knows it. whiten: as in
+    :func:`solve_moment`.
     """
     obs = _Observer(model, q, tensions)
+    wt = _weight(dM_std, whiten)
 
     def basis(sigma: float) -> FloatArray:
         return arc_points(model.robot, q, unit, [sigma])[0, :3, :2]
@@ -166,7 +181,7 @@ def solve_force(
         return PointLoad(unit, sigma, force=basis(sigma) @ x[:2])
 
     def resid(x: FloatArray) -> FloatArray:
-        return obs.residual(load(x), dM, unit, dM_std)
+        return obs.residual(load(x), dM, unit, wt)
 
     f0 = basis(sigma0).T @ np.asarray(force0_base, float)
     s = max(float(np.linalg.norm(f0)), 1e-6)
@@ -185,11 +200,18 @@ def solve_force(
 
 
 def refine_estimate(
-    model: RodModel, est: ContactEstimate, q: FloatArray, tensions: FloatArray, dM_std: FloatArray
+    model: RodModel,
+    est: ContactEstimate,
+    q: FloatArray,
+    tensions: FloatArray,
+    dM_std: FloatArray,
+    whiten: FloatArray | None = None,
 ) -> ContactEstimate:
     """The linear estimate ``est`` re-solved on the rod model (same hypotheses).
 
-    Keeps the linear values where the rod solve fails (never a NaN).
+    dM_std (N,): ΔM's noise per unit; whiten (N, 2, 2): each unit's whitening instead
+    (an anisotropic noise, e.g. a stuck cable's interval). Keeps the linear values where
+    the rod solve fails (never a NaN).
     """
     c = est.contact_unit - 1
     if c < 0 or not est.valid:
@@ -197,14 +219,16 @@ def refine_estimate(
     q = np.asarray(q, float)
     T = np.asarray(tensions, float)
     try:
-        mom = solve_moment(model, q, T, est.dM, c, dM_std, est.torque_base)
+        mom = solve_moment(model, q, T, est.dM, c, dM_std, est.torque_base, whiten)
     except (RodSolveError, np.linalg.LinAlgError):
         return est
     R = forward(model.robot, q)[c, :3, :2]
     out = replace(est, torque_base=mom.torque_base, torque_local=R.T @ mom.torque_base)
     if est.observable and est.force_base is not None and est.contact_s is not None:
         try:
-            fo = solve_force(model, q, T, est.dM, c, dM_std, est.force_base, est.contact_s)
+            fo = solve_force(
+                model, q, T, est.dM, c, dM_std, est.force_base, est.contact_s, whiten=whiten
+            )
             out = replace(
                 out,
                 force_base=fo.force_base,

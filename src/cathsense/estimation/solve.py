@@ -1,7 +1,10 @@
 """Least-squares solves of the observation equation under contact hypotheses (PHYSICS.md §4b).
 
 Both solves work in ΔM space, whitened by the per-unit noise of ΔM, so that
-units with larger hole radii (noisier moments) weigh less.
+units with larger hole radii (noisier moments) weigh less. The point-force solves take
+either one std per unit or each unit's 2 × 2 whitening C_k^(−1/2)
+(:mod:`cathsense.estimation.dm_noise`): a noise that is larger along one direction (a
+cable stuck in its holes) weighs ΔM less along that direction only.
 
 - Pure moment at unit c's end disk, ⊥ z_(c−1): two unknowns, the two equations
   of S_c. Exactly eq. 19 (N̂ = −ΔM_c) for a planar, in-plane moment.
@@ -61,6 +64,13 @@ class PointSolution:
     iterations: int
 
 
+def _whitening(dM_std: FloatArray, whiten: FloatArray | None) -> FloatArray:
+    """Each unit's whitening (N, 2, 2): ``whiten``, or 1/dM_std (N,) times the identity."""
+    if whiten is not None:
+        return np.asarray(whiten, dtype=float)
+    return np.asarray((1.0 / np.asarray(dM_std, float))[:, None, None] * np.eye(2))
+
+
 def _normal_basis(
     frames: FloatArray, uv: FloatArray, L: FloatArray, c: int, sigma: float
 ) -> tuple[FloatArray, FloatArray]:
@@ -81,23 +91,25 @@ def solve_point_force(
     grid: int = 11,
     max_iter: int = 30,
     tol: float = 1e-13,
+    whiten: FloatArray | None = None,
 ) -> PointSolution:
     """Force normal to the backbone and its point on unit c ≥ 2 (0-based ``unit`` ≥ 1).
 
     Variable projection: for each σ the force is linear least squares; σ is
     found on a grid, then refined by Gauss–Newton on (f, σ) with a central
-    difference in σ. dM: (N, 2); dM_std: (N,) noise std of each unit's ΔM.
+    difference in σ. dM: (N, 2); dM_std: (N,) noise std of each unit's ΔM; whiten
+    (N, 2, 2): each unit's whitening, used instead of dM_std where given.
     """
     if unit < 1:
         raise ValueError("a point force on unit 1 is not observable from the cables")
     rows = slice(0, unit + 1)
-    w = 1.0 / dM_std[rows]
-    y = (dM[rows] * w[:, None]).reshape(-1)
+    W = _whitening(dM_std, whiten)[rows]
+    y = np.einsum("kab,kb->ka", W, dM[rows]).reshape(-1)
 
     def design(sigma: float) -> FloatArray:
         s = sens(unit, sigma)
         E, _ = _normal_basis(frames, uv, lengths, unit, sigma)
-        return ((s.dM_dF[rows] @ E) * w[:, None, None]).reshape(-1, 2)
+        return np.einsum("kab,kbc->kac", W, s.dM_dF[rows] @ E).reshape(-1, 2)
 
     cost, sigma = np.inf, 0.5
     f: FloatArray = np.zeros(2)
@@ -158,19 +170,21 @@ def solve_force_at_point(
     unit: int,
     sigma: float,
     dM_std: FloatArray,
+    whiten: FloatArray | None = None,
 ) -> PointSolution:
     """Force normal to the backbone at a *known* point σ of unit c (any c, unit 1 included).
 
     With the point given (from imaging, a scene model, or a bench fixture), the
     2(c+1) equations of units 1…c fix the two normal force components by linear
     least squares, so the torque about o_(c−1) is observable even for c = 1.
+    whiten (N, 2, 2): as in :func:`solve_point_force`.
     """
     rows = slice(0, unit + 1)
-    w = 1.0 / dM_std[rows]
-    y = (dM[rows] * w[:, None]).reshape(-1)
+    W = _whitening(dM_std, whiten)[rows]
+    y = np.einsum("kab,kb->ka", W, dM[rows]).reshape(-1)
     s = sens(unit, sigma)
     E, p_c = _normal_basis(frames, uv, lengths, unit, sigma)
-    A = ((s.dM_dF[rows] @ E) * w[:, None, None]).reshape(-1, 2)
+    A = np.einsum("kab,kbc->kac", W, s.dM_dF[rows] @ E).reshape(-1, 2)
     f = np.linalg.lstsq(A, y, rcond=None)[0]
     r = A @ f - y
     force = E @ f

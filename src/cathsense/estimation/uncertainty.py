@@ -140,9 +140,13 @@ def cumulative(dM: FloatArray) -> FloatArray:
 def cumulative_cov(moment_cov: FloatArray, dM_var: FloatArray) -> FloatArray:
     """Covariance (N, 2, 2) of S_i from the ΔM_k's: a prior's (N, 2, 2) cross-unit-free
     part is not enough (a parameter moves several units), so pass :meth:`PriorSensitivity.
-    cumulative_cov` for the prior, plus the isotropic noise variances dM_var (N,)."""
-    noise = np.flip(np.cumsum(np.flip(np.asarray(dM_var, float))))
-    return np.asarray(moment_cov + noise[:, None, None] * np.eye(2), dtype=np.float64)
+    cumulative_cov` for the prior, plus the noise of ΔM, independent across units: the
+    isotropic variances dM_var (N,), or each unit's covariance (N, 2, 2) (a stuck cable's
+    interval widens it along that cable only, :mod:`cathsense.estimation.dm_noise`)."""
+    v = np.asarray(dM_var, dtype=float)
+    cov = v[:, None, None] * np.eye(2) if v.ndim == 1 else v
+    noise = np.flip(np.cumsum(np.flip(cov, axis=0), axis=0), axis=0)
+    return np.asarray(moment_cov + noise, dtype=np.float64)
 
 
 def cumulative_chi2(dM: FloatArray, cov_S: FloatArray) -> FloatArray:

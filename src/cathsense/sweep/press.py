@@ -23,13 +23,16 @@ free samples at q before the contact (and sees no approach).
 **The test's covariance** (:mod:`cathsense.estimation.uncertainty`): the estimator's χ²
 test gets the tension noise combined with the baseline's remaining model uncertainty,
 the description's prior (model baseline) or the calibration's residual (calibrated).
+A cable stuck in its holes (``[estimator] stick_policy``, default "cable") widens ΔM's
+covariance along its own direction only (:mod:`cathsense.estimation.dm_noise`), in the
+estimator's test, the cumulative test and the solves' weights alike.
 """
 
 from __future__ import annotations
 
 import inspect
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -41,6 +44,7 @@ from cathsense.estimation import (
     ObservationModel,
     dM_noise_std,
 )
+from cathsense.estimation.dm_noise import isotropic_cov, weights
 from cathsense.estimation.friction import FrictionState, cable_wrap, plant_motor_tensions
 from cathsense.estimation.uncertainty import (
     ModelPrior,
@@ -228,8 +232,9 @@ class CumulativeTest:
         self.reported = self.candidate = self.count = 0
 
     def update(self, dM: FloatArray, extra_var: FloatArray | None = None) -> int:
-        """One sample's ΔM (N, 2); extra_var (N,): ΔM variance the estimator added this
-        sample (a sticking cable's interval), summed into S like the noise."""
+        """One sample's ΔM (N, 2); extra_var (N,) or (N, 2, 2): ΔM's variance or covariance
+        the estimator added this sample (a sticking cable's interval), summed into S like
+        the noise."""
         cov = self.cov if extra_var is None else cumulative_cov(self.cov, extra_var)
         chi2 = cumulative_chi2(dM, cov)
         on_th = self.cfg.chi2_on
@@ -256,12 +261,16 @@ class CumulativeTest:
 
 
 def _estimate_for_unit(
-    spec: SweepSpec, e: ContactEstimate, unit: int, q: FloatArray, std: FloatArray
+    spec: SweepSpec,
+    e: ContactEstimate,
+    unit: int,
+    q: FloatArray,
+    std: FloatArray,
+    whiten: FloatArray | None = None,
 ) -> ContactEstimate:
     """The estimate with contacted unit ``unit`` (1-based; 0 = none) from the same ΔM,
-    through the estimator's public solvers (constant-curvature observation)."""
-    from dataclasses import replace
-
+    through the estimator's public solvers (constant-curvature observation); ΔM's noise
+    std (N,), or its whitening (N, 2, 2) where given."""
     from cathsense.estimation import ConstantCurvatureObservation, bind_observation
     from cathsense.estimation.solve import solve_point_force, solve_pure_moment
 
@@ -280,7 +289,7 @@ def _estimate_for_unit(
         return blank
     out = replace(blank, torque_local=mom.torque_local, torque_base=mom.torque_base)
     if c >= 1:
-        sol = solve_point_force(sens, frames, uv, spec.robot.lengths, e.dM, c, std)
+        sol = solve_point_force(sens, frames, uv, spec.robot.lengths, e.dM, c, std, whiten=whiten)
         vals = (sol.force_base, sol.torque_origin_base)
         if all(np.all(np.isfinite(v)) for v in vals) and math.isfinite(sol.sigma):
             out = replace(out, observable=True, force_base=sol.force_base,
@@ -320,6 +329,8 @@ def estimate_press(
         assert lab is not None and lab.calibration is not None
         calibration = lab.calibration.baseline(robot)
         friction = lab.calibration.friction_compensation()
+        if friction is not None:
+            friction = replace(friction, stick_policy=spec.estimator_stick_policy)
     est = ContactEstimator(
         robot, cfg, obs, spec.estimator_baseline, calibration, friction, **_MODEL_KW
     )
@@ -332,6 +343,7 @@ def estimate_press(
     if spec.estimator_test == "cumulative":
         cum = CumulativeTest(cfg, _cumulative_cov(spec, lab, q, T_std))
     T_last = rd.tensions_N[-1]
+    extra_last: FloatArray | None = None  # the last sample's stick covariance (N, 2, 2)
     e: ContactEstimate | None = None
     unit = 0
     for k in range(first, rd.q.shape[0]):
@@ -345,15 +357,14 @@ def estimate_press(
             # q is held from the first hold sample on, so the directions no longer change
             c_k = comp.step(rd.q[k], rd.tensions_N[k])
         if cum is not None and e.valid:
-            extra = None
-            if c_k is not None:
-                extra = robot.hole_radii**2 * np.sum(c_k.extra_std_N**2, axis=1)
-            unit = cum.update(e.dM, extra)
+            unit = cum.update(e.dM, None if c_k is None else c_k.extra_cov_Nm2)
     assert e is not None
-    if cum is not None:
-        e = _estimate_for_unit(spec, e, unit, q, dM_noise_std(robot, spec.estimator_noise_N))
     if comp is not None:
-        T_last = comp.step(q, T_last).tensions_N  # for the rod solve: the end tensions
+        c_last = comp.step(q, T_last)
+        T_last, extra_last = c_last.tensions_N, c_last.extra_cov_Nm2  # the end tensions
+    if cum is not None:
+        std_cum = dM_noise_std(robot, spec.estimator_noise_N)
+        e = _estimate_for_unit(spec, e, unit, q, std_cum, _whitening(std_cum, extra_last))
     rod = _shared(spec, "rod")
     if rod is not None:
         from cathsense.estimation.rod_solve import refine_estimate
@@ -362,5 +373,13 @@ def estimate_press(
             dM_std = robot.hole_radii * T_std[:, 0] * math.sqrt(1.5)
         else:
             dM_std = dM_noise_std(robot, scalar)
-        e = refine_estimate(rod, e, q, T_last, dM_std)
+        e = refine_estimate(rod, e, q, T_last, dM_std, _whitening(dM_std, extra_last))
     return e, scalar
+
+
+def _whitening(dM_std: FloatArray, extra_cov: FloatArray | None) -> FloatArray | None:
+    """ΔM's whitening (N, 2, 2) for the solves: the isotropic std (N,) plus a stuck cable's
+    covariance (N, 2, 2), as the estimator weighs its own solves; None without one."""
+    if extra_cov is None or not np.any(extra_cov):
+        return None
+    return weights(isotropic_cov(np.asarray(dM_std) ** 2) + extra_cov).whiten

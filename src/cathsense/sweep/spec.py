@@ -109,6 +109,7 @@ class SweepSpec:
     chunk: int
     estimator_uncertainty: Literal["auto", "none", "prior", "residual"] = "auto"
     estimator_test: Literal["estimator", "cumulative"] = "estimator"
+    estimator_stick_policy: Literal["unit", "cable"] = "cable"
     contact_free_fraction: float = 0.2
     contact_hold_ms: int = 20
     contact_approach_deg: float = 30.0
@@ -144,6 +145,7 @@ DEFAULTS: dict[tuple[str, str], Any] = {
     ("estimator", "observation"): "rod",
     ("estimator", "uncertainty"): "auto",
     ("estimator", "test"): "estimator",
+    ("estimator", "stick_policy"): "cable",
     ("contact", "free_fraction"): 0.2,
     ("contact", "hold_ms"): 20,
     ("contact", "approach_deg"): 30.0,
@@ -189,6 +191,9 @@ BASELINES = ("model", "tare", "calibrated")
 # prior for the model baseline, residual for the calibrated one, none for a tare
 UNCERTAINTIES = ("auto", "none", "prior", "residual")
 OBSERVATIONS = ("cc", "cosserat", "rod")
+# a cable stuck in its holes (cathsense.estimation.friction): "cable" reads only that cable
+# uncompensated, its stick interval as ΔM noise along its own direction; "unit" the whole unit
+STICK_POLICIES = ("unit", "cable")
 # what the reference simulator holds: the cable lengths (as a position-controlled robot
 # does, cathsense.reproduce.holds) or each end disk's axis (its own ``joints`` hold)
 HOLDS = ("cables", "end-disk")
@@ -374,6 +379,9 @@ def parse_sweep(text: str, source: str = "<string>", base_dir: Path | None = Non
         ),
         estimator_test=_choice_str(
             ctx, ("estimator", "test"), get("estimator", "test"), ("estimator", "cumulative")
+        ),
+        estimator_stick_policy=_choice_str(
+            ctx, ("estimator", "stick_policy"), get("estimator", "stick_policy"), STICK_POLICIES
         ),
         contact_free_fraction=free,
         contact_hold_ms=hold_ms,
