@@ -29,6 +29,8 @@ from cathsense.kinematics import arc_points, forward
 from cathsense.statics.loads import PointLoad
 from cathsense.util.types import FloatArray
 
+CHI2_TOL = 1e-4  # the rod solves' convergence in χ² (whitened ΔM): see _levenberg_marquardt
+
 
 @dataclass(frozen=True)
 class RodEstimate:
@@ -51,12 +53,25 @@ def _levenberg_marquardt(
     lower: FloatArray,
     upper: FloatArray,
     max_iter: int = 30,
+    chi2_tol: float = CHI2_TOL,
 ) -> tuple[FloatArray, float, int, bool]:
-    """Minimise |resid(x)|² from x0, forward-difference Jacobian, steps clipped to bounds."""
+    """Minimise |resid(x)|² from x0, forward-difference Jacobian, steps clipped to bounds.
+
+    resid is whitened, so |resid|² is a χ². Converged: the step is negligible, the cost
+    stopped falling (relative 1e-10), or the solve's progress says it is at its minimum
+    to a χ² tolerance: the Gauss–Newton decrement gᵀA⁻¹g over the parameters not held at
+    a bound (the χ² a full Gauss–Newton step would still gain) below it, or an undamped
+    step (λ ≤ 1e-3) that gained less. The tolerance is ``chi2_tol`` times the reduced χ²
+    (cost/dof, at least 1): the parameters' standard errors grow as √(cost/dof) where the
+    hypothesis does not fit ΔM, so at 1e-4 they are within ~1 % of a standard error of
+    the minimum either way. A misfit (cost ≫ dof) otherwise crawls to max_iter.
+    """
     x = x0.copy()
     r = resid(x)
     lam = 1e-4
+    dof = max(r.size - x.size, 1)
     for it in range(1, max_iter + 1):
+        tol = chi2_tol * max(1.0, float(r @ r) / dof)
         J = np.empty((r.size, x.size))
         for k in range(x.size):
             h = 1e-6 * scale[k]
@@ -65,6 +80,15 @@ def _levenberg_marquardt(
             J[:, k] = (resid(xp) - r) / (xp[k] - x[k])
         A = J.T @ J
         g = J.T @ r
+        # a parameter at a bound that the descent pushes outward is held there
+        held = ((x >= upper) & (g < 0)) | ((x <= lower) & (g > 0))
+        f = ~held
+        try:
+            decrement = float(g[f] @ np.linalg.solve(A[np.ix_(f, f)], g[f])) if f.any() else 0.0
+        except np.linalg.LinAlgError:
+            decrement = math.inf
+        if 0.0 <= decrement <= tol:
+            return x, float(r @ r), it, True
         for _ in range(12):
             step = -np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-300), g)
             x_new = np.clip(x + step, lower, upper)
@@ -81,8 +105,11 @@ def _levenberg_marquardt(
             return x, float(r @ r), it, True  # no descent left: a minimum to tolerance
         # converged: the step is negligible, or the cost has stopped falling (a hypothesis
         # that does not fit the load ends here, at its best fit, instead of at max_iter)
-        done = bool(np.all(np.abs(x_new - x) <= 1e-9 * scale)) or bool(
-            r @ r - r_new @ r_new <= 1e-10 * (r @ r)
+        gain = float(r @ r - r_new @ r_new)
+        done = (
+            bool(np.all(np.abs(x_new - x) <= 1e-9 * scale))
+            or gain <= 1e-10 * float(r @ r)
+            or (gain <= tol and lam <= 1e-3)
         )
         x, r = x_new, r_new
         if done:
