@@ -69,14 +69,22 @@ def weights(cov: FloatArray) -> DMWeights:
     Raises ValueError naming the unit where one is not.
     """
     C = np.asarray(cov, dtype=float)
-    C = 0.5 * (C + np.swapaxes(C, -1, -2))
-    ev, U = np.linalg.eigh(C)
-    if not np.all(np.isfinite(ev)) or np.any(ev <= 0):
-        bad = int(np.argmax(~np.isfinite(ev[:, 0]) | (ev[:, 0] <= 0)))
-        raise ValueError(f"dM covariance of unit {bad + 1} is not positive definite")
-    info = np.einsum("kab,kb,kcb->kac", U, 1.0 / ev, U)
-    whiten = np.einsum("kab,kb,kcb->kac", U, 1.0 / np.sqrt(ev), U)
-    iso = 1.0 / np.sqrt(ev[:, -1])
+    a, c = C[:, 0, 0], C[:, 1, 1]
+    b = 0.5 * (C[:, 0, 1] + C[:, 1, 0])
+    det = a * c - b * b
+    ok = np.isfinite(det) & (det > 0) & (a > 0)
+    if not np.all(ok):
+        raise ValueError(f"dM covariance of unit {int(np.argmin(ok)) + 1} is not positive definite")
+    # closed forms of a 2 × 2 SPD matrix: inverse; square root √M = (M + √det·I)/√(tr + 2√det)
+    info = np.stack([np.stack([c, -b], -1), np.stack([-b, a], -1)], -2) / det[:, None, None]
+    ia, ib, ic = c / det, -b / det, a / det
+    s = np.sqrt(ia * ic - ib * ib)
+    t = np.sqrt(ia + ic + 2.0 * s)
+    whiten = np.stack([np.stack([ia + s, ib], -1), np.stack([ib, ic + s], -1)], -2)
+    whiten = whiten / t[:, None, None]
+    lam_max = 0.5 * (a + c) + np.hypot(0.5 * (a - c), b)
+    iso = 1.0 / np.sqrt(lam_max)
+    C = np.stack([np.stack([a, b], -1), np.stack([b, c], -1)], -2)
     return DMWeights(
         np.ascontiguousarray(info),
         np.ascontiguousarray(whiten),
@@ -109,6 +117,8 @@ def sample_weights(
     per-cable std (N, 3) N's covariance (:func:`dM_cov`) in its place, plus an extra
     covariance (N, 2, 2) (a stuck cable's interval, :class:`cathsense.estimation.friction.
     Compensated`). ``base`` itself when neither is given."""
+    if extra_cov is not None and not np.any(extra_cov):
+        extra_cov = None  # nothing stuck: the configured weights, exactly
     if tension_std_N is None and extra_cov is None:
         return base
     cov = base.cov if tension_std_N is None else dM_cov(robot, tension_std_N)

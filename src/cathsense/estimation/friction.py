@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cathsense.estimation.dm_noise import dM_cov, isotropic_cov
+from cathsense.estimation.dm_noise import cable_directions
 from cathsense.kinematics import cable_pulls, joints_from_pulls
 from cathsense.kinematics.driving import cable_free_lengths
 from cathsense.robot import Robot
@@ -373,6 +373,13 @@ class FrictionState:
         self.robot = robot
         self.comp = comp
         self.tracker = PullDirection((robot.n_units, 3), comp.noise_m)
+        # the robot's constants, once (its properties build their arrays on every call)
+        phi = robot.hole_angles
+        self._r = robot.hole_radii
+        self._dirs = np.stack([np.cos(phi), np.sin(phi)], axis=-1)  # (N, 3, 2)
+        self._compliance = stick_compliance_m_per_N(robot)
+        v = cable_directions(robot)
+        self._vv = v[..., :, None] * v[..., None, :]  # (N, 3, 2, 2)
 
     def reset(self) -> None:
         self.tracker.reset()
@@ -386,15 +393,30 @@ class FrictionState:
         isotropic in ΔM. Cable policy: only the sticking cables are read uncompensated,
         their half-width as extra noise along their own direction in ΔM.
         """
-        wrap = self.comp.wrap(self.robot, q)
-        band = self.comp.band(self.robot, tension_motor_N, wrap)
+        qa = np.asarray(q, dtype=float)
+        n = self.robot.n_units
+        if qa.shape != (n, 2):
+            raise ValueError(f"q: expected ({n}, 2), got {qa.shape}")
+        Tm = np.asarray(tension_motor_N, dtype=float)
+        comp = self.comp
+        # cable_wrap, stick_travel_m, FrictionCompensation.band and cable_pulls, inlined
+        # with the robot's constants
+        beta = qa[:, 1]
+        theta = comp.shaft_wrap_rad + (np.cumsum(beta) - beta) + comp.own_fraction * beta
+        wrap = np.repeat(theta[:, None], 3, axis=1)
+        travel = 2.0 * np.abs(Tm) * np.expm1(2.0 * comp.capstan.mu_stick * wrap) * self._compliance
+        if comp.band_m is not None:
+            band = np.full(Tm.shape, comp.band_m)
+        else:
+            band = np.maximum(travel, comp.min_band_m)
         # the reading-noise tolerance never exceeds an eighth of the physical stick travel
         # (at a quarter a reversal could pass half-way unflagged, where compensating stops
         # beating none):
         # a slack, barely wrapped cable reverses within microns
-        travel = stick_travel_m(self.robot, tension_motor_N, self.comp.capstan.mu_stick, wrap)
-        noise = np.minimum(self.comp.noise_m, 0.0625 * travel)
-        d = self.tracker.update(cable_pulls(self.robot, q), band, noise)
+        noise = np.minimum(comp.noise_m, 0.0625 * travel)
+        W = np.cumsum(np.stack([beta * np.cos(qa[:, 0]), beta * np.sin(qa[:, 0])], axis=-1), 0)
+        pulls = self._r[:, None] * np.einsum("njc,nc->nj", self._dirs, W)
+        d = self.tracker.update(pulls, band, noise)
         if self.comp.stick_policy == "cable":
             d_use, fallback = d, np.zeros(self.robot.n_units, dtype=bool)
         else:
@@ -405,11 +427,12 @@ class FrictionState:
         if self.comp.mu_std > 0:
             extra = np.hypot(extra, T * wrap * self.comp.mu_std)
         extra = np.asarray(extra, dtype=np.float64)
-        if self.comp.stick_policy == "cable":
-            cov = dM_cov(self.robot, extra, floor_N=0.0)
+        r2 = (self._r**2)[:, None, None]
+        if self.comp.stick_policy == "cable":  # dM_cov(robot, extra, floor_N=0)
+            cov = r2 * np.sum((extra * extra)[..., None, None] * self._vv, axis=1)
         else:
-            cov = isotropic_cov(self.robot.hole_radii**2 * np.sum(extra**2, axis=1))
-        return Compensated(T, extra, d, fallback, cov)
+            cov = r2 * np.sum(extra**2, axis=1)[:, None, None] * np.eye(2)
+        return Compensated(T, extra, d, fallback, np.asarray(cov, dtype=np.float64))
 
 
 def plant_motor_tensions(
