@@ -216,37 +216,12 @@ def newton(  # type: ignore[no-untyped-def]
             continue
         it += 1
         big = 0.0
-        slow = nt > 0.01 * norm
-        if slow:
-            # contracting too slowly for a chord step: a Broyden ("good") rank-one update
-            # of the inverse, Jinv += (Δz − Jinv Δr)(Δzᵀ Jinv)/(Δzᵀ Jinv Δr), a residual's
-            # cost instead of n (a step that then stops descending rebuilds it, above)
-            for a in range(n):
-                rp_old = rp[a] - r[a]
-                zt[a] = rp_old  # Δr, in the scratch (zt is copied into z below first)
-            denom = 0.0
-            for a in range(n):
-                acc = 0.0
-                for k in range(n):
-                    acc += Jinv[a, k] * zt[k]
-                J[0, a] = acc  # Jinv Δr, in the Jacobian's scratch row
-                denom += t * step[a] * acc
-            if abs(denom) > 1e-300:
-                for k in range(n):
-                    acc = 0.0
-                    for a in range(n):
-                        acc += t * step[a] * Jinv[a, k]
-                    J[1, k] = acc  # Δzᵀ Jinv
-                for a in range(n):
-                    u = (t * step[a] - J[0, a]) / denom
-                    for k in range(n):
-                        Jinv[a, k] += u * J[1, k]
-            else:
-                fresh = True
         for k in range(n):
             big = max(big, abs(t * step[k]) / scale[k])
-            z[k] = z[k] + t * step[k]
+            z[k] = zt[k]
             r[k] = rp[k]
+        if nt > 0.01 * norm:
+            fresh = True  # contracting too slowly for a chord step: a new Jacobian next
         norm = nt
         if big < tol:
             return it
