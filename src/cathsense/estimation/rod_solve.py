@@ -120,16 +120,26 @@ def _levenberg_marquardt(
 class _Observer:
     """ΔM (N, 2) of the rod model at fixed q and tensions, warm-started solve to solve."""
 
-    def __init__(self, model: RodModel, q: FloatArray, tensions: FloatArray) -> None:
+    def __init__(
+        self, model: RodModel, q: FloatArray, tensions: FloatArray, cut: PointLoad | None = None
+    ) -> None:
+        """cut: a load-free mesh node (a zero load), so that a moment hypothesis meshes as a
+        force at that point does and the force's solve can start from its solution."""
         self.model, self.q, self.T = model, q, tensions
         self.free = model.free_carried(q)
         self.free[:-1] -= self.free[1:].copy()
         self._z: FloatArray | None = None
         self._Jinv: FloatArray | None = None
+        self._cut = cut
+
+    def warm_from(self, other: _Observer) -> None:
+        """Start from another observer's last solution (the same mesh size)."""
+        self._z, self._Jinv = other._z, other._Jinv
 
     def __call__(self, load: PointLoad) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(ΔM (N, 2), load point (3,), o_i for every unit base (N+1, 3))."""
-        st = self.model.solve(self.q, self.T, [load], self._z, self._Jinv)
+        loads = [load] if self._cut is None else [load, self._cut]
+        st = self.model.solve(self.q, self.T, loads, self._z, self._Jinv)
         self._z, self._Jinv = st.z, st.jacobian_inv
         return st.moments_Nm - self.free, st.load_points_m[0], st.T_0_i[:, :3, 3]
 
@@ -166,8 +176,13 @@ def solve_moment(
     (:mod:`.dm_noise`).
     """
     obs = _Observer(model, q, tensions)
-    R = forward(model.robot, q)[unit, :3, :2]
-    wt = _weight(dM_std, whiten)
+    return _solve_moment(obs, dM, unit, _weight(dM_std, whiten), torque0_base)
+
+
+def _solve_moment(
+    obs: _Observer, dM: FloatArray, unit: int, wt: FloatArray, torque0_base: FloatArray
+) -> RodEstimate:
+    R = forward(obs.model.robot, obs.q)[unit, :3, :2]
 
     def resid(n: FloatArray) -> FloatArray:
         return obs.residual(PointLoad(unit, 1.0, moment=R @ n), dM, unit, wt)
@@ -199,6 +214,19 @@ def solve_force(
     """
     obs = _Observer(model, q, tensions)
     wt = _weight(dM_std, whiten)
+    return _solve_force(obs, dM, unit, wt, force0_base, sigma0, sigma_known)
+
+
+def _solve_force(
+    obs: _Observer,
+    dM: FloatArray,
+    unit: int,
+    wt: FloatArray,
+    force0_base: FloatArray,
+    sigma0: float,
+    sigma_known: bool = False,
+) -> RodEstimate:
+    model, q = obs.model, obs.q
 
     def basis(sigma: float) -> FloatArray:
         return arc_points(model.robot, q, unit, [sigma])[0, :3, :2]
@@ -245,17 +273,23 @@ def refine_estimate(
         return est
     q = np.asarray(q, float)
     T = np.asarray(tensions, float)
+    wt = _weight(dM_std, whiten)
+    force = est.observable and est.force_base is not None and est.contact_s is not None
+    # with a force to solve too, the moment's mesh gets a node at the force's start point,
+    # so that the force's solve starts from the moment's solution instead of cold
+    cut = PointLoad(c, float(est.contact_s)) if force and est.contact_s is not None else None
+    obs = _Observer(model, q, T, cut)
     try:
-        mom = solve_moment(model, q, T, est.dM, c, dM_std, est.torque_base, whiten)
+        mom = _solve_moment(obs, est.dM, c, wt, est.torque_base)
     except (RodSolveError, np.linalg.LinAlgError):
         return est
     R = forward(model.robot, q)[c, :3, :2]
     out = replace(est, torque_base=mom.torque_base, torque_local=R.T @ mom.torque_base)
-    if est.observable and est.force_base is not None and est.contact_s is not None:
+    if force and est.force_base is not None and est.contact_s is not None:
         try:
-            fo = solve_force(
-                model, q, T, est.dM, c, dM_std, est.force_base, est.contact_s, whiten=whiten
-            )
+            obs_f = _Observer(model, q, T)
+            obs_f.warm_from(obs)
+            fo = _solve_force(obs_f, est.dM, c, wt, est.force_base, est.contact_s)
             out = replace(
                 out,
                 force_base=fo.force_base,
