@@ -76,15 +76,19 @@ def weights(cov: FloatArray) -> DMWeights:
     if not np.all(ok):
         raise ValueError(f"dM covariance of unit {int(np.argmin(ok)) + 1} is not positive definite")
     # closed forms of a 2 × 2 SPD matrix: inverse; square root √M = (M + √det·I)/√(tr + 2√det)
-    info = np.stack([np.stack([c, -b], -1), np.stack([-b, a], -1)], -2) / det[:, None, None]
     ia, ib, ic = c / det, -b / det, a / det
     s = np.sqrt(ia * ic - ib * ib)
     t = np.sqrt(ia + ic + 2.0 * s)
-    whiten = np.stack([np.stack([ia + s, ib], -1), np.stack([ib, ic + s], -1)], -2)
-    whiten = whiten / t[:, None, None]
+    n = a.shape[0]
+    info = np.empty((n, 2, 2))
+    info[:, 0, 0], info[:, 0, 1], info[:, 1, 0], info[:, 1, 1] = ia, ib, ib, ic
+    whiten = np.empty((n, 2, 2))
+    whiten[:, 0, 0], whiten[:, 1, 1] = (ia + s) / t, (ic + s) / t
+    whiten[:, 0, 1] = whiten[:, 1, 0] = ib / t
     lam_max = 0.5 * (a + c) + np.hypot(0.5 * (a - c), b)
     iso = 1.0 / np.sqrt(lam_max)
-    C = np.stack([np.stack([a, b], -1), np.stack([b, c], -1)], -2)
+    C = np.empty((n, 2, 2))
+    C[:, 0, 0], C[:, 0, 1], C[:, 1, 0], C[:, 1, 1] = a, b, b, c
     return DMWeights(
         np.ascontiguousarray(info),
         np.ascontiguousarray(whiten),
