@@ -9,7 +9,10 @@ Dask; ``observation = "rod"`` with --rod-cases cases at 1 and 2 local workers; a
 comparison, the end-disk hold (the sweep's default before the cable hold) at 2 workers.
 --realistic times docs/realistic.toml's settings (calibrated baseline, friction, 20 ms
 held contacts, rod observation; --realistic-cases cases, 2 workers) and the same with
-``observation = "cc"``, and with ``baseline = "model"`` (the uncertainty-aware test).
+``observation = "cc"``, and with ``baseline = "model"`` (the uncertainty-aware test); and
+the realistic sweep in this process with single-threaded BLAS (as in the workers), as CPU
+time a case: the machine's other load barely changes it, so 2 / (CPU s a case) is what 2
+idle cores would give.
 --full also times the issue's target: 10 000 default cases on 2 local workers (≤ 10 min,
 ≥ 17 cases/s). Figures are measured in this one run; the machine's other load shows in them.
 """
@@ -23,7 +26,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from cathsense.sweep.executor import DaskExecutor, Executor, ProcessExecutor
+from cathsense.sweep.executor import DaskExecutor, Executor, ProcessExecutor, SerialExecutor
 from cathsense.sweep.runner import run_sweep
 from cathsense.sweep.spec import parse_sweep
 
@@ -60,6 +63,21 @@ def timed_realistic(cases: int, root: Path, observation: str, baseline: str) -> 
     rate = run.computed / dt
     print(f"{label:44s} {run.computed:6d} cases {dt:8.1f} s {rate:7.1f} cases/s", flush=True)
     return rate
+
+
+def cpu_realistic(cases: int, root: Path) -> float:
+    """CPU seconds a case of docs/realistic.toml's settings, in this process (serial)."""
+    ex = SerialExecutor()
+    run_sweep(parse_sweep(realistic_text(4, 99, 4, "rod", "calibrated")), root / "cpu-warm", ex,
+              progress=False)  # fmt: skip
+    spec = parse_sweep(realistic_text(cases, 1, 20, "rod", "calibrated"))
+    t0 = time.process_time()
+    run = run_sweep(spec, root / "cpu", ex, progress=False)
+    per_case = (time.process_time() - t0) / run.computed
+    print(f"{'realistic, calibrated, rod: CPU a case':44s} {run.computed:6d} cases "
+          f"{1e3 * per_case:8.1f} ms -> {2.0 / per_case:6.1f} cases/s on 2 idle cores",
+          flush=True)  # fmt: skip
+    return per_case
 
 
 def spec_text(cases: int, seed: int, chunk: int = 50, extra: str = "") -> str:
@@ -109,6 +127,12 @@ def main() -> None:
             ]
             print(f"target: >= {TARGET:.1f} cases/s; " + ", ".join(
                 f"{r / TARGET:.2f}x" for r in rates) + " of it")  # fmt: skip
+            # in-process, BLAS single-threaded as in the workers (set before its first call)
+            from threadpoolctl import threadpool_limits
+
+            with threadpool_limits(limits=1):
+                per_case = cpu_realistic(n, root)
+            print(f"CPU-bound: {2.0 / per_case / TARGET:.2f}x the target on 2 idle cores")
             return
         r1 = timed(lambda: ProcessExecutor(1), args.cases, root, "cables, cc: local, 1 worker")
         r2 = timed(lambda: ProcessExecutor(2), args.cases, root, "cables, cc: local, 2 workers")

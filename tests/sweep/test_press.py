@@ -7,6 +7,8 @@ import math
 from dataclasses import replace
 
 import numpy as np
+from hypothesis import given, seed, settings
+from hypothesis import strategies as st
 
 from cathsense.estimation import dM_noise_std
 from cathsense.estimation.uncertainty import (
@@ -189,3 +191,41 @@ def test_cumulative_test_identifies_more_units_under_the_prior() -> None:
     cum = run_cases(small_spec(cases=9, extra=extra + "'cumulative'\n"), 0, 9)
     assert sum(r["unit_ok"] for r in cum) > sum(r["unit_ok"] for r in per_unit)
     assert sum(r["unit_ok"] for r in cum) >= 6
+
+
+def test_stick_policy_is_parsed_and_checked() -> None:
+    from cathsense.sweep.spec import SweepFileError, parse_sweep
+    from tests.sweep.conftest import MINIMAL
+
+    assert parse_sweep(MINIMAL).estimator_stick_policy == "cable"
+    spec = parse_sweep(MINIMAL + "[estimator]\nstick_policy = 'unit'\n")
+    assert spec.estimator_stick_policy == "unit"
+    try:
+        parse_sweep(MINIMAL + "[estimator]\nstick_policy = 'cables'\n")
+    except SweepFileError as exc:
+        assert "estimator.stick_policy" in str(exc)
+    else:
+        raise AssertionError("a bad stick_policy was accepted")
+
+
+@seed(21)
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(1e-12, 1e-6), min_size=3, max_size=3),
+       st.lists(st.floats(0.0, 1e-6), min_size=9, max_size=9))  # fmt: skip
+def test_cumulative_covariance_takes_each_units_2x2_noise(
+    var: list[float], extra: list[float]
+) -> None:
+    from cathsense.estimation.dm_noise import dM_cov, isotropic_cov
+    from cathsense.estimation.uncertainty import cumulative_cov
+
+    robot = load_robot("article-3unit")
+    prior = np.zeros((3, 2, 2))
+    v = np.asarray(var)
+    # isotropic variances as (N,) or as (N, 2, 2): the same S covariance
+    np.testing.assert_allclose(cumulative_cov(prior, v), cumulative_cov(prior, isotropic_cov(v)))
+    # a stuck cable's covariance: S_i's is the sum over the units k ≥ i, PSD
+    C = isotropic_cov(v) + dM_cov(robot, np.asarray(extra).reshape(3, 3), floor_N=0.0)
+    got = cumulative_cov(prior, C)
+    for i in range(3):
+        np.testing.assert_allclose(got[i], C[i:].sum(axis=0), rtol=1e-12)
+    assert np.all(np.linalg.eigvalsh(got) >= -1e-18)
