@@ -15,9 +15,11 @@ C_k along its own direction v_kj only. The χ² test uses the information C_k⁻
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from cathsense.robot import Robot
 from cathsense.util.types import FloatArray
@@ -37,14 +39,7 @@ def dM_cov(robot: Robot, tension_std_N: FloatArray, floor_N: float = STD_FLOOR_N
     Each σ is floored at ``floor_N`` (0: no floor, for an extra term added to a noise that
     already has one).
     """
-    s = np.asarray(tension_std_N, dtype=float)
-    if s.shape != (robot.n_units, 3):
-        raise ValueError(f"tension_std_N: expected shape ({robot.n_units}, 3), got {s.shape}")
-    if floor_N > 0:
-        s = np.maximum(s, floor_N)
-    v = cable_directions(robot)
-    cov = np.einsum("kj,kja,kjb->kab", s * s, v, v)
-    return np.asarray(robot.hole_radii[:, None, None] ** 2 * cov, dtype=np.float64)
+    return DMNoise(robot).cov(tension_std_N, floor_N)
 
 
 def isotropic_cov(var: FloatArray) -> FloatArray:
@@ -63,38 +58,68 @@ class DMWeights(NamedTuple):
     cov: FloatArray
 
 
+@njit(cache=True)
+def _cov_into(r, phi, s, floor, out):  # type: ignore[no-untyped-def]
+    """out (N, 2, 2) += r² Σ_j σ_j² v_j v_jᵀ, v = (−sin φ, cos φ), σ floored at ``floor``."""
+    for k in range(r.shape[0]):
+        r2 = r[k] * r[k]
+        for j in range(3):
+            sd = max(s[k, j], floor)
+            w = r2 * sd * sd
+            sn = math.sin(phi[k, j])
+            cs = math.cos(phi[k, j])
+            out[k, 0, 0] += w * sn * sn
+            out[k, 1, 1] += w * cs * cs
+            out[k, 0, 1] -= w * sn * cs
+        out[k, 1, 0] = out[k, 0, 1]
+
+
+@njit(cache=True)
+def _weights_into(C, info, whiten, iso):  # type: ignore[no-untyped-def]
+    """Closed forms of each 2 × 2 SPD C (symmetrised in place): its inverse, its inverse's
+    square root √M = (M + √det·I)/√(tr + 2√det), 1/√λ_max. Returns the first unit that is
+    not positive definite, or −1."""
+    for k in range(C.shape[0]):
+        a = C[k, 0, 0]
+        c = C[k, 1, 1]
+        b = 0.5 * (C[k, 0, 1] + C[k, 1, 0])
+        C[k, 0, 1] = b
+        C[k, 1, 0] = b
+        det = a * c - b * b
+        if not (math.isfinite(det) and det > 0.0 and a > 0.0):
+            return k
+        ia = c / det
+        ib = -b / det
+        ic = a / det
+        sq = math.sqrt(max(ia * ic - ib * ib, 0.0))
+        t = math.sqrt(ia + ic + 2.0 * sq)
+        info[k, 0, 0] = ia
+        info[k, 0, 1] = ib
+        info[k, 1, 0] = ib
+        info[k, 1, 1] = ic
+        whiten[k, 0, 0] = (ia + sq) / t
+        whiten[k, 0, 1] = ib / t
+        whiten[k, 1, 0] = ib / t
+        whiten[k, 1, 1] = (ic + sq) / t
+        iso[k] = 1.0 / math.sqrt(0.5 * (a + c) + math.hypot(0.5 * (a - c), b))
+    return -1
+
+
+def _weights_of(C: FloatArray) -> DMWeights:
+    n = C.shape[0]
+    info, whiten, iso = np.empty((n, 2, 2)), np.empty((n, 2, 2)), np.empty(n)
+    bad = _weights_into(C, info, whiten, iso)
+    if bad >= 0:
+        raise ValueError(f"dM covariance of unit {bad + 1} is not positive definite")
+    return DMWeights(info, whiten, iso, C)
+
+
 def weights(cov: FloatArray) -> DMWeights:
     """:class:`DMWeights` of covariances (N, 2, 2), which must be positive definite.
 
     Raises ValueError naming the unit where one is not.
     """
-    C = np.asarray(cov, dtype=float)
-    a, c = C[:, 0, 0], C[:, 1, 1]
-    b = 0.5 * (C[:, 0, 1] + C[:, 1, 0])
-    det = a * c - b * b
-    ok = np.isfinite(det) & (det > 0) & (a > 0)
-    if not np.all(ok):
-        raise ValueError(f"dM covariance of unit {int(np.argmin(ok)) + 1} is not positive definite")
-    # closed forms of a 2 × 2 SPD matrix: inverse; square root √M = (M + √det·I)/√(tr + 2√det)
-    ia, ib, ic = c / det, -b / det, a / det
-    s = np.sqrt(ia * ic - ib * ib)
-    t = np.sqrt(ia + ic + 2.0 * s)
-    n = a.shape[0]
-    info = np.empty((n, 2, 2))
-    info[:, 0, 0], info[:, 0, 1], info[:, 1, 0], info[:, 1, 1] = ia, ib, ib, ic
-    whiten = np.empty((n, 2, 2))
-    whiten[:, 0, 0], whiten[:, 1, 1] = (ia + s) / t, (ic + s) / t
-    whiten[:, 0, 1] = whiten[:, 1, 0] = ib / t
-    lam_max = 0.5 * (a + c) + np.hypot(0.5 * (a - c), b)
-    iso = 1.0 / np.sqrt(lam_max)
-    C = np.empty((n, 2, 2))
-    C[:, 0, 0], C[:, 0, 1], C[:, 1, 0], C[:, 1, 1] = a, b, b, c
-    return DMWeights(
-        np.ascontiguousarray(info),
-        np.ascontiguousarray(whiten),
-        np.asarray(iso, np.float64),
-        np.ascontiguousarray(C),
-    )
+    return _weights_of(np.array(cov, dtype=np.float64, order="C"))
 
 
 def isotropic_weights(var: FloatArray) -> DMWeights:
@@ -111,24 +136,53 @@ def isotropic_weights(var: FloatArray) -> DMWeights:
     )
 
 
+class DMNoise:
+    """A robot's ΔM covariances and weights, with its radii and hole angles kept (the loop
+    rate's path: compiled, no per-call robot arrays)."""
+
+    def __init__(self, robot: Robot) -> None:
+        self.n_units = robot.n_units
+        self._r = np.ascontiguousarray(robot.hole_radii, dtype=np.float64)
+        self._phi = np.ascontiguousarray(robot.hole_angles, dtype=np.float64)
+
+    def cov(self, tension_std_N: FloatArray, floor_N: float = STD_FLOOR_N) -> FloatArray:
+        """:func:`dM_cov`: (N, 2, 2) N²·m² of per-cable tension std (N, 3) N."""
+        s = np.ascontiguousarray(tension_std_N, dtype=np.float64)
+        if s.shape != (self.n_units, 3):
+            raise ValueError(f"tension_std_N: expected shape ({self.n_units}, 3), got {s.shape}")
+        out = np.zeros((self.n_units, 2, 2))
+        _cov_into(self._r, self._phi, s, floor_N, out)
+        return out
+
+    def sample_weights(
+        self,
+        base: DMWeights,
+        tension_std_N: FloatArray | None = None,
+        extra_cov: FloatArray | None = None,
+    ) -> DMWeights:
+        """One sample's ΔM weights: ``base`` (the configured noise), or the per-sample
+        per-cable std (N, 3) N's covariance (:func:`dM_cov`) in its place, plus an extra
+        covariance (N, 2, 2) (a stuck cable's interval, :class:`cathsense.estimation.
+        friction.Compensated`). ``base`` itself when neither is given, or when the extra
+        covariance is zero (nothing stuck)."""
+        if extra_cov is not None and not np.any(extra_cov):
+            extra_cov = None
+        if tension_std_N is None and extra_cov is None:
+            return base
+        C = base.cov.copy() if tension_std_N is None else self.cov(tension_std_N)
+        if extra_cov is not None:
+            C += extra_cov
+        return _weights_of(C)
+
+
 def sample_weights(
     robot: Robot,
     base: DMWeights,
     tension_std_N: FloatArray | None = None,
     extra_cov: FloatArray | None = None,
 ) -> DMWeights:
-    """One sample's ΔM weights: ``base`` (the configured noise), or the per-sample
-    per-cable std (N, 3) N's covariance (:func:`dM_cov`) in its place, plus an extra
-    covariance (N, 2, 2) (a stuck cable's interval, :class:`cathsense.estimation.friction.
-    Compensated`). ``base`` itself when neither is given."""
-    if extra_cov is not None and not np.any(extra_cov):
-        extra_cov = None  # nothing stuck: the configured weights, exactly
-    if tension_std_N is None and extra_cov is None:
-        return base
-    cov = base.cov if tension_std_N is None else dM_cov(robot, tension_std_N)
-    if extra_cov is not None:
-        cov = cov + np.asarray(extra_cov, dtype=float)
-    return weights(cov)
+    """:meth:`DMNoise.sample_weights` of ``robot``."""
+    return DMNoise(robot).sample_weights(base, tension_std_N, extra_cov)
 
 
 def whiten_residual(diff: FloatArray, whitening: FloatArray) -> FloatArray:

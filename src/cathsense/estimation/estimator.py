@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from cathsense._kernels import kinematics as kk
 from cathsense.estimation import _cc_kernels as ck
 from cathsense.estimation.cc_model import ConstantCurvatureObservation
-from cathsense.estimation.dm_noise import DMWeights, isotropic_weights, sample_weights
+from cathsense.estimation.dm_noise import DMNoise, DMWeights, isotropic_weights
 from cathsense.estimation.friction import FrictionCompensation, FrictionState
 from cathsense.estimation.observation import LoadSensitivity, ObservationModel
 from cathsense.estimation.rod_model import RodModel
@@ -232,6 +232,7 @@ class ContactEstimator:
         self._inv_var = 1.0 / self._std**2
         self._w = 1.0 / self._std
         self._weights = isotropic_weights(self._std**2)  # ΔM's 2 × 2 weights (dm_noise)
+        self._noise = DMNoise(robot)
         self._chi2_on = self.config.chi2_on
         self._chi2_off = self.config.chi2_on * self.config.release_ratio
         no_gravity = robot.gravity is None or robot.gravity.linear_density_kg_m == 0.0
@@ -331,7 +332,7 @@ class ContactEstimator:
             # a sticking cable's end tension is an interval: ΔM's noise widened by its
             # half-width (unit policy: on both components; cable policy: along the cable)
             extra_cov = comp.extra_cov_Nm2
-        wts = sample_weights(self.robot, self._weights, sd, extra_cov)
+        wts = self._noise.sample_weights(self._weights, sd, extra_cov)
         use_model = self._free_model
         if use_model:
             base = self._no_baseline
