@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from cathsense.estimation import ContactEstimator, EstimatorConfig, dM_noise_std
-from cathsense.estimation.estimator import dM_noise_var
+from cathsense.estimation import ContactEstimator, EstimatorConfig
+from cathsense.estimation.dm_noise import dM_cov
 from cathsense.kinematics import arc_points
 from cathsense.reproduce.holds import solve_cables_held
 from cathsense.robot import Robot, load_robot
@@ -182,13 +182,16 @@ def test_tension_std_replaces_the_configured_noise(robot3: Robot) -> None:
     np.testing.assert_allclose(same.chi2, base.chi2, rtol=1e-12)
     wide = ContactEstimator(robot3, cfg).update(q, T, tension_std_N=np.full((3, 3), 0.2))
     np.testing.assert_allclose(wide.chi2, base.chi2 / 16.0, rtol=1e-12)
-    # one noisy cable on unit 2 only: unit 2's χ² falls, the others' stay
+    # one noisy cable on unit 2 only: unit 2's ΔM covariance widens along that cable's
+    # direction (its full 2 × 2, dm_noise), the others' χ² stay
     sd = np.full((3, 3), 0.05)
     sd[1, 0] = 1.0
     one = ContactEstimator(robot3, cfg).update(q, T, tension_std_N=sd)
     np.testing.assert_allclose(one.chi2[[0, 2]], base.chi2[[0, 2]], rtol=1e-12)
-    var = dM_noise_var(robot3, sd)[1]
-    np.testing.assert_allclose(one.chi2[1], base.chi2[1] * dM_noise_std(robot3, 0.05)[1] ** 2 / var)
+    C = dM_cov(robot3, sd)[1]
+    d = one.dM[1]
+    np.testing.assert_allclose(one.chi2[1], d @ np.linalg.solve(C, d), rtol=1e-9)
+    assert one.chi2[1] < base.chi2[1]
     with pytest.raises(ValueError, match="tension_std_N"):
         ContactEstimator(robot3, cfg).update(q, T, tension_std_N=np.ones((3, 2)))
     est = ContactEstimator(robot3, cfg)

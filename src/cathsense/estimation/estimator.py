@@ -149,6 +149,7 @@ def dM_noise_var(robot: Robot, tension_std_N: FloatArray) -> FloatArray:
     M_k = r_k Σ_j T_kj v_j with unit vectors v_j; its covariance r_k² Σ_j σ_kj² v_j v_jᵀ
     is taken isotropic with the same trace, r_k² Σ_j σ_kj² / 2 (exact for equal σ_kj
     at 120°, where it is :func:`dM_noise_std` squared). Each σ is floored at 1e-6 N.
+    The estimator itself uses the full covariance (:func:`.dm_noise.dM_cov`).
     """
     s = np.maximum(tension_std_N, 1e-6)
     return np.asarray(robot.hole_radii**2 * 0.5 * np.sum(s * s, axis=1), dtype=float)
