@@ -85,3 +85,34 @@ def test_bad_covariance_names_the_unit():
     with pytest.raises(ValueError, match=r"tension_std_N: expected shape \(3, 3\)"):
         dM_cov(R3, np.zeros((3, 2)))
     assert math.isfinite(float(weights(cov + np.eye(2)).iso[1]))
+
+
+@seed(23)
+@settings(max_examples=15, deadline=None)
+@given(st.floats(0.0, 3.0), st.floats(0.3, 0.95), st.integers(0, 2))
+def test_compiled_and_python_point_solves_agree_with_a_2x2_whitening(h, sigma, stuck):
+    """The estimator's compiled point-force solve and the public one whiten alike (the
+    same solve with the isotropic weight instead misses σ by ~1e-3 here)."""
+    from cathsense.estimation import ConstantCurvatureObservation, bind_observation
+    from cathsense.estimation import _cc_kernels as ck
+    from cathsense.estimation.solve import solve_point_force
+    from cathsense.kinematics import arc_points
+    from cathsense.statics.quasistatic import GL_NODES, GL_WEIGHTS, form_code
+
+    q = np.array([[0.3, 0.5], [1.0, 0.4], [-2.0, 0.6]])
+    obs = ConstantCurvatureObservation(R3)
+    frames, uv, sens = bind_observation(R3, obs, q)
+    c = 2
+    E = arc_points(R3, q, c, np.array([sigma]))[0, :3, :2]
+    dM = sens(c, sigma).dM_dF @ (E @ np.array([0.8, -0.5]))
+    dM += np.random.default_rng(3).normal(0, 2e-5, dM.shape)  # a misfit, so weights matter
+    sd = np.full((3, 3), 0.05)
+    sd[c, stuck] = np.hypot(0.05, h)
+    w = weights(dM_cov(R3, sd))
+    py = solve_point_force(sens, frames, uv, R3.lengths, dM, c, 1.0 / w.iso, whiten=w.whiten)
+    f, sig, _, tq, _, _ = ck.point_solve(
+        frames, uv, R3.lengths, c, dM, w.whiten, form_code(obs.form), GL_NODES, GL_WEIGHTS, 10, 30
+    )
+    assert sig == pytest.approx(py.sigma, abs=1e-6)
+    np.testing.assert_allclose(f, py.force_base, rtol=1e-5, atol=1e-9)
+    np.testing.assert_allclose(tq, py.torque_origin_base, rtol=1e-5, atol=1e-12)
