@@ -36,7 +36,9 @@ MESH_REL = 1e-3
 # Rod model against the Cosserat reference (extensible, shear, continuous cables): measured
 # 3.9e-4 (cables hold) and 5.8e-4 (end-disk hold) of |ΔM| at 8 elements per unit.
 REFERENCE_REL = 5e-3
-# The LM round trip is noise-free and stops on a 1e-9 relative step: 1e-6 is ample.
+# The LM round trip is noise-free and stops on a 1e-9 relative step or where its progress
+# falls below 1e-4 of χ² (with the 1 mN noise below: ~0.01 of a standard error): 1e-6 is
+# ample.
 ROUND_TRIP_REL = 1e-6
 
 
@@ -286,3 +288,28 @@ def test_refine_without_contact_is_unchanged(robot3: Robot) -> None:
     assert est.contact_unit == 0
     out = refine_estimate(RodModel(robot3), est, q, T, dM_noise_std(robot3, 0.05))
     _assert_same_estimate(out, est)
+
+
+def test_a_hypothesis_that_cannot_fit_stops_on_its_progress(robot3: Robot) -> None:
+    """A point force solved as a pure moment (cost ≫ dof): the LM stops at its best fit on
+    its progress, converged. Its parameters are then known to ~1 % of their standard error
+    scaled by √(cost/dof), which for a misfit this large is wide (the torque moved 3 %
+    against the 26-iteration solve)."""
+    q = np.array([[0.3, 0.5], [1.0, 0.4], [-2.0, 0.6]])
+    T = _free_tensions(robot3, q)
+    model = RodModel(robot3)
+    frames = forward(robot3, q)
+    F = 1.2 * frames[2, :3, 0] + 0.4 * frames[2, :3, 2]  # with a component along the arc
+    dM = model.solve(q, T, [PointLoad(2, 0.4, force=F)]).moments_Nm - _own_free(model, q)
+    std = dM_noise_std(robot3, 1e-3)
+    mom = solve_moment(model, q, T, dM, 2, std, np.cross(frames[2, :3, 2], F) * 0.02)
+    assert mom.cost > 1e3 * 4  # 2(c+1) − 2 = 4 dof: it does not fit
+    # 26 iterations with the step and relative-cost rules alone
+    assert mom.converged and mom.iterations <= 15
+    # it stopped at the hypothesis' minimum to its χ² tolerance (1e-4 of the reduced χ²):
+    # solves started a little off it find none lower by more than that
+    R = frames[2, :3, :2]
+    for d in ((1, 0), (0, 1), (-1, 0), (0, -1)):
+        n = R.T @ mom.torque_base + 1e-3 * np.linalg.norm(mom.torque_base) * np.array(d)
+        worse = solve_moment(model, q, T, dM, 2, std, R @ n)
+        assert worse.cost >= mom.cost * (1 - 1e-4)
