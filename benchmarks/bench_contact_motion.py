@@ -8,18 +8,22 @@ the loop as the demo runs it (drive model on, the default speed limit):
 
 - **moving**: unit 3 slides along the tissue at the speed limit, β 30° → 12° → 43° → 30°
   (the script steps the target; the loop's rate limit moves at full speed), then backs
-  off in α until the contact is lost and presses back in, three times;
+  off in α (90° → 225°, where it is free) and presses back in, three times;
 - **at rest**: the same contact held still at β = 14°, 18°, …, 42° (1 s each, the
   estimate averaged over its last 0.2 s).
 
 Reported per plant:
-- identification: of the ticks where the plant has a contact on unit 3 only, more than
-  10 ms after each onset, the share the estimator reports on unit 3 (target 100 %);
-- onset: the delay from the plant's contact onset to the estimator's report (≤ 10 ms);
-- false contact: ticks reported while the plant has none (after a 10 ms release margin);
-- torque while moving vs at rest at the same β (within ±0.2° of the hold's measured
-  β, at speed): |τ_moving − τ_rest| / |τ_rest| of the rendered torque, median / max
-  (target ≤ 5 %).
+- identification: of the ticks where the plant presses unit 3 only with at least
+  ``MIN_FORCE_N`` (0.2 N: ≈ 5 N·mm about o_2 at this contact; a lighter touch near
+  release is below what the cables can tell), more than 10 ms after it first does, the
+  share the estimator reports on unit 3 (target 100 %);
+- onset: from the plant's force reaching ``MIN_FORCE_N`` to the estimator's report
+  (≤ 10 ms);
+- false contact: ticks reported while the plant has no contact at all (after a 10 ms
+  release margin);
+- torque while moving vs at rest at the same pose (unit 3's measured α and β within
+  0.2° of a hold's, at speed): |τ_moving − τ_rest| / |τ_rest| of the rendered torque,
+  per hold the worst tick, median / max over holds (target ≤ 5 %).
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from cathsense.runtime.system import build_sim_system
 
 HEADER = "t_s,mode,unit,alpha_deg,beta_deg,clutch,estop"
 MARGIN_S = 0.010
+MIN_FORCE_N = 0.2
 REST_BETAS = [14.0 + 4.0 * k for k in range(8)]
 
 
@@ -48,7 +53,7 @@ def moving_script() -> tuple[str, float]:
         rows.append(f"{t:.3f},joint,3,{a},{b},1,0")
         t += hold
     for _ in range(3):
-        for a, hold in [(150, 0.8), (90, 0.8)]:
+        for a, hold in [(225, 3.0), (90, 3.0)]:
             rows.append(f"{t:.3f},joint,3,{a},30,1,0")
             t += hold
     return "\n".join(rows) + "\n", t
@@ -63,14 +68,16 @@ def rest_script() -> tuple[str, float]:
     return "\n".join(rows) + "\n", t
 
 
-def _run(plant: str, script: str, duration: float) -> dict[str, np.ndarray]:
+def _run(
+    plant: str, script: str, duration: float, plant_rate_Hz: float | None = None
+) -> dict[str, np.ndarray]:
     rec: dict[str, list[Any]] = {k: [] for k in ("t", "q3", "unit", "tau", "truth")}
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "s.csv"
         path.write_text(script)
         s = build_sim_system(
             scene="disengage", plant=plant, master="script", script=path, realtime=False,
-            config=LoopConfig(),
+            config=LoopConfig(), plant_rate_Hz=plant_rate_Hz,
         )  # fmt: skip
         rt = s.runtime
 
@@ -81,11 +88,13 @@ def _run(plant: str, script: str, duration: float) -> dict[str, np.ndarray]:
                 return False
             view = s.backend.plant.view()
             units = () if view is None else tuple(int(u) for u in view.contact_units)
+            force = 0.0 if view is None else float(np.linalg.norm(view.contact_forces_N))
             rec["t"].append(sn.t_s)
             rec["q3"].append(np.degrees(sn.q_measured[2]))
             rec["unit"].append(sn.estimate.contact_unit)
             rec["tau"].append(1e3 * np.asarray(sn.rendered_torque_Nm))
-            rec["truth"].append(3 if units and set(units) == {3} else (0 if not units else -1))
+            pressed = units and set(units) == {3} and force >= MIN_FORCE_N
+            rec["truth"].append(3 if pressed else (0 if not units else -1))
             return False
 
         try:
@@ -101,19 +110,19 @@ def _identification(r: dict[str, np.ndarray]) -> dict[str, Any]:
     if truth[0] == 3:
         onsets = [0, *onsets]
     since_on = np.full(len(t), np.inf)
-    since_off = np.full(len(t), np.inf)
+    since_off = np.full(len(t), np.inf)  # since the plant last had any contact
     last_on = last_off = -np.inf
     for k in range(len(t)):
         if truth[k] == 3 and (k == 0 or truth[k - 1] != 3):
             last_on = t[k]
-        if truth[k] != 3 and k > 0 and truth[k - 1] == 3:
+        if truth[k] == 0 and k > 0 and truth[k - 1] != 0:
             last_off = t[k]
         since_on[k], since_off[k] = t[k] - last_on, t[k] - last_off
     scored = (truth == 3) & (since_on > MARGIN_S)
     free = (truth == 0) & (since_off > MARGIN_S)
     delays = []
     for k in onsets[1:] if truth[0] == 3 else onsets:
-        hit = np.nonzero((unit[k:] == 3))[0]
+        hit = np.nonzero(unit[k:] == 3)[0]
         delays.append(None if hit.size == 0 else 1e3 * (t[k + hit[0]] - t[k]))
     return {
         "contact_ticks": int(scored.sum()),
@@ -125,20 +134,24 @@ def _identification(r: dict[str, np.ndarray]) -> dict[str, Any]:
 
 
 def _torque_vs_rest(moving: dict[str, np.ndarray], rest: dict[str, np.ndarray]) -> dict[str, Any]:
-    t_r, b_r = rest["t"], rest["q3"][:, 1]
+    t_r = rest["t"]
     errs = []
-    speed = np.abs(np.gradient(moving["q3"][:, 1], moving["t"]))  # °/s of unit 3's β
-    for k, _b in enumerate(REST_BETAS):
+    q_m = moving["q3"]
+    with np.errstate(divide="ignore", invalid="ignore"):  # repeated ticks' times
+        speed = np.hypot(*np.gradient(q_m, moving["t"], axis=0).T)  # °/s of unit 3's (α, β)
+    for k in range(len(REST_BETAS)):
         t_end = 0.3 + (k + 1) * 1.0
         sel = (t_r > t_end - 0.2) & (t_r <= t_end - 1e-9)
         tau_rest = rest["tau"][sel].mean(axis=0)
-        beta_rest = float(b_r[sel].mean())
-        near = (np.abs(moving["q3"][:, 1] - beta_rest) < 0.2) & (speed > 5.0)
+        q_rest = rest["q3"][sel].mean(axis=0)
+        near = np.all(np.abs(q_m - q_rest) < 0.2, axis=1) & (speed > 5.0)
         near &= moving["unit"] == 3
         if not near.any() or np.linalg.norm(tau_rest) == 0:
             continue
         d = np.linalg.norm(moving["tau"][near] - tau_rest, axis=1) / np.linalg.norm(tau_rest)
-        errs.append((beta_rest, float(np.linalg.norm(tau_rest)), float(d.max()), int(near.sum())))
+        errs.append(
+            (float(q_rest[1]), float(np.linalg.norm(tau_rest)), float(d.max()), int(near.sum()))
+        )
     worst = [e[2] for e in errs]
     return {
         "holds": [
@@ -153,11 +166,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plants", default="quasistatic,cosserat")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--plant-rate", type=float, default=None, help="Hz (default: the demo's)")
     args = ap.parse_args()
     out = []
     for plant in args.plants.split(","):
-        moving = _run(plant, *moving_script())
-        rest = _run(plant, *rest_script())
+        moving = _run(plant, *moving_script(), plant_rate_Hz=args.plant_rate)
+        rest = _run(plant, *rest_script(), plant_rate_Hz=args.plant_rate)
         res = {"plant": plant, **_identification(moving), **_torque_vs_rest(moving, rest)}
         out.append(res)
         delays = [d for d in res["onset_delays_ms"] if d is not None]

@@ -107,8 +107,8 @@ def test_params_and_config_name_the_bad_field():
 def _fast_sweep(robot, motor, duration_s, seed=0):
     """Every unit on a multi-sine in (u, v), commanded at 1 kHz straight to the backend:
     motor speeds up to ~5 rad/s with accelerations of hundreds of rad/s². Returns the
-    samples (t, θ, τ) and the plant's true tensions over each sample interval, each
-    (T, N, 3)."""
+    samples (t, θ, τ), the plant's true tensions over each sample interval ("T") and at
+    each sample ("T_at"), each (T, N, 3)."""
     rng = np.random.default_rng(seed)
     n = robot.n_units
     f = rng.uniform(0.5, 8.0, (4, n, 2))
@@ -133,6 +133,7 @@ def _fast_sweep(robot, motor, duration_s, seed=0):
         out["T"].append(b.load_tension_N)
     b.close()
     res = {k: np.array(v) for k, v in out.items()}
+    res["T_at"] = res["T"].copy()  # at the sample's instant (what its q stretches under)
     # a reading is its interval's mean: the truth to compare with is the load's mean there
     res["T"][1:] = 0.5 * (res["T"][1:] + res["T"][:-1])
     return res

@@ -13,7 +13,7 @@ from cathsense.devices.robot.sim import MotorModel
 from cathsense.estimation.calibration import CalibrationError, fit_calibration, load_calibration
 from cathsense.estimation.drive_fit import DriveFitError, fit_drive
 from cathsense.estimation.logcsv import input_columns
-from cathsense.kinematics import joints_from_pulls, pulls_from_motor_angles
+from cathsense.kinematics import joints_from_motor_angles
 from tests.estimation.test_drive import R1, _fast_sweep
 
 J, B, C = 3e-6, 2e-4, 8e-4
@@ -21,8 +21,11 @@ TRUE = MotorModel(inertia_kg_m2=J, damping_Nm_s=B, coulomb_Nm=C)
 
 
 def _q(log: dict[str, np.ndarray]) -> np.ndarray:
-    """The kinematic plant's joint variables (it has no cable stretch)."""
-    return np.asarray(joints_from_pulls(R1, pulls_from_motor_angles(R1, log["th"])))
+    """The plant's joint variables: the motor angles less the cables' stretch under their
+    tensions (the kinematic plant stretches its cables). The loop logs them so, read
+    through the drive model; read with the raw torques instead, the stretch would carry
+    J·θ̈ + b·θ̇ into q and bias the fit."""
+    return np.asarray(joints_from_motor_angles(R1, log["th"], log["T_at"]))
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +99,7 @@ def test_calibration_file_carries_the_drive(sweep, tmp_path):
 
 
 def _write_log(path: Path, log: dict[str, np.ndarray]) -> None:
-    """The log contract with the joint variables (the kinematic plant's: no stretch) and the
+    """The log contract with the joint variables (as a lab reads them, :func:`_q`) and the
     motor angles and torques."""
     cols = input_columns(1, joints=True, tensions=False)
     cols += [f"motor_angle_u1_c{j}_rad" for j in (1, 2, 3)]
