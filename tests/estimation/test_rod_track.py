@@ -7,7 +7,6 @@ calibration), so the estimator sees what a calibrated robot would.
 """
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -156,19 +155,19 @@ def test_failed_rod_solve_falls_back_and_says_so(robot1: Robot) -> None:
             assert e.model_status == "rod-fallback-linear"
             assert np.all(np.isfinite(e.torque_base)) and np.all(np.isfinite(e.torque_local))
             np.testing.assert_array_equal(e.torque_base, lin.torque_base)
-    # the loop's default: the first Jacobian is built in the worker thread; until it fails
-    # the linear values stand in as the onset's, then as the fallback's
+    # the loop's default: the first sample steps on the zero-load Jacobian while the full
+    # one is built over the next ticks; where neither gives a solution, the linear values
+    # stand in (as the onset's while the build goes on), then as the fallback's
     est = ContactEstimator(robot1, EstimatorConfig(debounce=1))
     seen = []
-    for _ in range(200):  # wall time for the worker, on a loaded machine too
+    for _ in range(200):
         e = est.update(q, T)
         seen.append(e.model_status)
         np.testing.assert_array_equal(e.torque_base, lin.torque_base)
         if e.model_status == "rod-fallback-linear":
             break
-        time.sleep(0.01)
-    assert seen[0] == "rod-onset-linear" and seen[-1] == "rod-fallback-linear"
-    assert set(seen) == {"rod-onset-linear", "rod-fallback-linear"}
+    assert seen[-1] == "rod-fallback-linear"
+    assert set(seen) <= {"rod-onset-linear", "rod-fallback-linear"}
 
 
 def test_tension_std_replaces_the_configured_noise(robot3: Robot) -> None:

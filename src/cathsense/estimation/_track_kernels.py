@@ -37,33 +37,42 @@ ST_FAIL = 2  # non-finite, or outside the model's range
 
 
 @njit(cache=True)
+def lu_step(A, piv, k):  # type: ignore[no-untyped-def]
+    """Step k of :func:`lu_factor` (pivot search, swap, elimination below row k); False if
+    column k has no pivot."""
+    n = A.shape[0]
+    pk = k
+    big = abs(A[k, k])
+    for i in range(k + 1, n):
+        if abs(A[i, k]) > big:
+            big, pk = abs(A[i, k]), i
+    piv[k] = pk
+    if big == 0.0 or not math.isfinite(big):
+        return False
+    if pk != k:
+        for j in range(n):
+            A[k, j], A[pk, j] = A[pk, j], A[k, j]
+    inv = 1.0 / A[k, k]
+    for i in range(k + 1, n):
+        f = A[i, k] * inv
+        A[i, k] = f
+        if f != 0.0:
+            for j in range(k + 1, n):
+                A[i, j] -= f * A[k, j]
+    return True
+
+
+@njit(cache=True)
 def lu_factor(A, piv):  # type: ignore[no-untyped-def]
     """LU with partial pivoting of A (n, n) in place, pivots into piv (n,); False if singular.
 
     Here rather than LAPACK: numba's LAPACK calls go through a threaded BLAS, which on a
     loaded machine costs 20–50× its single-thread time.
     """
-    n = A.shape[0]
-    for k in range(n):
-        pk = k
-        big = abs(A[k, k])
-        for i in range(k + 1, n):
-            if abs(A[i, k]) > big:
-                big, pk = abs(A[i, k]), i
-        piv[k] = pk
-        if big == 0.0 or not math.isfinite(big):
-            return False
-        if pk != k:
-            for j in range(n):
-                A[k, j], A[pk, j] = A[pk, j], A[k, j]
-        inv = 1.0 / A[k, k]
-        for i in range(k + 1, n):
-            f = A[i, k] * inv
-            A[i, k] = f
-            if f != 0.0:
-                for j in range(k + 1, n):
-                    A[i, j] -= f * A[k, j]
-    return True
+    k = 0
+    while k < A.shape[0] and lu_step(A, piv, k):
+        k += 1
+    return k == A.shape[0]
 
 
 @njit(cache=True)

@@ -21,9 +21,7 @@ reported as failed; the estimator then publishes the linear values and says so.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cathsense.errors import CathsenseError
+from cathsense.estimation import _track_build as tb
 from cathsense.estimation import _track_kernels as tk
 from cathsense.estimation.rod_model import HOLDS, RodModel
 from cathsense.kinematics import arc_points
@@ -85,7 +84,14 @@ class RodHypothesisError(CathsenseError, RuntimeError):
     """The rod model found no solution of the hypothesis for this sample."""
 
 
-ONSET = "onset"  # a hypothesis whose first Jacobian the worker is still building
+ONSET = "onset"  # a hypothesis without a Jacobian to step on yet: its linear values stand in
+
+# while tracking, a Jacobian is built over ticks, BUILD_BUDGET residual evaluations a tick
+# (≈ 100–150 for a whole one); a build starts when a step contracted R by less than
+# SLOW_CONTRACTION, early enough that it is ready before the chord stalls (4×)
+BUILD_BUDGET = 8.0
+SLOW_CONTRACTION = 0.1
+REFINE_EVERY = 4
 
 
 class TrackedHypothesis:
@@ -112,21 +118,26 @@ class TrackedHypothesis:
         self.zscale = np.concatenate(
             [np.repeat(1.0 / L[self.el_unit], 3), np.repeat(self.K[:, 0] / L, 2)]
         )
-        self.n = 3 * ne + 2 * N
-        self.p = 2 if kind == KIND_MOMENT else 3
-        self.z = np.zeros(self.n)
-        self.x = np.zeros(self.p)
-        self.LU = np.empty((self.n, self.n))
-        self.piv = np.zeros(self.n, dtype=np.int64)
-        self.S = np.empty((self.n, self.p))
+        n = self.n = 3 * ne + 2 * N
+        p = self.p = 2 if kind == KIND_MOMENT else 3
+        self.z = np.zeros(n)
+        self.x = np.zeros(p)
+        self.LU = np.empty((n, n))
+        self.piv = np.zeros(n, dtype=np.int64)
+        self.S = np.empty((n, p))
         self.started = False
         self.have_J = False
+        self.approx = False  # the LU is the onset's zero-load Jacobian
         self.stale = False
+        self.slow = False  # the last step contracted R by less than SLOW_CONTRACTION
         self._q_J = np.zeros((N, 2))
-        self._x_J = np.zeros(self.p)
+        self._x_J = np.zeros(p)
         self._age = 0
-        self._pending: tuple[Future[Any], FloatArray, FloatArray] | None = None
         self._last_fit: RodFit | None = None
+        # the Jacobian being built over ticks: its base point and buffers (_track_build)
+        self._b = _BuildBuffers(n, p, ne, N)
+        self._xs = np.ones(p)
+        self._st = np.zeros(4, dtype=np.int64)
         # over the run: Jacobians built, and ticks whose steps were redone on one built in
         # the tick (shared by a tracker's hypotheses)
         self.stats = {"refreshes": 0, "rescues": 0}
@@ -145,16 +156,13 @@ class TrackedHypothesis:
         self.x = np.array(x0, dtype=float)
         if self.kind == KIND_FORCE:
             self.x[2] = min(max(self.x[2], tk.SIGMA_MIN), 1.0)
-        self.started, self.have_J, self.stale = True, False, False
+        self.started, self.have_J, self.stale, self.approx = True, False, False, False
+        self._b.prog[0] = tb.PH_IDLE
         self._last_fit = None
 
     def _xscale(self) -> FloatArray:
-        x = self.x
-        if self.kind == KIND_MOMENT:
-            s = max(math.hypot(x[0], x[1]), 1e-5)
-            return np.array([s, s])
-        s = max(math.hypot(x[0], x[1]), 1e-3)
-        return np.array([s, s, 1.0])
+        tb.xscale_of(self.kind, self.x, self._xs)
+        return self._xs
 
     def needs_refresh(self, q: FloatArray) -> bool:
         """No Jacobian, a stale one (its last step did not contract), or one built far
@@ -163,15 +171,13 @@ class TrackedHypothesis:
         convergence, not the solution."""
         if not self.have_J or self.stale or self._age >= self.max_age:
             return True
-        if float(np.max(np.abs(q - self._q_J))) > 0.03:
-            return True
-        return float(np.max(np.abs(self.x - self._x_J) / self._xscale())) > self.drift
+        return bool(tb.moved(q, self._q_J, self.x, self._x_J, self.kind, self.drift))
 
     def _build(
         self, z: FloatArray, x: FloatArray, el_h: FloatArray, s: RodSample
     ) -> tuple[FloatArray, NDArray[np.int64], FloatArray]:
         """A new factorisation (LU (n, n), pivots (n,)) and S (n, p) at (z, x); raises
-        RodHypothesisError where it is not finite. Thread-safe on copies of z, x, el_h."""
+        RodHypothesisError where it is not finite."""
         LU = np.empty((self.n, self.n))
         piv = np.zeros(self.n, dtype=np.int64)
         S = np.empty((self.n, self.p))
@@ -189,39 +195,68 @@ class TrackedHypothesis:
         self, J: tuple[FloatArray, NDArray[np.int64], FloatArray], q: FloatArray, x: FloatArray
     ) -> None:
         self.LU, self.piv, self.S = J
-        self.have_J, self.stale, self._age = True, False, 0
+        self.have_J, self.stale, self.slow, self.approx, self._age = True, False, False, False, 0
         self.stats["refreshes"] += 1
         self._q_J[:] = q
         self._x_J[:] = x
 
     def refresh(self, s: RodSample) -> None:
-        """Rebuild the Jacobian here and now (a contact's onset, offline)."""
-        self._pending = None
+        """Rebuild the Jacobian here and now (a contact's onset, offline, a rescue)."""
+        self._b.prog[0] = tb.PH_IDLE
         self._install(self._build(self.z, self.x, self.el_h, s), s.q, self.x)
 
-    def refresh_async(self, s: RodSample) -> None:
-        """Rebuild the Jacobian at this state in the worker thread; the steps go on with
-        the old one until :meth:`poll` installs the new."""
-        if self._pending is not None:
-            return
-        z, x, el_h, q = self.z.copy(), self.x.copy(), self.el_h.copy(), s.q.copy()
-        fut = _executor().submit(self._build, z, x, el_h, s)
-        self._pending = (fut, q, x)
+    @property
+    def building(self) -> bool:
+        """A Jacobian is being built over ticks."""
+        return bool(self._b.prog[0] != tb.PH_IDLE)
 
-    def poll(self) -> None:
-        """Install a finished background Jacobian (one that failed is dropped: the old
-        one stays, marked stale so that another is built; without an old one, the
-        RodHypothesisError is raised)."""
-        if self._pending is None or not self._pending[0].done():
-            return
-        fut, q, x = self._pending
-        self._pending = None
-        try:
-            self._install(fut.result(), q, x)
-        except RodHypothesisError:
+    def begin_build(self, s: RodSample) -> None:
+        """Start building a Jacobian at this state, ``BUILD_BUDGET`` residuals a tick
+        (:meth:`advance_build`); the steps go on with the old one meanwhile."""
+        b = self._b
+        tb.build_start(
+            self.z, self.x, self.el_h, s.frames, s.uv, s.b, s.tau, b.z, b.x, b.h, b.frames,
+            b.uv, b.b, b.tau, b.prog,
+        )  # fmt: skip
+        b.q[:] = s.q
+        b.xs[:] = self._xscale()
+
+    def advance_build(self, budget: float) -> bool:
+        """Advance the build by ``budget`` residual evaluations; True when it completed
+        and was installed. A build that failed is dropped (the old Jacobian stays, marked
+        stale so that another is built; without one, RodHypothesisError)."""
+        b = self._b
+        done = tb.build_slice(
+            b.z, b.x, self.kind, self.c, self.n_el, b.frames, b.uv, self.L, self.el_unit, b.h,
+            self.unit_first, self.K, b.tau, b.b, self.ld_node, self.hold, self.zscale, b.xs,
+            b.J, b.Rx, b.r0, b.piv, b.S, b.prog, budget,
+        )  # fmt: skip
+        if done == 1:
+            b.prog[0] = tb.PH_IDLE
+            J = (b.J, b.piv, b.S)
+            b.J, b.piv, b.S = self.LU, self.piv, self.S
+            self._install(J, b.q, b.x)
+            return True
+        if done < 0:
             if not self.have_J:
-                raise  # the first Jacobian failed: the hypothesis falls back
+                raise RodHypothesisError("rod hypothesis: non-finite Jacobian")
             self.stale = True
+        return False
+
+    def onset(self, s: RodSample) -> bool:
+        """A contact's first Jacobian, for the steps until the full one is built: the
+        residual's at zero load (exact there; cables held only). False where not used."""
+        if self.hold != 0:
+            return False
+        ok = tb.onset_factor(
+            self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L,
+            self.el_unit, self.el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node,
+            self.hold, self._xscale(), self.LU, self.piv, self.S,
+        )  # fmt: skip
+        self.have_J = self.approx = bool(ok)
+        self.stale = self.slow = False
+        self._age = 0
+        return bool(ok)
 
     def refine_s(self, s: RodSample, n_iter: int) -> float:
         """Bring S to the current state on the cached LU (:func:`refine_sensitivity`)."""
@@ -246,6 +281,8 @@ class TrackedHypothesis:
             self.started = self.have_J = False
             raise RodHypothesisError("rod hypothesis: no solution in the model's range")
         self.stale = status == tk.ST_STALE
+        info = self._info
+        self.slow = info[2] > SLOW_CONTRACTION * info[1] and info[2] > 1e-12
         return int(status)
 
     def fit(self, refreshed: bool) -> RodFit:
@@ -255,86 +292,115 @@ class TrackedHypothesis:
             float(self._info[4]), float(self._info[0]), int(self._info[5]), refreshed,
         )  # fmt: skip
 
-    def track(
-        self, s: RodSample, dM: FloatArray, w: FloatArray, refresh_ok: bool, background: bool
+    def first_steps(
+        self, s: RodSample, dM: FloatArray, w: FloatArray, spread: bool
     ) -> RodFit | None:
-        """The loop's step: a Jacobian refresh if needed (in the worker thread with
-        ``background``, else here if ``refresh_ok``), S brought up to date every other
-        tick, then one step. None while the first Jacobian is being built."""
-        refreshed = False
-        self.poll()
-        if self.needs_refresh(s.q):
-            if background:
-                self.refresh_async(s)
-            elif refresh_ok:
-                self.refresh(s)
-                refreshed = True
+        """A contact's first sample, from :meth:`start`: with ``spread``, chord steps on
+        the zero-load Jacobian (:meth:`onset`) while the full one is built over the next
+        ticks (None where that Jacobian does not contract: the linear values stand in);
+        else a Jacobian built here and four steps."""
+        if not spread:
+            self.refresh(s)
+            self.steps(s, dM, w, 4, 1e-9)
+            self._last_fit = self.fit(True)
+            return self._last_fit
+        if not self.onset(s):
+            self.begin_build(s)
+            return None
+        self.steps(s, dM, w, 2, 1e-9)
+        self.begin_build(s)
+        if self._info[2] > self._info[7] + 1e-12:
+            return None  # no contraction over the steps
+        self._last_fit = self.fit(False)
+        return self._last_fit
+
+    def track(
+        self, s: RodSample, dM: FloatArray, w: FloatArray, refresh_ok: bool, spread: bool
+    ) -> RodFit | None:
+        """The loop's step: a Jacobian refresh if needed (built over ticks with
+        ``spread``, else here if ``refresh_ok``), S brought up to date every other tick,
+        then one step. None while there is no Jacobian that contracts yet (the onset)."""
+        refreshed = installed = False
+        if spread:
+            if self.building:
+                installed = self.advance_build(BUILD_BUDGET)
+            if not self.building and (self.slow or self.needs_refresh(s.q)):
+                self.begin_build(s)
+        elif self.needs_refresh(s.q) and refresh_ok:
+            self.refresh(s)
+            refreshed = True
         if not self.have_J:
-            if self._pending is not None:
+            if self.building:
                 return None  # the first Jacobian is on its way
             raise RodHypothesisError("rod hypothesis: no Jacobian yet")
         self._age += 1
-        z0, x0, S0 = self.z.copy(), self.x.copy(), self.S.copy()
-        if self._age % 2 == 0:  # S drifts slowly: every other tick keeps it current
-            self.refine_s(s, 1)
-        self.steps(s, dM, w, 1, 1e-9)
-        diverged = self._info[2] > 2.0 * self._info[7] + 1e-9
-        jumped = float(np.max(np.abs(self.x - x0) / self._xscale())) > 0.2
-        if (diverged or jumped) and not refreshed:
+        # S drifts slowly: every REFINE_EVERY ticks keeps it current (every tick on the
+        # onset's Jacobian)
+        refine = self._age % REFINE_EVERY == 0 or self.approx or installed
+        status = tb.tick(
+            self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L, self.el_unit,
+            self.el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node, self.hold, self.LU,
+            self.piv, self.S, dM, w, s.free, self.zscale, refine, not self.approx,
+            self._torque, self._force, self._info,
+        )  # fmt: skip
+        if status == tk.ST_FAIL:
+            self.started = self.have_J = False
+            raise RodHypothesisError("rod hypothesis: no solution in the model's range")
+        if status == tb.TK_UNDONE:
+            if self.approx:
+                # the onset's Jacobian no longer contracts: the linear values until the
+                # full one is installed
+                return None
             # the old Jacobian sent the state away from equilibrium, or the load moved by a
-            # fifth in one sample: undo the steps and take them again on a Jacobian built
-            # here and now (rare: it bounds the error where the worker is late)
-            self.z, self.x, self.S = z0, x0, S0
+            # fifth in one sample: the steps again on a Jacobian built here and now (rare:
+            # it bounds the error where the build is late)
             self.refresh(s)
             self.stats["rescues"] += 1
             refreshed = True
             self.steps(s, dM, w, 2, 1e-9)
-        self._last_fit = self.fit(refreshed)
+        else:
+            self.stale = status == tk.ST_STALE
+            info = self._info
+            self.slow = info[2] > SLOW_CONTRACTION * info[1] and info[2] > 1e-12
+        self._last_fit = self.fit(refreshed or installed)
         return self._last_fit
 
     def converge(self, s: RodSample, dM: FloatArray, w: FloatArray) -> RodFit:
         """Steps until the step is below 1e-10 of the unknowns' scale with S current at the
-        solution (:meth:`refine_s`): the rod model's least-squares solution."""
-        self._pending = None
-        refreshed = False
-        big = math.inf
-        for _ in range(60):
-            if self.needs_refresh(s.q):
-                self.refresh(s)
-                refreshed = True
-            self._age += 1
-            # far from the solution (a cold start): one step at a time, so that the
-            # Jacobian follows the state (a Newton path, not a chord one that can wander to
-            # another minimum); near it, chord steps in one call
-            near = big < 1e-3
-            change = self.refine_s(s, 3 if near else 1)
-            self.steps(s, dM, w, 40 if near else 1, 1e-10)
-            big = float(self._info[3])
-            if big < 1e-10 and change < 1e-5:
-                return self.fit(refreshed)
-            if near and change > 1e-2:
-                self.stale = True  # the sensitivity converges slowly on this LU: a new one
-        raise RodHypothesisError("rod hypothesis: did not converge")
+        solution (:func:`._track_build.converge`): the rod model's least-squares solution."""
+        self._b.prog[0] = tb.PH_IDLE
+        st = self._st
+        st[:] = (self.have_J and not self.approx, self.stale, self._age, 0)
+        code = tb.converge(
+            self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L, self.el_unit,
+            self.el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node, self.hold, self.LU,
+            self.piv, self.S, dM, w, s.free, self.zscale, s.q, self._q_J, self._x_J, st,
+            self.max_age, self.drift, self._torque, self._force, self._info,
+        )  # fmt: skip
+        self.have_J, self.stale, self._age = bool(st[0]), bool(st[1]), int(st[2])
+        self.approx = False
+        self.stats["refreshes"] += int(st[3])
+        if code == tb.CV_FAIL:
+            self.started = self.have_J = False
+            raise RodHypothesisError("rod hypothesis: no solution in the model's range")
+        if code != tb.CV_OK:
+            raise RodHypothesisError("rod hypothesis: did not converge")
+        return self.fit(bool(st[3] > 0))
 
 
-_EXECUTOR: ThreadPoolExecutor | None = None
+class _BuildBuffers:
+    """A Jacobian being built over ticks: the base point (z (n,), x (p,), element lengths
+    h (ne,), the sample's frames (N + 1, 4, 4), uv, b (N, 2), tau (N,), q (N, 2), the load
+    scale xs (p,)), the columns J (n, n) (then its LU, pivots piv (n,)), Rx (n, p), the
+    base residual r0 (n,), S (n, p) and the progress prog (2,)."""
 
-
-def _forget_executor() -> None:
-    global _EXECUTOR
-    _EXECUTOR = None  # a forked child has the object but not its thread: start a new one
-
-
-os.register_at_fork(after_in_child=_forget_executor)
-
-
-def _executor() -> ThreadPoolExecutor:
-    """The one worker thread that rebuilds Jacobians beside the loop (the kernel releases
-    the GIL)."""
-    global _EXECUTOR
-    if _EXECUTOR is None:
-        _EXECUTOR = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cathsense-rod")
-    return _EXECUTOR
+    def __init__(self, n: int, p: int, ne: int, N: int) -> None:
+        self.z, self.x, self.h = np.empty(n), np.empty(p), np.empty(ne)
+        self.frames, self.uv, self.b = np.empty((N + 1, 4, 4)), np.empty((N, 2)), np.empty((N, 2))
+        self.tau, self.q, self.xs = np.empty(N), np.empty((N, 2)), np.empty(p)
+        self.J, self.Rx, self.r0 = np.empty((n, n)), np.empty((n, p)), np.empty(n)
+        self.piv, self.S = np.zeros(n, dtype=np.int64), np.empty((n, p))
+        self.prog = np.zeros(2, dtype=np.int64)
 
 
 LinearFields = dict[str, Any]
@@ -373,6 +439,7 @@ class RodTracker:
         self._tick = 0
         self.failures = 0  # hypotheses that failed (fallback to linear), over the run
         self.stats = {"refreshes": 0, "rescues": 0}
+        self._by_unit = {c: self._make(c) for c in range(model.robot.n_units)}
 
     def reset(self) -> None:
         self._c = -1
@@ -391,16 +458,24 @@ class RodTracker:
         )  # fmt: skip
         return out
 
+    def _make(self, c: int) -> list[TrackedHypothesis]:
+        hyps = [TrackedHypothesis(self.model, KIND_MOMENT, c)]
+        if c >= 1 and self.solve_point:
+            hyps.append(TrackedHypothesis(self.model, KIND_FORCE, c))
+        for h in hyps:
+            h.stats = self.stats
+            if self.converge:
+                h.drift = CONVERGE_DRIFT
+        return hyps
+
     def _for_unit(self, c: int) -> list[TrackedHypothesis]:
+        """Unit c's hypotheses (made with the tracker, so that a contact's onset does not
+        pay for their meshes and buffers), not started on a change of unit."""
         if c != self._c:
             self._c = c
-            self._hyps = [TrackedHypothesis(self.model, KIND_MOMENT, c)]
-            if c >= 1 and self.solve_point:
-                self._hyps.append(TrackedHypothesis(self.model, KIND_FORCE, c))
+            self._hyps = self._by_unit[c]
             for h in self._hyps:
-                h.stats = self.stats
-                if self.converge:
-                    h.drift = CONVERGE_DRIFT
+                h.started = False
             self._retry_at = [0, 0]
         return self._hyps
 
@@ -442,15 +517,8 @@ class RodTracker:
             h.start(x0, s)
             if self.converge:
                 return h.converge(s, dM, w)
-            if self.background:
-                # contact onset: the first Jacobian in the worker, the linear values meanwhile
-                h.refresh_async(s)
-                return ONSET
-            # contact onset: a few chord steps on a fresh Jacobian, then track
-            h.refresh(s)
-            h.steps(s, dM, w, 4, 1e-9)
-            h._last_fit = h.fit(True)
-            return h._last_fit
+            fit = h.first_steps(s, dM, w, self.background)
+            return ONSET if fit is None else fit
         except (RodHypothesisError, np.linalg.LinAlgError):
             h.started = False
             self._retry_at[k] = self._tick + self.retry_after

@@ -1,0 +1,345 @@
+"""Numba kernels that build and use a tracked hypothesis' Jacobian without a worker.
+
+:mod:`._track_kernels` takes the steps; here:
+
+- :func:`build_slice`: the forward-difference Jacobian of :func:`._track_kernels.refresh`,
+  its LU and S = −J⁻¹ ∂R/∂x, in bounded slices (a budget of residual evaluations per
+  call), at a base point copied when the build starts (:func:`build_start`), so that a
+  rebuild is spread over ticks instead of running beside them;
+- :func:`onset_factor`: at a contact's onset, the Jacobian of the residual at zero load
+  (exact there, and sparse: the bending and twist stiffnesses, the cables' moments and
+  the held curvature), factorised at once, so that the first tick already steps on the
+  rod model while the full Jacobian is built;
+- :func:`converge`: the offline loop (steps until the rod model's least-squares solution,
+  Jacobians rebuilt as the load drifts), in one call.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from cathsense.estimation import _track_kernels as tk
+
+# one residual evaluation costs about as much as this many multiply-adds of the LU
+LU_UNIT = 10000.0
+
+# build progress, prog[0]: the phase; prog[1]: the next column or pivot
+PH_IDLE = 0
+PH_R0 = 1
+PH_COLUMNS = 2
+PH_LU = 3
+PH_S = 4
+PH_DONE = 5
+
+# converge's result codes
+CV_OK = 0
+CV_FAIL = 1
+CV_SLOW = 2
+
+# converge's state, st: [have_J, stale, age, Jacobians built]
+ST_HAVE, ST_STALE, ST_AGE, ST_BUILT = 0, 1, 2, 3
+
+
+@njit(cache=True, nogil=True)
+def build_start(z, x, el_h, frames, uv, b, tau, bz, bx, bh, bframes, buv, bb, btau, prog):  # type: ignore[no-untyped-def]
+    """Copy the state (z (n,), x (p,), el_h (ne,)) and the sample (frames (N+1, 4, 4), uv,
+    b (N, 2), tau (N,)) as the build's base point; the build starts."""
+    bz[:] = z
+    bx[:] = x
+    bh[:] = el_h
+    bframes[:] = frames
+    buv[:] = uv
+    bb[:] = b
+    btau[:] = tau
+    prog[0] = PH_R0
+    prog[1] = 0
+
+
+@njit(cache=True, nogil=True)
+def build_slice(  # type: ignore[no-untyped-def]
+    bz, bx, kind, c, n_el, bframes, buv, L, el_unit, bh, unit_first, K, btau, bb, ld_node, hold,
+    zscale, bxs, J, Rx, r0, piv, S, prog, budget,
+):  # fmt: skip
+    """Advance the build at the base point (bz, bx, …) by about ``budget`` residual
+    evaluations (an LU pivot step of order m counts m²/LU_UNIT): the columns of J (n, n)
+    and Rx (n, p) by forward differences (steps 1e-7 of zscale, bxs), J's LU in place with
+    pivots piv (n,), then S (n, p). prog (2,) int64 holds the progress.
+
+    Returns 1 when the build is complete, 0 while it goes on, −1 where J is not finite or
+    singular (the build is then idle).
+    """
+    n, p = bz.size, bx.size
+    ne = bh.size
+    F = np.empty((1, 3))
+    Nm = np.empty((1, 3))
+    Rn = np.empty((ne + 1, 3, 3))
+    pn = np.empty((ne + 1, 3))
+    rp = np.empty(n)
+    args = (bframes, buv, L, el_unit, bh, unit_first, K, btau, bb, ld_node, hold)
+    used = 0.0
+    while used < budget:
+        ph = prog[0]
+        if ph == PH_R0:
+            tk.hyp_residual(bz, bx, kind, c, n_el, *args, F, Nm, Rn, pn, r0)
+            prog[0], prog[1] = PH_COLUMNS, 0
+            used += 1.0
+        elif ph == PH_COLUMNS:
+            k = prog[1]
+            if k < n:
+                h = 1e-7 * zscale[k]
+                old = bz[k]
+                bz[k] = old + h
+                tk.hyp_residual(bz, bx, kind, c, n_el, *args, F, Nm, Rn, pn, rp)
+                bz[k] = old
+                for a in range(n):
+                    J[a, k] = (rp[a] - r0[a]) / h
+            else:
+                j = k - n
+                h = 1e-7 * bxs[j]
+                old = bx[j]
+                if kind == tk.KIND_FORCE and j == 2 and old + h > 1.0:
+                    h = -h
+                bx[j] = old + h
+                tk.hyp_residual(bz, bx, kind, c, n_el, *args, F, Nm, Rn, pn, rp)
+                bx[j] = old
+                for a in range(n):
+                    Rx[a, j] = (rp[a] - r0[a]) / h
+            used += 1.0
+            prog[1] = k + 1
+            if k + 1 == n + p:
+                if not (np.all(np.isfinite(J)) and np.all(np.isfinite(Rx))):
+                    prog[0] = PH_IDLE
+                    return -1
+                prog[0], prog[1] = PH_LU, 0
+        elif ph == PH_LU:
+            k = prog[1]
+            if not tk.lu_step(J, piv, k):
+                prog[0] = PH_IDLE
+                return -1
+            used += (n - k) * (n - k) / LU_UNIT
+            prog[1] = k + 1
+            if k + 1 == n:
+                prog[0] = PH_S
+        elif ph == PH_S:
+            col = np.empty(n)
+            for j in range(p):
+                for a in range(n):
+                    col[a] = -Rx[a, j]
+                tk.lu_solve(J, piv, col)
+                for a in range(n):
+                    S[a, j] = col[a]
+            prog[0] = PH_DONE
+            if not np.all(np.isfinite(S)):
+                prog[0] = PH_IDLE
+                return -1
+            return 1
+        else:
+            return 1 if ph == PH_DONE else 0
+    return 0
+
+
+@njit(cache=True, nogil=True)
+def onset_factor(  # type: ignore[no-untyped-def]
+    z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold,
+    xscale, LU, piv, S,
+):  # fmt: skip
+    """The residual's Jacobian ∂R/∂z at zero load (exact there, whatever z: the loads'
+    moment is what depends on the shape), its LU into LU (n, n), piv (n,), and
+    S = −J⁻¹ ∂R/∂x (n, p) with ∂R/∂x by forward differences at (z, x). Cables held
+    (hold 0) only. Returns False where singular or not finite."""
+    n, p = z.size, x.size
+    ne = el_h.size
+    N = L.size
+    off = 3 * ne
+    for a in range(n):
+        for k in range(n):
+            LU[a, k] = 0.0
+    for e in range(ne):
+        i = el_unit[e]
+        LU[3 * e, 3 * e] = K[i, 0]
+        LU[3 * e + 1, 3 * e + 1] = K[i, 1]
+        LU[3 * e + 2, 3 * e + 2] = K[i, 2] + tau[i]
+        LU[3 * e, off + 2 * i] = -1.0
+        LU[3 * e + 1, off + 2 * i + 1] = -1.0
+    for i in range(N):
+        e0, e1 = unit_first[i], unit_first[i + 1]
+        Li = 0.0
+        for e in range(e0, e1):
+            Li += el_h[e]
+        sc = K[i, 0] / Li
+        for e in range(e0, e1):
+            LU[off + 2 * i, 3 * e] = el_h[e] * sc
+            LU[off + 2 * i + 1, 3 * e + 1] = el_h[e] * sc
+    if not tk.lu_factor(LU, piv):
+        return False
+    F = np.empty((1, 3))
+    Nm = np.empty((1, 3))
+    Rn = np.empty((ne + 1, 3, 3))
+    pn = np.empty((ne + 1, 3))
+    r0 = np.empty(n)
+    rp = np.empty(n)
+    args = (frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold)
+    tk.hyp_residual(z, x, kind, c, n_el, *args, F, Nm, Rn, pn, r0)
+    for j in range(p):
+        h = 1e-7 * xscale[j]
+        old = x[j]
+        if kind == tk.KIND_FORCE and j == 2 and old + h > 1.0:
+            h = -h
+        x[j] = old + h
+        tk.hyp_residual(z, x, kind, c, n_el, *args, F, Nm, Rn, pn, rp)
+        x[j] = old
+        for a in range(n):
+            rp[a] = -(rp[a] - r0[a]) / h
+        tk.lu_solve(LU, piv, rp)
+        for a in range(n):
+            S[a, j] = rp[a]
+    if kind == tk.KIND_FORCE:
+        tk._set_h(kind, c, n_el, L, x[2], el_h)
+    return bool(np.all(np.isfinite(S)))
+
+
+@njit(cache=True)
+def xscale_of(kind, x, out):  # type: ignore[no-untyped-def]
+    """The load parameters' scale (p,): |force| or |moment| (floored), and 1 for σ."""
+    if kind == tk.KIND_MOMENT:
+        s = max(math.hypot(x[0], x[1]), 1e-5)
+        out[0] = s
+        out[1] = s
+    else:
+        s = max(math.hypot(x[0], x[1]), 1e-3)
+        out[0] = s
+        out[1] = s
+        out[2] = 1.0
+
+
+@njit(cache=True, nogil=True)
+def converge(  # type: ignore[no-untyped-def]
+    z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold,
+    LU, piv, S, dM, w, free, zscale, q, q_J, x_J, st, max_age, drift, torque, force, info,
+):  # fmt: skip
+    """Steps until the step is below 1e-10 of the unknowns' scale with S current at the
+    solution (to 1e-5): the rod model's least-squares solution. The Jacobian (LU, piv, S)
+    is rebuilt where it is missing, stale, ``max_age`` steps old, or built 30 mrad of q
+    (q_J (N, 2)) or ``drift`` of the load (x_J (p,)) away; st (4,) int64 is
+    [have_J, stale, age, Jacobians built]. Far from the solution (a cold start) one step at
+    a time, so that the Jacobian follows the state; near it, chord steps.
+
+    Returns CV_OK, CV_FAIL (no solution in the model's range, or a Jacobian that is not
+    finite) or CV_SLOW (not converged in 60 rounds); torque, force, info as
+    :func:`._track_kernels.track`.
+    """
+    p = x.size
+    xs = np.empty(p)
+    big = math.inf
+    for _ in range(60):
+        xscale_of(kind, x, xs)
+        refresh = st[ST_HAVE] == 0 or st[ST_STALE] != 0 or st[ST_AGE] >= max_age
+        if not refresh:
+            for i in range(q.shape[0]):
+                for a in range(2):
+                    refresh |= abs(q[i, a] - q_J[i, a]) > 0.03
+            for j in range(p):
+                refresh |= abs(x[j] - x_J[j]) / xs[j] > drift
+        if refresh:
+            ok = tk.refresh(
+                z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b,
+                ld_node, hold, zscale, xs, LU, piv, S,
+            )  # fmt: skip
+            if not ok:
+                st[ST_HAVE] = 0
+                return CV_FAIL
+            st[ST_HAVE], st[ST_STALE], st[ST_AGE] = 1, 0, 0
+            st[ST_BUILT] += 1
+            q_J[:] = q
+            x_J[:] = x
+        st[ST_AGE] += 1
+        near = big < 1e-3
+        change = tk.refine_sensitivity(
+            z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node,
+            hold, LU, piv, S, xs, 3 if near else 1,
+        )  # fmt: skip
+        if not math.isfinite(change):
+            return CV_FAIL
+        status = tk.track(
+            z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node,
+            hold, LU, piv, S, dM, w, free, zscale, xs, 40 if near else 1, 1e-10, torque,
+            force, info,
+        )  # fmt: skip
+        if status == tk.ST_FAIL:
+            st[ST_HAVE] = 0
+            return CV_FAIL
+        st[ST_STALE] = 1 if status == tk.ST_STALE else 0
+        big = info[3]
+        if big < 1e-10 and change < 1e-5:
+            return CV_OK
+        if near and change > 1e-2:
+            st[ST_STALE] = 1  # the sensitivity converges slowly on this LU: a new one
+    return CV_SLOW
+
+
+# tick's result beside _track_kernels' ST_OK, ST_STALE, ST_FAIL: the step was undone
+TK_UNDONE = 3
+
+
+@njit(cache=True, nogil=True)
+def tick(  # type: ignore[no-untyped-def]
+    z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold,
+    LU, piv, S, dM, w, free, zscale, refine, undo_jump, torque, force, info,
+):  # fmt: skip
+    """The loop's step of one hypothesis, in place: S brought to the state (one pass of
+    :func:`._track_kernels.refine_sensitivity`) if ``refine``, then one step
+    (:func:`._track_kernels.track`, which writes torque, force, info). The state and S
+    are restored where the step more than doubled |R|, or (with ``undo_jump``) moved the
+    load by a fifth of its scale.
+
+    Returns ST_OK, ST_STALE (the step contracted |R| by less than 4×), ST_FAIL (not
+    finite, or outside the model's range) or TK_UNDONE.
+    """
+    p = x.size
+    xs = np.empty(p)
+    xscale_of(kind, x, xs)
+    z0 = z.copy()
+    x0 = x.copy()
+    S0 = S.copy()
+    if refine:
+        change = tk.refine_sensitivity(
+            z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b,
+            ld_node, hold, LU, piv, S, xs, 1,
+        )  # fmt: skip
+        if not math.isfinite(change):
+            return tk.ST_FAIL
+    status = tk.track(
+        z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node,
+        hold, LU, piv, S, dM, w, free, zscale, xs, 1, 1e-9, torque, force, info,
+    )  # fmt: skip
+    if status == tk.ST_FAIL:
+        return status
+    undo = info[2] > 2.0 * info[7] + 1e-9
+    if undo_jump:
+        for j in range(p):
+            undo |= abs(x[j] - x0[j]) / xs[j] > 0.2
+    if undo:
+        z[:] = z0
+        x[:] = x0
+        S[:] = S0
+        if kind == tk.KIND_FORCE:
+            tk._set_h(kind, c, n_el, L, x[2], el_h)
+        return TK_UNDONE
+    return status
+
+
+@njit(cache=True)
+def moved(q, q_J, x, x_J, kind, drift):  # type: ignore[no-untyped-def]
+    """q (N, 2) 30 mrad from q_J, or the load x (p,) ``drift`` of its scale from x_J."""
+    far = False
+    for i in range(q.shape[0]):
+        for a in range(2):
+            far |= abs(q[i, a] - q_J[i, a]) > 0.03
+    xs = np.empty(x.size)
+    xscale_of(kind, x, xs)
+    for j in range(x.size):
+        far |= abs(x[j] - x_J[j]) / xs[j] > drift
+    return far
