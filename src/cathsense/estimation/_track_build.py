@@ -218,14 +218,16 @@ def xscale_of(kind, x, out):  # type: ignore[no-untyped-def]
 @njit(cache=True, nogil=True)
 def converge(  # type: ignore[no-untyped-def]
     z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold,
-    LU, piv, S, dM, w, free, zscale, q, q_J, x_J, st, max_age, drift, torque, force, info,
+    LU, piv, S, dM, w, free, zscale, q, q_J, x_J, st, max_age, drift, warm, torque, force,
+    info,
 ):  # fmt: skip
     """Steps until the step is below 1e-10 of the unknowns' scale with S current at the
     solution (to 1e-5): the rod model's least-squares solution. The Jacobian (LU, piv, S)
     is rebuilt where it is missing, stale, ``max_age`` steps old, or built 30 mrad of q
     (q_J (N, 2)) or ``drift`` of the load (x_J (p,)) away; st (4,) int64 is
     [have_J, stale, age, Jacobians built]. Far from the solution (a cold start) one step at
-    a time, so that the Jacobian follows the state; near it, chord steps.
+    a time, so that the Jacobian follows the state; near it (or ``warm``: from the last
+    sample's solution), chord steps.
 
     Returns CV_OK, CV_FAIL (no solution in the model's range, or a Jacobian that is not
     finite) or CV_SLOW (not converged in 60 rounds); torque, force, info as
@@ -233,7 +235,7 @@ def converge(  # type: ignore[no-untyped-def]
     """
     p = x.size
     xs = np.empty(p)
-    big = math.inf
+    big = 0.0 if warm else math.inf
     for _ in range(60):
         xscale_of(kind, x, xs)
         refresh = st[ST_HAVE] == 0 or st[ST_STALE] != 0 or st[ST_AGE] >= max_age
@@ -259,7 +261,7 @@ def converge(  # type: ignore[no-untyped-def]
         near = big < 1e-3
         change = tk.refine_sensitivity(
             z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node,
-            hold, LU, piv, S, xs, 3 if near else 1,
+            hold, LU, piv, S, xs, 3 if near else 1, 1e-5,
         )  # fmt: skip
         if not math.isfinite(change):
             return CV_FAIL
@@ -307,7 +309,7 @@ def tick(  # type: ignore[no-untyped-def]
     if refine:
         change = tk.refine_sensitivity(
             z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b,
-            ld_node, hold, LU, piv, S, xs, 1,
+            ld_node, hold, LU, piv, S, xs, 1, 0.0,
         )  # fmt: skip
         if not math.isfinite(change):
             return tk.ST_FAIL

@@ -75,24 +75,25 @@ def lu_factor(A, piv):  # type: ignore[no-untyped-def]
     return k == A.shape[0]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"reassoc", "contract"})
 def lu_solve(LU, piv, x):  # type: ignore[no-untyped-def]
-    """Solve A·y = x in place, with LU, piv from :func:`lu_factor`."""
+    """Solve A·y = x in place, with LU, piv from :func:`lu_factor` (the dot products
+    reassociated, so that they vectorise: 1.3× here at n ≈ 100)."""
     n = LU.shape[0]
     for k in range(n):
         pk = piv[k]
         if pk != k:
             x[k], x[pk] = x[pk], x[k]
     for i in range(n):
-        acc = x[i]
+        acc = 0.0
         for j in range(i):
-            acc -= LU[i, j] * x[j]
-        x[i] = acc
+            acc += LU[i, j] * x[j]
+        x[i] -= acc
     for i in range(n - 1, -1, -1):
-        acc = x[i]
+        acc = 0.0
         for j in range(i + 1, n):
-            acc -= LU[i, j] * x[j]
-        x[i] = acc / LU[i, i]
+            acc += LU[i, j] * x[j]
+        x[i] = (x[i] - acc) / LU[i, i]
 
 
 @njit(cache=True)
@@ -414,13 +415,14 @@ def sample_inputs(uv, T, L, r, K, frames, b, tau, free):  # type: ignore[no-unty
 @njit(cache=True)
 def refine_sensitivity(  # type: ignore[no-untyped-def]
     z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold,
-    LU, piv, S, xscale, n_iter,
+    LU, piv, S, xscale, n_iter, tol,
 ):  # fmt: skip
     """Bring S = ∂z/∂x to the current (z, x) without a new Jacobian: S is exact where R does
     not change along (S_j, e_j); the change per unit step, d_j (a directional difference,
     one residual each), is removed by a chord step S_j ← S_j − J⁻¹ d_j on the cached LU.
 
-    ``n_iter`` passes; returns the last pass's largest relative change of a column. With S
+    Up to ``n_iter`` passes, ending after one whose change is below ``tol``; returns the
+    last pass's largest relative change of a column. With S
     current, a chord step's fixed point is the exact least-squares solution, whatever the
     age of the LU (which then only sets the rate of convergence).
     """
@@ -459,6 +461,8 @@ def refine_sensitivity(  # type: ignore[no-untyped-def]
                 num += d[a] * d[a]
                 den += S[a, j] * S[a, j]
             change = max(change, math.sqrt(num / max(den, 1e-300)))
+        if change < tol:
+            break
     if kind == KIND_FORCE:
         _set_h(kind, c, n_el, L, x[2], el_h)
     return change

@@ -263,7 +263,7 @@ class TrackedHypothesis:
         change = tk.refine_sensitivity(
             self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L, self.el_unit,
             self.el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node, self.hold, self.LU,
-            self.piv, self.S, self._xscale(), n_iter,
+            self.piv, self.S, self._xscale(), n_iter, 0.0,
         )  # fmt: skip
         if not math.isfinite(change):
             raise RodHypothesisError("rod hypothesis: non-finite sensitivity")
@@ -375,7 +375,8 @@ class TrackedHypothesis:
             self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L, self.el_unit,
             self.el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node, self.hold, self.LU,
             self.piv, self.S, dM, w, s.free, self.zscale, s.q, self._q_J, self._x_J, st,
-            self.max_age, self.drift, self._torque, self._force, self._info,
+            self.max_age, self.drift, self._last_fit is not None, self._torque, self._force,
+            self._info,
         )  # fmt: skip
         self.have_J, self.stale, self._age = bool(st[0]), bool(st[1]), int(st[2])
         self.approx = False
@@ -385,7 +386,8 @@ class TrackedHypothesis:
             raise RodHypothesisError("rod hypothesis: no solution in the model's range")
         if code != tb.CV_OK:
             raise RodHypothesisError("rod hypothesis: did not converge")
-        return self.fit(bool(st[3] > 0))
+        self._last_fit = self.fit(bool(st[3] > 0))
+        return self._last_fit
 
 
 class _BuildBuffers:
