@@ -11,8 +11,9 @@ the Cosserat reference simulator with the cable lengths held (``solve_cables_hel
 
 Reported, in one run:
 - ``ContactEstimator.update`` per tick, tracked rod model (the default) and the linear
-  path (``model="linear"``), median and p99, in contact and without: targets ≤ 150 µs /
-  ≤ 600 µs in contact, ≤ 25 µs without;
+  path (``model="linear"``), median and p99 of the wall time and of this thread's CPU
+  time (``time.thread_time_ns``), in contact and without: targets ≤ 150 µs / ≤ 600 µs in
+  contact, ≤ 25 µs without; the load average at the start and the end;
 - offline: samples/s of ``estimate_batch`` with full convergence (``converge=True``):
   target ≥ 2000 per core;
 - tracking accuracy: every tick's live estimate (the article's torque, and for the
@@ -28,6 +29,7 @@ solves dominate).
 from __future__ import annotations
 
 import math
+import os
 import time
 from typing import Any
 
@@ -120,44 +122,47 @@ def _estimator(
 
 def _run_timed(
     est: ContactEstimator, seq: dict[str, Any]
-) -> tuple[list[ContactEstimate], FloatArray, float]:
-    """Estimates, wall time (s) of every update, and the mean CPU time (s) per update
-    (this thread's; read once per pass, the clock itself costs tens of µs here). Paced at
-    1 kHz as the loop runs it: the rest of each millisecond is the worker thread's."""
-    out, ts = [], np.empty(len(seq["f"]))
-    c0 = time.thread_time()
+) -> tuple[list[ContactEstimate], FloatArray, FloatArray]:
+    """Estimates, and the wall time and this thread's CPU time (s) of every update
+    (``time.thread_time_ns``: what the tick computed, without the time the machine gave
+    to other jobs). Paced at 1 kHz as the loop runs it."""
+    out, ts, cs = [], np.empty(len(seq["f"])), np.empty(len(seq["f"]))
     start = time.perf_counter()
     for k in range(ts.size):
+        c0 = time.thread_time_ns()
         t0 = time.perf_counter()
         out.append(est.update(seq["q"][k], seq["T"][k], k * 1e-3))
         ts[k] = time.perf_counter() - t0
+        cs[k] = (time.thread_time_ns() - c0) * 1e-9
         rest = start + (k + 1) * 1e-3 - time.perf_counter()
         if rest > 0:
             time.sleep(rest)
-    return out, ts, (time.thread_time() - c0) / ts.size
+    return out, ts, cs
 
 
 def main() -> None:
     robot = load_robot("article-3unit")
     print("rod-model estimator, tracked (article-3unit, contact on unit 3)")
+    print("  load average at the start: {:.1f} {:.1f} {:.1f}".format(*os.getloadavg()))
     t0 = time.perf_counter()
     seqs = [_sequence(robot, kind) for kind in ("moment", "point")]
     print(f"  reference samples: {time.perf_counter() - t0:.0f} s")
     print("  timing: free-space model baseline (the loop's); accuracy: calibrated baseline")
+    kinds = ("contact", "free", "contact-cpu", "free-cpu")
     timing: dict[str, dict[str, list[float]]] = {
-        m: {"contact": [], "free": []} for m in ("rod", "linear")
+        m: {w: [] for w in kinds} for m in ("rod", "linear")
     }
-    cpu_mean: dict[str, list[float]] = {"rod": [], "linear": []}
     for seq in seqs:
         # warm up the compiled kernels on this sequence, then three timed passes
         _run_timed(_estimator(robot, seq, calibrated=False), seq)
         for _ in range(3):
             for m in ("rod", "linear"):
                 est = _estimator(robot, seq, calibrated=False, model=m)
-                ests, ts, cpu = _run_timed(est, seq)
-                cpu_mean[m].append(cpu)
-                for e, t in zip(ests, ts, strict=True):
-                    timing[m]["contact" if e.contact_unit else "free"].append(float(t))
+                ests, ts, cs = _run_timed(est, seq)
+                for e, t, c in zip(ests, ts, cs, strict=True):
+                    where = "contact" if e.contact_unit else "free"
+                    timing[m][where].append(float(t))
+                    timing[m][where + "-cpu"].append(float(c))
         # accuracy: the live (tracked) estimate against full convergence, same samples
         live_est = _estimator(robot, seq)
         live, _, _ = _run_timed(live_est, seq)
@@ -203,21 +208,18 @@ def main() -> None:
             f"{refreshes} ({rescues} in a tick besides the onset); converged vs the "
             f"reference (load > 25 %): max {worst_ref:.2f} %"
         )
-    for where in ("contact", "free"):
+    for where in kinds:
         rod = np.array(timing["rod"][where]) * 1e6
         lin = np.array(timing["linear"][where]) * 1e6
+        clock = "CPU" if where.endswith("cpu") else "wall"
         print(
-            f"  update, {where:7s} (wall): rod tracked median {np.median(rod):6.1f} µs, p99 "
-            f"{np.percentile(rod, 99):7.1f} µs, max {rod.max():8.1f} µs | linear median "
-            f"{np.median(lin):6.1f} µs, p99 {np.percentile(lin, 99):6.1f} µs | ratio of "
-            f"medians {np.median(rod) / np.median(lin):4.1f} ({rod.size} ticks)"
+            f"  update, {where.split('-')[0]:7s} ({clock:4s}): rod tracked median "
+            f"{np.median(rod):6.1f} µs, p99 {np.percentile(rod, 99):7.1f} µs, max "
+            f"{rod.max():8.1f} µs | linear median {np.median(lin):6.1f} µs, p99 "
+            f"{np.percentile(lin, 99):6.1f} µs | ratio of medians "
+            f"{np.median(rod) / np.median(lin):4.2f}, of p99 "
+            f"{np.percentile(rod, 99) / np.percentile(lin, 99):4.2f} ({rod.size} ticks)"
         )
-    rod_c, lin_c = 1e6 * np.mean(cpu_mean["rod"]), 1e6 * np.mean(cpu_mean["linear"])
-    print(
-        f"  update, CPU time per tick over the sequences (contact and free): rod "
-        f"{rod_c:6.1f} µs, linear {lin_c:6.1f} µs (the rod's Jacobian worker thread not "
-        "included)"
-    )
     for seq in seqs:
         est = _estimator(robot, seq, converge=True, calibrated=False)
         n = len(seq["f"])
@@ -226,6 +228,8 @@ def main() -> None:
         dt, dc = time.perf_counter() - t0, time.process_time() - c0
         n_c = int((res.contact_unit > 0).sum())
         lin = _estimator(robot, seq, model="linear", calibrated=False)
+        warm = _estimator(robot, seq, model="linear", calibrated=False)
+        estimate_batch(warm, np.arange(n) * 1e-3, seq["q"], seq["T"])  # compiled once
         c_lin = time.process_time()
         estimate_batch(lin, np.arange(n) * 1e-3, seq["q"], seq["T"])
         dc_lin = time.process_time() - c_lin
@@ -234,6 +238,7 @@ def main() -> None:
             f"{n / dc:6.0f} samples per CPU-second ({n_c / dc:6.0f} in contact; wall "
             f"{n / dt:6.0f}/s); linear {n / dc_lin:6.0f} per CPU-second"
         )
+    print("  load average at the end: {:.1f} {:.1f} {:.1f}".format(*os.getloadavg()))
 
 
 if __name__ == "__main__":

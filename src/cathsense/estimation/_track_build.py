@@ -2,10 +2,11 @@
 
 :mod:`._track_kernels` takes the steps; here:
 
-- :func:`build_slice`: the forward-difference Jacobian of :func:`._track_kernels.refresh`,
-  its LU and S = −J⁻¹ ∂R/∂x, in bounded slices (a budget of residual evaluations per
+- :func:`build_slice`: the forward-difference Jacobian ∂R/∂z and ∂R/∂x (:func:`fd_column`),
+  J's LU and S = −J⁻¹ ∂R/∂x, in bounded slices (a budget of residual evaluations per
   call), at a base point copied when the build starts (:func:`build_start`), so that a
-  rebuild is spread over ticks instead of running beside them;
+  rebuild is spread over ticks instead of running beside them (:func:`refresh`: all at
+  once);
 - :func:`onset_factor`: at a contact's onset, the Jacobian of the residual at zero load
   (exact there, and sparse: the bending and twist stiffnesses, the cables' moments and
   the held curvature), factorised at once, so that the first tick already steps on the
@@ -41,6 +42,31 @@ CV_SLOW = 2
 
 # converge's state, st: [have_J, stale, age, Jacobians built]
 ST_HAVE, ST_STALE, ST_AGE, ST_BUILT = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def fd_column(z, x, k, kind, c, n_el, args, zscale, xscale, r0, F, Nm, Rn, pn, rp):  # type: ignore[no-untyped-def]
+    """Column k of [∂R/∂z, ∂R/∂x] at (z, x) by a forward difference (step 1e-7 of zscale,
+    or for k ≥ n of xscale; σ's backward where it would pass 1) into rp (n,); r0 (n,) the
+    residual there, args the sample's (frames, uv, L, el_unit, el_h, unit_first, K, tau, b,
+    ld_node, hold). z and x are restored."""
+    n = z.size
+    if k < n:
+        v, j, h = z, k, 1e-7 * zscale[k]
+    else:
+        v, j, h = x, k - n, 1e-7 * xscale[k - n]
+        if kind == tk.KIND_FORCE and j == 2 and x[2] + h > 1.0:
+            h = -h
+    frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold = args
+    old = v[j]
+    v[j] = old + h
+    tk.hyp_residual(
+        z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node,
+        hold, F, Nm, Rn, pn, rp,
+    )  # fmt: skip
+    v[j] = old
+    for a in range(n):
+        rp[a] = (rp[a] - r0[a]) / h
 
 
 @njit(cache=True, nogil=True)
@@ -88,28 +114,16 @@ def build_slice(  # type: ignore[no-untyped-def]
             used += 1.0
         elif ph == PH_COLUMNS:
             k = prog[1]
+            fd_column(bz, bx, k, kind, c, n_el, args, zscale, bxs, r0, F, Nm, Rn, pn, rp)
             if k < n:
-                h = 1e-7 * zscale[k]
-                old = bz[k]
-                bz[k] = old + h
-                tk.hyp_residual(bz, bx, kind, c, n_el, *args, F, Nm, Rn, pn, rp)
-                bz[k] = old
-                for a in range(n):
-                    J[a, k] = (rp[a] - r0[a]) / h
+                J[:, k] = rp
             else:
-                j = k - n
-                h = 1e-7 * bxs[j]
-                old = bx[j]
-                if kind == tk.KIND_FORCE and j == 2 and old + h > 1.0:
-                    h = -h
-                bx[j] = old + h
-                tk.hyp_residual(bz, bx, kind, c, n_el, *args, F, Nm, Rn, pn, rp)
-                bx[j] = old
-                for a in range(n):
-                    Rx[a, j] = (rp[a] - r0[a]) / h
+                Rx[:, k - n] = rp
             used += 1.0
             prog[1] = k + 1
             if k + 1 == n + p:
+                if kind == tk.KIND_FORCE:
+                    tk._set_h(kind, c, n_el, L, bx[2], bh)
                 if not (np.all(np.isfinite(J)) and np.all(np.isfinite(Rx))):
                     prog[0] = PH_IDLE
                     return -1
@@ -139,6 +153,26 @@ def build_slice(  # type: ignore[no-untyped-def]
         else:
             return 1 if ph == PH_DONE else 0
     return 0
+
+
+@njit(cache=True, nogil=True)
+def refresh(  # type: ignore[no-untyped-def]
+    z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold,
+    zscale, xscale, LU, piv, S,
+):  # fmt: skip
+    """Forward-difference ∂R/∂z and ∂R/∂x at (z, x): J's LU (n, n) and pivots (n,), and
+    S = −J⁻¹ ∂R/∂x (n, p), at once (:func:`build_slice` without a budget).
+
+    Returns False where the Jacobian is not finite or singular (the caller falls back).
+    """
+    prog = np.array([PH_R0, 0], dtype=np.int64)
+    Rx = np.empty((z.size, x.size))
+    r0 = np.empty(z.size)
+    done = build_slice(
+        z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node,
+        hold, zscale, xscale, LU, Rx, r0, piv, S, prog, math.inf,
+    )  # fmt: skip
+    return done == 1
 
 
 @njit(cache=True, nogil=True)
@@ -184,15 +218,9 @@ def onset_factor(  # type: ignore[no-untyped-def]
     args = (frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold)
     tk.hyp_residual(z, x, kind, c, n_el, *args, F, Nm, Rn, pn, r0)
     for j in range(p):
-        h = 1e-7 * xscale[j]
-        old = x[j]
-        if kind == tk.KIND_FORCE and j == 2 and old + h > 1.0:
-            h = -h
-        x[j] = old + h
-        tk.hyp_residual(z, x, kind, c, n_el, *args, F, Nm, Rn, pn, rp)
-        x[j] = old
+        fd_column(z, x, n + j, kind, c, n_el, args, xscale, xscale, r0, F, Nm, Rn, pn, rp)
         for a in range(n):
-            rp[a] = -(rp[a] - r0[a]) / h
+            rp[a] = -rp[a]
         tk.lu_solve(LU, piv, rp)
         for a in range(n):
             S[a, j] = rp[a]
@@ -238,15 +266,15 @@ def converge(  # type: ignore[no-untyped-def]
     big = 0.0 if warm else math.inf
     for _ in range(60):
         xscale_of(kind, x, xs)
-        refresh = st[ST_HAVE] == 0 or st[ST_STALE] != 0 or st[ST_AGE] >= max_age
-        if not refresh:
+        rebuild = st[ST_HAVE] == 0 or st[ST_STALE] != 0 or st[ST_AGE] >= max_age
+        if not rebuild:
             for i in range(q.shape[0]):
                 for a in range(2):
-                    refresh |= abs(q[i, a] - q_J[i, a]) > 0.03
+                    rebuild |= abs(q[i, a] - q_J[i, a]) > 0.03
             for j in range(p):
-                refresh |= abs(x[j] - x_J[j]) / xs[j] > drift
-        if refresh:
-            ok = tk.refresh(
+                rebuild |= abs(x[j] - x_J[j]) / xs[j] > drift
+        if rebuild:
+            ok = refresh(
                 z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b,
                 ld_node, hold, zscale, xs, LU, piv, S,
             )  # fmt: skip

@@ -154,62 +154,6 @@ def hyp_residual(  # type: ignore[no-untyped-def]
     rk.residual(z, el_unit, el_h, unit_first, K, tau, b, ld_node, F, Nm, hold, Rn, pn, out)
 
 
-@njit(cache=True, nogil=True)
-def refresh(  # type: ignore[no-untyped-def]
-    z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold,
-    zscale, xscale, LU, piv, S,
-):  # fmt: skip
-    """Forward-difference ∂R/∂z and ∂R/∂x at (z, x): J's LU (n, n) and pivots (n,), and
-    S = −J⁻¹ ∂R/∂x (n, p).
-
-    Returns False where the Jacobian is not finite (the caller falls back).
-    """
-    n, p = z.size, x.size
-    ne = el_h.size
-    F = np.empty((1, 3))
-    Nm = np.empty((1, 3))
-    Rn = np.empty((ne + 1, 3, 3))
-    pn = np.empty((ne + 1, 3))
-    r0 = np.empty(n)
-    rp = np.empty(n)
-    J = LU
-    Rx = np.empty((n, p))
-    args = (frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold)
-    hyp_residual(z, x, kind, c, n_el, *args, F, Nm, Rn, pn, r0)
-    for k in range(n):
-        h = 1e-7 * zscale[k]
-        old = z[k]
-        z[k] = old + h
-        hyp_residual(z, x, kind, c, n_el, *args, F, Nm, Rn, pn, rp)
-        z[k] = old
-        for a in range(n):
-            J[a, k] = (rp[a] - r0[a]) / h
-    for k in range(p):
-        h = 1e-7 * xscale[k]
-        old = x[k]
-        if kind == KIND_FORCE and k == 2 and old + h > 1.0:
-            h = -h
-        x[k] = old + h
-        hyp_residual(z, x, kind, c, n_el, *args, F, Nm, Rn, pn, rp)
-        x[k] = old
-        for a in range(n):
-            Rx[a, k] = (rp[a] - r0[a]) / h
-    if kind == KIND_FORCE:
-        _set_h(kind, c, n_el, L, x[2], el_h)
-    if not np.all(np.isfinite(J)) or not np.all(np.isfinite(Rx)):
-        return False
-    if not lu_factor(LU, piv):
-        return False
-    col = np.empty(n)
-    for k in range(p):
-        for a in range(n):
-            col[a] = -Rx[a, k]
-        lu_solve(LU, piv, col)
-        for a in range(n):
-            S[a, k] = col[a]
-    return bool(np.all(np.isfinite(S)))
-
-
 @njit(cache=True)
 def _inv_small(A):  # type: ignore[no-untyped-def]
     """Inverse of a symmetric positive 2×2 or 3×3 matrix (adjugate over determinant)."""

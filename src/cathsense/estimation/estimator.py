@@ -131,7 +131,7 @@ class ContactEstimate:
     # sample's torque is uncertain; its noise was inflated by the stick interval
     friction_uncertain: bool = False
     # which model's values these are: "rod", "rod-onset-linear" (a contact's first
-    # samples, while the worker builds the rod's first Jacobian: the linear values stand
+    # samples, while the rod's first Jacobian is built over ticks: the linear values stand
     # in), "rod-fallback-linear" (a rod hypothesis failed on this sample: its linear values
     # stand in) or "linear"
     model_status: str = "linear"
@@ -183,9 +183,9 @@ class ContactEstimator:
     ``observation`` is given (a caller naming a linear model gets that model).
     converge: with "rod", converge every sample fully instead of tracking (offline
     logs). rod_model: the rod model to use (default ``RodModel(robot)``: 8 elements per
-    unit, cables held). rod_background: while tracking, rebuild stale Jacobians in a
-    worker thread (the tick never waits for one, except at a contact's onset); False
-    rebuilds them in the tick (deterministic, for tests).
+    unit, cables held). rod_background: while tracking, build stale Jacobians over the
+    ticks in bounded slices (no tick waits for a whole one; a contact's onset steps on
+    the zero-load Jacobian meanwhile); False builds them in the tick.
     """
 
     def __init__(

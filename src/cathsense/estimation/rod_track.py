@@ -8,10 +8,15 @@ the observation misfit with the rod's equilibrium as the constraint
 when it goes stale: when a step stops contracting the rod residual, when q or the load
 moved far from where it was built, or after ``max_age`` samples.
 
-- ``converge=False`` (the 1 kHz loop): up to two steps per sample.
+- ``converge=False`` (the 1 kHz loop): one step per sample. With ``background`` (the
+  default) a stale Jacobian is rebuilt over the ticks, ``BUILD_BUDGET`` residuals a tick
+  (:mod:`._track_build`), and a contact's onset steps on the residual's zero-load
+  Jacobian until the full one is installed: no tick builds a whole Jacobian except to
+  redo a step that diverged; without, it is rebuilt in the tick.
 - ``converge=True`` (offline logs, ``reproduce``): steps until the step is below 1e-10 of
-  the unknowns' scale, then, unless the Jacobian was built where the sample converged, a
-  refresh and more steps, so the result is the rod model's least-squares solution.
+  the unknowns' scale with S current at the solution (one compiled call per sample and
+  hypothesis, from the last sample's solution), so the result is the rod model's
+  least-squares solution.
 
 A contact's first sample starts from the linear (constant-curvature) estimate and the
 free shape. A hypothesis that fails (no equilibrium, outside the model's range) is
@@ -22,388 +27,23 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from cathsense.errors import CathsenseError
-from cathsense.estimation import _track_build as tb
 from cathsense.estimation import _track_kernels as tk
-from cathsense.estimation.rod_model import HOLDS, RodModel
+from cathsense.estimation.rod_hypothesis import (
+    KIND_FORCE,
+    KIND_MOMENT,
+    ONSET,
+    RodFit,
+    RodHypothesisError,
+    RodSample,
+    TrackedHypothesis,
+)
+from cathsense.estimation.rod_model import RodModel
 from cathsense.kinematics import arc_points
 from cathsense.util.types import FloatArray
-
-KIND_MOMENT = tk.KIND_MOMENT
-KIND_FORCE = tk.KIND_FORCE
-
-
-@dataclass(frozen=True)
-class _Cut:
-    """Where a hypothesis' load cuts the mesh (a PointLoadLike without a load)."""
-
-    unit: int
-    sigma: float
-    force: FloatArray = field(default_factory=lambda: np.zeros(3))
-    moment: FloatArray = field(default_factory=lambda: np.zeros(3))
-
-
-@dataclass
-class RodSample:
-    """What every hypothesis needs of one sample: q (N, 2), its constant-curvature frames
-    (N + 1, 4, 4) and uv (N, 2), the held curvature b (N, 2), the cables' torsional
-    stiffening τ (N,), and the rod's free moments M_free (N, 2)."""
-
-    q: FloatArray
-    frames: FloatArray
-    uv: FloatArray
-    b: FloatArray
-    tau: FloatArray
-    free: FloatArray
-
-
-@dataclass(frozen=True)
-class RodFit:
-    """One hypothesis at one sample: torque_base (3,) (the moment, or the force's torque
-    about o_(c−1)), force_base (3,) (zeros for a moment), sigma (1.0 for a moment) and its
-    std, chi2 (the weighted misfit Σ over units 1…c), steps taken, refreshed (the Jacobian
-    was rebuilt for this sample)."""
-
-    torque_base: FloatArray
-    force_base: FloatArray
-    x: FloatArray
-    sigma: float
-    sigma_std: float
-    chi2: float
-    steps: int
-    refreshed: bool
-
-
-class RodHypothesisError(CathsenseError, RuntimeError):
-    """The rod model found no solution of the hypothesis for this sample."""
-
-
-ONSET = "onset"  # a hypothesis without a Jacobian to step on yet: its linear values stand in
-
-# while tracking, a Jacobian is built over ticks, BUILD_BUDGET residual evaluations a tick
-# (≈ 100–150 for a whole one); a build starts when a step contracted R by less than
-# SLOW_CONTRACTION, early enough that it is ready before the chord stalls (4×)
-BUILD_BUDGET = 8.0
-SLOW_CONTRACTION = 0.1
-REFINE_EVERY = 4
-
-
-class TrackedHypothesis:
-    """A pure moment (``KIND_MOMENT``) or a normal point force (``KIND_FORCE``) on unit c
-    (0-based), tracked on ``model``."""
-
-    # the load's relative change that makes a Jacobian stale: none while tracking (S is
-    # kept current, and a slow contraction flags the LU); offline, CONVERGE_DRIFT
-    drift = math.inf
-
-    def __init__(self, model: RodModel, kind: int, c: int, max_age: int = 1000) -> None:
-        robot = model.robot
-        self.model, self.kind, self.c, self.max_age = model, kind, c, max_age
-        self.n_el = model.n
-        mesh = model._mesh([_Cut(c, 1.0 if kind == KIND_MOMENT else 0.5)])
-        self.el_unit, self.unit_first, self.ld_node = mesh.el_unit, mesh.unit_first, mesh.ld_node
-        self.el_h = mesh.el_h.copy()
-        ne = self.el_h.size
-        N = robot.n_units
-        L = robot.lengths
-        self.L = np.ascontiguousarray(L, dtype=float)
-        self.K = np.ascontiguousarray(model._K)
-        self.hold = HOLDS[model.hold]
-        self.zscale = np.concatenate(
-            [np.repeat(1.0 / L[self.el_unit], 3), np.repeat(self.K[:, 0] / L, 2)]
-        )
-        n = self.n = 3 * ne + 2 * N
-        p = self.p = 2 if kind == KIND_MOMENT else 3
-        self.z = np.zeros(n)
-        self.x = np.zeros(p)
-        self.LU = np.empty((n, n))
-        self.piv = np.zeros(n, dtype=np.int64)
-        self.S = np.empty((n, p))
-        self.started = False
-        self.have_J = False
-        self.approx = False  # the LU is the onset's zero-load Jacobian
-        self.stale = False
-        self.slow = False  # the last step contracted R by less than SLOW_CONTRACTION
-        self._q_J = np.zeros((N, 2))
-        self._x_J = np.zeros(p)
-        self._age = 0
-        self._last_fit: RodFit | None = None
-        # the Jacobian being built over ticks: its base point and buffers (_track_build)
-        self._b = _BuildBuffers(n, p, ne, N)
-        self._xs = np.ones(p)
-        self._st = np.zeros(4, dtype=np.int64)
-        # over the run: Jacobians built, and ticks whose steps were redone on one built in
-        # the tick (shared by a tracker's hypotheses)
-        self.stats = {"refreshes": 0, "rescues": 0}
-        self._torque = np.zeros(3)
-        self._force = np.zeros(3)
-        self._info = np.zeros(8)
-
-    def start(self, x0: FloatArray, sample: RodSample) -> None:
-        """Start from load parameters x0 (p,) and the free shape of ``sample``."""
-        ne = self.el_h.size
-        L = self.L
-        u = np.zeros((ne, 3))
-        u[:, :2] = (sample.b / L[:, None])[self.el_unit]
-        lam = self.K[:, :1] * sample.b / L[:, None]
-        self.z = np.concatenate([u.ravel(), lam.ravel()])
-        self.x = np.array(x0, dtype=float)
-        if self.kind == KIND_FORCE:
-            self.x[2] = min(max(self.x[2], tk.SIGMA_MIN), 1.0)
-        self.started, self.have_J, self.stale, self.approx = True, False, False, False
-        self._b.prog[0] = tb.PH_IDLE
-        self._last_fit = None
-
-    def _xscale(self) -> FloatArray:
-        tb.xscale_of(self.kind, self.x, self._xs)
-        return self._xs
-
-    def needs_refresh(self, q: FloatArray) -> bool:
-        """No Jacobian, a stale one (its last step did not contract), or one built far
-        from here: q moved by 30 mrad, the load by ``drift`` (relative), or ``max_age``
-        samples ago. S is kept current apart from it, so these bound the rate of
-        convergence, not the solution."""
-        if not self.have_J or self.stale or self._age >= self.max_age:
-            return True
-        return bool(tb.moved(q, self._q_J, self.x, self._x_J, self.kind, self.drift))
-
-    def _build(
-        self, z: FloatArray, x: FloatArray, el_h: FloatArray, s: RodSample
-    ) -> tuple[FloatArray, NDArray[np.int64], FloatArray]:
-        """A new factorisation (LU (n, n), pivots (n,)) and S (n, p) at (z, x); raises
-        RodHypothesisError where it is not finite."""
-        LU = np.empty((self.n, self.n))
-        piv = np.zeros(self.n, dtype=np.int64)
-        S = np.empty((self.n, self.p))
-        xs = self._xscale()
-        ok = tk.refresh(
-            z, x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L, self.el_unit,
-            el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node, self.hold,
-            self.zscale, xs, LU, piv, S,
-        )  # fmt: skip
-        if not ok:
-            raise RodHypothesisError("rod hypothesis: non-finite Jacobian")
-        return LU, piv, S
-
-    def _install(
-        self, J: tuple[FloatArray, NDArray[np.int64], FloatArray], q: FloatArray, x: FloatArray
-    ) -> None:
-        self.LU, self.piv, self.S = J
-        self.have_J, self.stale, self.slow, self.approx, self._age = True, False, False, False, 0
-        self.stats["refreshes"] += 1
-        self._q_J[:] = q
-        self._x_J[:] = x
-
-    def refresh(self, s: RodSample) -> None:
-        """Rebuild the Jacobian here and now (a contact's onset, offline, a rescue)."""
-        self._b.prog[0] = tb.PH_IDLE
-        self._install(self._build(self.z, self.x, self.el_h, s), s.q, self.x)
-
-    @property
-    def building(self) -> bool:
-        """A Jacobian is being built over ticks."""
-        return bool(self._b.prog[0] != tb.PH_IDLE)
-
-    def begin_build(self, s: RodSample) -> None:
-        """Start building a Jacobian at this state, ``BUILD_BUDGET`` residuals a tick
-        (:meth:`advance_build`); the steps go on with the old one meanwhile."""
-        b = self._b
-        tb.build_start(
-            self.z, self.x, self.el_h, s.frames, s.uv, s.b, s.tau, b.z, b.x, b.h, b.frames,
-            b.uv, b.b, b.tau, b.prog,
-        )  # fmt: skip
-        b.q[:] = s.q
-        b.xs[:] = self._xscale()
-
-    def advance_build(self, budget: float) -> bool:
-        """Advance the build by ``budget`` residual evaluations; True when it completed
-        and was installed. A build that failed is dropped (the old Jacobian stays, marked
-        stale so that another is built; without one, RodHypothesisError)."""
-        b = self._b
-        done = tb.build_slice(
-            b.z, b.x, self.kind, self.c, self.n_el, b.frames, b.uv, self.L, self.el_unit, b.h,
-            self.unit_first, self.K, b.tau, b.b, self.ld_node, self.hold, self.zscale, b.xs,
-            b.J, b.Rx, b.r0, b.piv, b.S, b.prog, budget,
-        )  # fmt: skip
-        if done == 1:
-            b.prog[0] = tb.PH_IDLE
-            J = (b.J, b.piv, b.S)
-            b.J, b.piv, b.S = self.LU, self.piv, self.S
-            self._install(J, b.q, b.x)
-            return True
-        if done < 0:
-            if not self.have_J:
-                raise RodHypothesisError("rod hypothesis: non-finite Jacobian")
-            self.stale = True
-        return False
-
-    def onset(self, s: RodSample) -> bool:
-        """A contact's first Jacobian, for the steps until the full one is built: the
-        residual's at zero load (exact there; cables held only). False where not used."""
-        if self.hold != 0:
-            return False
-        ok = tb.onset_factor(
-            self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L,
-            self.el_unit, self.el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node,
-            self.hold, self._xscale(), self.LU, self.piv, self.S,
-        )  # fmt: skip
-        self.have_J = self.approx = bool(ok)
-        self.stale = self.slow = False
-        self._age = 0
-        return bool(ok)
-
-    def refine_s(self, s: RodSample, n_iter: int) -> float:
-        """Bring S to the current state on the cached LU (:func:`refine_sensitivity`)."""
-        change = tk.refine_sensitivity(
-            self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L, self.el_unit,
-            self.el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node, self.hold, self.LU,
-            self.piv, self.S, self._xscale(), n_iter, 0.0,
-        )  # fmt: skip
-        if not math.isfinite(change):
-            raise RodHypothesisError("rod hypothesis: non-finite sensitivity")
-        return float(change)
-
-    def steps(self, s: RodSample, dM: FloatArray, w: FloatArray, n_steps: int, tol: float) -> int:
-        """Up to ``n_steps`` steps on this sample (dM (N, 2), weights w (N,)); the status."""
-        status = tk.track(
-            self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L, self.el_unit,
-            self.el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node, self.hold, self.LU,
-            self.piv, self.S, dM, w, s.free, self.zscale, self._xscale(), n_steps, tol,
-            self._torque, self._force, self._info,
-        )  # fmt: skip
-        if status == tk.ST_FAIL:
-            self.started = self.have_J = False
-            raise RodHypothesisError("rod hypothesis: no solution in the model's range")
-        self.stale = status == tk.ST_STALE
-        info = self._info
-        self.slow = info[2] > SLOW_CONTRACTION * info[1] and info[2] > 1e-12
-        return int(status)
-
-    def fit(self, refreshed: bool) -> RodFit:
-        sigma = 1.0 if self.kind == KIND_MOMENT else float(self.x[2])
-        return RodFit(
-            self._torque.copy(), self._force.copy(), self.x.copy(), sigma,
-            float(self._info[4]), float(self._info[0]), int(self._info[5]), refreshed,
-        )  # fmt: skip
-
-    def first_steps(
-        self, s: RodSample, dM: FloatArray, w: FloatArray, spread: bool
-    ) -> RodFit | None:
-        """A contact's first sample, from :meth:`start`: with ``spread``, chord steps on
-        the zero-load Jacobian (:meth:`onset`) while the full one is built over the next
-        ticks (None where that Jacobian does not contract: the linear values stand in);
-        else a Jacobian built here and four steps."""
-        if not spread:
-            self.refresh(s)
-            self.steps(s, dM, w, 4, 1e-9)
-            self._last_fit = self.fit(True)
-            return self._last_fit
-        if not self.onset(s):
-            self.begin_build(s)
-            return None
-        self.steps(s, dM, w, 2, 1e-9)
-        self.begin_build(s)
-        if self._info[2] > self._info[7] + 1e-12:
-            return None  # no contraction over the steps
-        self._last_fit = self.fit(False)
-        return self._last_fit
-
-    def track(
-        self, s: RodSample, dM: FloatArray, w: FloatArray, refresh_ok: bool, spread: bool
-    ) -> RodFit | None:
-        """The loop's step: a Jacobian refresh if needed (built over ticks with
-        ``spread``, else here if ``refresh_ok``), S brought up to date every other tick,
-        then one step. None while there is no Jacobian that contracts yet (the onset)."""
-        refreshed = installed = False
-        if spread:
-            if self.building:
-                installed = self.advance_build(BUILD_BUDGET)
-            if not self.building and (self.slow or self.needs_refresh(s.q)):
-                self.begin_build(s)
-        elif self.needs_refresh(s.q) and refresh_ok:
-            self.refresh(s)
-            refreshed = True
-        if not self.have_J:
-            if self.building:
-                return None  # the first Jacobian is on its way
-            raise RodHypothesisError("rod hypothesis: no Jacobian yet")
-        self._age += 1
-        # S drifts slowly: every REFINE_EVERY ticks keeps it current (every tick on the
-        # onset's Jacobian)
-        refine = self._age % REFINE_EVERY == 0 or self.approx or installed
-        status = tb.tick(
-            self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L, self.el_unit,
-            self.el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node, self.hold, self.LU,
-            self.piv, self.S, dM, w, s.free, self.zscale, refine, not self.approx,
-            self._torque, self._force, self._info,
-        )  # fmt: skip
-        if status == tk.ST_FAIL:
-            self.started = self.have_J = False
-            raise RodHypothesisError("rod hypothesis: no solution in the model's range")
-        if status == tb.TK_UNDONE:
-            if self.approx:
-                # the onset's Jacobian no longer contracts: the linear values until the
-                # full one is installed
-                return None
-            # the old Jacobian sent the state away from equilibrium, or the load moved by a
-            # fifth in one sample: the steps again on a Jacobian built here and now (rare:
-            # it bounds the error where the build is late)
-            self.refresh(s)
-            self.stats["rescues"] += 1
-            refreshed = True
-            self.steps(s, dM, w, 2, 1e-9)
-        else:
-            self.stale = status == tk.ST_STALE
-            info = self._info
-            self.slow = info[2] > SLOW_CONTRACTION * info[1] and info[2] > 1e-12
-        self._last_fit = self.fit(refreshed or installed)
-        return self._last_fit
-
-    def converge(self, s: RodSample, dM: FloatArray, w: FloatArray) -> RodFit:
-        """Steps until the step is below 1e-10 of the unknowns' scale with S current at the
-        solution (:func:`._track_build.converge`): the rod model's least-squares solution."""
-        self._b.prog[0] = tb.PH_IDLE
-        st = self._st
-        st[:] = (self.have_J and not self.approx, self.stale, self._age, 0)
-        code = tb.converge(
-            self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L, self.el_unit,
-            self.el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node, self.hold, self.LU,
-            self.piv, self.S, dM, w, s.free, self.zscale, s.q, self._q_J, self._x_J, st,
-            self.max_age, self.drift, self._last_fit is not None, self._torque, self._force,
-            self._info,
-        )  # fmt: skip
-        self.have_J, self.stale, self._age = bool(st[0]), bool(st[1]), int(st[2])
-        self.approx = False
-        self.stats["refreshes"] += int(st[3])
-        if code == tb.CV_FAIL:
-            self.started = self.have_J = False
-            raise RodHypothesisError("rod hypothesis: no solution in the model's range")
-        if code != tb.CV_OK:
-            raise RodHypothesisError("rod hypothesis: did not converge")
-        self._last_fit = self.fit(bool(st[3] > 0))
-        return self._last_fit
-
-
-class _BuildBuffers:
-    """A Jacobian being built over ticks: the base point (z (n,), x (p,), element lengths
-    h (ne,), the sample's frames (N + 1, 4, 4), uv, b (N, 2), tau (N,), q (N, 2), the load
-    scale xs (p,)), the columns J (n, n) (then its LU, pivots piv (n,)), Rx (n, p), the
-    base residual r0 (n,), S (n, p) and the progress prog (2,)."""
-
-    def __init__(self, n: int, p: int, ne: int, N: int) -> None:
-        self.z, self.x, self.h = np.empty(n), np.empty(p), np.empty(ne)
-        self.frames, self.uv, self.b = np.empty((N + 1, 4, 4)), np.empty((N, 2)), np.empty((N, 2))
-        self.tau, self.q, self.xs = np.empty(N), np.empty((N, 2)), np.empty(p)
-        self.J, self.Rx, self.r0 = np.empty((n, n)), np.empty((n, p)), np.empty(n)
-        self.piv, self.S = np.zeros(n, dtype=np.int64), np.empty((n, p))
-        self.prog = np.zeros(2, dtype=np.int64)
-
 
 LinearFields = dict[str, Any]
 # Offline, a Jacobian is rebuilt when the load moved by 30 % since it was built (S is
@@ -538,8 +178,9 @@ class RodTracker:
         """(fields, status, χ² of the best-fitting hypothesis) for a contact on unit c
         (0-based). dM (N, 2); w (N,) ΔM's inverse noise std; ``linear()`` the linear
         estimate's fields (called only where needed: a start or a fallback). status:
-        "rod", "rod-onset-linear" (a hypothesis' first Jacobian is being built in the
-        worker: its linear values stand in) or "rod-fallback-linear" (one failed)."""
+        "rod", "rod-onset-linear" (a hypothesis has no Jacobian that contracts yet, its
+        full one being built over ticks: its linear values stand in) or
+        "rod-fallback-linear" (one failed)."""
         self._tick += 1
         hyps = self._for_unit(c)
         out: LinearFields = {}
