@@ -48,8 +48,8 @@ from cathsense.util.types import FloatArray
 LinearFields = dict[str, Any]
 # Offline, a Jacobian is rebuilt when the load moved by 30 % since it was built (S is
 # brought to the solution on it, so its age only sets the rate): on bench_rod_track's
-# press the torques are within 2e-4 (the moment hypothesis of a point force, which fits
-# worst) and 1e-8 (the force's) of those with a Jacobian rebuilt at every 0.2 %.
+# presses the torques are within 4e-6 (the moment hypothesis of a point force, which fits
+# worst) and 2e-6 (the force's) of those with a Jacobian rebuilt at every 0.2 %.
 CONVERGE_DRIFT = 0.3
 
 
