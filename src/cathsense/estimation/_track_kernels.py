@@ -366,9 +366,9 @@ def refine_sensitivity(  # type: ignore[no-untyped-def]
     one residual each), is removed by a chord step S_j ← S_j − J⁻¹ d_j on the cached LU.
 
     Up to ``n_iter`` passes, ending after one whose change is below ``tol``; returns the
-    last pass's largest relative change of a column. With S
-    current, a chord step's fixed point is the exact least-squares solution, whatever the
-    age of the LU (which then only sets the rate of convergence).
+    last pass's largest relative change of a column. With S current, a chord step's fixed
+    point is the exact least-squares solution, whatever the age of the LU (which then
+    only sets the rate of convergence).
     """
     n, p = z.size, x.size
     ne = el_h.size
