@@ -37,53 +37,63 @@ ST_FAIL = 2  # non-finite, or outside the model's range
 
 
 @njit(cache=True)
+def lu_step(A, piv, k):  # type: ignore[no-untyped-def]
+    """Step k of :func:`lu_factor` (pivot search, swap, elimination below row k); False if
+    column k has no pivot."""
+    n = A.shape[0]
+    pk = k
+    big = abs(A[k, k])
+    for i in range(k + 1, n):
+        if abs(A[i, k]) > big:
+            big, pk = abs(A[i, k]), i
+    piv[k] = pk
+    if big == 0.0 or not math.isfinite(big):
+        return False
+    if pk != k:
+        for j in range(n):
+            A[k, j], A[pk, j] = A[pk, j], A[k, j]
+    inv = 1.0 / A[k, k]
+    for i in range(k + 1, n):
+        f = A[i, k] * inv
+        A[i, k] = f
+        if f != 0.0:
+            for j in range(k + 1, n):
+                A[i, j] -= f * A[k, j]
+    return True
+
+
+@njit(cache=True)
 def lu_factor(A, piv):  # type: ignore[no-untyped-def]
     """LU with partial pivoting of A (n, n) in place, pivots into piv (n,); False if singular.
 
     Here rather than LAPACK: numba's LAPACK calls go through a threaded BLAS, which on a
     loaded machine costs 20–50× its single-thread time.
     """
-    n = A.shape[0]
-    for k in range(n):
-        pk = k
-        big = abs(A[k, k])
-        for i in range(k + 1, n):
-            if abs(A[i, k]) > big:
-                big, pk = abs(A[i, k]), i
-        piv[k] = pk
-        if big == 0.0 or not math.isfinite(big):
-            return False
-        if pk != k:
-            for j in range(n):
-                A[k, j], A[pk, j] = A[pk, j], A[k, j]
-        inv = 1.0 / A[k, k]
-        for i in range(k + 1, n):
-            f = A[i, k] * inv
-            A[i, k] = f
-            if f != 0.0:
-                for j in range(k + 1, n):
-                    A[i, j] -= f * A[k, j]
-    return True
+    k = 0
+    while k < A.shape[0] and lu_step(A, piv, k):
+        k += 1
+    return k == A.shape[0]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"reassoc", "contract"})
 def lu_solve(LU, piv, x):  # type: ignore[no-untyped-def]
-    """Solve A·y = x in place, with LU, piv from :func:`lu_factor`."""
+    """Solve A·y = x in place, with LU, piv from :func:`lu_factor` (the dot products
+    reassociated, so that they vectorise: 1.3× here at n ≈ 100)."""
     n = LU.shape[0]
     for k in range(n):
         pk = piv[k]
         if pk != k:
             x[k], x[pk] = x[pk], x[k]
     for i in range(n):
-        acc = x[i]
+        acc = 0.0
         for j in range(i):
-            acc -= LU[i, j] * x[j]
-        x[i] = acc
+            acc += LU[i, j] * x[j]
+        x[i] -= acc
     for i in range(n - 1, -1, -1):
-        acc = x[i]
+        acc = 0.0
         for j in range(i + 1, n):
-            acc -= LU[i, j] * x[j]
-        x[i] = acc / LU[i, i]
+            acc += LU[i, j] * x[j]
+        x[i] = (x[i] - acc) / LU[i, i]
 
 
 @njit(cache=True)
@@ -142,62 +152,6 @@ def hyp_residual(  # type: ignore[no-untyped-def]
         _set_h(kind, c, n_el, L, x[2], el_h)
     _loads(kind, c, x, frames, uv, L, F, Nm)
     rk.residual(z, el_unit, el_h, unit_first, K, tau, b, ld_node, F, Nm, hold, Rn, pn, out)
-
-
-@njit(cache=True, nogil=True)
-def refresh(  # type: ignore[no-untyped-def]
-    z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold,
-    zscale, xscale, LU, piv, S,
-):  # fmt: skip
-    """Forward-difference ∂R/∂z and ∂R/∂x at (z, x): J's LU (n, n) and pivots (n,), and
-    S = −J⁻¹ ∂R/∂x (n, p).
-
-    Returns False where the Jacobian is not finite (the caller falls back).
-    """
-    n, p = z.size, x.size
-    ne = el_h.size
-    F = np.empty((1, 3))
-    Nm = np.empty((1, 3))
-    Rn = np.empty((ne + 1, 3, 3))
-    pn = np.empty((ne + 1, 3))
-    r0 = np.empty(n)
-    rp = np.empty(n)
-    J = LU
-    Rx = np.empty((n, p))
-    args = (frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold)
-    hyp_residual(z, x, kind, c, n_el, *args, F, Nm, Rn, pn, r0)
-    for k in range(n):
-        h = 1e-7 * zscale[k]
-        old = z[k]
-        z[k] = old + h
-        hyp_residual(z, x, kind, c, n_el, *args, F, Nm, Rn, pn, rp)
-        z[k] = old
-        for a in range(n):
-            J[a, k] = (rp[a] - r0[a]) / h
-    for k in range(p):
-        h = 1e-7 * xscale[k]
-        old = x[k]
-        if kind == KIND_FORCE and k == 2 and old + h > 1.0:
-            h = -h
-        x[k] = old + h
-        hyp_residual(z, x, kind, c, n_el, *args, F, Nm, Rn, pn, rp)
-        x[k] = old
-        for a in range(n):
-            Rx[a, k] = (rp[a] - r0[a]) / h
-    if kind == KIND_FORCE:
-        _set_h(kind, c, n_el, L, x[2], el_h)
-    if not np.all(np.isfinite(J)) or not np.all(np.isfinite(Rx)):
-        return False
-    if not lu_factor(LU, piv):
-        return False
-    col = np.empty(n)
-    for k in range(p):
-        for a in range(n):
-            col[a] = -Rx[a, k]
-        lu_solve(LU, piv, col)
-        for a in range(n):
-            S[a, k] = col[a]
-    return bool(np.all(np.isfinite(S)))
 
 
 @njit(cache=True)
@@ -405,15 +359,16 @@ def sample_inputs(uv, T, L, r, K, frames, b, tau, free):  # type: ignore[no-unty
 @njit(cache=True)
 def refine_sensitivity(  # type: ignore[no-untyped-def]
     z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold,
-    LU, piv, S, xscale, n_iter,
+    LU, piv, S, xscale, n_iter, tol,
 ):  # fmt: skip
     """Bring S = ∂z/∂x to the current (z, x) without a new Jacobian: S is exact where R does
     not change along (S_j, e_j); the change per unit step, d_j (a directional difference,
     one residual each), is removed by a chord step S_j ← S_j − J⁻¹ d_j on the cached LU.
 
-    ``n_iter`` passes; returns the last pass's largest relative change of a column. With S
-    current, a chord step's fixed point is the exact least-squares solution, whatever the
-    age of the LU (which then only sets the rate of convergence).
+    Up to ``n_iter`` passes, ending after one whose change is below ``tol``; returns the
+    last pass's largest relative change of a column. With S current, a chord step's fixed
+    point is the exact least-squares solution, whatever the age of the LU (which then
+    only sets the rate of convergence).
     """
     n, p = z.size, x.size
     ne = el_h.size
@@ -450,6 +405,8 @@ def refine_sensitivity(  # type: ignore[no-untyped-def]
                 num += d[a] * d[a]
                 den += S[a, j] * S[a, j]
             change = max(change, math.sqrt(num / max(den, 1e-300)))
+        if change < tol:
+            break
     if kind == KIND_FORCE:
         _set_h(kind, c, n_el, L, x[2], el_h)
     return change
