@@ -19,8 +19,9 @@ Reported per plant:
   share the estimator reports on unit 3 (target 100 %);
 - onset: from the plant's force reaching ``MIN_FORCE_N`` to the estimator's report
   (≤ 10 ms);
-- false contact: ticks reported while the plant has no contact at all (after a 10 ms
-  release margin);
+- false contact: ticks reported while the plant has had no contact at all for
+  ``FREE_S`` (50 ms: the release of a grazing touch, which the plant makes and breaks
+  every few ms near α = −150°, takes the onset confirmation and the drive model's lag);
 - torque while moving vs at rest at the same pose (unit 3's measured α and β within
   0.2° of a hold's, at speed): |τ_moving − τ_rest| / |τ_rest| of the rendered torque,
   per hold the worst tick, median / max over holds (target ≤ 5 %).
@@ -42,6 +43,7 @@ from cathsense.runtime.system import build_sim_system
 HEADER = "t_s,mode,unit,alpha_deg,beta_deg,clutch,estop"
 MARGIN_S = 0.010
 MIN_FORCE_N = 0.2
+FREE_S = 0.050
 REST_BETAS = [14.0 + 4.0 * k for k in range(8)]
 
 
@@ -119,7 +121,7 @@ def _identification(r: dict[str, np.ndarray]) -> dict[str, Any]:
             last_off = t[k]
         since_on[k], since_off[k] = t[k] - last_on, t[k] - last_off
     scored = (truth == 3) & (since_on > MARGIN_S)
-    free = (truth == 0) & (since_off > MARGIN_S)
+    free = (truth == 0) & (since_off > FREE_S)
     delays = []
     for k in onsets[1:] if truth[0] == 3 else onsets:
         hit = np.nonzero(unit[k:] == 3)[0]

@@ -112,8 +112,8 @@ def make_estimator(robot: Robot, config: LoopConfig) -> ContactEstimator:
         onset_streak=debounce,
         handover_debounce=max(EstimatorConfig.handover_debounce, debounce),
     )
-    # on a virtual clock the rod Jacobians are rebuilt in the tick (deterministic runs);
-    # in real time in a worker thread, so that a rebuild never holds up a tick
+    # in real time a stale rod Jacobian is rebuilt in slices over the next ticks, so that
+    # no tick holds up the loop; on a virtual clock at once, in the tick
     bg = config.realtime
     if config.calibration_path is None:
         return ContactEstimator(robot, est_cfg, baseline="model", rod_background=bg)
