@@ -23,8 +23,10 @@ Reported per plant:
   ``FREE_S`` (50 ms: the release of a grazing touch, which the plant makes and breaks
   every few ms near α = −150°, takes the onset confirmation and the drive model's lag);
 - torque while moving vs at rest at the same pose (unit 3's measured α and β within
-  0.2° of a hold's, at speed): |τ_moving − τ_rest| / |τ_rest| of the rendered torque,
-  per hold the worst tick, median / max over holds (target ≤ 5 %).
+  0.2° of a hold's, at speed): |τ_moving − τ_rest| / |τ_rest| of the rendered torque
+  (τ_rest the hold's mean), per hold the worst tick and the bias of the moving ticks'
+  mean, beside the worst of as many ticks at rest (the reading's own noise floor; target
+  ≤ 5 %).
 """
 
 from __future__ import annotations
@@ -150,17 +152,22 @@ def _torque_vs_rest(moving: dict[str, np.ndarray], rest: dict[str, np.ndarray]) 
         near &= moving["unit"] == 3
         if not near.any() or np.linalg.norm(tau_rest) == 0:
             continue
-        d = np.linalg.norm(moving["tau"][near] - tau_rest, axis=1) / np.linalg.norm(tau_rest)
+        scale = float(np.linalg.norm(tau_rest))
+        d = np.linalg.norm(moving["tau"][near] - tau_rest, axis=1) / scale
+        bias = float(np.linalg.norm(moving["tau"][near].mean(axis=0) - tau_rest)) / scale
+        # the worst of as many ticks at rest: the reading's own noise floor
+        at_rest = np.sort(np.linalg.norm(rest["tau"][sel] - tau_rest, axis=1) / scale)
+        floor = float(at_rest[-max(1, at_rest.size // int(near.sum()))])
         errs.append(
-            (float(q_rest[1]), float(np.linalg.norm(tau_rest)), float(d.max()), int(near.sum()))
-        )
-    worst = [e[2] for e in errs]
+            {"beta_deg": float(q_rest[1]), "rest_Nmm": scale, "worst_rel": float(d.max()),
+             "ticks": int(near.sum()), "bias_rel": bias, "rest_worst_rel": floor}
+        )  # fmt: skip
+    worst = [e["worst_rel"] for e in errs]
     return {
-        "holds": [
-            {"beta_deg": b, "rest_Nmm": m, "worst_rel": w, "ticks": n} for b, m, w, n in errs
-        ],
+        "holds": errs,
         "median_rel": float(np.median(worst)) if worst else None,
         "max_rel": float(np.max(worst)) if worst else None,
+        "max_bias_rel": max((e["bias_rel"] for e in errs), default=None),
     }
 
 
@@ -182,14 +189,16 @@ def main() -> None:
             f"{res['contact_ticks']} contact ticks; false {res['false_contact_ticks']} of "
             f"{res['free_ticks']} free ticks; onsets {len(res['onset_delays_ms'])}, delay "
             f"max {max(delays) if delays else float('nan'):.1f} ms; torque moving vs rest "
-            f"median {100 * (res['median_rel'] or float('nan')):.2f} %, "
-            f"max {100 * (res['max_rel'] or float('nan')):.2f} %",
+            f"worst tick median {100 * (res['median_rel'] or float('nan')):.2f} %, "
+            f"max {100 * (res['max_rel'] or float('nan')):.2f} %; mean's bias max "
+            f"{100 * (res['max_bias_rel'] or float('nan')):.2f} %",
             flush=True,
         )
         for h in res["holds"]:
             print(
-                f"    β {h['beta_deg']:5.1f}°  rest {h['rest_Nmm']:6.2f} N·mm  "
-                f"worst {100 * h['worst_rel']:5.2f} %  ({h['ticks']} ticks)"
+                f"    β {h['beta_deg']:5.1f}°  rest {h['rest_Nmm']:6.2f} N·mm  worst tick "
+                f"{100 * h['worst_rel']:5.2f} % ({h['ticks']} ticks; at rest "
+                f"{100 * h['rest_worst_rel']:5.2f} %)  mean's bias {100 * h['bias_rel']:5.2f} %"
             )
     if args.json is not None:
         args.json.write_text(json.dumps(out, indent=2, default=float))
