@@ -138,7 +138,9 @@ def export(
 
     # the file is read once, for the channels this export needs
     # (the /plot/ channels repeat /estimate and /glove/command for Foxglove's plots)
-    blocks = [tp for tp in BLOCKS if tp in reader.channels and reader.channels[tp].message_count]
+    blocks = [
+        tp for tp in BLOCKS if tp in reader.block_topics and reader.channels[tp].message_count
+    ]
     json_topics = [
         tp
         for tp, c in reader.channels.items()

@@ -15,15 +15,18 @@ protobuf decoder) reads the same messages; ``tests/io`` checks the two agree.
 
 from __future__ import annotations
 
+import functools
+import json
 from collections.abc import Iterator, Mapping
 from typing import Any
 
 import numpy as np
 
 from cathsense.errors import CathsenseError
-from cathsense.io.mcap_schema import BlockSpec
+from cathsense.io.mcap_schema import EXTRA, BlockField, BlockSpec, to_jsonable
 
-_DTYPES = {"f64": "<f8", "f32": "<f4", "u64": "<u8", "bool": "u1"}
+_DTYPES = {"f64": "<f8", "f32": "<f4", "u64": "<u8", "i64": "<i8", "bool": "u1"}
+UNSET_INT = -1  # an optional integer field's "not set" (read back as None)
 
 
 class BlockError(CathsenseError, ValueError):
@@ -72,7 +75,9 @@ class BlockBuffer:
         return len(self._cols["t_s"])
 
     def add(self, t_s: float, payload: Mapping[str, Any]) -> None:
-        """One sample: ``payload`` holds every field but ``t_s`` (sparse strings: None)."""
+        """One sample: ``payload`` holds every field but ``t_s`` (sparse strings: None;
+        a derived block's missing or None fields: NaN, 0 or False, optional integers
+        :data:`UNSET_INT`; its keys outside the schema: JSON in ``extra_json``)."""
         if self.first_t_s is None:
             self.first_t_s = t_s
         self._cols["t_s"].append(t_s)
@@ -80,30 +85,47 @@ class BlockBuffer:
             if f.kind == "count" or f.name == "t_s":
                 continue
             v = payload.get(f.name)
+            col = self._cols[f.name]
             if f.per_unit:
-                a = np.asarray(v, dtype=np.float64)
-                if a.ndim != 2 or a.shape[1] != f.per_unit:
+                col.append(self._per_unit(f, v))
+            elif f.width:
+                a = np.full(f.width, np.nan) if v is None else np.asarray(v, dtype=np.float64)
+                if a.shape != (f.width,):
                     raise BlockError(
-                        f"{self.spec.topic}: {f.name}: shape {a.shape}, expected (N, 3)"
+                        f"{self.spec.topic}: {f.name}: shape {a.shape}, expected ({f.width},)"
                     )
-                if not self.n_units:
-                    self.n_units = a.shape[0]
-                elif a.shape[0] != self.n_units:
-                    raise BlockError(
-                        f"{self.spec.topic}: {f.name}: {a.shape[0]} units, the block has "
-                        f"{self.n_units}"
-                    )
-                self._cols[f.name].append(a)
+                col.append(a)
+            elif f.name == EXTRA and f.kind == "sparse_str":
+                extra = {k: x for k, x in payload.items() if k not in self._names}
+                col.append(json.dumps(to_jsonable(extra), separators=(",", ":")) if extra else None)
             elif f.kind == "sparse_str":
-                self._cols[f.name].append(v)
+                col.append(v)
             elif f.kind == "bool":
-                self._cols[f.name].append(bool(v))
-            elif f.kind == "u64":
-                self._cols[f.name].append(int(v if v is not None else 0))
-            elif f.kind == "f32":
-                self._cols[f.name].append(np.nan if v is None else float(v))
+                col.append(bool(v))
+            elif f.kind in ("u64", "i64"):
+                col.append(int(v) if v is not None else (UNSET_INT if f.optional else 0))
             else:
-                self._cols[f.name].append(np.nan if v is None else float(v))
+                col.append(np.nan if v is None else float(v))
+
+    @functools.cached_property
+    def _names(self) -> frozenset[str]:
+        return frozenset(f.name for f in self.spec.fields)
+
+    def _per_unit(self, f: BlockField, v: Any) -> np.ndarray | None:
+        if v is None and not self.spec.raw:
+            return None  # NaN once the block's unit count is known
+        a = np.asarray(v, dtype=np.float64)
+        if a.ndim != 2 or a.shape[1] != f.per_unit:
+            raise BlockError(
+                f"{self.spec.topic}: {f.name}: shape {a.shape}, expected (N, {f.per_unit})"
+            )
+        if not self.n_units:
+            self.n_units = a.shape[0]
+        elif a.shape[0] != self.n_units:
+            raise BlockError(
+                f"{self.spec.topic}: {f.name}: {a.shape[0]} units, the block has {self.n_units}"
+            )
+        return a
 
     def take(self) -> bytes:
         """Encode the gathered samples (and start an empty block)."""
@@ -123,7 +145,13 @@ class BlockBuffer:
                         out.append(_field_bytes(f.number + 1, str(text).encode()))
                 continue
             dtype = _DTYPES[f.kind]
-            arr = np.stack(col) if f.per_unit else np.asarray(col)
+            if f.per_unit:
+                if not self.n_units:
+                    continue  # no sample set it: (n, 0, k)
+                fill = np.full((self.n_units, f.per_unit), np.nan)
+                arr = np.stack([fill if a is None else a for a in col])
+            else:
+                arr = np.stack(col) if f.width else np.asarray(col)
             out.append(_field_bytes(f.number, arr.astype(dtype).tobytes()))
         self._cols = {k: [] for k in self._cols}
         self.first_t_s = None
@@ -205,18 +233,38 @@ def decode_block(spec: BlockSpec, data: bytes | memoryview) -> dict[str, Any]:
         if a is None:
             a = np.zeros(0)
         if f.per_unit:
-            if n_units <= 0 or a.size != n * n_units * f.per_unit:
+            if n_units <= 0 and a.size == 0 and not spec.raw:
+                n_units = 0  # no sample set it
+            elif n_units <= 0 or a.size != n * n_units * f.per_unit:
                 raise BlockError(
                     f"{spec.topic}: {f.name}: {a.size} values for {n} samples of {n_units} units"
                 )
             a = a.reshape(n, n_units, f.per_unit)
-        elif a.size != n:
-            if a.size == 0 and f.kind in ("bool", "u64"):
-                a = np.zeros(n, dtype=bool if f.kind == "bool" else np.uint64)
+        elif a.size != n * max(f.width, 1):
+            if a.size == 0:
+                a = _unset(f, n)
             else:
-                raise BlockError(f"{spec.topic}: {f.name}: {a.size} values for {n} samples")
+                raise BlockError(
+                    f"{spec.topic}: {f.name}: {a.size} values for {n} samples"
+                    + (f" of {f.width}" if f.width else "")
+                )
+        elif f.width:
+            a = a.reshape(n, f.width)
         out[f.name] = a
     return out
+
+
+def _unset(f: BlockField, n: int) -> np.ndarray:
+    """A field no sample set (an older writer's block): NaN, 0/False or unset."""
+    if f.kind == "bool":
+        return np.zeros(n, dtype=bool)
+    if f.kind in ("u64", "i64") and not f.optional:
+        return np.zeros(n, dtype=np.uint64 if f.kind == "u64" else np.int64)
+    if f.kind == "i64":
+        return np.full(n, UNSET_INT, dtype=np.int64)
+    if f.optional:
+        return np.full((n, f.width) if f.width else n, np.nan)
+    raise BlockError(f"{f.name}: no values")
 
 
 def block_length(data: bytes | memoryview) -> int:
@@ -229,11 +277,27 @@ def block_length(data: bytes | memoryview) -> int:
 
 def rows(spec: BlockSpec, cols: Mapping[str, Any]) -> Iterator[tuple[float, dict[str, Any]]]:
     """A decoded block as per-sample ``(t_s, payload)`` with nested lists (as the JSON
-    channels were read)."""
-    names = [f.name for f in spec.fields if f.kind != "count" and f.name != "t_s"]
-    lists = {k: (cols[k].tolist() if isinstance(cols[k], np.ndarray) else cols[k]) for k in names}
+    channels were read): optional fields None where unset, ``extra_json``'s keys merged."""
+    names = [f.name for f in spec.fields if f.kind != "count" and f.name not in ("t_s", EXTRA)]
+    lists = {f.name: _listed(f, cols[f.name]) for f in spec.fields if f.name in names}
+    extra = next((cols[f.name] for f in spec.fields if f.name == EXTRA), None)
     for k, t in enumerate(cols["t_s"].tolist()):
-        yield t, {"t_s": t, **{name: lists[name][k] for name in names}}
+        payload = {"t_s": t, **{name: lists[name][k] for name in names}}
+        if extra is not None and extra[k]:
+            payload.update(json.loads(extra[k]))
+        yield t, payload
 
 
-__all__ = ["BlockBuffer", "BlockError", "block_length", "decode_block", "rows"]
+def _listed(f: BlockField, v: Any) -> list[Any]:
+    if not isinstance(v, np.ndarray):
+        return list(v)
+    out = v.tolist()
+    if not f.optional:
+        return out
+    if f.kind == "i64":
+        return [None if x == UNSET_INT else x for x in out]
+    unset = np.isnan(v).all(axis=tuple(range(1, v.ndim))) if v.ndim > 1 else np.isnan(v)
+    return [None if u else x for x, u in zip(out, unset.tolist(), strict=True)]
+
+
+__all__ = ["UNSET_INT", "BlockBuffer", "BlockError", "block_length", "decode_block", "rows"]

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from cathsense.errors import CathsenseError
+from cathsense.io.mcap_schema import EXTRA
 
 Table = dict[str, Any]  # column name → (n,) array (float, int, bool), list, or pyarrow.Array
 
@@ -38,14 +39,19 @@ class ExportError(CathsenseError, ValueError):
 
 
 def block_table(cols: dict[str, Any]) -> Table:
-    """A block channel's columns flattened: (n, N, 3) → ``name_i_j`` (0-based)."""
+    """A block channel's columns flattened: (n, N, 3) → ``name_i_j``, (n, 3) → ``name_i``
+    (0-based); ``extra_json`` (keys outside the block's schema) as :func:`json_table`'s
+    columns of those keys (none where no sample has any)."""
     out: Table = {}
     for name, v in cols.items():
-        if isinstance(v, np.ndarray) and v.ndim == 3:
+        if isinstance(v, np.ndarray) and v.ndim >= 2:
             by_column = np.ascontiguousarray(np.moveaxis(v, 0, -1))  # (N, 3, n): rows in place
-            for i in range(v.shape[1]):
-                for j in range(v.shape[2]):
-                    out[f"{name}_{i}_{j}"] = by_column[i, j]
+            for idx in np.ndindex(*v.shape[1:]):
+                out[name + "".join(f"_{i}" for i in idx)] = by_column[idx]
+        elif name == EXTRA:
+            if any(v):
+                extra = json_table([json.loads(x) if x else {} for x in v])
+                out.update({k: c for k, c in extra.items() if k not in out})
         else:
             out[name] = v
     return out

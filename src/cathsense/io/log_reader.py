@@ -58,7 +58,8 @@ class LogReader:
     ``channels``, ``metadata`` and ``attachments`` come from one scan at construction;
     ``messages()`` and ``columns()`` scan again. ``truncated`` is None for a complete
     file, else a one-line description of where the file ends early (everything before it
-    is returned).
+    is returned). ``block_topics``: the channels stored as blocks (:data:`BLOCKS`; an older
+    file's ``/estimate`` and ``/glove/command`` are JSON).
     """
 
     def __init__(self, path: str | Path) -> None:
@@ -88,7 +89,7 @@ class LogReader:
             elif rec.op == OP_CHANNEL:
                 cid, sid, topic, enc = rec.fields
                 topics[cid] = (topic, schemas.get(sid, ""), enc)
-                if topic in BLOCKS:
+                if topic in BLOCKS and enc == "protobuf":  # (older files: JSON estimates)
                     block_ids.add(cid)
             elif rec.op == OP_SCHEMA:
                 schemas[rec.fields[0]] = rec.fields[1]
@@ -106,6 +107,7 @@ class LogReader:
             t: ChannelInfo(t, s, e, counts.get(cid, 0)) for cid, (t, s, e) in topics.items()
         }
         self._topic_of = {cid: t for cid, (t, _s, _e) in topics.items()}
+        self.block_topics = frozenset(topics[cid][0] for cid in block_ids)
         return True
 
     def _records(self, chunks: bool = True) -> Iterator[Rec]:
@@ -171,7 +173,7 @@ class LogReader:
         """Yield (topic, t_s, payload) for ``topics`` (all if None), in file order; block
         channels one sample at a time; the Foxglove protobuf channels are left out."""
         for topic, t_ns, data in self.raw(topics):
-            spec = BLOCKS.get(topic)
+            spec = BLOCKS.get(topic) if topic in self.block_topics else None
             if spec is not None:
                 for t, payload in rows(spec, decode_block(spec, data)):
                     yield topic, t, payload
@@ -187,7 +189,7 @@ class LogReader:
         fields (n, N, 3), others (n,), sparse strings as lists (None where unset).
         ``data``: the channel's messages from :meth:`collect` (else the file is read)."""
         spec = BLOCKS.get(topic)
-        if spec is None:
+        if spec is None or (topic in self.channels and topic not in self.block_topics):
             raise RecordingError(f"{self.path}: {topic} is not a block channel")
         msgs = self.collect([topic])[topic] if data is None else data
         parts = [decode_block(spec, d) for _, d in msgs]
@@ -200,7 +202,7 @@ class LogReader:
             elif parts:
                 out[f.name] = np.concatenate([p[f.name] for p in parts])
             else:
-                shape = (0, 0, f.per_unit) if f.per_unit else (0,)
+                shape = (0, 0, f.per_unit) if f.per_unit else (0, f.width) if f.width else (0,)
                 out[f.name] = np.zeros(shape, dtype=bool if f.kind == "bool" else float)
         order = np.argsort(out["t_s"], kind="stable")
         if parts and np.any(order != np.arange(len(order))):

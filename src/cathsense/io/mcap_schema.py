@@ -2,16 +2,19 @@
 
 Three kinds of channel (the topic table is in ``docs/runtime.md``, "Recordings"):
 
-- **Raw 1 kHz signals in blocks** (:data:`BLOCKS`, protobuf): ``/robot/motor_state``,
-  ``/robot/tensions``, ``/loop/timing``. One message holds up to ``block_len`` consecutive
+- **Signals in blocks** (:data:`BLOCKS`, protobuf): the raw 1 kHz ``/robot/motor_state``,
+  ``/robot/tensions``, ``/loop/timing`` in full, and the derived ``/estimate`` (at most
+  ``rates_Hz["/estimate"]``, and on every change of the contacted unit) and
+  ``/glove/command`` (on change). One message holds up to ``block_len`` consecutive
   samples as packed columns (``repeated double``, sample-major: position_rad of sample k,
   unit i, cable j at ``(k·N + i)·3 + j``). Float64, nothing dropped; a block costs one
   MCAP record instead of a hundred, and reads back into numpy at memory speed
-  (:mod:`cathsense.io.blocks`).
-- **Events and derived signals as JSON** (:data:`CHANNELS`, ``jsonschema``): master input,
-  set-points, glove commands, master feedback (each on change), the contact estimate (at
-  most ``rates_Hz["/estimate"]``, and on every change of the contacted unit), and any
-  topic a caller writes (an open schema).
+  (:mod:`cathsense.io.blocks`). Keys outside a derived block's schema are kept as JSON
+  text in its ``extra_json`` field.
+- **Events as JSON** (:data:`CHANNELS`, ``jsonschema``): master input, set-points, master
+  feedback (each on change), and any topic a caller writes (an open schema). Recordings
+  made before the estimate and glove blocks hold ``/estimate`` and ``/glove/command`` as
+  JSON; :class:`~cathsense.io.log_reader.LogReader` reads both.
 - **For Foxglove and Lichtblick** (:data:`FOXGLOVE`): ``/tf`` (``foxglove.FrameTransforms``:
   the disk frames {0}…{N}), ``/scene`` (``foxglove.SceneUpdate``: backbone, disks, the
   contacted unit, torque and force arrows, contact point, obstacles) and the plottable
@@ -107,32 +110,6 @@ CHANNELS: dict[str, tuple[str, dict[str, Any]]] = {
             ["motor_rad"],
         ),
     ),
-    "/estimate": (
-        "cathsense.Estimate",
-        json_schema(
-            "cathsense.Estimate",
-            {
-                "contact_unit": {"type": "integer", "minimum": 0, "description": "0 = none"},
-                "valid": {"type": "boolean"},
-                "torque_base_Nm": num_array("(3,) contact torque in frame {0}"),
-                "dM_Nm": num_array("(N, 2) change of driving moments", 2),
-            },
-            [],
-            open_=True,
-        ),
-    ),
-    "/glove/command": (
-        "cathsense.GloveCommand",
-        json_schema(
-            "cathsense.GloveCommand",
-            {
-                "frequency_Hz": num_array("(6,) per motor"),
-                "amplitude": num_array("(6,) per motor, 0..1"),
-            },
-            ["frequency_Hz", "amplitude"],
-            open_=True,
-        ),
-    ),
     "/master/feedback": (
         "cathsense.MasterFeedback",
         json_schema(
@@ -183,12 +160,19 @@ def open_schema(topic: str) -> tuple[str, dict[str, Any]]:
 # -- protobuf blocks ------------------------------------------------------------------------
 # kind: "f64" packed doubles; "f32" packed floats; "u64" packed fixed64; "bool" packed
 # bools; "count" a uint32 scalar; "sparse_str" (index, text) pairs for a rarely set string.
+# "i64" packed sfixed64. width: values per sample ((n, width)); per_unit: per unit per
+# sample ((n, N, per_unit)); optional: NaN stands for "not set" (read back as None).
 @dataclass(frozen=True)
 class BlockField:
     name: str
     number: int
     kind: str
     per_unit: int = 0  # values per unit per sample (3 for (N, 3)); 0 = one per sample
+    width: int = 0  # values per sample (3 for (3,)); 0 = one
+    optional: bool = False
+
+
+EXTRA = "extra_json"  # a block field of this name holds the keys outside the schema
 
 
 @dataclass(frozen=True)
@@ -199,6 +183,7 @@ class BlockSpec:
     topic: str
     name: str
     fields: tuple[BlockField, ...]
+    raw: bool = True  # a 1 kHz signal, recorded in full (else decimated per ``rates_Hz``)
 
     def field(self, name: str) -> BlockField:
         return next(f for f in self.fields if f.name == name)
@@ -239,6 +224,42 @@ BLOCKS: dict[str, BlockSpec] = {
             BlockField("lateness_s", 7, "f32"),
         ),
     ),
+    # derived signals as blocks too (~10× cheaper to read back than JSON): every estimate
+    # the recorder keeps (≤ 100 Hz in the runtime), every glove command; Foxglove plots
+    # them through /plot/contact_torque and /plot/glove
+    "/estimate": BlockSpec(
+        "/estimate",
+        "cathsense.EstimateBlock",
+        (
+            _T,
+            _N,
+            BlockField("contact_unit", 3, "i64"),  # 0 = none
+            BlockField("valid", 4, "bool"),
+            BlockField("torque_base_Nm", 5, "f64", width=3),
+            BlockField("torque_local_Nm", 6, "f64", width=2),
+            BlockField("dM_Nm", 7, "f64", 2),
+            BlockField("observable", 8, "bool"),
+            BlockField("force_base_N", 9, "f64", width=3, optional=True),
+            BlockField("contact_s", 10, "f64", optional=True),
+            BlockField("torque_origin_base_Nm", 11, "f64", width=3, optional=True),
+            BlockField("rendered_torque_Nm", 12, "f64", width=3, optional=True),
+            BlockField("motor_sample", 13, "i64", optional=True),  # -1: not set
+            BlockField(EXTRA, 14, "sparse_str"),  # extra_json_index = 14, _text = 15
+        ),
+        raw=False,
+    ),
+    "/glove/command": BlockSpec(
+        "/glove/command",
+        "cathsense.GloveCommandBlock",
+        (
+            _T,
+            _N,
+            BlockField("frequency_Hz", 3, "f64", width=len(MOTOR_NAMES)),
+            BlockField("amplitude", 4, "f64", width=len(MOTOR_NAMES)),
+            BlockField(EXTRA, 5, "sparse_str"),
+        ),
+        raw=False,
+    ),
 }
 
 
@@ -255,6 +276,7 @@ def block_descriptor_set() -> bytes:
         "f64": d.FieldDescriptorProto.TYPE_DOUBLE,
         "f32": d.FieldDescriptorProto.TYPE_FLOAT,
         "u64": d.FieldDescriptorProto.TYPE_FIXED64,
+        "i64": d.FieldDescriptorProto.TYPE_SFIXED64,
         "bool": d.FieldDescriptorProto.TYPE_BOOL,
     }
     rep, opt = d.FieldDescriptorProto.LABEL_REPEATED, d.FieldDescriptorProto.LABEL_OPTIONAL
@@ -336,6 +358,7 @@ def to_jsonable(obj: Any) -> Any:
 __all__ = [
     "BLOCKS",
     "CHANNELS",
+    "EXTRA",
     "FOXGLOVE",
     "MOTOR_KEYS",
     "BlockField",

@@ -7,10 +7,11 @@ synchronous writer), :mod:`.sinks` (inline, thread, worker process), :mod:`.log_
 
 What is recorded at what rate (``docs/runtime.md``, "Recordings"): the raw 1 kHz signals
 (motor state, tensions, loop timing) in full, up to 1000 samples (1 s) per protobuf block; events
-(master input, set-points, glove, master feedback) on change; the estimate at most
-``rates_Hz["/estimate"]`` (the runtime: 100 Hz, :data:`RUNTIME_RATES_Hz`) and at every
-change of the contacted unit — it is recomputed from the raw data by ``cathsense
-estimate``; the Foxglove scene and transforms at 20 Hz.
+(master input, set-points, master feedback) on change; glove commands on change and the
+estimate at most ``rates_Hz["/estimate"]`` (the runtime: 100 Hz, :data:`RUNTIME_RATES_Hz`)
+and at every change of the contacted unit, both as protobuf blocks too — the estimate is
+recomputed from the raw data by ``cathsense estimate``; the Foxglove scene and transforms
+at 20 Hz, the plot channels with the estimate and the glove.
 
     with Recorder("run.mcap", robot=robot, settings={"rate_Hz": 1000}) as rec:
         rec.motor_state(state)
@@ -135,7 +136,8 @@ class Recorder(Closeable):
         else:
             self._sink = InlineSink(make(), flush_period_s)
         # decimation of JSON topics happens here, before the sink (less to send)
-        self._period = {k: 1.0 / v for k, v in rates.items() if k not in BLOCKS}
+        raw = {tp for tp, spec in BLOCKS.items() if spec.raw}  # recorded in full
+        self._period = {k: 1.0 / v for k, v in rates.items() if k not in raw}
         self._next: dict[str, float] = {}
         self._last_unit: int | None = None
         self._motor_samples = 0
