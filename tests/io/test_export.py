@@ -20,12 +20,12 @@ from cathsense.devices.master import MasterInput
 from cathsense.devices.robot import MotorState
 from cathsense.io.export import arrow_json_table, json_messages_table, json_table, write_table
 from cathsense.io.mcap_scan import OP_CHANNEL, Messages, collect, records
-from cathsense.io.mcap_schema import BLOCKS, RUNTIME_RATES_Hz
+from cathsense.io.mcap_schema import BLOCKS, EXTRA, RUNTIME_RATES_Hz
 from cathsense.io.recording import LogReader, Recorder
 from cathsense.robot import load_robot
 
 ROBOT = load_robot("article-3unit")
-EXPORTED_JSON = ("/estimate", "/glove/command", "/master/input", "/robot/setpoint")
+EXPORTED_JSON = ("/master/input", "/robot/setpoint")
 
 
 def _record(path: Path, n: int = 2500, **kw: Any) -> None:
@@ -58,6 +58,8 @@ def _record(path: Path, n: int = 2500, **kw: Any) -> None:
             }
             if contact is not None:
                 est["force_base_N"] = rng.normal(0, 0.2, 3)
+            if k % 400 == 0:  # a key outside the block's schema (kept as JSON text)
+                est["note"] = f"tick {k}"
             rec.estimate(t, est)
             if k % 250 == 249:
                 rec.flush()  # a chunk every 250 ticks (not on the wall clock)
@@ -91,13 +93,17 @@ def _csv_value(s: str, like: Any) -> Any:
 
 
 def _expected_block(log: LogReader, topic: str) -> dict[str, list[Any]]:
+    """(n, N, 3) → ``name_i_j``, (n, 3) → ``name_i``; ``extra_json``'s keys as columns."""
     cols = log.columns(topic)
     out: dict[str, list[Any]] = {}
     for name, v in cols.items():
-        if isinstance(v, np.ndarray) and v.ndim == 3:
-            for i in range(v.shape[1]):
-                for j in range(v.shape[2]):
-                    out[f"{name}_{i}_{j}"] = v[:, i, j].tolist()
+        if name == EXTRA:
+            extra = [json.loads(x) if x else {} for x in v]
+            for key in dict.fromkeys(k for m in extra for k in m):
+                out[key] = [m.get(key) for m in extra]
+        elif isinstance(v, np.ndarray) and v.ndim >= 2:
+            for idx in np.ndindex(*v.shape[1:]):
+                out[name + "".join(f"_{i}" for i in idx)] = v[(slice(None), *idx)].tolist()
         else:
             out[name] = v if isinstance(v, list) else v.tolist()
     return out
@@ -161,6 +167,7 @@ def test_every_channel_table_equals_what_the_reader_reads(tmp_path: Path, fmt: s
     assert len(expected["/robot/motor_state"]["t_s"]) == 2500
     assert log.channels["/estimate"].message_count == len(expected["/estimate"]["t_s"])
     assert "force_base_N_2" in expected["/estimate"]  # a key missing in some messages
+    assert 0 < sum(v is not None for v in expected["/estimate"]["note"]) < 10
     assert None in expected["/robot/motor_state"]["fault"]
 
 

@@ -279,7 +279,7 @@ def rows(spec: BlockSpec, cols: Mapping[str, Any]) -> Iterator[tuple[float, dict
     """A decoded block as per-sample ``(t_s, payload)`` with nested lists (as the JSON
     channels were read): optional fields None where unset, ``extra_json``'s keys merged."""
     names = [f.name for f in spec.fields if f.kind != "count" and f.name not in ("t_s", EXTRA)]
-    lists = {f.name: _listed(f, cols[f.name]) for f in spec.fields if f.name in names}
+    lists = {f.name: _listed(spec, f, cols[f.name]) for f in spec.fields if f.name in names}
     extra = next((cols[f.name] for f in spec.fields if f.name == EXTRA), None)
     for k, t in enumerate(cols["t_s"].tolist()):
         payload = {"t_s": t, **{name: lists[name][k] for name in names}}
@@ -288,16 +288,25 @@ def rows(spec: BlockSpec, cols: Mapping[str, Any]) -> Iterator[tuple[float, dict
         yield t, payload
 
 
-def _listed(f: BlockField, v: Any) -> list[Any]:
+def _listed(spec: BlockSpec, f: BlockField, v: Any) -> list[Any]:
+    """A column as per-sample values; in a derived block NaN reads as None (as its JSON
+    did), an optional field's unset sample as None."""
     if not isinstance(v, np.ndarray):
         return list(v)
-    out = v.tolist()
-    if not f.optional:
-        return out
-    if f.kind == "i64":
-        return [None if x == UNSET_INT else x for x in out]
-    unset = np.isnan(v).all(axis=tuple(range(1, v.ndim))) if v.ndim > 1 else np.isnan(v)
-    return [None if u else x for x, u in zip(out, unset.tolist(), strict=True)]
+    if f.kind == "i64" and f.optional:
+        return [None if x == UNSET_INT else x for x in v.tolist()]
+    if spec.raw or v.dtype.kind != "f":
+        return list(v.tolist())
+    nan = np.isnan(v)
+    if not nan.any():
+        return list(v.tolist())
+    obj = v.astype(object)
+    obj[nan] = None
+    out = obj.tolist()
+    if f.optional:
+        unset = nan.all(axis=tuple(range(1, v.ndim))) if v.ndim > 1 else nan
+        out = [None if u else x for x, u in zip(out, unset.tolist(), strict=True)]
+    return list(out)
 
 
 __all__ = ["UNSET_INT", "BlockBuffer", "BlockError", "block_length", "decode_block", "rows"]
