@@ -45,6 +45,10 @@ def _record(path: Path, n: int = 250) -> None:
                 "torque_base_Nm": [0.0, -6e-3, 1e-4] if contact else [0.0, 0.0, 0.0],
                 "dM_Nm": rng.normal(size=(3, 2)) * 1e-3,
                 "observable": bool(contact),
+                "chi2": rng.uniform(0, 9, 3),
+                "significant": [False, False, bool(contact)],
+                "model_status": "rod" if contact else "linear",
+                "motor_sample": k,
             }
             if contact:
                 est.update(force_base_N=[0.0, 0.3, 0.0], contact_s=0.8)
@@ -106,11 +110,16 @@ def test_every_channel_validates_against_its_schema(tmp_path: Path) -> None:
             cols = decode_block(spec, data)
             np.testing.assert_array_equal(cols["t_s"], list(msg.t_s))
             for f in spec.fields:
-                if f.kind in ("f64", "f32", "u64", "bool") and f.name != "t_s":
+                if f.kind in ("f64", "f32", "u64", "i64", "bool") and f.name != "t_s":
                     np.testing.assert_array_equal(
                         np.asarray(cols[f.name]).ravel(),
                         np.asarray(list(getattr(msg, f.name)), dtype=float).ravel(),
                     )
+                elif f.kind == "sparse_str":
+                    at = list(getattr(msg, f"{f.name}_index"))
+                    texts = list(getattr(msg, f"{f.name}_text"))
+                    assert [cols[f.name][k] for k in at] == texts
+                    assert sum(v is not None for v in cols[f.name]) == len(at)
     # the scene shows the contact: the torque arrow and its label while in contact
     log = LogReader(path)
     assert log.channels["/robot/motor_state"].message_count == 250

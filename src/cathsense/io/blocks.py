@@ -113,12 +113,12 @@ class BlockBuffer:
 
     def _per_unit(self, f: BlockField, v: Any) -> np.ndarray | None:
         if v is None and not self.spec.raw:
-            return None  # NaN once the block's unit count is known
-        a = np.asarray(v, dtype=np.float64)
-        if a.ndim != 2 or a.shape[1] != f.per_unit:
-            raise BlockError(
-                f"{self.spec.topic}: {f.name}: shape {a.shape}, expected (N, {f.per_unit})"
-            )
+            return None  # NaN (False) once the block's unit count is known
+        a = np.asarray(v, dtype=bool if f.kind == "bool" else np.float64)
+        # per_unit 1: (N,); else (N, per_unit)
+        if a.shape[1:] != ((f.per_unit,) if f.per_unit > 1 else ()) or a.ndim == 0:
+            want = f"(N, {f.per_unit})" if f.per_unit > 1 else "(N,)"
+            raise BlockError(f"{self.spec.topic}: {f.name}: shape {a.shape}, expected {want}")
         if not self.n_units:
             self.n_units = a.shape[0]
         elif a.shape[0] != self.n_units:
@@ -148,7 +148,8 @@ class BlockBuffer:
             if f.per_unit:
                 if not self.n_units:
                     continue  # no sample set it: (n, 0, k)
-                fill = np.full((self.n_units, f.per_unit), np.nan)
+                shape = (self.n_units, f.per_unit) if f.per_unit > 1 else (self.n_units,)
+                fill = np.full(shape, False if f.kind == "bool" else np.nan)
                 arr = np.stack([fill if a is None else a for a in col])
             else:
                 arr = np.stack(col) if f.width else np.asarray(col)
@@ -185,17 +186,19 @@ def _fields(data: bytes | memoryview) -> Iterator[tuple[int, int, Any]]:
 
 
 def decode_block(spec: BlockSpec, data: bytes | memoryview) -> dict[str, Any]:
-    """A block's columns: ``t_s`` (n,), per-unit fields (n, N, 3), others (n,); sparse
-    strings as a list of n (None where unset)."""
+    """A block's columns: ``t_s`` (n,), per-unit fields (n, N, 3) ((n, N) for one value
+    per unit), per-sample vectors (n, width), others (n,); sparse strings as a list of n
+    (None where unset)."""
     by_number = {f.number: f for f in spec.fields}
     raw: dict[str, Any] = {}
     n_units = 0
-    idx: list[int] = []
-    texts: list[str] = []
-    sparse = next((f for f in spec.fields if f.kind == "sparse_str"), None)
+    idx: dict[str, list[int]] = {}
+    texts: dict[str, list[str]] = {}
+    text_of = {f.number + 1: f.name for f in spec.fields if f.kind == "sparse_str"}
     for number, _wt, value in _fields(data):
-        if sparse is not None and number == sparse.number + 1:
-            texts.append(bytes(value).decode())
+        name = text_of.get(number)
+        if name is not None:
+            texts.setdefault(name, []).append(bytes(value).decode())
             continue
         f = by_number.get(number)
         if f is None:
@@ -205,9 +208,10 @@ def decode_block(spec: BlockSpec, data: bytes | memoryview) -> dict[str, Any]:
         elif f.kind == "sparse_str":
             v = bytes(value)
             p = 0
+            at = idx.setdefault(f.name, [])
             while p < len(v):
                 k, p = _read_varint(v, p)
-                idx.append(k)
+                at.append(k)
         else:
             dtype = _DTYPES[f.kind]
             arr = np.frombuffer(value, dtype=dtype)
@@ -224,7 +228,7 @@ def decode_block(spec: BlockSpec, data: bytes | memoryview) -> dict[str, Any]:
             continue
         if f.kind == "sparse_str":
             col: list[str | None] = [None] * n
-            for k, text in zip(idx, texts, strict=False):
+            for k, text in zip(idx.get(f.name, []), texts.get(f.name, []), strict=False):
                 if k < n:
                     col[k] = text
             out[f.name] = col
@@ -239,7 +243,7 @@ def decode_block(spec: BlockSpec, data: bytes | memoryview) -> dict[str, Any]:
                 raise BlockError(
                     f"{spec.topic}: {f.name}: {a.size} values for {n} samples of {n_units} units"
                 )
-            a = a.reshape(n, n_units, f.per_unit)
+            a = a.reshape((n, n_units) if f.per_unit == 1 else (n, n_units, f.per_unit))
         elif a.size != n * max(f.width, 1):
             if a.size == 0:
                 a = _unset(f, n)
@@ -304,8 +308,8 @@ def _listed(spec: BlockSpec, f: BlockField, v: Any) -> list[Any]:
     obj[nan] = None
     out = obj.tolist()
     if f.optional:
-        unset = nan.all(axis=tuple(range(1, v.ndim))) if v.ndim > 1 else nan
-        out = [None if u else x for x, u in zip(out, unset.tolist(), strict=True)]
+        unset = [bool(u) for u in np.all(nan.reshape(len(v), -1), axis=1).tolist()]
+        out = [None if u else x for x, u in zip(out, unset, strict=True)]
     return list(out)
 
 

@@ -202,7 +202,8 @@ class LogReader:
             elif parts:
                 out[f.name] = np.concatenate([p[f.name] for p in parts])
             else:
-                shape = (0, 0, f.per_unit) if f.per_unit else (0, f.width) if f.width else (0,)
+                shape = (0, 0, f.per_unit)[: 3 if f.per_unit > 1 else 2] if f.per_unit else (0,)
+                shape = (0, f.width) if f.width else shape
                 out[f.name] = np.zeros(shape, dtype=bool if f.kind == "bool" else float)
         order = np.argsort(out["t_s"], kind="stable")
         if parts and np.any(order != np.arange(len(order))):

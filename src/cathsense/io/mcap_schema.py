@@ -167,7 +167,7 @@ class BlockField:
     name: str
     number: int
     kind: str
-    per_unit: int = 0  # values per unit per sample (3 for (N, 3)); 0 = one per sample
+    per_unit: int = 0  # values per unit per sample (3: (N, 3); 1: (N,)); 0 = none
     width: int = 0  # values per sample (3 for (3,)); 0 = one
     optional: bool = False
 
@@ -245,6 +245,11 @@ BLOCKS: dict[str, BlockSpec] = {
             BlockField("rendered_torque_Nm", 12, "f64", width=3, optional=True),
             BlockField("motor_sample", 13, "i64", optional=True),  # -1: not set
             BlockField(EXTRA, 14, "sparse_str"),  # extra_json_index = 14, _text = 15
+            BlockField("chi2", 16, "f64", 1),  # (N,)
+            BlockField("significant", 17, "bool", 1),  # (N,)
+            BlockField("model_status", 18, "sparse_str"),  # _index = 18, _text = 19
+            BlockField("contact_s_std", 20, "f64", optional=True),
+            BlockField("friction_uncertain", 21, "bool"),
         ),
         raw=False,
     ),

@@ -51,10 +51,15 @@ def estimate_payload(est: Any, rendered_Nm: Any = None) -> dict[str, Any]:
         "torque_local_Nm": est.torque_local,
         "dM_Nm": est.dM,
         "observable": bool(est.observable),
+        "chi2": est.chi2,
+        "significant": est.significant,
+        "model_status": est.model_status,
+        "friction_uncertain": bool(est.friction_uncertain),
     }
     if est.observable:
         out["force_base_N"] = est.force_base
         out["contact_s"] = est.contact_s
+        out["contact_s_std"] = est.contact_s_std
         out["torque_origin_base_Nm"] = est.torque_origin_base
     if rendered_Nm is not None:
         out["rendered_torque_Nm"] = rendered_Nm
