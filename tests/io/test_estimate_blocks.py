@@ -45,7 +45,9 @@ def _estimates(draw: Any) -> tuple[int, list[dict[str, Any]]]:
             "observable": observable,
             "chi2": draw(_vec(n_units)),
             "significant": draw(_vec(n_units, st.booleans())),
-            "model_status": draw(st.sampled_from(["linear", "rod", "rod-onset-linear"])),
+            "model_status": draw(
+                st.sampled_from(["linear", "rod", "rod-onset-linear"]) | st.none()
+            ),
             "friction_uncertain": draw(st.booleans()),
         }
         if observable:  # optional vectors: finite (all NaN reads as "not set")

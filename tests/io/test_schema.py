@@ -115,11 +115,18 @@ def test_every_channel_validates_against_its_schema(tmp_path: Path) -> None:
                         np.asarray(cols[f.name]).ravel(),
                         np.asarray(list(getattr(msg, f.name)), dtype=float).ravel(),
                     )
-                elif f.kind == "sparse_str":
+                elif f.kind in ("sparse_str", "run_str"):
                     at = list(getattr(msg, f"{f.name}_index"))
                     texts = list(getattr(msg, f"{f.name}_text"))
                     assert [cols[f.name][k] for k in at] == texts
-                    assert sum(v is not None for v in cols[f.name]) == len(at)
+                    if f.kind == "sparse_str":
+                        assert sum(v is not None for v in cols[f.name]) == len(at)
+                    else:  # the latest text at every sample
+                        latest = [
+                            texts[np.searchsorted(at, k, "right") - 1]
+                            for k in range(len(cols["t_s"]))
+                        ]
+                        assert cols[f.name] == latest
     # the scene shows the contact: the torque arrow and its label while in contact
     log = LogReader(path)
     assert log.channels["/robot/motor_state"].message_count == 250

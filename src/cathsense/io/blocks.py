@@ -98,7 +98,7 @@ class BlockBuffer:
             elif f.name == EXTRA and f.kind == "sparse_str":
                 extra = {k: x for k, x in payload.items() if k not in self._names}
                 col.append(json.dumps(to_jsonable(extra), separators=(",", ":")) if extra else None)
-            elif f.kind == "sparse_str":
+            elif f.kind in ("sparse_str", "run_str"):
                 col.append(v)
             elif f.kind == "bool":
                 col.append(bool(v))
@@ -143,6 +143,14 @@ class BlockBuffer:
                     if text:
                         out.append(_field_bytes(f.number, _varint(k)))
                         out.append(_field_bytes(f.number + 1, str(text).encode()))
+                continue
+            if f.kind == "run_str":  # where it changes ("" = None)
+                last: Any = ...
+                for k, text in enumerate(col):
+                    if text != last:
+                        out.append(_field_bytes(f.number, _varint(k)))
+                        out.append(_field_bytes(f.number + 1, str(text or "").encode()))
+                        last = text
                 continue
             dtype = _DTYPES[f.kind]
             if f.per_unit:
@@ -194,7 +202,7 @@ def decode_block(spec: BlockSpec, data: bytes | memoryview) -> dict[str, Any]:
     n_units = 0
     idx: dict[str, list[int]] = {}
     texts: dict[str, list[str]] = {}
-    text_of = {f.number + 1: f.name for f in spec.fields if f.kind == "sparse_str"}
+    text_of = {f.number + 1: f.name for f in spec.fields if f.kind in ("sparse_str", "run_str")}
     for number, _wt, value in _fields(data):
         name = text_of.get(number)
         if name is not None:
@@ -205,7 +213,7 @@ def decode_block(spec: BlockSpec, data: bytes | memoryview) -> dict[str, Any]:
             continue  # a newer writer's field
         if f.kind == "count":
             n_units = int(value)
-        elif f.kind == "sparse_str":
+        elif f.kind in ("sparse_str", "run_str"):
             v = bytes(value)
             p = 0
             at = idx.setdefault(f.name, [])
@@ -231,6 +239,15 @@ def decode_block(spec: BlockSpec, data: bytes | memoryview) -> dict[str, Any]:
             for k, text in zip(idx.get(f.name, []), texts.get(f.name, []), strict=False):
                 if k < n:
                     col[k] = text
+            out[f.name] = col
+            continue
+        if f.kind == "run_str":
+            col = [None] * n
+            at = idx.get(f.name, [])
+            for r, (k, text) in enumerate(zip(at, texts.get(f.name, []), strict=False)):
+                end = min(at[r + 1], n) if r + 1 < len(at) else n
+                if k < end:
+                    col[k:end] = [text or None] * (end - k)
             out[f.name] = col
             continue
         a = raw.get(f.name)

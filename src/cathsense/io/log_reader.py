@@ -197,7 +197,7 @@ class LogReader:
         for f in spec.fields:
             if f.kind == "count":
                 continue
-            if f.kind == "sparse_str":
+            if f.kind in ("sparse_str", "run_str"):
                 out[f.name] = [v for p in parts for v in p[f.name]]
             elif parts:
                 out[f.name] = np.concatenate([p[f.name] for p in parts])

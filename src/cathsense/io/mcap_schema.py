@@ -159,7 +159,8 @@ def open_schema(topic: str) -> tuple[str, dict[str, Any]]:
 
 # -- protobuf blocks ------------------------------------------------------------------------
 # kind: "f64" packed doubles; "f32" packed floats; "u64" packed fixed64; "bool" packed
-# bools; "count" a uint32 scalar; "sparse_str" (index, text) pairs for a rarely set string.
+# bools; "count" a uint32 scalar; "sparse_str" (index, text) pairs for a rarely set string;
+# "run_str" the same pairs where a string changes (each sample has the latest text).
 # "i64" packed sfixed64. width: values per sample ((n, width)); per_unit: per unit per
 # sample ((n, N, per_unit)); optional: NaN stands for "not set" (read back as None).
 @dataclass(frozen=True)
@@ -247,7 +248,7 @@ BLOCKS: dict[str, BlockSpec] = {
             BlockField(EXTRA, 14, "sparse_str"),  # extra_json_index = 14, _text = 15
             BlockField("chi2", 16, "f64", 1),  # (N,)
             BlockField("significant", 17, "bool", 1),  # (N,)
-            BlockField("model_status", 18, "sparse_str"),  # _index = 18, _text = 19
+            BlockField("model_status", 18, "run_str"),  # _index = 18, _text = 19
             BlockField("contact_s_std", 20, "f64", optional=True),
             BlockField("friction_uncertain", 21, "bool"),
         ),
@@ -291,7 +292,7 @@ def block_descriptor_set() -> bytes:
             if fl.kind == "count":
                 m.field.add(name=fl.name, number=fl.number, type=d.FieldDescriptorProto.TYPE_UINT32)
                 m.field[-1].label = opt
-            elif fl.kind == "sparse_str":
+            elif fl.kind in ("sparse_str", "run_str"):
                 m.field.add(
                     name=f"{fl.name}_index",
                     number=fl.number,
