@@ -252,9 +252,34 @@ def write_table(table: Table, path: Path, fmt: str) -> None:
         return
     import pyarrow.csv as pc
 
+    t, quoting = _csv_text(t)
     with open(path, "wb") as f:
         f.write((",".join(table) + "\n").encode())
-        pc.write_csv(t, f, pc.WriteOptions(include_header=False, quoting_style="needed"))
+        pc.write_csv(t, f, pc.WriteOptions(include_header=False, quoting_style=quoting))
+
+
+def _csv_text(t: Any) -> tuple[Any, str]:
+    """``t`` ready for Arrow's CSV writer, and the quoting style: float columns of few
+    distinct values (held positions, quantised torques) become their text, each distinct
+    value formatted once (Arrow's cast, the CSV writer's own formatting; ~5× faster than
+    formatting every value), written unquoted — unless a string needs quotes, where the
+    table is written as it is with quotes where needed."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    text = [c for c in t.columns if pa.types.is_string(c.type) or pa.types.is_large_string(c.type)]
+    if any(pc.any(pc.match_substring_regex(c, r'^$|[",\r\n]')).as_py() for c in text):
+        return t, "needed"
+    cols = []
+    for c in t.columns:
+        if pa.types.is_floating(c.type) and len(c) >= 1000:
+            head = pc.count_distinct(c.slice(0, 1000)).as_py()
+            if head * 8 < 1000:
+                d = pc.dictionary_encode(c).combine_chunks()
+                if len(d.dictionary) * 8 < len(c):
+                    c = pc.take(pc.cast(d.dictionary, pa.string()), d.indices)
+        cols.append(c)
+    return pa.table(cols, names=t.column_names), "none"
 
 
 def _arrow_column(v: Any, fmt: str) -> Any:

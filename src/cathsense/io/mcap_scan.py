@@ -14,8 +14,10 @@ chunks hold compressed records). The tests check the scan against the ``mcap`` r
 
 from __future__ import annotations
 
+import os
 import struct
 from collections.abc import Iterator, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -162,11 +164,16 @@ def collect(data: bytes, out: Messages, channels: Mapping[int, str] | None = Non
 
 
 def _collect_indexed(mv: memoryview, out: Messages, chan: _Sinks) -> bool:
-    """:func:`collect`'s top level where every channel id is known: each chunk is read
-    once the message index records after it are seen."""
+    """:func:`collect`'s top level where every channel id is known: the records are walked
+    first (each chunk with the message index records after it), then the chunks holding
+    wanted messages are decompressed, several at once in threads (zstd releases the GIL),
+    and read in file order."""
     p, end = 8, len(mv)
+    jobs: list[tuple[tuple[int, int], dict[int, memoryview] | None]] = []  # index None: top
     pending: tuple[int, int] | None = None  # the last chunk's content
     index: dict[int, memoryview] = {}  # its message indexes: channel id → entries
+    cut: EOFError | None = None
+    footer = False
     try:
         while p < end:
             if p + 9 > end:
@@ -183,36 +190,67 @@ def _collect_indexed(mv: memoryview, out: Messages, chan: _Sinks) -> bool:
                 p = q
                 continue
             if pending is not None:
-                _chunk_messages(mv, pending, index, out, chan)
+                jobs.append((pending, index))
                 pending, index = None, {}
             if op == OP_CHUNK:
                 pending = (p + 9, q)
-            elif op in (OP_MESSAGE, OP_CHANNEL, OP_FOOTER) and _collect(
-                mv, p, q, out, chan, top=True
-            ):
-                return True
+            elif op in (OP_MESSAGE, OP_CHANNEL):
+                jobs.append(((p, q), None))
+            elif op == OP_FOOTER:
+                footer = True
+                break
             p = q
-    except EOFError:
-        if pending is not None:  # what came before the cut (its index may be cut: walked)
-            _chunk_messages(mv, pending, {}, out, chan)
-        raise
-    if pending is not None:  # the file's last record: its index may be incomplete
-        _chunk_messages(mv, pending, {}, out, chan)
-    return False
+    except EOFError as exc:
+        cut = exc
+    if pending is not None:  # before a cut, or the file's last record: its index may be
+        jobs.append((pending, {}))  # cut or incomplete: walked
+    _run(mv, jobs, out, chan)
+    if cut is not None:
+        raise cut
+    return footer
+
+
+def _run(
+    mv: memoryview,
+    jobs: list[tuple[tuple[int, int], dict[int, memoryview] | None]],
+    out: Messages,
+    chan: _Sinks,
+) -> None:
+    """:func:`_collect_indexed`'s jobs in order; raises :class:`EOFError` at the first
+    damaged chunk (what came before it is kept)."""
+    needed = [
+        k
+        for k, (_span, index) in enumerate(jobs)
+        if index is not None and (not index or any(chan.get(c) is not None for c in index))
+    ]
+    wanted = set(needed)
+    inner: dict[int, Any] = {}
+    if len(needed) > 1 and (os.cpu_count() or 1) > 1:
+        pool = ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1))
+        inner = {k: pool.submit(_chunk, mv, *jobs[k][0]) for k in needed}
+        pool.shutdown(wait=False)
+    try:
+        for k, (span, index) in enumerate(jobs):
+            if index is None:
+                _collect(mv, *span, out, chan, top=True)
+            elif k in wanted:
+                fut = inner.get(k)
+                data = fut.result() if fut is not None else _chunk(mv, *span)
+                _chunk_messages(data, index, out, chan)
+    finally:
+        for fut in inner.values():
+            fut.cancel()
 
 
 _ENTRY = np.dtype([("log_time", "<u8"), ("offset", "<u8")])
 
 
 def _chunk_messages(
-    mv: memoryview, chunk: tuple[int, int], index: dict[int, memoryview], out: Messages,
-    chan: _Sinks,
-) -> None:  # fmt: skip
-    """The wanted messages of one chunk, through its message ``index`` where it has one."""
+    inner: memoryview, index: dict[int, memoryview], out: Messages, chan: _Sinks
+) -> None:
+    """The wanted messages of one decompressed chunk, through its message ``index``
+    where it has one."""
     wanted = [cid for cid in index if chan.get(cid) is not None]
-    if index and not wanted:
-        return  # nothing wanted in this chunk: not even decompressed
-    inner = _chunk(mv, *chunk)
     n_wanted = sum(len(index[c]) for c in wanted)
     # through the index when it skips most of the chunk (else the walk is as quick)
     if 3 * n_wanted < sum(map(len, index.values())) and all(
