@@ -205,8 +205,9 @@ class LogReader:
                 shape = (0, 0, f.per_unit)[: 3 if f.per_unit > 1 else 2] if f.per_unit else (0,)
                 shape = (0, f.width) if f.width else shape
                 out[f.name] = np.zeros(shape, dtype=bool if f.kind == "bool" else float)
-        order = np.argsort(out["t_s"], kind="stable")
-        if parts and np.any(order != np.arange(len(order))):
+        t = out["t_s"]
+        if len(t) > 1 and not bool(np.all(t[1:] >= t[:-1])):  # (in order: no sort)
+            order = np.argsort(t, kind="stable")
             for k, v in out.items():
                 out[k] = [v[i] for i in order] if isinstance(v, list) else v[order]
         return out
