@@ -9,7 +9,9 @@ glove commands on change, the Foxglove channels at 20 Hz): by default through th
 --headless --virtual-time --plant kinematic`` (minutes), or times ``--log FILE``. Then
 times each export mode in-process, ``main(["log", "export", ...])`` after the imports,
 best of 3. Target (issue 18): ≥ 50 MB/s of MCAP, with every channel. The machine's load
-(printed) shows directly in the wall figures; CPU-seconds include every thread.
+(printed) shows directly in the wall figures; CPU-seconds include every thread. ``run
+s/s``: seconds of the recorded run exported per wall second (the estimate and glove blocks
+made the files ~2.5× smaller than JSON ones, so MB/s undercounts against older files).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ import numpy as np
 from cathsense.cli.main import main
 from cathsense.devices.master import MasterInput
 from cathsense.devices.robot import MotorState
-from cathsense.io.recording import Recorder, RUNTIME_RATES_Hz
+from cathsense.io.recording import LogReader, Recorder, RUNTIME_RATES_Hz
 from cathsense.robot import load_robot
 
 MODES = (
@@ -88,6 +90,9 @@ def record(path: Path, duration_s: float) -> None:
                     "contact_s": float(rng.uniform(0.5, 1.0)) if contact else None,
                     "torque_origin_base_Nm": torque,
                     "rendered_torque_Nm": torque,
+                    "chi2": rng.uniform(0, 9, 3),
+                    "significant": [False, False, contact],
+                    "model_status": "rod" if contact else "linear",
                 },
             )
             if k % 11 == 0:  # the glove's commands change at ~90 Hz in the demo
@@ -140,14 +145,24 @@ def main_bench() -> int:
                 f"recorded {args.duration:g} s at 1 kHz ({how}) in {time.perf_counter() - t0:.1f} s"
             )
         mb = log.stat().st_size / 1e6
-        print(f"{log.name}: {mb:.2f} MB; load {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
-        print(f"{'export':28s} {'wall s':>7s} {'MB/s':>6s} {'CPU s':>6s} {'MB/CPU-s':>9s}")
+        run_s = LogReader(log).channels["/robot/motor_state"].message_count / 1000.0
+        print(
+            f"{log.name}: {mb:.2f} MB, {run_s:g} s at 1 kHz; load {os.getloadavg()[0]:.1f} "
+            f"on {os.cpu_count()} CPUs"
+        )
+        print(
+            f"{'export':28s} {'wall s':>7s} {'MB/s':>6s} {'CPU s':>6s} {'MB/CPU-s':>9s} "
+            f"{'run s/s':>8s}"
+        )
         short = []
         for fmt in ("--parquet", "--csv"):  # warm-up: the imports are not timed
             time_export(log, (fmt, "--no-channels"), 1)
         for mode in MODES:
             wall, cpu = time_export(log, mode, args.repeats)
-            print(f"{' '.join(mode):28s} {wall:7.3f} {mb / wall:6.1f} {cpu:6.3f} {mb / cpu:9.1f}")
+            print(
+                f"{' '.join(mode):28s} {wall:7.3f} {mb / wall:6.1f} {cpu:6.3f} {mb / cpu:9.1f} "
+                f"{run_s / wall:8.0f}"
+            )
             if mode[0] == "--parquet" and len(mode) == 1 and mb / wall < TARGET_MB_S:
                 short.append(f"{' '.join(mode)} {mb / wall:.1f} MB/s")
         print(f"load {os.getloadavg()[0]:.1f} at the end")
