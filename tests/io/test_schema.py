@@ -136,6 +136,13 @@ def test_every_channel_validates_against_its_schema(tmp_path: Path) -> None:
     lit = [m for m in plot if m["unit"] == 3]
     assert all(math.isclose(m["rendered_Nmm"]["norm"], 5.0) for m in lit)  # about o_(c-1)
     assert all(math.isclose(m["estimate_Nmm"]["y"], -6.0) for m in lit)
+    # ΔM and χ² per unit for Foxglove's plots, from the estimate they were derived from
+    est = {round(m["t_s"], 6): m for _, _, m in log.messages(["/estimate"])}
+    for m in plot:
+        e = est[round(m["t_s"], 6)]
+        assert [d["x"] for d in m["dM_Nmm"]] == [1e3 * v[0] for v in e["dM_Nm"]]
+        assert math.isclose(m["dM_Nmm"][2]["norm"], 1e3 * math.hypot(*e["dM_Nm"][2]))
+        assert m["chi2"] == e["chi2"]
 
 
 def test_fast_scan_reads_what_the_mcap_reader_reads(tmp_path: Path) -> None:

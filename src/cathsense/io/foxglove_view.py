@@ -93,6 +93,22 @@ def _vec3(v: Any, scale: float) -> dict[str, float]:
     return {"x": float(a[0]), "y": float(a[1]), "z": float(a[2]), "norm": float(np.linalg.norm(a))}
 
 
+def _per_unit(est: Mapping[str, Any]) -> dict[str, Any]:
+    """ΔM per unit {x, y, norm} in N·mm and χ² per unit, for Foxglove's plots (the
+    ``/estimate`` blocks hold them too, but a plot reads one value per message)."""
+    out: dict[str, Any] = {}
+    dM = est.get("dM_Nm")
+    if dM is not None:
+        d = np.nan_to_num(np.asarray(dM, float).reshape(-1, 2)) * 1e3
+        out["dM_Nmm"] = [
+            {"x": float(x), "y": float(y), "norm": float(math.hypot(x, y))} for x, y in d
+        ]
+    chi2 = est.get("chi2")
+    if chi2 is not None:
+        out["chi2"] = [float(v) for v in np.nan_to_num(np.asarray(chi2, float).ravel())]
+    return out
+
+
 class FoxgloveDeriver:
     """Derives the Foxglove channels (module docstring) from recorded messages.
 
@@ -153,6 +169,7 @@ class FoxgloveDeriver:
                             "unit": c,
                             "estimate_Nmm": _vec3(est, 1e3),
                             "rendered_Nmm": _vec3(rend, 1e3),
+                            **_per_unit(payload),
                         },
                     )
                 )

@@ -126,6 +126,20 @@ CHANNELS: dict[str, tuple[str, dict[str, Any]]] = {
                 "unit": {"type": "integer", "minimum": 0, "description": "0 = no contact"},
                 "estimate_Nmm": _vec3("the estimator's torque, frame {0}, N·mm"),
                 "rendered_Nmm": _vec3("the torque the feedback renders, frame {0}, N·mm"),
+                "dM_Nmm": {
+                    "type": "array",
+                    "items": {
+                        "type": "object",
+                        "properties": {k: {"type": "number"} for k in ("x", "y", "norm")},
+                        "required": ["x", "y", "norm"],
+                    },
+                    "description": "per unit (1…N from the base): ΔM, N·mm",
+                },
+                "chi2": {
+                    "type": "array",
+                    "items": {"type": "number"},
+                    "description": "per unit: the ΔM test statistic",
+                },
             },
             ["unit", "estimate_Nmm", "rendered_Nmm"],
         ),
