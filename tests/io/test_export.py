@@ -339,3 +339,46 @@ def test_the_indexed_scan_reads_what_the_walk_reads(tmp_path: Path) -> None:
                 t: [(s, bytes(m)) for s, m in v] for t, v in indexed.items()
             }, (cut, topics)
             assert walked[topics[0]], (cut, topics)
+
+
+_floats = st.floats(allow_nan=True, allow_infinity=False, width=64)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(_floats, min_size=1, max_size=6),
+    st.integers(1, 3000),
+    st.integers(0, 2**32 - 1),
+    st.sampled_from([None, "plain", "a,b", ""]),
+)
+def test_csv_text_gives_the_bytes_arrow_formats(
+    values: list[float], n: int, seed_: int, text: str | None
+) -> None:
+    """Columns of few distinct values (the dictionary path), of many (cast), a column
+    repeated in two tables (the cache), nulls, -0.0, tiny and huge values: the same CSV
+    bytes as Arrow's writer formatting every float."""
+    import tempfile
+
+    import pyarrow as pa
+    import pyarrow.csv as pc
+
+    from cathsense.io.csv_text import TextCache
+
+    rng = np.random.default_rng(seed_)
+    few = rng.choice(np.array(values), n)
+    many = rng.normal(size=n) * 10.0 ** rng.integers(-300, 300, n)
+    table = {"few": few, "many": many, "again": few.copy(), "s": [text] * n}
+    cache = TextCache()
+    with_cache = []
+    for _ in range(2):  # the second table's columns come from the cache
+        with tempfile.TemporaryDirectory() as d:
+            write_table(table, Path(d) / "t.csv", "csv", cache)
+            with_cache.append((Path(d) / "t.csv").read_bytes())
+    arrow = pa.table(
+        {k: pa.array(v, from_pandas=True) if k != "s" else pa.array(v) for k, v in table.items()}
+    )
+    buf = pa.BufferOutputStream()
+    quoting = "needed" if text in ("a,b", "") else "none"
+    pc.write_csv(arrow, buf, pc.WriteOptions(include_header=False, quoting_style=quoting))
+    want = (",".join(table) + "\n").encode() + buf.getvalue().to_pybytes()
+    assert with_cache[0] == want and with_cache[1] == want

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from cathsense.errors import CathsenseError
+from cathsense.io.csv_text import TextCache, csv_ready
 from cathsense.io.mcap_schema import EXTRA
 
 Table = dict[str, Any]  # column name → (n,) array (float, int, bool), list, or pyarrow.Array
@@ -224,10 +225,11 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def write_table(table: Table, path: Path, fmt: str) -> None:
+def write_table(table: Table, path: Path, fmt: str, cache: TextCache | None = None) -> None:
     """Write ``table`` as CSV (floats in shortest round-trip form, NaN and None empty,
     booleans 1/0) or Parquet (snappy; NaN and None null). Without pyarrow, CSV through
-    the ``csv`` module (``pyarrow.Array`` columns need pyarrow)."""
+    the ``csv`` module (``pyarrow.Array`` columns need pyarrow). ``cache``: the float
+    columns already formatted by this export (:mod:`cathsense.io.csv_text`)."""
     try:
         import pyarrow as pa
     except ImportError:
@@ -252,34 +254,10 @@ def write_table(table: Table, path: Path, fmt: str) -> None:
         return
     import pyarrow.csv as pc
 
-    t, quoting = _csv_text(t)
+    t, quoting = csv_ready(t, cache)
     with open(path, "wb") as f:
         f.write((",".join(table) + "\n").encode())
         pc.write_csv(t, f, pc.WriteOptions(include_header=False, quoting_style=quoting))
-
-
-def _csv_text(t: Any) -> tuple[Any, str]:
-    """``t`` ready for Arrow's CSV writer, and the quoting style: float columns of few
-    distinct values (held positions, quantised torques) become their text, each distinct
-    value formatted once (Arrow's cast, the CSV writer's own formatting; ~5× faster than
-    formatting every value), written unquoted — unless a string needs quotes, where the
-    table is written as it is with quotes where needed."""
-    import pyarrow as pa
-    import pyarrow.compute as pc
-
-    text = [c for c in t.columns if pa.types.is_string(c.type) or pa.types.is_large_string(c.type)]
-    if any(pc.any(pc.match_substring_regex(c, r'^$|[",\r\n]')).as_py() for c in text):
-        return t, "needed"
-    cols = []
-    for c in t.columns:
-        if pa.types.is_floating(c.type) and len(c) >= 1000:
-            head = pc.count_distinct(c.slice(0, 1000)).as_py()
-            if head * 8 < 1000:
-                d = pc.dictionary_encode(c).combine_chunks()
-                if len(d.dictionary) * 8 < len(c):
-                    c = pc.take(pc.cast(d.dictionary, pa.string()), d.indices)
-        cols.append(c)
-    return pa.table(cols, names=t.column_names), "none"
 
 
 def _arrow_column(v: Any, fmt: str) -> Any:
@@ -320,8 +298,8 @@ def _import_arrow() -> None:
     pc.cast(pa.array([True]), pa.int8())
 
 
-def _write_job(make: Callable[[], Table], path: Path, fmt: str) -> None:
-    write_table(make(), path, fmt)
+def _write_job(make: Callable[[], Table], path: Path, fmt: str, cache: TextCache) -> None:
+    write_table(make(), path, fmt, cache)
 
 
 def write_tables(jobs: Sequence[tuple[Callable[[], Table], Path]], fmt: str) -> None:
@@ -330,7 +308,8 @@ def write_tables(jobs: Sequence[tuple[Callable[[], Table], Path]], fmt: str) -> 
     workers = max(1, min(len(jobs), os.cpu_count() or 1, 4))
     _import_arrow()
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(_write_job, make, path, fmt) for make, path in jobs]
+        cache = TextCache()  # a column in several tables (t_s, …) is formatted once
+        futures = [pool.submit(_write_job, make, path, fmt, cache) for make, path in jobs]
     for fut in futures:
         fut.result()
 
