@@ -172,3 +172,25 @@ def test_the_recorder_keeps_estimates_as_blocks_with_what_the_caller_gave(
     assert [m["residual"] for m in msgs] == [round(m["t_s"] * 1e3) for m in msgs]
     r = float(msgs[1]["residual"])
     assert msgs[1]["dM_Nm"] == [[r, r]] * 3 and msgs[1]["force_base_N"] is None
+
+
+def test_blocks_where_no_estimate_had_the_per_unit_fields_join_the_others(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "run.mcap"
+    with Recorder(path, threaded=False) as rec:
+        rec.estimate(0.0, {"contact_unit": 0})  # a block without dM, chi2, significant
+        rec.flush()
+        rec.estimate(
+            0.01,
+            {"contact_unit": 1, "dM_Nm": np.ones((3, 2)), "chi2": [1.0, 2.0, 3.0],
+             "significant": [True, False, True]},
+        )  # fmt: skip
+    log = LogReader(path)
+    assert log.channels["/estimate"].message_count == 2
+    cols = log.columns("/estimate")
+    assert cols["dM_Nm"].shape == (2, 3, 2) and np.isnan(cols["dM_Nm"][0]).all()
+    assert cols["significant"].tolist() == [[False] * 3, [True, False, True]]
+    first, second = (m for _, _, m in log.messages(["/estimate"]))
+    assert first["dM_Nm"] is None and first["chi2"] is None
+    assert second["chi2"] == [1.0, 2.0, 3.0]

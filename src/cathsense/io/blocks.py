@@ -252,7 +252,7 @@ def decode_block(spec: BlockSpec, data: bytes | memoryview) -> dict[str, Any]:
             continue
         a = raw.get(f.name)
         if a is None:
-            a = np.zeros(0)
+            a = np.zeros(0, dtype=bool if f.kind == "bool" else float)
         if f.per_unit:
             if n_units <= 0 and a.size == 0 and not spec.raw:
                 n_units = 0  # no sample set it
@@ -316,6 +316,8 @@ def _listed(spec: BlockSpec, f: BlockField, v: Any) -> list[Any]:
         return list(v)
     if f.kind == "i64" and f.optional:
         return [None if x == UNSET_INT else x for x in v.tolist()]
+    if f.per_unit and v.ndim > 1 and not v.shape[1]:
+        return [None] * len(v)  # no sample of the block set it
     if spec.raw or v.dtype.kind != "f":
         return list(v.tolist())
     nan = np.isnan(v)

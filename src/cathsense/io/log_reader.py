@@ -200,7 +200,7 @@ class LogReader:
             if f.kind in ("sparse_str", "run_str"):
                 out[f.name] = [v for p in parts for v in p[f.name]]
             elif parts:
-                out[f.name] = np.concatenate([p[f.name] for p in parts])
+                out[f.name] = np.concatenate(self._units_alike(topic, f.name, parts))
             else:
                 shape = (0, 0, f.per_unit)[: 3 if f.per_unit > 1 else 2] if f.per_unit else (0,)
                 shape = (0, f.width) if f.width else shape
@@ -211,6 +211,23 @@ class LogReader:
             for k, v in out.items():
                 out[k] = [v[i] for i in order] if isinstance(v, list) else v[order]
         return out
+
+    def _units_alike(self, topic: str, name: str, parts: list[dict[str, Any]]) -> list[Any]:
+        """A per-unit field's arrays of every block with one unit count: a derived
+        block where no sample set the field (0 units) as NaN (False)."""
+        arrs = [p[name] for p in parts]
+        counts = {a.shape[1] for a in arrs if a.ndim > 1} - {0}
+        if len(counts) > 1:
+            raise RecordingError(f"{self.path}: {topic}: {name}: blocks of {sorted(counts)} units")
+        if not counts or all(a.ndim < 2 or a.shape[1] for a in arrs):
+            return arrs
+        n_u = counts.pop()
+        return [
+            np.full((len(a), n_u, *a.shape[2:]), a.dtype.type(0) if a.dtype == bool else np.nan)
+            if a.ndim > 1 and not a.shape[1]
+            else a
+            for a in arrs
+        ]
 
     def robot(self) -> Robot | None:
         """The robot stored in the log (robot.json), or None."""

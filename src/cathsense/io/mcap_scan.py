@@ -14,10 +14,8 @@ chunks hold compressed records). The tests check the scan against the ``mcap`` r
 
 from __future__ import annotations
 
-import os
 import struct
 from collections.abc import Iterator, Mapping
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -166,8 +164,8 @@ def collect(data: bytes, out: Messages, channels: Mapping[int, str] | None = Non
 def _collect_indexed(mv: memoryview, out: Messages, chan: _Sinks) -> bool:
     """:func:`collect`'s top level where every channel id is known: the records are walked
     first (each chunk with the message index records after it), then the chunks holding
-    wanted messages are decompressed, several at once in threads (zstd releases the GIL),
-    and read in file order."""
+    wanted messages are decompressed and read in file order. (Decompressing in threads
+    gained nothing on 2 loaded cores: the page faults of the fresh buffers dominate.)"""
     p, end = 8, len(mv)
     jobs: list[tuple[tuple[int, int], dict[int, memoryview] | None]] = []  # index None: top
     pending: tuple[int, int] | None = None  # the last chunk's content
@@ -216,30 +214,14 @@ def _run(
     out: Messages,
     chan: _Sinks,
 ) -> None:
-    """:func:`_collect_indexed`'s jobs in order; raises :class:`EOFError` at the first
-    damaged chunk (what came before it is kept)."""
-    needed = [
-        k
-        for k, (_span, index) in enumerate(jobs)
-        if index is not None and (not index or any(chan.get(c) is not None for c in index))
-    ]
-    wanted = set(needed)
-    inner: dict[int, Any] = {}
-    if len(needed) > 1 and (os.cpu_count() or 1) > 1:
-        pool = ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1))
-        inner = {k: pool.submit(_chunk, mv, *jobs[k][0]) for k in needed}
-        pool.shutdown(wait=False)
-    try:
-        for k, (span, index) in enumerate(jobs):
-            if index is None:
-                _collect(mv, *span, out, chan, top=True)
-            elif k in wanted:
-                fut = inner.get(k)
-                data = fut.result() if fut is not None else _chunk(mv, *span)
-                _chunk_messages(data, index, out, chan)
-    finally:
-        for fut in inner.values():
-            fut.cancel()
+    """:func:`_collect_indexed`'s jobs in order (a chunk with an index and none of the
+    wanted channels is skipped); raises :class:`EOFError` at the first damaged chunk
+    (what came before it is kept)."""
+    for span, index in jobs:
+        if index is None:
+            _collect(mv, *span, out, chan, top=True)
+        elif not index or any(chan.get(c) is not None for c in index):
+            _chunk_messages(_chunk(mv, *span), index, out, chan)
 
 
 _ENTRY = np.dtype([("log_time", "<u8"), ("offset", "<u8")])
