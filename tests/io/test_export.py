@@ -20,12 +20,12 @@ from cathsense.devices.master import MasterInput
 from cathsense.devices.robot import MotorState
 from cathsense.io.export import arrow_json_table, json_messages_table, json_table, write_table
 from cathsense.io.mcap_scan import OP_CHANNEL, Messages, collect, records
-from cathsense.io.mcap_schema import BLOCKS, RUNTIME_RATES_Hz
+from cathsense.io.mcap_schema import BLOCKS, EXTRA, RUNTIME_RATES_Hz
 from cathsense.io.recording import LogReader, Recorder
 from cathsense.robot import load_robot
 
 ROBOT = load_robot("article-3unit")
-EXPORTED_JSON = ("/estimate", "/glove/command", "/master/input", "/robot/setpoint")
+EXPORTED_JSON = ("/master/input", "/robot/setpoint")
 
 
 def _record(path: Path, n: int = 2500, **kw: Any) -> None:
@@ -58,6 +58,8 @@ def _record(path: Path, n: int = 2500, **kw: Any) -> None:
             }
             if contact is not None:
                 est["force_base_N"] = rng.normal(0, 0.2, 3)
+            if k % 400 == 0:  # a key outside the block's schema (kept as JSON text)
+                est["note"] = f"tick {k}"
             rec.estimate(t, est)
             if k % 250 == 249:
                 rec.flush()  # a chunk every 250 ticks (not on the wall clock)
@@ -91,13 +93,17 @@ def _csv_value(s: str, like: Any) -> Any:
 
 
 def _expected_block(log: LogReader, topic: str) -> dict[str, list[Any]]:
+    """(n, N, 3) → ``name_i_j``, (n, 3) → ``name_i``; ``extra_json``'s keys as columns."""
     cols = log.columns(topic)
     out: dict[str, list[Any]] = {}
     for name, v in cols.items():
-        if isinstance(v, np.ndarray) and v.ndim == 3:
-            for i in range(v.shape[1]):
-                for j in range(v.shape[2]):
-                    out[f"{name}_{i}_{j}"] = v[:, i, j].tolist()
+        if name == EXTRA:
+            extra = [json.loads(x) if x else {} for x in v]
+            for key in dict.fromkeys(k for m in extra for k in m):
+                out[key] = [m.get(key) for m in extra]
+        elif isinstance(v, np.ndarray) and v.ndim >= 2:
+            for idx in np.ndindex(*v.shape[1:]):
+                out[name + "".join(f"_{i}" for i in idx)] = v[(slice(None), *idx)].tolist()
         else:
             out[name] = v if isinstance(v, list) else v.tolist()
     return out
@@ -161,6 +167,7 @@ def test_every_channel_table_equals_what_the_reader_reads(tmp_path: Path, fmt: s
     assert len(expected["/robot/motor_state"]["t_s"]) == 2500
     assert log.channels["/estimate"].message_count == len(expected["/estimate"]["t_s"])
     assert "force_base_N_2" in expected["/estimate"]  # a key missing in some messages
+    assert 0 < sum(v is not None for v in expected["/estimate"]["note"]) < 10
     assert None in expected["/robot/motor_state"]["fault"]
 
 
@@ -332,3 +339,46 @@ def test_the_indexed_scan_reads_what_the_walk_reads(tmp_path: Path) -> None:
                 t: [(s, bytes(m)) for s, m in v] for t, v in indexed.items()
             }, (cut, topics)
             assert walked[topics[0]], (cut, topics)
+
+
+_floats = st.floats(allow_nan=True, allow_infinity=False, width=64)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(_floats, min_size=1, max_size=6),
+    st.integers(1, 3000),
+    st.integers(0, 2**32 - 1),
+    st.sampled_from([None, "plain", "a,b", ""]),
+)
+def test_csv_text_gives_the_bytes_arrow_formats(
+    values: list[float], n: int, seed_: int, text: str | None
+) -> None:
+    """Columns of few distinct values (the dictionary path), of many (cast), a column
+    repeated in two tables (the cache), nulls, -0.0, tiny and huge values: the same CSV
+    bytes as Arrow's writer formatting every float."""
+    import tempfile
+
+    import pyarrow as pa
+    import pyarrow.csv as pc
+
+    from cathsense.io.csv_text import TextCache
+
+    rng = np.random.default_rng(seed_)
+    few = rng.choice(np.array(values), n)
+    many = rng.normal(size=n) * 10.0 ** rng.integers(-300, 300, n)
+    table = {"few": few, "many": many, "again": few.copy(), "s": [text] * n}
+    cache = TextCache()
+    with_cache = []
+    for _ in range(2):  # the second table's columns come from the cache
+        with tempfile.TemporaryDirectory() as d:
+            write_table(table, Path(d) / "t.csv", "csv", cache)
+            with_cache.append((Path(d) / "t.csv").read_bytes())
+    arrow = pa.table(
+        {k: pa.array(v, from_pandas=True) if k != "s" else pa.array(v) for k, v in table.items()}
+    )
+    buf = pa.BufferOutputStream()
+    quoting = "needed" if text in ("a,b", "") else "none"
+    pc.write_csv(arrow, buf, pc.WriteOptions(include_header=False, quoting_style=quoting))
+    want = (",".join(table) + "\n").encode() + buf.getvalue().to_pybytes()
+    assert with_cache[0] == want and with_cache[1] == want

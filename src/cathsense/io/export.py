@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 
 from cathsense.errors import CathsenseError
+from cathsense.io.csv_text import TextCache, csv_ready
+from cathsense.io.mcap_schema import EXTRA
 
 Table = dict[str, Any]  # column name → (n,) array (float, int, bool), list, or pyarrow.Array
 
@@ -38,14 +40,19 @@ class ExportError(CathsenseError, ValueError):
 
 
 def block_table(cols: dict[str, Any]) -> Table:
-    """A block channel's columns flattened: (n, N, 3) → ``name_i_j`` (0-based)."""
+    """A block channel's columns flattened: (n, N, 3) → ``name_i_j``, (n, 3) → ``name_i``
+    (0-based); ``extra_json`` (keys outside the block's schema) as :func:`json_table`'s
+    columns of those keys (none where no sample has any)."""
     out: Table = {}
     for name, v in cols.items():
-        if isinstance(v, np.ndarray) and v.ndim == 3:
+        if isinstance(v, np.ndarray) and v.ndim >= 2:
             by_column = np.ascontiguousarray(np.moveaxis(v, 0, -1))  # (N, 3, n): rows in place
-            for i in range(v.shape[1]):
-                for j in range(v.shape[2]):
-                    out[f"{name}_{i}_{j}"] = by_column[i, j]
+            for idx in np.ndindex(*v.shape[1:]):
+                out[name + "".join(f"_{i}" for i in idx)] = by_column[idx]
+        elif name == EXTRA:
+            if any(v):
+                extra = json_table([json.loads(x) if x else {} for x in v])
+                out.update({k: c for k, c in extra.items() if k not in out})
         else:
             out[name] = v
     return out
@@ -218,10 +225,11 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def write_table(table: Table, path: Path, fmt: str) -> None:
+def write_table(table: Table, path: Path, fmt: str, cache: TextCache | None = None) -> None:
     """Write ``table`` as CSV (floats in shortest round-trip form, NaN and None empty,
     booleans 1/0) or Parquet (snappy; NaN and None null). Without pyarrow, CSV through
-    the ``csv`` module (``pyarrow.Array`` columns need pyarrow)."""
+    the ``csv`` module (``pyarrow.Array`` columns need pyarrow). ``cache``: the float
+    columns already formatted by this export (:mod:`cathsense.io.csv_text`)."""
     try:
         import pyarrow as pa
     except ImportError:
@@ -246,9 +254,10 @@ def write_table(table: Table, path: Path, fmt: str) -> None:
         return
     import pyarrow.csv as pc
 
+    t, quoting = csv_ready(t, cache)
     with open(path, "wb") as f:
         f.write((",".join(table) + "\n").encode())
-        pc.write_csv(t, f, pc.WriteOptions(include_header=False, quoting_style="needed"))
+        pc.write_csv(t, f, pc.WriteOptions(include_header=False, quoting_style=quoting))
 
 
 def _arrow_column(v: Any, fmt: str) -> Any:
@@ -289,8 +298,8 @@ def _import_arrow() -> None:
     pc.cast(pa.array([True]), pa.int8())
 
 
-def _write_job(make: Callable[[], Table], path: Path, fmt: str) -> None:
-    write_table(make(), path, fmt)
+def _write_job(make: Callable[[], Table], path: Path, fmt: str, cache: TextCache) -> None:
+    write_table(make(), path, fmt, cache)
 
 
 def write_tables(jobs: Sequence[tuple[Callable[[], Table], Path]], fmt: str) -> None:
@@ -299,7 +308,8 @@ def write_tables(jobs: Sequence[tuple[Callable[[], Table], Path]], fmt: str) -> 
     workers = max(1, min(len(jobs), os.cpu_count() or 1, 4))
     _import_arrow()
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(_write_job, make, path, fmt) for make, path in jobs]
+        cache = TextCache()  # a column in several tables (t_s, …) is formatted once
+        futures = [pool.submit(_write_job, make, path, fmt, cache) for make, path in jobs]
     for fut in futures:
         fut.result()
 

@@ -7,10 +7,11 @@ synchronous writer), :mod:`.sinks` (inline, thread, worker process), :mod:`.log_
 
 What is recorded at what rate (``docs/runtime.md``, "Recordings"): the raw 1 kHz signals
 (motor state, tensions, loop timing) in full, up to 1000 samples (1 s) per protobuf block; events
-(master input, set-points, glove, master feedback) on change; the estimate at most
-``rates_Hz["/estimate"]`` (the runtime: 100 Hz, :data:`RUNTIME_RATES_Hz`) and at every
-change of the contacted unit — it is recomputed from the raw data by ``cathsense
-estimate``; the Foxglove scene and transforms at 20 Hz.
+(master input, set-points, master feedback) on change; glove commands on change and the
+estimate at most ``rates_Hz["/estimate"]`` (the runtime: 100 Hz, :data:`RUNTIME_RATES_Hz`)
+and at every change of the contacted unit, both as protobuf blocks too — the estimate is
+recomputed from the raw data by ``cathsense estimate``; the Foxglove scene and transforms
+at 20 Hz, the plot channels with the estimate and the glove.
 
     with Recorder("run.mcap", robot=robot, settings={"rate_Hz": 1000}) as rec:
         rec.motor_state(state)
@@ -50,10 +51,15 @@ def estimate_payload(est: Any, rendered_Nm: Any = None) -> dict[str, Any]:
         "torque_local_Nm": est.torque_local,
         "dM_Nm": est.dM,
         "observable": bool(est.observable),
+        "chi2": est.chi2,
+        "significant": est.significant,
+        "model_status": est.model_status,
+        "friction_uncertain": bool(est.friction_uncertain),
     }
     if est.observable:
         out["force_base_N"] = est.force_base
         out["contact_s"] = est.contact_s
+        out["contact_s_std"] = est.contact_s_std
         out["torque_origin_base_Nm"] = est.torque_origin_base
     if rendered_Nm is not None:
         out["rendered_torque_Nm"] = rendered_Nm
@@ -135,7 +141,8 @@ class Recorder(Closeable):
         else:
             self._sink = InlineSink(make(), flush_period_s)
         # decimation of JSON topics happens here, before the sink (less to send)
-        self._period = {k: 1.0 / v for k, v in rates.items() if k not in BLOCKS}
+        raw = {tp for tp, spec in BLOCKS.items() if spec.raw}  # recorded in full
+        self._period = {k: 1.0 / v for k, v in rates.items() if k not in raw}
         self._next: dict[str, float] = {}
         self._last_unit: int | None = None
         self._motor_samples = 0
