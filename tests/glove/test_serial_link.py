@@ -292,6 +292,13 @@ def test_a_lost_reply_neither_lengthens_the_pulse_nor_hides_the_state(link: Path
             cmd = GloveCommand((250.0,) + (0.0,) * 5, (1.0,) + (0.0,) * 5)
             report = run_pulse(g, Pulse(0.0, 0.2, 0, 1.0, cmd))
             assert lost
+            # the host's reader counts the bad frame on its own thread: on a loaded machine
+            # that can come after the pulse has ended
+            deadline = time.monotonic() + 2.0
+            while (g.rx_errors()["crc"], g.lost_replies) != (1, 1):
+                if time.monotonic() > deadline:
+                    break
+                time.sleep(0.01)
             assert g.rx_errors()["crc"] == 1 and g.lost_replies == 1
         on = emu.events_of("command")[0].t_s
         off = next(e.t_s for e in emu.events if e.kind == "all_off" and e.t_s > on)
