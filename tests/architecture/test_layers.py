@@ -36,8 +36,6 @@ MAX_LINES = 520  # "modules stay under about 500 lines", with a margin for a doc
 # Modules allowed to be longer, and why (path relative to src/cathsense).
 LONG_MODULES = {
     # being split later (issue 19): others are changing these now
-    "runtime/loop.py": "being split later",
-    "runtime/plants.py": "being split later",
     "estimation/estimator.py": "being split later",
     "estimation/rod_track.py": "being split later",
 }
