@@ -38,7 +38,6 @@ LONG_MODULES = {
     # being split later (issue 19): others are changing these now
     "runtime/loop.py": "being split later",
     "runtime/plants.py": "being split later",
-    "estimation/estimator.py": "being split later",
     "estimation/rod_track.py": "being split later",
 }
 

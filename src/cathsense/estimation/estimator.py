@@ -20,22 +20,39 @@ passing to a proximal unit whose change outlasts the contacted unit's.
 
 Invalid samples (non-finite, negative tension, β beyond its limit) are marked
 invalid and the last valid estimate is held; no NaN is ever returned.
+
+This module holds :class:`ContactEstimator` (the streaming state machine and its solves),
+:func:`estimate_batch` and :func:`bind_observation`. The settings, the per-sample result
+and the noise helpers live in :mod:`.estimate_types`, the batch result in :mod:`.batch`;
+every one of those names is re-exported here.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from cathsense._kernels import kinematics as kk
 from cathsense.estimation import _cc_kernels as ck
+from cathsense.estimation.batch import BatchEstimate
 from cathsense.estimation.cc_model import ConstantCurvatureObservation
 from cathsense.estimation.dm_noise import DMNoise, DMWeights, isotropic_weights
+from cathsense.estimation.estimate_types import (
+    MODEL_STATUSES,
+    BaselineFn,
+    BaselineMode,
+    ContactEstimate,
+    EstimatorConfig,
+    EstimatorModel,
+    check_sample,
+    dM_noise_std,
+    dM_noise_var,
+)
 from cathsense.estimation.friction import FrictionCompensation, FrictionState
 from cathsense.estimation.observation import LoadSensitivity, ObservationModel
 from cathsense.estimation.rod_model import RodModel
@@ -46,135 +63,23 @@ from cathsense.statics import QuasiStaticModel, driving_moments
 from cathsense.statics.quasistatic import GL_NODES, GL_WEIGHTS, form_code
 from cathsense.util.types import FloatArray
 
-BaselineMode = Literal["model", "tare", "calibrated"]
-BaselineFn = Callable[[FloatArray], FloatArray]  # q (N, 2) -> baseline M (N, 2)
-EstimatorModel = Literal["rod", "linear"]
-MODEL_STATUSES = ("rod", "rod-onset-linear", "rod-fallback-linear", "linear")
+__all__ = [
+    "MODEL_STATUSES",
+    "BaselineFn",
+    "BaselineMode",
+    "BatchEstimate",
+    "ContactEstimate",
+    "ContactEstimator",
+    "EstimatorConfig",
+    "EstimatorModel",
+    "bind_observation",
+    "check_sample",
+    "dM_noise_std",
+    "dM_noise_var",
+    "estimate_batch",
+]
+
 _EYE4 = np.eye(4)
-
-
-@dataclass(frozen=True)
-class EstimatorConfig:
-    """Settings of the estimator.
-
-    tension_noise_N: std of one cable's tension reading (N); sets ΔM's noise.
-    false_alarm: probability per unit and sample that noise alone is called
-    significant; the χ² (2 dof) entry threshold is −2·ln(false_alarm).
-    release_ratio: a significant unit stays so while χ² > release_ratio × entry.
-    handover_debounce: samples a more proximal unit must persist before it takes over
-    from the reported one. A contact on unit c also loads units 1…c−1, and as it fades
-    (or sits near o_(c−1), where unit c reads σ/2 of its torque) unit c falls below its
-    release first: without this the contact would be handed to unit c−1 on its way out.
-    A real move to a proximal unit is reported this much later (the contact itself is
-    never dropped meanwhile).
-    debounce: samples a new contacted unit must persist before it is reported.
-    release_debounce: samples in a row a significant unit's χ² must stay below its
-    release level before the unit is released. One dip below the level is noise at a
-    light contact (and the unit would then need the entry level to come back: a contact
-    let go while it still touches); a run of them is evidence that it has gone.
-    solve_point: run the force-and-point solve for c ≥ 2.
-    onset_streak: samples in a row a unit's χ² must stay above the entry level before
-    the release level (the hysteresis) applies to it. With 1 a single sample above entry
-    makes a unit significant until it falls below the release level: a reading with a
-    slowly varying bias (a motor stuck in its Coulomb band after a move) then holds a
-    false contact for as long as the bias sits between the two levels. The loop uses its
-    onset confirmation here; offline the default 1 keeps the compiled batch path.
-    """
-
-    tension_noise_N: float = 0.05
-    false_alarm: float = 1e-7
-    release_ratio: float = 0.25
-    handover_debounce: int = 50
-    debounce: int = 2
-    release_debounce: int = 1
-    onset_streak: int = 1
-    solve_point: bool = True
-
-    def __post_init__(self) -> None:
-        if not (self.tension_noise_N > 0 and math.isfinite(self.tension_noise_N)):
-            raise ValueError(f"tension_noise_N must be > 0, got {self.tension_noise_N}")
-        if not 0 < self.false_alarm < 1:
-            raise ValueError(f"false_alarm must lie in (0, 1), got {self.false_alarm}")
-        if not 0 < self.release_ratio <= 1:
-            raise ValueError(f"release_ratio must lie in (0, 1], got {self.release_ratio}")
-        if self.debounce < 1:
-            raise ValueError(f"debounce must be >= 1, got {self.debounce}")
-        if self.release_debounce < 1:
-            raise ValueError(f"release_debounce must be >= 1, got {self.release_debounce}")
-        if self.onset_streak < 1:
-            raise ValueError(f"onset_streak must be >= 1, got {self.onset_streak}")
-        if self.handover_debounce < self.debounce:
-            raise ValueError(
-                f"handover_debounce must be >= debounce ({self.debounce}), "
-                f"got {self.handover_debounce}"
-            )
-
-    @property
-    def chi2_on(self) -> float:
-        return -2.0 * math.log(self.false_alarm)
-
-
-@dataclass(frozen=True)
-class ContactEstimate:
-    """One sample's estimate. Arrays: dM (N, 2), chi2 (N,), significant (N,).
-
-    contact_unit is 1-based (0 = none). torque_local (2,) is the article's contact
-    torque in frame {c−1}; torque_base (3,) the same in frame {0}. The force
-    (3,, frame {0}), contact_s (fraction of unit c) and torque_origin_base (3,,
-    about o_(c−1), frame {0}) are None where not observable.
-    """
-
-    t_s: float
-    valid: bool
-    dM: FloatArray
-    chi2: FloatArray
-    significant: NDArray[np.bool_]
-    contact_unit: int = 0
-    torque_local: FloatArray = field(default_factory=lambda: np.zeros(2))
-    torque_base: FloatArray = field(default_factory=lambda: np.zeros(3))
-    observable: bool = False
-    force_base: FloatArray | None = None
-    contact_s: float | None = None
-    contact_s_std: float | None = None
-    torque_origin_base: FloatArray | None = None
-    # cable friction (only with ``friction=``): a cable sticks near a reversal, so this
-    # sample's torque is uncertain; its noise was inflated by the stick interval
-    friction_uncertain: bool = False
-    # which model's values these are: "rod", "rod-onset-linear" (a contact's first
-    # samples, while the rod's first Jacobian is built over ticks: the linear values stand
-    # in), "rod-fallback-linear" (a rod hypothesis failed on this sample: its linear values
-    # stand in) or "linear"
-    model_status: str = "linear"
-
-
-def dM_noise_std(robot: Robot, tension_noise_N: float) -> FloatArray:
-    """Per-component std of ΔM_k for i.i.d. cable noise: r_k·σ_T·√(3/2); shape (N,)."""
-    return robot.hole_radii * tension_noise_N * math.sqrt(1.5)
-
-
-def dM_noise_var(robot: Robot, tension_std_N: FloatArray) -> FloatArray:
-    """Per-component variance of ΔM_k (N,) for per-cable tension std (N, 3) N.
-
-    M_k = r_k Σ_j T_kj v_j with unit vectors v_j; its covariance r_k² Σ_j σ_kj² v_j v_jᵀ
-    is taken isotropic with the same trace, r_k² Σ_j σ_kj² / 2 (exact for equal σ_kj
-    at 120°, where it is :func:`dM_noise_std` squared). Each σ is floored at 1e-6 N.
-    The estimator itself uses the full covariance (:func:`.dm_noise.dM_cov`).
-    """
-    s = np.maximum(tension_std_N, 1e-6)
-    return np.asarray(robot.hole_radii**2 * 0.5 * np.sum(s * s, axis=1), dtype=float)
-
-
-def check_sample(robot: Robot, q: FloatArray, tensions: FloatArray) -> str | None:
-    """Why a sample is invalid, or None. q (N, 2), tensions (N, 3)."""
-    if q.shape != (robot.n_units, 2) or tensions.shape != (robot.n_units, 3):
-        return "wrong shape"
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(tensions))):
-        return "non-finite value"
-    if np.any(tensions < 0):
-        return "negative tension"
-    if np.any(q[:, 1] < -1e-9) or np.any(q[:, 1] > robot.beta_max + 1e-9):
-        return "bending angle beyond its limit"
-    return None
 
 
 class ContactEstimator:
@@ -539,69 +444,6 @@ def _sens_fn(
     if isinstance(model, ConstantCurvatureObservation):
         return lambda unit, sigma: model.sensitivity_frames(frames, uv, unit, sigma)
     return lambda unit, sigma: model.sensitivity(q, unit, sigma)
-
-
-@dataclass(frozen=True)
-class BatchEstimate:
-    """Estimates over T samples, as arrays: see :class:`ContactEstimate` for meanings.
-
-    Shapes: t_s, valid, contact_unit, observable, contact_s, contact_s_std (T,);
-    dM (T, N, 2); torque_local (T, 2); torque_base, force_base,
-    torque_origin_base (T, 3). Not-observable entries are NaN here only, so a
-    writer can leave them empty; ``observable`` says which.
-    """
-
-    t_s: FloatArray
-    valid: NDArray[np.bool_]
-    contact_unit: NDArray[np.int64]
-    dM: FloatArray
-    torque_local: FloatArray
-    torque_base: FloatArray
-    observable: NDArray[np.bool_]
-    force_base: FloatArray
-    contact_s: FloatArray
-    contact_s_std: FloatArray
-    torque_origin_base: FloatArray
-    friction_uncertain: NDArray[np.bool_] | None = None  # (T,), only with friction
-    model_status: NDArray[np.str_] | None = None  # (T,) ContactEstimate.model_status
-
-    @classmethod
-    def from_estimates(
-        cls, estimates: Sequence[ContactEstimate], n_units: int, friction: bool
-    ) -> BatchEstimate:
-        """Per-sample estimates (T of them) as arrays; ``friction_uncertain`` only with
-        ``friction`` (compensation on)."""
-        n_t = len(estimates)
-        out = cls(
-            t_s=np.array([e.t_s for e in estimates], dtype=float),
-            valid=np.array([e.valid for e in estimates], dtype=bool),
-            contact_unit=np.array([e.contact_unit for e in estimates], dtype=np.int64),
-            dM=np.zeros((n_t, n_units, 2)),
-            torque_local=np.zeros((n_t, 2)),
-            torque_base=np.zeros((n_t, 3)),
-            observable=np.array([e.observable for e in estimates], dtype=bool),
-            force_base=np.full((n_t, 3), np.nan),
-            contact_s=np.full(n_t, np.nan),
-            contact_s_std=np.full(n_t, np.nan),
-            torque_origin_base=np.full((n_t, 3), np.nan),
-            friction_uncertain=(
-                np.array([e.friction_uncertain for e in estimates], dtype=bool)
-                if friction
-                else None
-            ),
-            model_status=np.array([e.model_status for e in estimates], dtype=str),
-        )
-        for k, e in enumerate(estimates):
-            out.dM[k] = e.dM
-            out.torque_local[k] = e.torque_local
-            out.torque_base[k] = e.torque_base
-            if e.observable:
-                assert e.force_base is not None and e.torque_origin_base is not None
-                out.force_base[k] = e.force_base
-                out.contact_s[k] = e.contact_s
-                out.contact_s_std[k] = e.contact_s_std
-                out.torque_origin_base[k] = e.torque_origin_base
-        return out
 
 
 def estimate_batch(
