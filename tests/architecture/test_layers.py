@@ -33,12 +33,9 @@ SHARED_PRIVATE = ("cathsense._kernels",)
 PRIVATE_NAME_IMPORTS: frozenset[str] = frozenset()
 
 MAX_LINES = 520  # "modules stay under about 500 lines", with a margin for a docstring
-# Modules allowed to be longer, and why (path relative to src/cathsense).
-LONG_MODULES = {
-    # being split later (issue 19): others are changing these now
-    "estimation/estimator.py": "being split later",
-    "estimation/rod_track.py": "being split later",
-}
+# Modules allowed to be longer, and why (path relative to src/cathsense). Empty: every
+# module is within the limit.
+LONG_MODULES: dict[str, str] = {}
 
 
 def _module_name(path: Path, root: Path = PACKAGE) -> str:
