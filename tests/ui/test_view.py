@@ -112,8 +112,20 @@ def _wait(
 def _state(s: Any) -> str:
     """What the loop is doing, for a failure message."""
     snap = s.runtime.snapshot()
+    plant = s.backend.plant
+    view = plant.view() if hasattr(plant, "view") else None
+    truth = (
+        "?"
+        if view is None
+        else f"{view.contact_units.tolist()} |F| {np.linalg.norm(view.contact_forces_N):.3f} N"
+    )
     return (
         f"tick {snap.tick}, contact unit {snap.estimate.contact_unit}, "
+        f"chi2 {np.round(snap.estimate.chi2, 1).tolist()}, "
+        f"q3 {np.degrees(snap.q_measured[-1]).round(1).tolist()} "
+        f"(target {np.degrees(snap.q_target[-1]).round(1).tolist()}), plant contacts {truth}, "
+        f"plant answers {getattr(plant, 'answers', '?')} "
+        f"failures {getattr(plant, 'failures', '?')}, "
         f"glove {tuple(round(a, 3) for a in snap.glove.amplitude)}, fault {snap.fault!r}, "
         f"trips {list(getattr(s.runtime, 'trips', []))}"
     )
