@@ -71,7 +71,10 @@ def _worker(
     assert shared is not None
     ctl, req, ans = (np.frombuffer(a, dtype=d) for a, d in zip(shared, "qdd", strict=True))
     n3 = req.size
-    last = int(ctl[_REQ])
+    # the parent's first shared request is sequence 2, posted as soon as it has the pipe's
+    # answer: maybe before this line runs (a loaded machine), so start from 0, not from
+    # what ctl[_REQ] says now (that missed it, and both sides then waited forever)
+    last = 0
     while True:
         # the poll doubles as the idle wait (a request waits ≤ 1 ms; the plant's
         # period is 5–10 ms)
