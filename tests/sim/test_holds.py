@@ -104,6 +104,32 @@ def test_slack_motor_cable_is_impossible(robot3: Robot) -> None:
         Simulator(robot3).solve_motors(np.full((3, 3), 0.01) * np.array([1.0, -1.0, 1.0]))
 
 
+def test_slack_cable_carries_no_tension_where_allowed(robot3: Robot) -> None:
+    """allow_slack: a let-out cable goes slack. Checked against the tensions hold (an
+    independent path): the same tensions give the same shape, and letting the slack
+    cable out further changes nothing."""
+    sim = Simulator(robot3)
+    ref = sim.solve_tensions(np.array([[3.0, 1.0, 1.0], [1.0, 2.5, 1.0], [1.0, 1.0, 2.0]]), LOADS)
+    kp, cab = sim.kp, robot3.cables
+    free = (
+        cab.axial_stiffness
+        * (cab.routed_length + ref.cable_path_m)
+        / (ref.tensions_N + cab.axial_stiffness)
+    )
+    theta = (kp.free_length - free) / robot3.actuation.pull_per_rad
+    theta[1, 1] -= 0.05  # 0.25 mm let out: far more than its 1 N of stretch
+    with pytest.raises(ImpossibleRequestError, match="slack"):
+        Simulator(robot3).solve_motors(theta, LOADS)
+    res = sim.solve_motors(theta, LOADS, allow_slack=True)
+    assert res.tensions_N[1, 1] == 0.0
+    assert np.all(res.tensions_N >= 0.0)
+    back = Simulator(robot3).solve_tensions(res.tensions_N, LOADS)
+    assert np.max(np.abs(back.positions_m - res.positions_m)) < 1e-6 * robot3.total_length
+    theta[1, 1] -= 0.05
+    more = sim.solve_motors(theta, LOADS, allow_slack=True)
+    assert np.max(np.abs(more.tensions_N - res.tensions_N)) < 1e-5
+
+
 def test_non_convergence_raises_with_residual_and_iterations(robot3: Robot) -> None:
     sim = Simulator(robot3, SimOptions(max_iter=1))
     with pytest.raises(ConvergenceError) as err:

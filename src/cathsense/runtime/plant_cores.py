@@ -229,8 +229,9 @@ class QuasiStaticPlant:
 class CosseratCore:
     """The reference simulator as a plant in the caller's thread (slow: 2–5 ms a solve).
 
-    A failed solve (no convergence, a slack cable) keeps the previous answer and is
-    counted in ``failures``; the first solve must succeed.
+    A slack cable carries no tension (its motor angle is free until it is taut again). A
+    failed solve (no convergence) keeps the previous answer and is counted in
+    ``failures``; the next one starts cold, by continuation. The first solve must succeed.
     """
 
     def __init__(
@@ -250,6 +251,7 @@ class CosseratCore:
         self._last: tuple[FloatArray, FloatArray] | None = None
         self._contact: SimResult | None = None  # obstacle friction's history
         self._view: PlantView | None = None
+        self._cold = True  # the next solve starts from no warm state
         self.failures = 0
         self.last_error: str | None = None
 
@@ -258,20 +260,23 @@ class CosseratCore:
 
         theta = np.asarray(motor_rad, float)
         try:
-            if self._last is None and self._shapes:
-                # continuation for the first answer: the free shape first, then the
-                # obstacles from that warm start (a cold solve deep in contact diverges)
-                self._sim.solve_motors(theta)
+            if self._cold and self._shapes:
+                # continuation for a cold answer (the first, or after a failure): the free
+                # shape first, then the obstacles from that warm start (a cold solve deep
+                # in contact diverges, and every later one with it)
+                self._sim.solve_motors(theta, allow_slack=True)
             res = self._sim.solve_motors(
-                theta, obstacles=self._shapes, previous_contact=self._contact
+                theta, obstacles=self._shapes, previous_contact=self._contact, allow_slack=True
             )
         except (SimulationError, FloatingPointError, np.linalg.LinAlgError) as exc:
             self.failures += 1
             self.last_error = str(exc)
             self._sim.forget()
+            self._cold = True
             if self._last is None:
                 raise
             return self._last[0].copy(), self._last[1].copy()
+        self._cold = False
         pts, forces = [], []
         for c in res.contacts:
             if c.in_contact and np.all(np.isfinite(c.centroid_m)):

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from cathsense.devices.robot.plant import fd_stiffness
+from cathsense.errors import CathsenseError
 from cathsense.robot import Robot
 from cathsense.runtime.plant_cores import CORES, PlantView
 from cathsense.runtime.scene import SceneObstacle
@@ -26,6 +27,21 @@ from cathsense.util.worker import start_method, start_worker
 
 # slots of the shared control array (int64)
 _REQ, _ANS, _ANS_REQ, _FAIL, _VIEW = range(5)
+
+
+class PlantSolveError(CathsenseError, RuntimeError):
+    """A plant evaluation failed; the plant kept its previous answer."""
+
+
+def _answer(plant: Any, theta: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The plant's answer to theta; a failure a core absorbs (it returns its previous
+    answer, counted in its ``failures``) raises here, so that the parent counts it and
+    never takes the old tensions for these angles."""
+    before = getattr(plant, "failures", 0)
+    T, q = plant.tensions(theta)
+    if getattr(plant, "failures", 0) != before:
+        raise PlantSolveError(str(getattr(plant, "last_error", "the solve failed")))
+    return T, q
 
 
 def _worker(
@@ -61,7 +77,7 @@ def _worker(
         if msg is None:
             return
         try:
-            T, q = plant.tensions(msg)
+            T, q = _answer(plant, msg)
         except Exception as exc:
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
             continue
@@ -91,7 +107,7 @@ def _worker(
             continue
         last = s1
         try:
-            T, q = plant.tensions(theta)
+            T, q = _answer(plant, theta)
         except Exception as exc:
             ctl[_FAIL] += 1
             with contextlib.suppress(Exception):
@@ -270,4 +286,4 @@ class CosseratPlant(ProcessPlant):
         super().__init__(robot, "cosserat", **options)
 
 
-__all__ = ["CosseratPlant", "ProcessPlant"]
+__all__ = ["CosseratPlant", "PlantSolveError", "ProcessPlant"]

@@ -36,10 +36,12 @@ from cathsense.sim.results import (
 )
 from cathsense.sim.rod import NB
 from cathsense.sim.shoot import jacobian, residual
-from cathsense.statics import QuasiStaticModel, joints_from_tensions
+from cathsense.statics import QuasiStaticModel, driving_moments, joints_from_tensions
 from cathsense.util.types import FloatArray
 
 PreviousContact = SimResult | ContactState | None
+_SLACK_ITER = 12  # secant steps on the slack cables' take-up
+_SLACK_TOL_N = 1e-6  # a slack cable's |T| at the solution
 
 
 class ShootingJacobian(Protocol):
@@ -123,17 +125,46 @@ class Simulator:
         warm: bool = True,
         previous: FrictionState | None = None,
         previous_contact: PreviousContact = None,
+        allow_slack: bool = False,
     ) -> SimResult:
         """Elastic cables, motor angles (N, 3) rad held (0 = straight robot, slack cables).
 
         With cable friction (SimOptions.friction_mu_*) the plant is stateful: pass the last
         result's ``friction`` as ``previous`` (see :mod:`cathsense.sim.friction`); None means
         the cables were just reeled in (all sliding towards the motors).
+
+        allow_slack: a cable the angles leave slack carries no tension (a plant), instead of
+        ImpossibleRequestError (a reference case that must be feasible). It is solved as
+        the cable just taut: its motor angle is raised until its tension is zero (a slack
+        cable's extra length does nothing), so the result holds T ≥ 0.
         """
         th = np.asarray(motor_rad, float)
         N = self.robot.n_units
         if th.shape != (N, 3) or not np.all(np.isfinite(th)):
             raise ValueError(f"motor_rad: expected ({N}, 3) finite values, got {th.shape}")
+        if allow_slack:
+            return self._solve_slack(th, loads, obstacles, warm, previous, previous_contact)
+        res = self._motors(th, loads, obstacles, warm, previous, previous_contact)
+        neg = np.argwhere(res.tensions_N < 0.0)
+        if neg.size:
+            i, j = neg[0]
+            raise ImpossibleRequestError(
+                f"motors hold: cable {j + 1} of unit {i + 1} is slack (would need "
+                f"{res.tensions_N[i, j]:.4g} N, a push); increase its motor angle"
+            )
+        return res
+
+    def _motors(
+        self,
+        th: FloatArray,
+        loads: tuple[PointLoad, ...],
+        obstacles: tuple[Obstacle, ...],
+        warm: bool,
+        previous: FrictionState | None,
+        previous_contact: PreviousContact,
+    ) -> SimResult:
+        """The motors hold at angles th (N, 3), tensions of either sign."""
+        N = self.robot.n_units
         pulls = th * self.robot.actuation.pull_per_rad
         mot = np.zeros((N, 3, 4))
         mot[:, :, 0] = self.kp.free_length - pulls
@@ -158,14 +189,42 @@ class Simulator:
             )
         else:
             res = self._run(prob, guess, warm)
-        neg = np.argwhere(res.tensions_N < 0.0)
-        if neg.size:
-            i, j = neg[0]
-            raise ImpossibleRequestError(
-                f"motors hold: cable {j + 1} of unit {i + 1} is slack (would need "
-                f"{res.tensions_N[i, j]:.4g} N, a push); increase its motor angle"
-            )
         return res
+
+    def _solve_slack(
+        self,
+        th: FloatArray,
+        loads: tuple[PointLoad, ...],
+        obstacles: tuple[Obstacle, ...],
+        warm: bool,
+        previous: FrictionState | None,
+        previous_contact: PreviousContact,
+    ) -> SimResult:
+        """solve_motors with slack cables taken up (see there): the complementarity
+        Δθ ≥ 0, T ≥ 0, Δθ·T = 0 per cable, by secant steps on the slack ones' Δθ."""
+        ppr = self.robot.actuation.pull_per_rad
+        # a cable alone: T = EA/ℓ · Δθ·ρ; the rod in series makes it softer, so the secant
+        # starts from this slope and only ever grows the take-up where T is still < 0
+        k_cable = self.kp.sc[3] / self.kp.free_length * ppr  # N per rad, (N, 3)
+        extra = np.zeros_like(th)
+        last: tuple[FloatArray, FloatArray] | None = None  # (extra, T) of the last solve
+        for _ in range(_SLACK_ITER):
+            res = self._motors(th + extra, loads, obstacles, warm, previous, previous_contact)
+            T = res.tensions_N
+            slack = (T < 0.0) | (extra > 0.0)
+            if not np.any(slack) or np.all(np.abs(T[slack]) <= _SLACK_TOL_N):
+                break
+            k = k_cable
+            if last is not None:
+                dx, dT = extra - last[0], T - last[1]
+                ok = (np.abs(dx) > 1e-12) & (dT / np.where(np.abs(dx) > 1e-12, dx, 1.0) > 0)
+                k = np.where(ok, dT / np.where(ok, dx, 1.0), k_cable)
+            last = (extra.copy(), T.copy())
+            extra = np.where(slack, np.maximum(extra - T / k, 0.0), 0.0)
+        else:
+            raise ConvergenceError("motors, slack cables", float(np.max(np.abs(T))), _SLACK_ITER)
+        T = np.where(extra > 0.0, 0.0, np.maximum(res.tensions_N, 0.0))
+        return replace(res, tensions_N=T, M_Nm=driving_moments(self.robot, T))
 
     def forget(self) -> None:
         """Drop the warm-start memory (the next solve is cold)."""
