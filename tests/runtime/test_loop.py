@@ -182,6 +182,9 @@ def test_headless_demo_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert s["max_torque_Nmm_per_unit"]["3"] > 2.0
     assert s["loop"]["ticks"] == 4900
     assert Path(s["log"]).is_file()
+    # the default plant (the Cosserat rod) solved every request: none kept a stale answer
+    assert s["plant_solves"]["failures"] == 0, s["plant_solves"]
+    assert s["plant_solves"]["answers"] > 100
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)

@@ -23,6 +23,19 @@ from cathsense.cli.common import CLIError, emit_json, robot_option
 from cathsense.cli.signals import TERMINATED, Terminated, check_terminated, terminate_as_interrupt
 
 
+def _plant_solves(system: Any) -> dict[str, Any] | None:
+    """The simulated plant's answers and failed solves (a failed solve keeps the previous
+    answer: a run with many of them was driven on stale tensions), or None."""
+    plant = getattr(getattr(system, "backend", None), "plant", None)
+    if plant is None:
+        return None
+    return {
+        "answers": getattr(plant, "answers", None),
+        "failures": int(getattr(plant, "failures", 0)),
+        "last_error": getattr(plant, "last_error", None),
+    }
+
+
 def default_log_path(folder: str | Path = "recordings") -> str:
     """``recordings/demo-<UTC time>.mcap`` (the folder created; git-ignored in the repo)."""
     import datetime as dt
@@ -218,6 +231,7 @@ def _serve(
             out["contacts_detected"] = [
                 int(u) for u, n in out["contact_ticks_per_unit"].items() if n > 0
             ]
+            out["plant_solves"] = _plant_solves(system)
             system.close()
             emit_json(out)
             return
