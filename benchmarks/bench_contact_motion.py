@@ -22,6 +22,11 @@ Reported per plant:
 - false contact: ticks reported while the plant has had no contact at all for
   ``FREE_S`` (50 ms: the release of a grazing touch, which the plant makes and breaks
   every few ms near α = −150°, takes the onset confirmation and the drive model's lag);
+- live vs converged (issue 15): in issue 15's press (from free into the tissue and back,
+  the tip at 5 mm/s), in the slide above and at rest, every tick's live estimate against
+  a fully converged rod solve of the same sample (same configuration and per-sample std),
+  from 20 ms after each report of a contact: the share within 1 % of |τ| or 0.3 N·mm
+  (target: all);
 - torque while moving vs at rest at the same pose (unit 3's measured α and β within
   0.2° of a hold's, at speed): |τ_moving − τ_rest| / |τ_rest| of the rendered torque
   (τ_rest the hold's mean), per hold the worst tick and the bias of the moving ticks'
@@ -33,12 +38,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from cathsense.estimation import ContactEstimator
 from cathsense.runtime.loop import LoopConfig
 from cathsense.runtime.system import build_sim_system
 
@@ -46,6 +53,8 @@ HEADER = "t_s,mode,unit,alpha_deg,beta_deg,clutch,estop"
 MARGIN_S = 0.010
 MIN_FORCE_N = 0.2
 FREE_S = 0.050
+PRESS_MM_S = 5.0  # issue 15's press speed at the tip
+TIP_MM_PER_RAD = 10.23  # unit 3's tip per rad of α at the scene's start (forward kinematics)
 REST_BETAS = [14.0 + 4.0 * k for k in range(8)]
 
 
@@ -61,6 +70,19 @@ def moving_script() -> tuple[str, float]:
             rows.append(f"{t:.3f},joint,3,{a},30,1,0")
             t += hold
     return "\n".join(rows) + "\n", t
+
+
+def press_script() -> tuple[str, float]:
+    """Issue 15's press: from free (α = 225°) into the tissue (α = 90°) and back, the tip
+    at 5 mm/s (unit 3's tip circles at 10.2 mm per rad of α at β = 30°)."""
+    ramp = math.radians(225.0 - 90.0) * TIP_MM_PER_RAD / PRESS_MM_S
+    rows = [HEADER, "0,joint,3,90,30,1,0", "0.3,joint,3,90,30,1,0", "0.8,joint,3,225,30,1,0"]
+    t = 1.5
+    rows.append(f"{t:.3f},joint,3,225,30,1,0")
+    for a, dt in [(90, ramp), (90, 0.5), (225, ramp)]:
+        t += dt
+        rows.append(f"{t:.3f},joint,3,{a},30,1,0")
+    return "\n".join(rows) + "\n", t + 0.3
 
 
 def rest_script() -> tuple[str, float]:
@@ -84,6 +106,17 @@ def _run(
             config=LoopConfig(), plant_rate_Hz=plant_rate_Hz,
         )  # fmt: skip
         rt = s.runtime
+        est = rt.estimator
+        update = est.update
+
+        def logged(q: Any, T: Any, t_s: float = 0.0, tension_std_N: Any = None) -> Any:
+            e = update(q, T, t_s, tension_std_N=tension_std_N)
+            sd = None if tension_std_N is None else np.array(tension_std_N, float)
+            rec["inputs"].append((np.array(q, float), np.array(T, float), t_s, sd, e))
+            return e
+
+        est.update = logged
+        rec["inputs"] = []
 
         def probe() -> bool:
             try:
@@ -105,7 +138,41 @@ def _run(
             rt.run_for(duration, until=probe)
         finally:
             s.close()
-    return {k: np.asarray(v) for k, v in rec.items()}
+    inputs = rec.pop("inputs")
+    out = {k: np.asarray(v) for k, v in rec.items()}
+    out["live_vs_converged"] = _live_vs_converged(s.robot, est.config, inputs)  # type: ignore[assignment]
+    return out
+
+
+def _live_vs_converged(robot: Any, config: Any, inputs: list[Any]) -> dict[str, Any]:
+    """Issue 15's tracking target on the live path: every tick's estimate (the article's
+    torque, and the torque about o_2 where the point is observable) against a fully
+    converged rod solve of the same sample (same config, same per-sample std), from 20 ms
+    after each contact is first reported: within 1 % of |τ| or 0.3 N·mm."""
+    conv = ContactEstimator(robot, config, baseline="model", converge=True)
+    ratios: list[float] = []
+    onset, last_unit = -np.inf, 0
+    for q, T, t, sd, live in inputs:
+        ref = conv.update(q, T, t, tension_std_N=sd)
+        if live.contact_unit and live.contact_unit != last_unit:
+            onset = t
+        last_unit = live.contact_unit
+        if not live.contact_unit or ref.contact_unit != live.contact_unit or t < onset + 0.02:
+            continue
+        pairs = [(live.torque_base, ref.torque_base)]
+        if live.torque_origin_base is not None and ref.torque_origin_base is not None:
+            pairs.append((live.torque_origin_base, ref.torque_origin_base))
+        for a, b in pairs:
+            bound = max(0.01 * float(np.linalg.norm(b)), 0.3e-3)
+            ratios.append(float(np.linalg.norm(np.asarray(a) - np.asarray(b))) / bound)
+    r = np.array(ratios)
+    return {
+        "compared": int(r.size),
+        "within_fraction": float(np.mean(r <= 1.0)) if r.size else None,
+        "median_ratio": float(np.median(r)) if r.size else None,
+        "p99_ratio": float(np.quantile(r, 0.99)) if r.size else None,
+        "max_ratio": float(r.max()) if r.size else None,
+    }
 
 
 def _identification(r: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -181,7 +248,13 @@ def main() -> None:
     for plant in args.plants.split(","):
         moving = _run(plant, *moving_script(), plant_rate_Hz=args.plant_rate)
         rest = _run(plant, *rest_script(), plant_rate_Hz=args.plant_rate)
+        press = _run(plant, *press_script(), plant_rate_Hz=args.plant_rate)
         res = {"plant": plant, **_identification(moving), **_torque_vs_rest(moving, rest)}
+        res["live_vs_converged"] = {
+            "press at 5 mm/s": press["live_vs_converged"],
+            "moving": moving["live_vs_converged"],
+            "rest": rest["live_vs_converged"],
+        }
         out.append(res)
         delays = [d for d in res["onset_delays_ms"] if d is not None]
         print(
@@ -200,6 +273,14 @@ def main() -> None:
                 f"{100 * h['worst_rel']:5.2f} % ({h['ticks']} ticks; at rest "
                 f"{100 * h['rest_worst_rel']:5.2f} %)  mean's bias {100 * h['bias_rel']:5.2f} %"
             )
+        for name, lv in res["live_vs_converged"].items():
+            if lv["compared"]:
+                print(
+                    f"    live vs converged ({name}): {100 * lv['within_fraction']:.2f} % of "
+                    f"{lv['compared']} within the bound (1 % of |τ| or 0.3 N·mm); error/bound "
+                    f"median {lv['median_ratio']:.3f}, p99 {lv['p99_ratio']:.3f}, max "
+                    f"{lv['max_ratio']:.3f}"
+                )
     if args.json is not None:
         args.json.write_text(json.dumps(out, indent=2, default=float))
 
