@@ -124,6 +124,8 @@ def run(plant: str, speed_factor: float, drive: bool, units: list[int]) -> dict[
             s.runtime.run_for(duration)
             wall = time.perf_counter() - t0
             summary = s.runtime.summary()
+            pl = getattr(s.backend, "plant", None)
+            failures = int(getattr(pl, "failures", 0))
         finally:
             s.close()
     ticks = int(summary["loop"]["ticks"])
@@ -139,6 +141,7 @@ def run(plant: str, speed_factor: float, drive: bool, units: list[int]) -> dict[
         "max_torque_Nmm_per_unit": summary["max_torque_Nmm_per_unit"],
         "glove_on_ticks": sum(summary["glove_on_ticks"].values()),
         "trips": summary["trips"],
+        "plant_failures": failures,  # solves that kept a stale answer (must be 0)
         "wall_s": wall,
     }
 
@@ -211,7 +214,7 @@ def main() -> None:
     results = []
     print(
         f"{'plant':12s} {'speed':>6s} {'drive':>9s} {'ticks':>7s} {'false %':>8s} "
-        f"{'per unit':>18s} {'max N·mm':>8s} {'glove':>6s} {'wall s':>7s}"
+        f"{'per unit':>18s} {'max N·mm':>8s} {'glove':>6s} {'wall s':>7s} {'plant fail':>10s}"
     )
     for plant in args.plants.split(","):
         for f in (float(x) for x in args.speeds.split(",")):
@@ -223,7 +226,7 @@ def main() -> None:
                     f"{plant:12s} {r['speed_rad_s']:6.2f} {r['drive_model']:>9s} "
                     f"{r['ticks']:7d} {100 * r['false_contact_fraction']:8.3f} {per:>18s} "
                     f"{max(r['max_torque_Nmm_per_unit'].values()):8.2f} "
-                    f"{r['glove_on_ticks']:6d} {r['wall_s']:7.1f}",
+                    f"{r['glove_on_ticks']:6d} {r['wall_s']:7.1f} {r['plant_failures']:10d}",
                     flush=True,
                 )
     if args.json is not None:
