@@ -179,10 +179,13 @@ def export(
     else:
         second = tau.reshape(len(t), -1)
     cols = input_columns(n_units, joints, use_tensions)
-    data = np.concatenate([t[None], first.T, second.T], axis=0)[:, keep]  # a row per column
+    # a row per column: views of the motor state's columns where every row is kept
+    data = [t, *first.T, *second.T]
+    if not keep.all():
+        data = [v[keep] for v in data]
     path = out / f"estimator_input.{fmt}"
     jobs: list[tuple[Callable[[], Table], Path]] = [
-        (lambda: {c: data[i] for i, c in enumerate(cols)}, path)
+        (lambda: {c: np.ascontiguousarray(data[i]) for i, c in enumerate(cols)}, path)
     ]
     for tp in blocks if not no_channels else []:
         cols_of = (

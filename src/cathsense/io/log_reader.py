@@ -200,7 +200,7 @@ class LogReader:
             if f.kind in ("sparse_str", "run_str"):
                 out[f.name] = [v for p in parts for v in p[f.name]]
             elif parts:
-                out[f.name] = np.concatenate(self._units_alike(topic, f.name, parts))
+                out[f.name] = _join(self._units_alike(topic, f.name, parts))
             else:
                 shape = (0, 0, f.per_unit)[: 3 if f.per_unit > 1 else 2] if f.per_unit else (0,)
                 shape = (0, f.width) if f.width else shape
@@ -238,6 +238,25 @@ class LogReader:
 
     def settings(self) -> dict[str, Any]:
         return {k: json.loads(v) for k, v in self.metadata.get("settings", {}).items()}
+
+
+def _join(arrs: list[np.ndarray]) -> np.ndarray:
+    """The blocks' arrays of one field joined along the samples; an (n, …) field's
+    values stored sample-last, (…, n) contiguous, and returned as an (n, …) view of
+    that, so each of its columns is contiguous (:func:`cathsense.io.export.block_table`
+    takes them without a copy): one transposing copy instead of a join and a copy."""
+    inner = arrs[0].shape[1:]
+    if not inner or 0 in inner or any(a.shape[1:] != inner for a in arrs):
+        return np.concatenate(arrs)
+    n = sum(len(a) for a in arrs)
+    dtype = np.result_type(*arrs)
+    buf = np.empty((int(np.prod(inner)), n), dtype=dtype)
+    at = 0
+    for a in arrs:
+        k = len(a)
+        buf[:, at : at + k] = a.reshape(k, -1).T
+        at += k
+    return np.moveaxis(buf.reshape(*inner, n), -1, 0)
 
 
 __all__ = ["ChannelInfo", "LogReader"]
