@@ -113,8 +113,7 @@ def export(
     no_channels: bool,
 ) -> None:
     """Write the estimator's input table (and one table per channel) from LOG.mcap."""
-    from cathsense.estimation.logcsv import input_columns
-    from cathsense.io.export import block_table, json_messages_table, write_tables
+    from cathsense.io.export import TableWriter, block_table, json_messages_table
     from cathsense.io.mcap_schema import BLOCKS
 
     if (csv_dir is None) == (parquet_dir is None):
@@ -152,7 +151,47 @@ def export(
     msgs = reader.collect(blocks + json_topics)
     if reader.truncated and not warned:  # a damaged chunk in a complete file
         click.echo(f"warning: {reader.truncated}", err=True)
-    ms = reader.columns("/robot/motor_state", msgs["/robot/motor_state"])
+    others = [tp for tp in blocks if tp != "/robot/motor_state"] if not no_channels else []
+    path = out / f"estimator_input.{fmt}"
+    with TableWriter(fmt) as writer:
+        if not (joints or use_tensions):  # (no error can follow: written while the motor
+            for tp in others[:2]:  # state is read; the largest channels after it)
+                writer.submit(_block_job(reader, tp, msgs[tp]), _table_path(out, tp, fmt))
+            early = others[:2]
+        else:
+            early = []
+        ms = reader.columns("/robot/motor_state", msgs["/robot/motor_state"])
+        cols, data = _estimator_input(log_path, reader, msgs, ms, robot, use_tensions)
+        writer.submit(lambda: dict(zip(cols, data, strict=True)), path)
+        if not no_channels:
+            writer.submit(partial(block_table, ms), _table_path(out, "/robot/motor_state", fmt))
+        # the longest jobs first (a JSON channel of an older file can be the largest)
+        late = [tp for tp in others if tp not in early] + json_topics
+        for tp in sorted(late, key=lambda tp: -sum(len(d) for _, d in msgs[tp])):
+            make = (
+                _block_job(reader, tp, msgs[tp])
+                if tp in others
+                else partial(json_messages_table, [d for _, d in msgs[tp]])
+            )
+            writer.submit(make, _table_path(out, tp, fmt))
+    n_tables = len(others) + len(json_topics) + (not no_channels)
+    click.echo(
+        f"wrote {path} ({len(data[0])} rows, {len(cols)} columns) and {n_tables} channel tables"
+    )
+
+
+def _estimator_input(
+    log_path: str,
+    reader: Any,
+    msgs: dict[str, Any],
+    ms: dict[str, Any],
+    robot: Any,
+    use_tensions: bool,
+) -> tuple[list[str], list[np.ndarray]]:
+    """The estimator input's column names and (n,) columns: views of the motor state's
+    columns where every row is kept (no copy)."""
+    from cathsense.estimation.logcsv import input_columns
+
     t, theta, tau = ms["t_s"], ms["position_rad"], ms["torque_Nm"]
     n_units = theta.shape[1]
     if robot is not None and robot.n_units != n_units:
@@ -164,11 +203,10 @@ def export(
     )
     if tens is not None and not len(tens["t_s"]):
         raise CLIError(f"{log_path}: --tensions but no /robot/tensions messages")
-    keep = np.ones(len(t), dtype=bool)
-    if joints:
+    keep = None
+    if robot is not None:
         from cathsense.kinematics import joints_from_motor_angles
 
-        assert robot is not None
         first = joints_from_motor_angles(robot, theta).reshape(len(t), -1)
     else:
         first = theta.reshape(len(t), -1)
@@ -178,29 +216,18 @@ def export(
         second = tens["tensions_N"][np.maximum(k, 0)].reshape(len(t), -1)
     else:
         second = tau.reshape(len(t), -1)
-    cols = input_columns(n_units, joints, use_tensions)
-    # a row per column: views of the motor state's columns where every row is kept
     data = [t, *first.T, *second.T]
-    if not keep.all():
+    if keep is not None and not keep.all():
         data = [v[keep] for v in data]
-    path = out / f"estimator_input.{fmt}"
-    jobs: list[tuple[Callable[[], Table], Path]] = [
-        (lambda: {c: np.ascontiguousarray(data[i]) for i, c in enumerate(cols)}, path)
-    ]
-    for tp in blocks if not no_channels else []:
-        cols_of = (
-            (lambda: ms) if tp == "/robot/motor_state" else partial(reader.columns, tp, msgs[tp])
-        )
-        jobs.append((partial(_compose, block_table, cols_of), _table_path(out, tp, fmt)))
-    # the JSON channels first, the largest at the front (the longest jobs start early)
-    for tp in sorted(json_topics, key=lambda tp: sum(len(d) for _, d in msgs[tp])):
-        datas = [d for _, d in msgs[tp]]
-        jobs.insert(0, (partial(json_messages_table, datas), _table_path(out, tp, fmt)))
-    write_tables(jobs, fmt)
-    n_tables = len(jobs) - 1
-    click.echo(
-        f"wrote {path} ({int(keep.sum())} rows, {len(cols)} columns) and {n_tables} channel tables"
-    )
+    cols = input_columns(n_units, robot is not None, use_tensions)
+    return cols, [np.ascontiguousarray(v) for v in data]
+
+
+def _block_job(reader: Any, topic: str, msgs: list[Any]) -> Callable[[], Table]:
+    """A block channel's table, read and flattened in the writer's thread."""
+    from cathsense.io.export import block_table
+
+    return partial(_compose, block_table, partial(reader.columns, topic, msgs))
 
 
 def _compose(f: Callable[[Any], Table], g: Callable[[], Any]) -> Table:

@@ -22,7 +22,7 @@ import json
 import math
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -302,21 +302,48 @@ def _write_job(make: Callable[[], Table], path: Path, fmt: str, cache: TextCache
     write_table(make(), path, fmt, cache)
 
 
+class TableWriter:
+    """Builds and writes tables in threads, several at once (the Arrow parts release
+    the GIL), from the first :meth:`submit` on, in the order submitted; leaving the
+    ``with`` block waits for them all and raises the first error."""
+
+    def __init__(self, fmt: str, workers: int | None = None) -> None:
+        self.fmt = fmt
+        self._workers = workers or max(1, min(os.cpu_count() or 1, 4))
+        self._cache = TextCache()  # a column in several tables (t_s, …) is formatted once
+        self._futures: list[Future[None]] = []
+        self._pool: ThreadPoolExecutor | None = None
+
+    def __enter__(self) -> TableWriter:
+        _import_arrow()
+        self._pool = ThreadPoolExecutor(max_workers=self._workers)
+        return self
+
+    def submit(self, make: Callable[[], Table], path: Path) -> None:
+        assert self._pool is not None, "TableWriter.submit outside its with block"
+        self._futures.append(self._pool.submit(_write_job, make, path, self.fmt, self._cache))
+
+    def __exit__(self, *exc: object) -> None:
+        assert self._pool is not None
+        self._pool.shutdown(wait=True)
+        self._pool = None
+        if exc[0] is None:
+            for fut in self._futures:
+                fut.result()
+
+
 def write_tables(jobs: Sequence[tuple[Callable[[], Table], Path]], fmt: str) -> None:
     """Build and write each ``(make_table, path)`` job, several at once in threads (the
     Arrow parts release the GIL); the first error is raised once all have finished."""
-    workers = max(1, min(len(jobs), os.cpu_count() or 1, 4))
-    _import_arrow()
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        cache = TextCache()  # a column in several tables (t_s, …) is formatted once
-        futures = [pool.submit(_write_job, make, path, fmt, cache) for make, path in jobs]
-    for fut in futures:
-        fut.result()
+    with TableWriter(fmt, max(1, min(len(jobs), os.cpu_count() or 1, 4))) as writer:
+        for make, path in jobs:
+            writer.submit(make, path)
 
 
 __all__ = [
     "ExportError",
     "Table",
+    "TableWriter",
     "arrow_json_table",
     "block_table",
     "json_messages_table",
