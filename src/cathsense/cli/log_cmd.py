@@ -25,6 +25,7 @@ exported up to its last complete chunk, with a warning.
 
 from __future__ import annotations
 
+import gc
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
@@ -113,6 +114,23 @@ def export(
     no_channels: bool,
 ) -> None:
     """Write the estimator's input table (and one table per channel) from LOG.mcap."""
+    collecting = gc.isenabled()
+    gc.disable()  # (the export makes few cycles; collections of the imported modules cost)
+    try:
+        _export(log_path, csv_dir, parquet_dir, joints, use_tensions, no_channels)
+    finally:
+        if collecting:
+            gc.enable()
+
+
+def _export(
+    log_path: str,
+    csv_dir: str | None,
+    parquet_dir: str | None,
+    joints: bool,
+    use_tensions: bool,
+    no_channels: bool,
+) -> None:
     from cathsense.io.export import TableWriter, block_table, json_messages_table
     from cathsense.io.mcap_schema import BLOCKS
 

@@ -47,15 +47,15 @@ def _varint(n: int) -> bytes:
 
 def _read_varint(data: bytes | memoryview, pos: int) -> tuple[int, int]:
     shift = result = 0
-    while True:
-        if pos >= len(data):
-            raise BlockError("truncated varint")
+    end = len(data)
+    while pos < end:
         b = data[pos]
         pos += 1
         result |= (b & 0x7F) << shift
-        if not b & 0x80:
+        if b < 0x80:
             return result, pos
         shift += 7
+    raise BlockError("truncated varint")
 
 
 def _field_bytes(number: int, payload: bytes) -> bytes:
@@ -171,18 +171,23 @@ def _fields(data: bytes | memoryview) -> Iterator[tuple[int, int, Any]]:
     """(number, wire type, value): value is a memoryview for length-delimited fields."""
     mv = memoryview(data)
     pos, end = 0, len(mv)
+    varint = _read_varint
     while pos < end:
-        key, pos = _read_varint(mv, pos)
+        key = mv[pos]
+        if key < 0x80:  # (a one-byte key: every field of the block schemas)
+            pos += 1
+        else:
+            key, pos = varint(mv, pos)
         number, wt = key >> 3, key & 7
-        if wt == 0:
-            value, pos = _read_varint(mv, pos)
-            yield number, wt, value
-        elif wt == 2:
-            n, pos = _read_varint(mv, pos)
+        if wt == 2:
+            n, pos = varint(mv, pos)
             if pos + n > end:
                 raise BlockError("truncated field")
             yield number, wt, mv[pos : pos + n]
             pos += n
+        elif wt == 0:
+            value, pos = varint(mv, pos)
+            yield number, wt, value
         elif wt == 1:
             yield number, wt, mv[pos : pos + 8]
             pos += 8
@@ -193,16 +198,33 @@ def _fields(data: bytes | memoryview) -> Iterator[tuple[int, int, Any]]:
             raise BlockError(f"wire type {wt} not used by block messages")
 
 
+_Layout = tuple[dict[int, BlockField], dict[int, str]]
+_LAYOUTS: dict[int, tuple[BlockSpec, _Layout]] = {}  # id(spec) → (spec, its layout)
+
+
+def _layout(spec: BlockSpec) -> _Layout:
+    """A spec's fields by number, and its strings' text field numbers → names (kept per
+    spec object: a spec's hash walks all its fields)."""
+    got = _LAYOUTS.get(id(spec))
+    if got is not None and got[0] is spec:
+        return got[1]
+    by_number = {f.number: f for f in spec.fields}
+    text_of = {f.number + 1: f.name for f in spec.fields if f.kind in ("sparse_str", "run_str")}
+    if len(_LAYOUTS) > 256:
+        _LAYOUTS.clear()
+    _LAYOUTS[id(spec)] = (spec, (by_number, text_of))
+    return by_number, text_of
+
+
 def decode_block(spec: BlockSpec, data: bytes | memoryview) -> dict[str, Any]:
     """A block's columns: ``t_s`` (n,), per-unit fields (n, N, 3) ((n, N) for one value
     per unit), per-sample vectors (n, width), others (n,); sparse strings as a list of n
     (None where unset)."""
-    by_number = {f.number: f for f in spec.fields}
+    by_number, text_of = _layout(spec)
     raw: dict[str, Any] = {}
     n_units = 0
     idx: dict[str, list[int]] = {}
     texts: dict[str, list[str]] = {}
-    text_of = {f.number + 1: f.name for f in spec.fields if f.kind in ("sparse_str", "run_str")}
     for number, _wt, value in _fields(data):
         name = text_of.get(number)
         if name is not None:

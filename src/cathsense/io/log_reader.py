@@ -18,6 +18,7 @@ import json
 import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
+from itertools import chain
 from pathlib import Path
 from typing import Any
 
@@ -198,7 +199,7 @@ class LogReader:
             if f.kind == "count":
                 continue
             if f.kind in ("sparse_str", "run_str"):
-                out[f.name] = [v for p in parts for v in p[f.name]]
+                out[f.name] = list(chain.from_iterable(p[f.name] for p in parts))
             elif parts:
                 out[f.name] = _join(self._units_alike(topic, f.name, parts))
             else:
