@@ -172,6 +172,30 @@ def test_every_channel_table_equals_what_the_reader_reads(tmp_path: Path, fmt: s
     assert None in expected["/robot/motor_state"]["fault"]
 
 
+@pytest.mark.parametrize("codec", ["zstd", "none"])
+def test_every_parquet_codec_writes_the_same_tables(tmp_path: Path, codec: str) -> None:
+    log_path = tmp_path / "run.mcap"
+    _record(log_path, 600)
+    _export(log_path, tmp_path / "snappy", "parquet")
+    _export(log_path, tmp_path / codec, "parquet", "--compression", codec)
+    names = sorted(p.name for p in (tmp_path / "snappy").iterdir())
+    assert names == sorted(p.name for p in (tmp_path / codec).iterdir())
+    for name in names:
+        a, b = pq.read_table(tmp_path / "snappy" / name), pq.read_table(tmp_path / codec / name)
+        assert a.schema == b.schema and a.equals(b), name
+        meta = pq.read_metadata(tmp_path / codec / name)
+        assert meta.row_group(0).column(0).compression == codec.upper().replace(
+            "NONE", "UNCOMPRESSED"
+        )
+    meta = pq.read_metadata(tmp_path / "snappy" / "robot_motor_state.parquet")
+    assert meta.row_group(0).column(0).compression == "SNAPPY"
+    with pytest.raises(SystemExit) as exc:
+        main(
+            ["log", "export", str(log_path), "--csv", str(tmp_path / "c"), "--compression", "zstd"]
+        )
+    assert exc.value.code == 2
+
+
 def test_the_arrow_json_path_is_taken_for_the_runtime_channels(tmp_path: Path) -> None:
     log_path = tmp_path / "run.mcap"
     _record(log_path, 400)

@@ -2,7 +2,7 @@
 
     cathsense log info LOG.mcap
     cathsense log export LOG.mcap --csv DIR [--joints] [--tensions] [--no-channels]
-    cathsense log export LOG.mcap --parquet DIR          # needs pyarrow (cathsense[export])
+    cathsense log export LOG.mcap --parquet DIR [--compression zstd]  # needs pyarrow
 
 ``export`` writes ``DIR/estimator_input.csv`` (or ``.parquet``), the input contract of
 ``cathsense estimate`` (i = unit 1…N from the base, j = cable 1…3), one row per
@@ -19,7 +19,10 @@ It also writes one flat table per recorded channel (``robot_motor_state.csv``, �
 such as ``position_rad_0_2`` = unit 1, cable 3) unless ``--no-channels``; the Foxglove
 channels (``/tf``, ``/scene``, ``/plot/…``) are derived and left out. The 1 kHz block
 channels are read as arrays (no per-sample Python work); with pyarrow installed the
-tables are written by Arrow's CSV and Parquet writers. A log cut short by a crash is
+tables are written by Arrow's CSV and Parquet writers, several at once in threads.
+Parquet is snappy-compressed by default (quick to write and read; pandas, polars,
+duckdb and MATLAB open it); ``--compression zstd`` writes files ~1.5× smaller, ~10 %
+slower (``lz4``, ``none`` also). A log cut short by a crash is
 exported up to its last complete chunk, with a warning.
 """
 
@@ -35,6 +38,7 @@ import click
 import numpy as np
 
 from cathsense.cli.common import CLIError, emit_json
+from cathsense.io.parquet_codecs import PARQUET_CODECS, PARQUET_COMPRESSION
 
 if TYPE_CHECKING:
     from cathsense.io.export import Table
@@ -91,7 +95,15 @@ def _latest_at(t_src: np.ndarray, t_rows: np.ndarray) -> np.ndarray:
     "--parquet",
     "parquet_dir",
     type=click.Path(file_okay=False),
-    help="Write Parquet to this directory.",
+    help="Write Parquet to this directory (snappy-compressed; see --compression).",
+)
+@click.option(
+    "--compression",
+    type=click.Choice(PARQUET_CODECS),
+    default=PARQUET_COMPRESSION,
+    show_default=True,
+    help="Parquet codec: snappy is the quickest to write and read; zstd files are ~1.5× "
+    "smaller. Every reader of Parquet (pandas, polars, duckdb) opens either.",
 )
 @click.option(
     "--joints", is_flag=True, help="Write alpha/beta per unit (needs the robot stored in the log)."
@@ -112,12 +124,15 @@ def export(
     joints: bool,
     use_tensions: bool,
     no_channels: bool,
+    compression: str,
 ) -> None:
     """Write the estimator's input table (and one table per channel) from LOG.mcap."""
+    if compression != PARQUET_COMPRESSION and parquet_dir is None:
+        raise CLIError("export: --compression is for --parquet")
     collecting = gc.isenabled()
     gc.disable()  # (the export makes few cycles; collections of the imported modules cost)
     try:
-        _export(log_path, csv_dir, parquet_dir, joints, use_tensions, no_channels)
+        _export(log_path, csv_dir, parquet_dir, joints, use_tensions, no_channels, compression)
     finally:
         if collecting:
             gc.enable()
@@ -130,6 +145,7 @@ def _export(
     joints: bool,
     use_tensions: bool,
     no_channels: bool,
+    compression: str,
 ) -> None:
     from cathsense.io.export import TableWriter, block_table, json_messages_table
     from cathsense.io.mcap_schema import BLOCKS
@@ -171,7 +187,7 @@ def _export(
         click.echo(f"warning: {reader.truncated}", err=True)
     others = [tp for tp in blocks if tp != "/robot/motor_state"] if not no_channels else []
     path = out / f"estimator_input.{fmt}"
-    with TableWriter(fmt) as writer:
+    with TableWriter(fmt, compression=compression) as writer:
         if not (joints or use_tensions):  # (no error can follow: written while the motor
             for tp in others[:2]:  # state is read; the largest channels after it)
                 writer.submit(_block_job(reader, tp, msgs[tp]), _table_path(out, tp, fmt))

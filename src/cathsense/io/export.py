@@ -31,6 +31,7 @@ import numpy as np
 from cathsense.errors import CathsenseError
 from cathsense.io.csv_text import TextCache, csv_ready
 from cathsense.io.mcap_schema import EXTRA
+from cathsense.io.parquet_codecs import PARQUET_CODECS, PARQUET_COMPRESSION
 
 Table = dict[str, Any]  # column name → (n,) array (float, int, bool), list, or pyarrow.Array
 
@@ -225,11 +226,18 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def write_table(table: Table, path: Path, fmt: str, cache: TextCache | None = None) -> None:
+def write_table(
+    table: Table,
+    path: Path,
+    fmt: str,
+    cache: TextCache | None = None,
+    compression: str = PARQUET_COMPRESSION,
+) -> None:
     """Write ``table`` as CSV (floats in shortest round-trip form, NaN and None empty,
-    booleans 1/0) or Parquet (snappy; NaN and None null). Without pyarrow, CSV through
-    the ``csv`` module (``pyarrow.Array`` columns need pyarrow). ``cache``: the float
-    columns already formatted by this export (:mod:`cathsense.io.csv_text`)."""
+    booleans 1/0) or Parquet (``compression``: one of :data:`PARQUET_CODECS`; NaN and
+    None null). Without pyarrow, CSV through the ``csv`` module (``pyarrow.Array``
+    columns need pyarrow). ``cache``: the float columns already formatted by this export
+    (:mod:`cathsense.io.csv_text`)."""
     try:
         import pyarrow as pa
     except ImportError:
@@ -250,7 +258,7 @@ def write_table(table: Table, path: Path, fmt: str, cache: TextCache | None = No
 
         # a small dictionary page: columns of many values (most floats) give up on the
         # dictionary early (faster; the files are no larger than with Arrow's 1 MB)
-        pq.write_table(t, path, compression="snappy", dictionary_pagesize_limit=1 << 13)
+        pq.write_table(t, path, compression=compression, dictionary_pagesize_limit=1 << 13)
         return
     import pyarrow.csv as pc
 
@@ -298,8 +306,10 @@ def _import_arrow() -> None:
     pc.cast(pa.array([True]), pa.int8())
 
 
-def _write_job(make: Callable[[], Table], path: Path, fmt: str, cache: TextCache) -> None:
-    write_table(make(), path, fmt, cache)
+def _write_job(
+    make: Callable[[], Table], path: Path, fmt: str, cache: TextCache, compression: str
+) -> None:
+    write_table(make(), path, fmt, cache, compression)
 
 
 class TableWriter:
@@ -307,8 +317,11 @@ class TableWriter:
     the GIL), from the first :meth:`submit` on, in the order submitted; leaving the
     ``with`` block waits for them all and raises the first error."""
 
-    def __init__(self, fmt: str, workers: int | None = None) -> None:
+    def __init__(
+        self, fmt: str, workers: int | None = None, compression: str = PARQUET_COMPRESSION
+    ) -> None:
         self.fmt = fmt
+        self.compression = compression
         self._workers = workers or max(1, min(os.cpu_count() or 1, 4))
         self._cache = TextCache()  # a column in several tables (t_s, …) is formatted once
         self._futures: list[Future[None]] = []
@@ -321,7 +334,9 @@ class TableWriter:
 
     def submit(self, make: Callable[[], Table], path: Path) -> None:
         assert self._pool is not None, "TableWriter.submit outside its with block"
-        self._futures.append(self._pool.submit(_write_job, make, path, self.fmt, self._cache))
+        self._futures.append(
+            self._pool.submit(_write_job, make, path, self.fmt, self._cache, self.compression)
+        )
 
     def __exit__(self, *exc: object) -> None:
         assert self._pool is not None
@@ -341,6 +356,8 @@ def write_tables(jobs: Sequence[tuple[Callable[[], Table], Path]], fmt: str) -> 
 
 
 __all__ = [
+    "PARQUET_CODECS",
+    "PARQUET_COMPRESSION",
     "ExportError",
     "Table",
     "TableWriter",
