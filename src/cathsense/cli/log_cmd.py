@@ -29,7 +29,6 @@ exported up to its last complete chunk, with a warning.
 from __future__ import annotations
 
 import gc
-from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -187,26 +186,28 @@ def _export(
         click.echo(f"warning: {reader.truncated}", err=True)
     others = [tp for tp in blocks if tp != "/robot/motor_state"] if not no_channels else []
     path = out / f"estimator_input.{fmt}"
+    # The block channels are decoded here, one after the other (Python work: in threads
+    # they would contend for the GIL), and each is written in the writer's threads while
+    # the next one is decoded; the JSON channels are parsed in those threads (Arrow's
+    # reader releases the GIL), the largest first, from the start where no error can
+    # follow (else after the checks of the estimator input).
+    by_size = sorted(json_topics, key=lambda tp: -sum(len(d) for _, d in msgs[tp]))
     with TableWriter(fmt, compression=compression) as writer:
-        if not (joints or use_tensions):  # (no error can follow: written while the motor
-            for tp in others[:2]:  # state is read; the largest channels after it)
-                writer.submit(_block_job(reader, tp, msgs[tp]), _table_path(out, tp, fmt))
-            early = others[:2]
-        else:
-            early = []
+        early = [] if joints or use_tensions else by_size
+        for tp in early:
+            make = partial(json_messages_table, [d for _, d in msgs[tp]])
+            writer.submit(make, _table_path(out, tp, fmt))
         ms = reader.columns("/robot/motor_state", msgs["/robot/motor_state"])
         cols, data = _estimator_input(log_path, reader, msgs, ms, robot, use_tensions)
-        writer.submit(lambda: dict(zip(cols, data, strict=True)), path)
+        writer.submit(partial(_built, dict(zip(cols, data, strict=True))), path)
         if not no_channels:
-            writer.submit(partial(block_table, ms), _table_path(out, "/robot/motor_state", fmt))
-        # the longest jobs first (a JSON channel of an older file can be the largest)
-        late = [tp for tp in others if tp not in early] + json_topics
-        for tp in sorted(late, key=lambda tp: -sum(len(d) for _, d in msgs[tp])):
-            make = (
-                _block_job(reader, tp, msgs[tp])
-                if tp in others
-                else partial(json_messages_table, [d for _, d in msgs[tp]])
-            )
+            table = block_table(ms)
+            writer.submit(partial(_built, table), _table_path(out, "/robot/motor_state", fmt))
+        for tp in sorted(others, key=lambda tp: -sum(len(d) for _, d in msgs[tp])):
+            table = block_table(reader.columns(tp, msgs[tp]))
+            writer.submit(partial(_built, table), _table_path(out, tp, fmt))
+        for tp in by_size if not early else []:
+            make = partial(json_messages_table, [d for _, d in msgs[tp]])
             writer.submit(make, _table_path(out, tp, fmt))
     n_tables = len(others) + len(json_topics) + (not no_channels)
     click.echo(
@@ -257,15 +258,8 @@ def _estimator_input(
     return cols, [np.ascontiguousarray(v) for v in data]
 
 
-def _block_job(reader: Any, topic: str, msgs: list[Any]) -> Callable[[], Table]:
-    """A block channel's table, read and flattened in the writer's thread."""
-    from cathsense.io.export import block_table
-
-    return partial(_compose, block_table, partial(reader.columns, topic, msgs))
-
-
-def _compose(f: Callable[[Any], Table], g: Callable[[], Any]) -> Table:
-    return f(g())
+def _built(table: Table) -> Table:
+    return table
 
 
 def _table_path(out: Path, topic: str, fmt: str) -> Path:
