@@ -18,7 +18,6 @@ from hypothesis import strategies as st
 from cathsense.cli.main import main
 from cathsense.devices.master import MasterInput
 from cathsense.devices.robot import MotorState
-from cathsense.io import mcap_scan
 from cathsense.io.export import arrow_json_table, json_messages_table, json_table, write_table
 from cathsense.io.mcap_scan import OP_CHANNEL, Messages, collect, records
 from cathsense.io.mcap_schema import BLOCKS, EXTRA, RUNTIME_RATES_Hz
@@ -318,19 +317,8 @@ def test_a_cut_file_exports_what_is_readable(
     assert est.num_rows == sum(1 for _ in log.messages(["/estimate"]))
 
 
-@pytest.fixture(params=["serial", "ahead"])
-def decompress(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
-    """The scan's chunks decompressed in this thread, or in threads ahead of the read
-    (from a few chunks on)."""
-    if request.param == "ahead":
-        monkeypatch.setattr(mcap_scan, "DECOMPRESS_AHEAD", 1)
-    else:
-        monkeypatch.setattr(mcap_scan, "DECOMPRESS_AHEAD", 10**9)
-    return str(request.param)
-
-
 def test_a_damaged_chunk_or_a_file_that_is_not_mcap(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], decompress: str
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     full = tmp_path / "full.mcap"
     _record(full, 2500)
@@ -354,7 +342,7 @@ def test_a_damaged_chunk_or_a_file_that_is_not_mcap(
     assert "junk.mcap" in err and err.count("\n") == 1
 
 
-def test_the_indexed_scan_reads_what_the_walk_reads(tmp_path: Path, decompress: str) -> None:
+def test_the_indexed_scan_reads_what_the_walk_reads(tmp_path: Path) -> None:
     full = tmp_path / "full.mcap"
     _record(full, 1500)
     data = full.read_bytes()

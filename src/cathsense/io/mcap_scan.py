@@ -15,11 +15,8 @@ chunks hold compressed records). The tests check the scan against the ``mcap`` r
 from __future__ import annotations
 
 import struct
-from collections import deque
 from collections.abc import Iterator, Mapping
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
-from itertools import islice
 from typing import Any
 
 import numpy as np
@@ -37,8 +34,6 @@ _TIME = struct.Struct("<IQ")  # a message's sequence and log time (after the cha
 _MSG_HEAD = _MSG.size
 _MSG_FULL = struct.Struct("<BQHIQ")  # a message record up to its log time
 _Sinks = dict[int, "list[tuple[int, memoryview]] | None"]
-DECOMPRESS_THREADS = 2  # threads decompressing chunks ahead of the read (:func:`collect`)
-DECOMPRESS_AHEAD = 4  # chunks decompressed ahead; fewer than twice that: no threads
 
 
 class ScanError(CathsenseError, ValueError):
@@ -221,38 +216,12 @@ def _run(
 ) -> None:
     """:func:`_collect_indexed`'s jobs in order (a chunk with an index and none of the
     wanted channels is skipped); raises :class:`EOFError` at the first damaged chunk
-    (what came before it is kept). The chunks are decompressed ahead in threads (zstd
-    and lz4 release the GIL) while this thread reads the messages of the last one."""
-    todo = [
-        (span, index)
-        for span, index in jobs
-        if index is None or not index or any(chan.get(c) is not None for c in index)
-    ]
-    n_chunks = sum(index is not None for _span, index in todo)
-    if n_chunks < 2 * DECOMPRESS_AHEAD:
-        for span, index in todo:
-            if index is None:
-                _collect(mv, *span, out, chan, top=True)
-            else:
-                _chunk_messages(_chunk(mv, *span), index, out, chan)
-        return
-    with ThreadPoolExecutor(max_workers=DECOMPRESS_THREADS) as pool:
-        ahead: deque[Future[memoryview]] = deque()
-        spans = iter([span for span, index in todo if index is not None])
-        try:
-            for span in islice(spans, DECOMPRESS_AHEAD):
-                ahead.append(pool.submit(_chunk, mv, *span))
-            for span, index in todo:
-                if index is None:
-                    _collect(mv, *span, out, chan, top=True)
-                    continue
-                inner = ahead.popleft().result()
-                for nxt in islice(spans, 1):
-                    ahead.append(pool.submit(_chunk, mv, *nxt))
-                _chunk_messages(inner, index, out, chan)
-        finally:
-            for fut in ahead:
-                fut.cancel()
+    (what came before it is kept)."""
+    for span, index in jobs:
+        if index is None:
+            _collect(mv, *span, out, chan, top=True)
+        elif not index or any(chan.get(c) is not None for c in index):
+            _chunk_messages(_chunk(mv, *span), index, out, chan)
 
 
 _ENTRY = np.dtype([("log_time", "<u8"), ("offset", "<u8")])
@@ -357,8 +326,6 @@ def _chunk(mv: memoryview, p: int, q: int) -> memoryview:
 
 
 __all__ = [
-    "DECOMPRESS_AHEAD",
-    "DECOMPRESS_THREADS",
     "MAGIC",
     "OP_ATTACHMENT",
     "OP_CHANNEL",
