@@ -10,8 +10,10 @@ one column per key, numeric lists spread over ``key_i`` / ``key_i_j`` columns
 messages joined as newline-delimited JSON; ~4× ``json.loads`` per message) and builds the
 same columns as :func:`json_table` from the Arrow arrays; messages outside what that
 path reproduces exactly (objects in values, ragged lists, mixed types, strings Arrow
-reads as timestamps, …) go through :func:`json_table`. :func:`write_tables` writes
-several tables at once in threads (Arrow's writers release the GIL).
+reads as timestamps, …) go through :func:`json_table`. :class:`TableWriter` (and
+:func:`write_tables`) writes several tables at once in threads (Arrow's writers release
+the GIL); Parquet with the codec asked for (:mod:`cathsense.io.parquet_codecs`: snappy
+by default).
 """
 
 from __future__ import annotations
@@ -42,8 +44,10 @@ class ExportError(CathsenseError, ValueError):
 
 def block_table(cols: dict[str, Any]) -> Table:
     """A block channel's columns flattened: (n, N, 3) → ``name_i_j``, (n, 3) → ``name_i``
-    (0-based); ``extra_json`` (keys outside the block's schema) as :func:`json_table`'s
-    columns of those keys (none where no sample has any)."""
+    (0-based; no copy where the field is stored sample-last, as
+    :meth:`~cathsense.io.log_reader.LogReader.columns` gives it); ``extra_json`` (keys
+    outside the block's schema) as :func:`json_table`'s columns of those keys (none
+    where no sample has any)."""
     out: Table = {}
     for name, v in cols.items():
         if isinstance(v, np.ndarray) and v.ndim >= 2:
