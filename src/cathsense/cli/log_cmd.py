@@ -29,9 +29,10 @@ exported up to its last complete chunk, with a warning.
 from __future__ import annotations
 
 import gc
-from functools import partial
+from collections.abc import Callable
+from functools import partial, wraps
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ParamSpec
 
 import click
 import numpy as np
@@ -42,6 +43,8 @@ from cathsense.io.parquet_codecs import PARQUET_CODECS, PARQUET_COMPRESSION
 if TYPE_CHECKING:
     from cathsense.io.export import Table
 
+_P = ParamSpec("_P")
+
 
 def _open_log(path: str) -> Any:
     from cathsense.io.recording import LogReader, RecordingError
@@ -50,6 +53,23 @@ def _open_log(path: str) -> Any:
         return LogReader(path)
     except RecordingError as exc:
         raise CLIError(str(exc)) from None
+
+
+def _without_gc(command: Callable[_P, None]) -> Callable[_P, None]:
+    """``command`` run with Python's cyclic GC off (an export makes few cycles, and a
+    collection walks every imported module)."""
+
+    @wraps(command)
+    def run(*args: _P.args, **kwargs: _P.kwargs) -> None:
+        collecting = gc.isenabled()
+        gc.disable()
+        try:
+            command(*args, **kwargs)
+        finally:
+            if collecting:
+                gc.enable()
+
+    return run
 
 
 @click.group()
@@ -116,6 +136,7 @@ def _latest_at(t_src: np.ndarray, t_rows: np.ndarray) -> np.ndarray:
 @click.option(
     "--no-channels", is_flag=True, help="Only the estimator input, no per-channel tables."
 )
+@_without_gc
 def export(
     log_path: str,
     csv_dir: str | None,
@@ -126,31 +147,13 @@ def export(
     compression: str,
 ) -> None:
     """Write the estimator's input table (and one table per channel) from LOG.mcap."""
-    if compression != PARQUET_COMPRESSION and parquet_dir is None:
-        raise CLIError("export: --compression is for --parquet")
-    collecting = gc.isenabled()
-    gc.disable()  # (the export makes few cycles; collections of the imported modules cost)
-    try:
-        _export(log_path, csv_dir, parquet_dir, joints, use_tensions, no_channels, compression)
-    finally:
-        if collecting:
-            gc.enable()
-
-
-def _export(
-    log_path: str,
-    csv_dir: str | None,
-    parquet_dir: str | None,
-    joints: bool,
-    use_tensions: bool,
-    no_channels: bool,
-    compression: str,
-) -> None:
     from cathsense.io.export import TableWriter, block_table, json_messages_table
     from cathsense.io.mcap_schema import BLOCKS
 
     if (csv_dir is None) == (parquet_dir is None):
         raise CLIError("export: give exactly one of --csv DIR or --parquet DIR")
+    if compression != PARQUET_COMPRESSION and parquet_dir is None:
+        raise CLIError("export: --compression is for --parquet")
     fmt, out_dir = ("csv", csv_dir) if csv_dir is not None else ("parquet", parquet_dir)
     assert out_dir is not None
     reader = _open_log(log_path)

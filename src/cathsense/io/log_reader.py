@@ -189,7 +189,8 @@ class LogReader:
         """A block channel's samples as arrays sorted by time: ``t_s`` (n,), per-unit
         fields (n, N, 3), others (n,), sparse strings as lists (None where unset). An
         (n, …) field of samples in order is a view of its values stored sample-last
-        (``a[:, i, j]`` contiguous). ``data``: the channel's messages from :meth:`collect` (else the file is read)."""
+        (``a[:, i, j]`` contiguous). ``data``: the channel's messages from
+        :meth:`collect` (else the file is read)."""
         spec = BLOCKS.get(topic)
         if spec is None or (topic in self.channels and topic not in self.block_topics):
             raise RecordingError(f"{self.path}: {topic} is not a block channel")
