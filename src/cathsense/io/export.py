@@ -10,8 +10,10 @@ one column per key, numeric lists spread over ``key_i`` / ``key_i_j`` columns
 messages joined as newline-delimited JSON; ~4× ``json.loads`` per message) and builds the
 same columns as :func:`json_table` from the Arrow arrays; messages outside what that
 path reproduces exactly (objects in values, ragged lists, mixed types, strings Arrow
-reads as timestamps, …) go through :func:`json_table`. :func:`write_tables` writes
-several tables at once in threads (Arrow's writers release the GIL).
+reads as timestamps, …) go through :func:`json_table`. :class:`TableWriter` (and
+:func:`write_tables`) writes several tables at once in threads (Arrow's writers release
+the GIL); Parquet with the codec asked for (:mod:`cathsense.io.parquet_codecs`: snappy
+by default).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import json
 import math
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +33,7 @@ import numpy as np
 from cathsense.errors import CathsenseError
 from cathsense.io.csv_text import TextCache, csv_ready
 from cathsense.io.mcap_schema import EXTRA
+from cathsense.io.parquet_codecs import PARQUET_CODECS, PARQUET_COMPRESSION
 
 Table = dict[str, Any]  # column name → (n,) array (float, int, bool), list, or pyarrow.Array
 
@@ -41,8 +44,10 @@ class ExportError(CathsenseError, ValueError):
 
 def block_table(cols: dict[str, Any]) -> Table:
     """A block channel's columns flattened: (n, N, 3) → ``name_i_j``, (n, 3) → ``name_i``
-    (0-based); ``extra_json`` (keys outside the block's schema) as :func:`json_table`'s
-    columns of those keys (none where no sample has any)."""
+    (0-based; no copy where the field is stored sample-last, as
+    :meth:`~cathsense.io.log_reader.LogReader.columns` gives it); ``extra_json`` (keys
+    outside the block's schema) as :func:`json_table`'s columns of those keys (none
+    where no sample has any)."""
     out: Table = {}
     for name, v in cols.items():
         if isinstance(v, np.ndarray) and v.ndim >= 2:
@@ -225,11 +230,18 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def write_table(table: Table, path: Path, fmt: str, cache: TextCache | None = None) -> None:
+def write_table(
+    table: Table,
+    path: Path,
+    fmt: str,
+    cache: TextCache | None = None,
+    compression: str = PARQUET_COMPRESSION,
+) -> None:
     """Write ``table`` as CSV (floats in shortest round-trip form, NaN and None empty,
-    booleans 1/0) or Parquet (snappy; NaN and None null). Without pyarrow, CSV through
-    the ``csv`` module (``pyarrow.Array`` columns need pyarrow). ``cache``: the float
-    columns already formatted by this export (:mod:`cathsense.io.csv_text`)."""
+    booleans 1/0) or Parquet (``compression``: one of :data:`PARQUET_CODECS`; NaN and
+    None null). Without pyarrow, CSV through the ``csv`` module (``pyarrow.Array``
+    columns need pyarrow). ``cache``: the float columns already formatted by this export
+    (:mod:`cathsense.io.csv_text`)."""
     try:
         import pyarrow as pa
     except ImportError:
@@ -250,7 +262,7 @@ def write_table(table: Table, path: Path, fmt: str, cache: TextCache | None = No
 
         # a small dictionary page: columns of many values (most floats) give up on the
         # dictionary early (faster; the files are no larger than with Arrow's 1 MB)
-        pq.write_table(t, path, compression="snappy", dictionary_pagesize_limit=1 << 13)
+        pq.write_table(t, path, compression=compression, dictionary_pagesize_limit=1 << 13)
         return
     import pyarrow.csv as pc
 
@@ -298,25 +310,61 @@ def _import_arrow() -> None:
     pc.cast(pa.array([True]), pa.int8())
 
 
-def _write_job(make: Callable[[], Table], path: Path, fmt: str, cache: TextCache) -> None:
-    write_table(make(), path, fmt, cache)
+def _write_job(
+    make: Callable[[], Table], path: Path, fmt: str, cache: TextCache, compression: str
+) -> None:
+    write_table(make(), path, fmt, cache, compression)
+
+
+class TableWriter:
+    """Builds and writes tables in threads, several at once (the Arrow parts release
+    the GIL), from the first :meth:`submit` on, in the order submitted; leaving the
+    ``with`` block waits for them all and raises the first error."""
+
+    def __init__(
+        self, fmt: str, workers: int | None = None, compression: str = PARQUET_COMPRESSION
+    ) -> None:
+        self.fmt = fmt
+        self.compression = compression
+        self._workers = workers or max(1, min(os.cpu_count() or 1, 4))
+        self._cache = TextCache()  # a column in several tables (t_s, …) is formatted once
+        self._futures: list[Future[None]] = []
+        self._pool: ThreadPoolExecutor | None = None
+
+    def __enter__(self) -> TableWriter:
+        _import_arrow()
+        self._pool = ThreadPoolExecutor(max_workers=self._workers)
+        return self
+
+    def submit(self, make: Callable[[], Table], path: Path) -> None:
+        assert self._pool is not None, "TableWriter.submit outside its with block"
+        self._futures.append(
+            self._pool.submit(_write_job, make, path, self.fmt, self._cache, self.compression)
+        )
+
+    def __exit__(self, *exc: object) -> None:
+        assert self._pool is not None
+        self._pool.shutdown(wait=True)
+        self._pool = None
+        if exc[0] is None:
+            for fut in self._futures:
+                fut.result()
 
 
 def write_tables(jobs: Sequence[tuple[Callable[[], Table], Path]], fmt: str) -> None:
     """Build and write each ``(make_table, path)`` job, several at once in threads (the
     Arrow parts release the GIL); the first error is raised once all have finished."""
-    workers = max(1, min(len(jobs), os.cpu_count() or 1, 4))
-    _import_arrow()
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        cache = TextCache()  # a column in several tables (t_s, …) is formatted once
-        futures = [pool.submit(_write_job, make, path, fmt, cache) for make, path in jobs]
-    for fut in futures:
-        fut.result()
+    with TableWriter(fmt, max(1, min(len(jobs), os.cpu_count() or 1, 4))) as writer:
+        for make, path in jobs:
+            writer.submit(make, path)
 
 
 __all__ = [
+    "PARQUET_CODECS",
+    "PARQUET_COMPRESSION",
     "ExportError",
     "Table",
+    "TableWriter",
     "arrow_json_table",
     "block_table",
     "json_messages_table",

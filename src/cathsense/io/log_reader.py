@@ -18,6 +18,7 @@ import json
 import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
+from itertools import chain
 from pathlib import Path
 from typing import Any
 
@@ -186,8 +187,10 @@ class LogReader:
 
     def columns(self, topic: str, data: Iterable[Any] | None = None) -> dict[str, Any]:
         """A block channel's samples as arrays sorted by time: ``t_s`` (n,), per-unit
-        fields (n, N, 3), others (n,), sparse strings as lists (None where unset).
-        ``data``: the channel's messages from :meth:`collect` (else the file is read)."""
+        fields (n, N, 3), others (n,), sparse strings as lists (None where unset). An
+        (n, …) field of samples in order is a view of its values stored sample-last
+        (``a[:, i, j]`` contiguous). ``data``: the channel's messages from
+        :meth:`collect` (else the file is read)."""
         spec = BLOCKS.get(topic)
         if spec is None or (topic in self.channels and topic not in self.block_topics):
             raise RecordingError(f"{self.path}: {topic} is not a block channel")
@@ -198,9 +201,9 @@ class LogReader:
             if f.kind == "count":
                 continue
             if f.kind in ("sparse_str", "run_str"):
-                out[f.name] = [v for p in parts for v in p[f.name]]
+                out[f.name] = list(chain.from_iterable(p[f.name] for p in parts))
             elif parts:
-                out[f.name] = np.concatenate(self._units_alike(topic, f.name, parts))
+                out[f.name] = _join(self._units_alike(topic, f.name, parts))
             else:
                 shape = (0, 0, f.per_unit)[: 3 if f.per_unit > 1 else 2] if f.per_unit else (0,)
                 shape = (0, f.width) if f.width else shape
@@ -238,6 +241,25 @@ class LogReader:
 
     def settings(self) -> dict[str, Any]:
         return {k: json.loads(v) for k, v in self.metadata.get("settings", {}).items()}
+
+
+def _join(arrs: list[np.ndarray]) -> np.ndarray:
+    """The blocks' arrays of one field joined along the samples; an (n, …) field's
+    values stored sample-last, (…, n) contiguous, and returned as an (n, …) view of
+    that, so each of its columns is contiguous (:func:`cathsense.io.export.block_table`
+    takes them without a copy): one transposing copy instead of a join and a copy."""
+    inner = arrs[0].shape[1:]
+    if not inner or 0 in inner or any(a.shape[1:] != inner for a in arrs):
+        return np.concatenate(arrs)
+    n = sum(len(a) for a in arrs)
+    dtype = np.result_type(*arrs)
+    buf = np.empty((int(np.prod(inner)), n), dtype=dtype)
+    at = 0
+    for a in arrs:
+        k = len(a)
+        buf[:, at : at + k] = a.reshape(k, -1).T
+        at += k
+    return np.moveaxis(buf.reshape(*inner, n), -1, 0)
 
 
 __all__ = ["ChannelInfo", "LogReader"]
