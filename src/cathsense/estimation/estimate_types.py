@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Literal
 
 import numpy as np
@@ -118,6 +118,43 @@ class ContactEstimate:
     # in), "rod-fallback-linear" (a rod hypothesis failed on this sample: its linear values
     # stand in) or "linear"
     model_status: str = "linear"
+
+
+# the fields streaming_estimate does not set: their defaults
+_DEFAULTS = {
+    f.name: f.default
+    for f in fields(ContactEstimate)
+    if f.name not in ("torque_local", "torque_base") and f.default is not f.default_factory
+}
+
+
+def streaming_estimate(
+    t_s: float,
+    dM: FloatArray,
+    chi2: FloatArray,
+    significant: NDArray[np.bool_],
+    contact_unit: int,
+    extra: dict[str, object],
+    model_status: str,
+    friction_uncertain: bool,
+) -> ContactEstimate:
+    """A valid sample's :class:`ContactEstimate`, the same as its constructor's, filled
+    without the generated frozen ``__init__`` (one attribute write a field): the loop
+    rate's path. ``extra``: the contact's fields (ContactEstimate's names); torque_local
+    and torque_base are zeros where it has none."""
+    est = object.__new__(ContactEstimate)
+    d = est.__dict__
+    d.update(_DEFAULTS)
+    d["t_s"], d["valid"], d["dM"], d["chi2"] = t_s, True, dM, chi2
+    d["significant"], d["contact_unit"] = significant, contact_unit
+    if extra:
+        d.update(extra)
+    if "torque_local" not in d:
+        d["torque_local"] = np.zeros(2)
+    if "torque_base" not in d:
+        d["torque_base"] = np.zeros(3)
+    d["model_status"], d["friction_uncertain"] = model_status, friction_uncertain
+    return est
 
 
 def dM_noise_std(robot: Robot, tension_noise_N: float) -> FloatArray:

@@ -39,6 +39,7 @@ from numpy.typing import ArrayLike
 
 from cathsense._kernels import kinematics as kk
 from cathsense.estimation import _cc_kernels as ck
+from cathsense.estimation import _step_kernels as sk
 from cathsense.estimation.batch import BatchEstimate
 from cathsense.estimation.cc_model import ConstantCurvatureObservation
 from cathsense.estimation.dm_noise import DMNoise, DMWeights, isotropic_weights
@@ -52,6 +53,7 @@ from cathsense.estimation.estimate_types import (
     check_sample,
     dM_noise_std,
     dM_noise_var,
+    streaming_estimate,
 )
 from cathsense.estimation.friction import FrictionCompensation, FrictionState
 from cathsense.estimation.observation import LoadSensitivity, ObservationModel
@@ -136,10 +138,9 @@ class ContactEstimator:
         self._model = QuasiStaticModel(robot)
         self._tare_M: FloatArray | None = None
         self._std = dM_noise_std(robot, self.config.tension_noise_N)
-        self._on = np.zeros(robot.n_units, dtype=bool)
-        self._below = np.zeros(robot.n_units, dtype=np.int64)  # samples below release
-        self._streak = np.zeros(robot.n_units, dtype=np.int64)  # samples above entry
-        self._confirmed = np.zeros(robot.n_units, dtype=bool)  # hysteresis applies
+        # per unit: significant, confirmed (the hysteresis applies), samples below release,
+        # samples above entry (rows _step_kernels.ROW_*)
+        self._state = np.zeros((4, robot.n_units), dtype=np.int64)
         # constants of the compiled fast path
         self._beta_max = robot.beta_max
         self._r = robot.hole_radii
@@ -155,6 +156,7 @@ class ContactEstimator:
         no_gravity = robot.gravity is None or robot.gravity.linear_density_kg_m == 0.0
         self._free_model = baseline == "model" and no_gravity
         self._no_baseline = np.zeros((robot.n_units, 2))
+        self._q_shape, self._T_shape = (robot.n_units, 2), (robot.n_units, 3)
         obs = self.observation
         self._cc = obs if isinstance(obs, ConstantCurvatureObservation) else None
         self._form = form_code(obs.form) if isinstance(obs, ConstantCurvatureObservation) else 0
@@ -204,10 +206,7 @@ class ContactEstimator:
 
     def reset(self) -> None:
         """Forget every state: significance, reported unit, the held estimate, tracking."""
-        self._on[:] = False
-        self._below[:] = 0
-        self._streak[:] = 0
-        self._confirmed[:] = False
+        self._state[:] = 0
         if self._rod is not None:
             self._rod.reset()
         self._reported = self._candidate = self._candidate_count = 0
@@ -233,25 +232,14 @@ class ContactEstimator:
         """
         qa = np.ascontiguousarray(q, dtype=float)
         T = np.ascontiguousarray(tensions, dtype=float)
-        n = self.robot.n_units
-        if qa.shape != (n, 2) or T.shape != (n, 3):
+        if qa.shape != self._q_shape or T.shape != self._T_shape:
             return self._hold(t_s)
-        uncertain, sd, extra_cov = False, None, None
-        if tension_std_N is not None:
-            sd = np.asarray(tension_std_N, dtype=float)
-            if sd.shape != (n, 3):
-                raise ValueError(f"tension_std_N: expected shape ({n}, 3), got {sd.shape}")
-            if not (np.all(np.isfinite(sd)) and np.all(sd >= 0)):
+        uncertain = False
+        wts = self._weights  # the configured noise: the loop's path without a std or friction
+        if tension_std_N is not None or self._friction is not None:
+            T, wts, uncertain, ok = self._sample_noise(qa, T, tension_std_N)
+            if not ok:
                 return self._hold(t_s)
-        if self._friction is not None:
-            if ck.sample_status(qa, T, self._beta_max) != ck.STATUS_OK:
-                return self._hold(t_s)
-            comp = self._friction.step(qa, T)
-            T, uncertain = comp.tensions_N, comp.sticking
-            # a sticking cable's end tension is an interval: ΔM's noise widened by its
-            # half-width (unit policy: on both components; cable policy: along the cable)
-            extra_cov = comp.extra_cov_Nm2
-        wts = self._noise.sample_weights(self._weights, sd, extra_cov)
         use_model = self._free_model
         if use_model:
             base = self._no_baseline
@@ -259,35 +247,14 @@ class ContactEstimator:
             if ck.sample_status(qa, T, self._beta_max) != ck.STATUS_OK:
                 return self._hold(t_s)
             base = np.ascontiguousarray(self.baseline_moments(qa), dtype=float)
-        code, dM, chi2, uv = ck.step(
-            qa,
-            T,
-            self._beta_max,
-            self._r,
-            self._phi,
-            self._K_over_L,
-            base,
-            use_model,
-            wts.info,
-        )
+        cfg = self.config
+        code, raw, dM, chi2, uv, on = sk.detect(
+            qa, T, self._beta_max, self._r, self._phi, self._K_over_L, base, use_model,
+            wts.info, self._state, self._chi2_on, self._chi2_off, cfg.release_debounce,
+            cfg.onset_streak,
+        )  # fmt: skip
         if code != ck.STATUS_OK:
             return self._hold(t_s)
-        on, below, streak, held_on = self._on, self._below, self._streak, self._confirmed
-        confirm = self.config.onset_streak
-        raw = 0
-        for i in range(n):
-            x = chi2[i]
-            streak[i] = streak[i] + 1 if x > self._chi2_on else 0
-            if on[i] and held_on[i]:  # confirmed: held down to the release level
-                below[i] = below[i] + 1 if x <= self._chi2_off else 0
-                on[i] = below[i] < self.config.release_debounce
-                held_on[i] = on[i]
-            else:  # not yet confirmed: only above the entry level
-                on[i] = x > self._chi2_on
-                below[i] = 0
-                held_on[i] = on[i] and streak[i] >= confirm
-            if on[i]:
-                raw = i + 1
         w = wts
         held: tuple[dict[str, Any], str, float] | None = None
         if self._rod is not None and 0 < raw < self._reported:
@@ -296,7 +263,10 @@ class ContactEstimator:
             if held[2] <= self._fit_on[self._reported - 1]:
                 raw = self._reported
         reported = self._reported
-        self._debounce(raw)
+        if raw == reported:
+            self._candidate_count = 0  # _debounce's first case, inline
+        else:
+            self._debounce(raw)
         extra: dict[str, Any] = {}
         status = self._status
         if self._reported:
@@ -309,13 +279,32 @@ class ContactEstimator:
                 extra, status, _ = self._rod_fields(c, dM, qa, uv, T, w)
         elif self._rod is not None:
             self._rod.reset()
-        est = ContactEstimate(
-            t_s, True, dM, chi2, on.copy(), self._reported, **extra, model_status=status
-        )
-        if uncertain:
-            est = replace(est, friction_uncertain=True)
+        est = streaming_estimate(t_s, dM, chi2, on, self._reported, extra, status, uncertain)
         self._last = est
         return est
+
+    def _sample_noise(
+        self, qa: FloatArray, T: FloatArray, tension_std_N: ArrayLike | None
+    ) -> tuple[FloatArray, DMWeights, bool, bool]:
+        """A sample's tensions, ΔM weights, friction_uncertain and validity, with a
+        per-sample tension std and/or friction compensation."""
+        n = self.robot.n_units
+        uncertain, sd, extra_cov = False, None, None
+        if tension_std_N is not None:
+            sd = np.asarray(tension_std_N, dtype=float)
+            if sd.shape != (n, 3):
+                raise ValueError(f"tension_std_N: expected shape ({n}, 3), got {sd.shape}")
+            if not (np.all(np.isfinite(sd)) and np.all(sd >= 0)):
+                return T, self._weights, False, False
+        if self._friction is not None:
+            if ck.sample_status(qa, T, self._beta_max) != ck.STATUS_OK:
+                return T, self._weights, False, False
+            comp = self._friction.step(qa, T)
+            T, uncertain = comp.tensions_N, comp.sticking
+            # a sticking cable's end tension is an interval: ΔM's noise widened by its
+            # half-width (unit policy: on both components; cable policy: along the cable)
+            extra_cov = comp.extra_cov_Nm2
+        return T, self._noise.sample_weights(self._weights, sd, extra_cov), uncertain, True
 
     def _rod_fields(
         self, c: int, dM: FloatArray, q: FloatArray, uv: FloatArray, T: FloatArray, w: DMWeights
