@@ -157,6 +157,12 @@ class ContactEstimator:
         self._free_model = baseline == "model" and no_gravity
         self._no_baseline = np.zeros((robot.n_units, 2))
         self._q_shape, self._T_shape = (robot.n_units, 2), (robot.n_units, 3)
+        self._uv = np.zeros((robot.n_units, 2))
+        self._consts = sk.robot_constants(self._beta_max, self._r, self._K_over_L, self._phi)
+        self._settings = sk.settings(
+            self._chi2_on, self._chi2_off, self.config.release_debounce,
+            self.config.onset_streak, self._free_model,
+        )  # fmt: skip
         obs = self.observation
         self._cc = obs if isinstance(obs, ConstantCurvatureObservation) else None
         self._form = form_code(obs.form) if isinstance(obs, ConstantCurvatureObservation) else 0
@@ -247,13 +253,13 @@ class ContactEstimator:
             if ck.sample_status(qa, T, self._beta_max) != ck.STATUS_OK:
                 return self._hold(t_s)
             base = np.ascontiguousarray(self.baseline_moments(qa), dtype=float)
-        cfg = self.config
-        code, raw, dM, chi2, uv, on = sk.detect(
-            qa, T, self._beta_max, self._r, self._phi, self._K_over_L, base, use_model,
-            wts.info, self._state, self._chi2_on, self._chi2_off, cfg.release_debounce,
-            cfg.onset_streak,
-        )  # fmt: skip
-        if code != ck.STATUS_OK:
+        n = self._q_shape[0]
+        dM, chi2, on = np.empty(self._q_shape), np.empty(n), np.empty(n, dtype=bool)
+        uv = self._uv  # used within the tick only (the rod's sample keeps no reference)
+        raw = sk.detect(
+            qa, T, self._consts, self._settings, base, wts.info, self._state, uv, dM, chi2, on
+        )
+        if raw < 0:
             return self._hold(t_s)
         w = wts
         held: tuple[dict[str, Any], str, float] | None = None
