@@ -82,22 +82,27 @@ class RodTracker:
         self.failures = 0  # hypotheses that failed (fallback to linear), over the run
         self.stats = {"refreshes": 0, "rescues": 0}
         self._by_unit = {c: self._make(c) for c in range(model.robot.n_units)}
+        N = model.robot.n_units
+        self._K = np.ascontiguousarray(model._K)
+        self._sample = RodSample(
+            np.zeros((N, 2)), np.empty((N + 1, 4, 4)), np.zeros((N, 2)), np.empty((N, 2)),
+            np.empty(N), np.empty((N, 2)),
+        )  # fmt: skip
 
     def reset(self) -> None:
         self._c = -1
         self._hyps = []
 
     def sample(self, q: FloatArray, tensions: FloatArray, uv: FloatArray) -> RodSample:
-        """The per-sample inputs of every hypothesis: q (N, 2), tensions (N, 3), uv (N, 2)."""
-        N = q.shape[0]
-        out = RodSample(
-            q, np.empty((N + 1, 4, 4)), np.ascontiguousarray(uv), np.empty((N, 2)),
-            np.empty(N), np.empty((N, 2)),
-        )  # fmt: skip
+        """The per-sample inputs of every hypothesis: q (N, 2), tensions (N, 3), uv (N, 2).
+
+        The sample's arrays are the tracker's buffers, rewritten by the next call: a
+        hypothesis copies what it keeps (the build's base point, q_J)."""
+        out = self._sample
+        out.q, out.uv = q, np.ascontiguousarray(uv)
         tk.sample_inputs(
-            out.uv, tensions, self._L, self._r, self.model._K, out.frames, out.b, out.tau,
-            out.free,
-        )  # fmt: skip
+            out.uv, tensions, self._L, self._r, self._K, out.frames, out.b, out.tau, out.free
+        )
         return out
 
     def _make(self, c: int) -> list[TrackedHypothesis]:
@@ -206,7 +211,8 @@ class RodTracker:
                 continue
             best = min(best, fit.chi2)
             if h.kind == KIND_MOMENT:
-                out["torque_local"] = fit.x.copy()
+                # the fit's own arrays (copies of the hypothesis' state, never written)
+                out["torque_local"] = fit.x
                 out["torque_base"] = fit.torque_base
             else:
                 out.update(
