@@ -304,9 +304,10 @@ class TrackedHypothesis:
         then one step. None while there is no Jacobian that contracts yet (the onset)."""
         refreshed = installed = False
         if spread:
-            if self.building:
+            prog = self._b.prog  # the build's progress (``building``, read twice per tick)
+            if prog[0] != tb.PH_IDLE:
                 installed = self.advance_build(BUILD_BUDGET)
-            if not self.building and (self.slow or self.needs_refresh(s.q)):
+            if prog[0] == tb.PH_IDLE and (self.slow or self.needs_refresh(s.q)):
                 self.begin_build(s)
         elif self.needs_refresh(s.q) and refresh_ok:
             self.refresh(s)

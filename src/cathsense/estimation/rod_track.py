@@ -187,7 +187,7 @@ class RodTracker:
         full one being built over ticks: its linear values stand in) or
         "rod-fallback-linear" (one failed)."""
         self._tick += 1
-        hyps = self._for_unit(c)
+        hyps = self._hyps if c == self._c else self._for_unit(c)
         out: LinearFields = {}
         fell_back = onset = False
         best = math.inf
