@@ -9,10 +9,15 @@ itself, so ΔM and χ² are bit-identical to the separate calls.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
 from cathsense.estimation._cc_kernels import STATUS_OK, delta_into, sample_status
+from cathsense.estimation.dm_noise import cov_into, weights_into
+
+BAD_STD = -2  # std_weights: a std that is not finite and >= 0
 
 # rows of the significance state (4, N) int64
 ROW_ON = 0  # significant
@@ -82,3 +87,21 @@ def detect(q, T, consts, settings, baseline, info, state, uv, dM, chi2, sig):  #
         if on:
             raw = i + 1
     return raw
+
+
+@njit(cache=True)
+def std_weights(sd, r, phi, floor, cov, info, whiten, iso):  # type: ignore[no-untyped-def]
+    """A per-sample tension std (N, 3)'s ΔM weights, in place: the covariance
+    (:func:`.dm_noise.cov_into`, each σ floored at ``floor``) and its information,
+    whitening and isotropic whitening (:func:`.dm_noise.weights_into`), as
+    :meth:`.dm_noise.DMNoise.sample_weights` computes them. Returns −1, BAD_STD where a
+    std is not finite and ≥ 0 (nothing written), or the first unit whose covariance is
+    not positive definite."""
+    for k in range(sd.shape[0]):
+        for j in range(sd.shape[1]):
+            v = sd[k, j]
+            if not (math.isfinite(v) and v >= 0.0):
+                return BAD_STD
+    cov[:] = 0.0
+    cov_into(r, phi, sd, floor, cov)
+    return weights_into(cov, info, whiten, iso)

@@ -59,7 +59,7 @@ class DMWeights(NamedTuple):
 
 
 @njit(cache=True)
-def _cov_into(r, phi, s, floor, out):  # type: ignore[no-untyped-def]
+def cov_into(r, phi, s, floor, out):  # type: ignore[no-untyped-def]
     """out (N, 2, 2) += r² Σ_j σ_j² v_j v_jᵀ, v = (−sin φ, cos φ), σ floored at ``floor``."""
     for k in range(r.shape[0]):
         r2 = r[k] * r[k]
@@ -75,7 +75,7 @@ def _cov_into(r, phi, s, floor, out):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _weights_into(C, info, whiten, iso):  # type: ignore[no-untyped-def]
+def weights_into(C, info, whiten, iso):  # type: ignore[no-untyped-def]
     """Closed forms of each 2 × 2 SPD C (symmetrised in place): its inverse, its inverse's
     square root √M = (M + √det·I)/√(tr + 2√det), 1/√λ_max. Returns the first unit that is
     not positive definite, or −1."""
@@ -108,7 +108,7 @@ def _weights_into(C, info, whiten, iso):  # type: ignore[no-untyped-def]
 def _weights_of(C: FloatArray) -> DMWeights:
     n = C.shape[0]
     info, whiten, iso = np.empty((n, 2, 2)), np.empty((n, 2, 2)), np.empty(n)
-    bad = _weights_into(C, info, whiten, iso)
+    bad = weights_into(C, info, whiten, iso)
     if bad >= 0:
         raise ValueError(f"dM covariance of unit {bad + 1} is not positive definite")
     return DMWeights(info, whiten, iso, C)
@@ -151,7 +151,7 @@ class DMNoise:
         if s.shape != (self.n_units, 3):
             raise ValueError(f"tension_std_N: expected shape ({self.n_units}, 3), got {s.shape}")
         out = np.zeros((self.n_units, 2, 2))
-        _cov_into(self._r, self._phi, s, floor_N, out)
+        cov_into(self._r, self._phi, s, floor_N, out)
         return out
 
     def sample_weights(

@@ -42,7 +42,7 @@ from cathsense.estimation import _cc_kernels as ck
 from cathsense.estimation import _step_kernels as sk
 from cathsense.estimation.batch import BatchEstimate
 from cathsense.estimation.cc_model import ConstantCurvatureObservation
-from cathsense.estimation.dm_noise import DMNoise, DMWeights, isotropic_weights
+from cathsense.estimation.dm_noise import STD_FLOOR_N, DMNoise, DMWeights, isotropic_weights
 from cathsense.estimation.estimate_types import (
     MODEL_STATUSES,
     BaselineFn,
@@ -158,6 +158,10 @@ class ContactEstimator:
         self._no_baseline = np.zeros((robot.n_units, 2))
         self._q_shape, self._T_shape = (robot.n_units, 2), (robot.n_units, 3)
         self._uv = np.zeros((robot.n_units, 2))
+        n = robot.n_units  # a per-sample std's weights (info, whiten, iso, cov), rewritten a tick
+        self._std_weights = DMWeights(
+            np.empty((n, 2, 2)), np.empty((n, 2, 2)), np.empty(n), np.zeros((n, 2, 2))
+        )
         self._consts = sk.robot_constants(self._beta_max, self._r, self._K_over_L, self._phi)
         self._settings = sk.settings(
             self._chi2_on, self._chi2_off, self.config.release_debounce,
@@ -297,9 +301,21 @@ class ContactEstimator:
         n = self.robot.n_units
         uncertain, sd, extra_cov = False, None, None
         if tension_std_N is not None:
-            sd = np.asarray(tension_std_N, dtype=float)
+            sd = np.ascontiguousarray(tension_std_N, dtype=float)
             if sd.shape != (n, 3):
                 raise ValueError(f"tension_std_N: expected shape ({n}, 3), got {sd.shape}")
+            if self._friction is None:
+                # the loop's path: checked, and its weights, in one compiled call (into the
+                # estimator's buffers: the weights serve this tick only)
+                w = self._std_weights
+                bad = sk.std_weights(
+                    sd, self._r, self._phi, STD_FLOOR_N, w.cov, w.info, w.whiten, w.iso
+                )
+                if bad == sk.BAD_STD:
+                    return T, self._weights, False, False
+                if bad >= 0:
+                    raise ValueError(f"dM covariance of unit {bad + 1} is not positive definite")
+                return T, w, False, True
             if not (np.all(np.isfinite(sd)) and np.all(sd >= 0)):
                 return T, self._weights, False, False
         if self._friction is not None:
