@@ -1,13 +1,19 @@
-"""The estimator's fused per-sample kernels (cathsense.estimation._step_kernels) against the
-separate calls they replace: the same numbers to the bit."""
+"""The estimator's loop-rate paths against what they replace, to the bit: the fused
+per-sample kernels (cathsense.estimation._step_kernels) against the separate calls, and the
+estimates and rod fits filled without their frozen __init__ against the constructor's."""
+
+import dataclasses
 
 import numpy as np
 import pytest
 
+from cathsense.estimation import ContactEstimator, EstimatorConfig
 from cathsense.estimation import _cc_kernels as ck
 from cathsense.estimation import _step_kernels as sk
 from cathsense.estimation.dm_noise import STD_FLOOR_N, DMNoise, isotropic_weights
+from cathsense.kinematics import forward
 from cathsense.robot import load_robot
+from cathsense.statics import PointLoad, QuasiStaticModel
 
 from .conftest import random_q
 
@@ -99,3 +105,31 @@ def test_std_weights_refuse_a_bad_std(bad):
     code = sk.std_weights(sd, r, phi, STD_FLOOR_N, cov, cov.copy(), cov.copy(), np.empty(3))
     assert code == sk.BAD_STD
     assert np.all(cov == 7.0)
+
+
+def _same_fields(a, b):
+    assert set(vars(a)) == {f.name for f in dataclasses.fields(a)}
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        assert type(x) is type(y), f.name
+        assert np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y, f.name
+
+
+def test_estimates_filled_without_init_are_the_constructors():
+    """streaming_estimate and the rod fits (fill_frozen) against their constructors, on a
+    press of unit 3 that the rod model tracks."""
+    model = QuasiStaticModel(R3)
+    q = np.radians([[0.0, 30.0], [90.0, 30.0], [0.0, 35.0]])
+    frames = forward(R3, q)
+    est = ContactEstimator(R3, EstimatorConfig())
+    seen = set()
+    for k, f in enumerate(np.concatenate([np.zeros(5), np.linspace(0.0, 1.0, 40)])):
+        T = model.tensions(q, [PointLoad(2, 0.6, force=frames[2, :3, 0] * 0.8 * f)])
+        e = est.update(q, T, k * 1e-3)
+        _same_fields(e, dataclasses.replace(e))
+        seen.add((e.contact_unit, e.model_status))
+        assert est._rod is not None
+        for h in est._rod._hyps:
+            if h._last_fit is not None:
+                _same_fields(h._last_fit, dataclasses.replace(h._last_fit))
+    assert (0, "rod") in seen and (3, "rod") in seen

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cathsense.robot import Robot
+from cathsense.util.frozen import fill_frozen
 from cathsense.util.types import FloatArray
 
 BaselineMode = Literal["model", "tare", "calibrated"]
@@ -139,12 +140,10 @@ def streaming_estimate(
     friction_uncertain: bool,
 ) -> ContactEstimate:
     """A valid sample's :class:`ContactEstimate`, the same as its constructor's, filled
-    without the generated frozen ``__init__`` (one attribute write a field): the loop
-    rate's path. ``extra``: the contact's fields (ContactEstimate's names); torque_local
+    without the generated frozen ``__init__`` (:func:`cathsense.util.frozen.fill_frozen`):
+    the loop rate's path. ``extra``: the contact's fields (ContactEstimate's names); torque_local
     and torque_base are zeros where it has none."""
-    est = object.__new__(ContactEstimate)
-    d = est.__dict__
-    d.update(_DEFAULTS)
+    d = dict(_DEFAULTS)
     d["t_s"], d["valid"], d["dM"], d["chi2"] = t_s, True, dM, chi2
     d["significant"], d["contact_unit"] = significant, contact_unit
     if extra:
@@ -154,7 +153,7 @@ def streaming_estimate(
     if "torque_base" not in d:
         d["torque_base"] = np.zeros(3)
     d["model_status"], d["friction_uncertain"] = model_status, friction_uncertain
-    return est
+    return fill_frozen(ContactEstimate, d)
 
 
 def dM_noise_std(robot: Robot, tension_noise_N: float) -> FloatArray:

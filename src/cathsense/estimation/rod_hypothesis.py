@@ -15,6 +15,7 @@ from cathsense.errors import CathsenseError
 from cathsense.estimation import _track_build as tb
 from cathsense.estimation import _track_kernels as tk
 from cathsense.estimation.rod_model import HOLDS, RodModel
+from cathsense.util.frozen import fill_frozen
 from cathsense.util.types import FloatArray
 
 KIND_MOMENT = tk.KIND_MOMENT
@@ -269,10 +270,12 @@ class TrackedHypothesis:
 
     def fit(self, refreshed: bool) -> RodFit:
         sigma = 1.0 if self.kind == KIND_MOMENT else float(self.x[2])
-        return RodFit(
-            self._torque.copy(), self._force.copy(), self.x.copy(), sigma,
-            float(self._info[4]), float(self._info[0]), int(self._info[5]), refreshed,
-        )  # fmt: skip
+        info = self._info.tolist()  # Python floats at once: no numpy scalars
+        return fill_frozen(RodFit, {
+            "torque_base": self._torque.copy(), "force_base": self._force.copy(),
+            "x": self.x.copy(), "sigma": sigma, "sigma_std": info[4], "chi2": info[0],
+            "steps": int(info[5]), "refreshed": refreshed,
+        })  # fmt: skip
 
     def first_steps(
         self, s: RodSample, dM: FloatArray, w: FloatArray, spread: bool
@@ -305,9 +308,9 @@ class TrackedHypothesis:
         refreshed = installed = False
         if spread:
             prog = self._b.prog  # the build's progress (``building``, read twice per tick)
-            if prog[0] != tb.PH_IDLE:
+            if prog.item(0) != tb.PH_IDLE:
                 installed = self.advance_build(BUILD_BUDGET)
-            if prog[0] == tb.PH_IDLE and (self.slow or self.needs_refresh(s.q)):
+            if prog.item(0) == tb.PH_IDLE and (self.slow or self.needs_refresh(s.q)):
                 self.begin_build(s)
         elif self.needs_refresh(s.q) and refresh_ok:
             self.refresh(s)
@@ -343,8 +346,8 @@ class TrackedHypothesis:
             self.steps(s, dM, w, 2, 1e-9)
         else:
             self.stale = status == tk.ST_STALE
-            info = self._info
-            self.slow = info[2] > SLOW_CONTRACTION * info[1] and info[2] > 1e-12
+            r_before, r_after = self._info[1:3].tolist()  # Python floats: no numpy scalars
+            self.slow = r_after > SLOW_CONTRACTION * r_before and r_after > 1e-12
         self._last_fit = self.fit(refreshed or installed)
         return self._last_fit
 
