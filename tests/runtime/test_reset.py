@@ -89,3 +89,31 @@ def test_fifty_resets_in_real_time_beside_two_busy_processes(two_busy_processes:
         assert reasons == [f"e-stop {k}" for k in range(50)]
     finally:
         s.close()
+
+
+def test_a_trip_from_another_thread_finishes_before_a_reset_resumes() -> None:
+    # The watchdog thread latched an e-stop, and was descheduled before it held the robot;
+    # the loop's reset then cleared the latch and re-enabled the robot, the late hold
+    # faulted it again, and the next tick tripped on "robot fault: e-stop 0" (a loaded
+    # machine, test_fifty_resets_in_real_time_beside_two_busy_processes).
+    import threading
+
+    from cathsense.runtime.safety import SafetyMonitor
+
+    events: list[str] = []
+
+    def safe(reason: str | None) -> None:
+        time.sleep(0.2)  # descheduled between the latch and the hold
+        events.append(f"hold {reason}")
+
+    mon = SafetyMonitor(SafetyConfig(), realtime=True, safe_outputs=safe)
+    th = threading.Thread(target=mon.trip, args=(0.0, "e-stop 0"))
+    th.start()
+    while mon.fault is None:
+        time.sleep(0.001)
+    mon.reset_request = True
+    cleared = mon.take_requests(0.1, lambda t: events.append("enable"))
+    th.join()
+    assert cleared
+    assert events == ["hold e-stop 0", "enable"]
+    assert mon.fault is None

@@ -82,33 +82,64 @@ class SafetyMonitor:
         self.last_tick_done = time.monotonic()
         self._robot_t_last: float | None = None
         self._robot_t_changed = 0.0
+        # a trip (latch + safe outputs) and a reset (clear + resume) exclude each other: a
+        # watchdog-thread trip descheduled between its latch and its hold used to hold the
+        # robot again after the loop's reset had cleared the latch and re-enabled it, and
+        # the next tick tripped on "robot fault: <the e-stop>" (a loaded machine)
+        self._lock = threading.RLock()
         self._wd_thread: threading.Thread | None = None
         self._wd_stop = threading.Event()
 
     # -- trips ------------------------------------------------------------------------
     def trip(self, t: float, reason: str) -> None:
         """Latch ``reason`` (the first trip wins until a reset) and go safe."""
-        if self.fault is not None:
-            return
-        self.fault = reason
-        self.trips.append((t, reason))
-        self._safe_outputs(reason)
-        self.trip_wall_s = time.monotonic()
+        self._trip(t, reason, -1.0)
 
-    def take_requests(self, t: float) -> bool:
-        """Act on pending requests at the start of a tick; True when a latched fault was
-        cleared (the caller resumes its outputs)."""
-        cleared = False
-        if self.reset_request:
-            self.reset_request = False
-            self.estop_request = None
+    def _trip(self, t: float, reason: str, wait_s: float) -> None:
+        # the watchdog waits for the lock at most ``wait_s``: a loop stalled inside a reset
+        # (a device call that hangs) must not keep it from going safe
+        got = self._lock.acquire(timeout=wait_s)
+        try:
             if self.fault is not None:
-                self.fault = None
-                self._robot_t_changed = t
-                cleared = True
-        if self.estop_request is not None and self.fault is None:
-            self.trip(t, self.estop_request)
-        return cleared
+                return
+            self.fault = reason
+            self.trips.append((t, reason))
+            self._safe_outputs(reason)
+            self.trip_wall_s = time.monotonic()
+        finally:
+            if got:
+                self._lock.release()
+
+    def take_requests(self, t: float, resume: Callable[[float], None] | None = None) -> bool:
+        """Act on pending requests at the start of a tick; True when a latched fault was
+        cleared. ``resume(t)`` (re-enable the outputs) runs then, before any other thread
+        can trip."""
+        with self._lock:
+            cleared = False
+            if self.reset_request:
+                self.reset_request = False
+                self.estop_request = None
+                if self.fault is not None:
+                    self.fault = None
+                    self._robot_t_changed = t
+                    cleared = True
+                    if resume is not None:
+                        resume(t)
+            if self.estop_request is not None and self.fault is None:
+                self.trip(t, self.estop_request)
+            return cleared
+
+    def _trip_estop(self, wait_s: float) -> None:
+        """The watchdog's e-stop of a stalled loop: the request as it is under the lock (a
+        reset may just have withdrawn it)."""
+        got = self._lock.acquire(timeout=wait_s)
+        try:
+            reason = self.estop_request
+            if reason is not None:
+                self._trip(time.monotonic(), reason, wait_s)
+        finally:
+            if got:
+                self._lock.release()
 
     # -- per-tick checks ----------------------------------------------------------------
     def check_robot(self, state: MotorState, t: float) -> None:
@@ -163,13 +194,14 @@ class SafetyMonitor:
         while not self._wd_stop.wait(poll):
             stalled = time.monotonic() - self.last_tick_done
             if self.fault is None and stalled > limit:
-                self.trip(
+                self._trip(
                     time.monotonic(),
                     f"watchdog: no tick for {stalled * 1e3:.0f} ms (limit {limit * 1e3:.0f} ms): "
                     + WATCHDOG_HINT,
+                    poll,
                 )
             elif self.estop_request is not None and self.fault is None and stalled > poll:
-                self.trip(time.monotonic(), self.estop_request)
+                self._trip_estop(poll)
 
 
 __all__ = ["WATCHDOG_HINT", "SafetyConfig", "SafetyMonitor", "positive"]

@@ -107,8 +107,7 @@ class TickStages:
             stage(tick)
 
     def _stage_requests(self, tick: Tick) -> None:
-        if self.safety.take_requests(tick.t):
-            self._resume(tick.t)
+        self.safety.take_requests(tick.t, self._resume)
 
     def _stage_master(self, tick: Tick) -> None:
         safety = self.safety
