@@ -81,7 +81,7 @@ def main() -> None:
         rt, be = s.runtime, s.backend
         rt.stages = [(n, tm.wrap(n, f)) for n, f in rt.stages]
         be._step = tm.wrap("  sim: motor steps", be._step)  # type: ignore[method-assign]
-        be._substeps = tm.wrap("  sim: split steps (16 pieces)", be._substeps)  # type: ignore[method-assign]
+
         be._take_answer = tm.wrap("  sim: plant answer", be._take_answer)  # type: ignore[method-assign]
         be.plant.tensions = tm.wrap("  sim: plant.tensions", be.plant.tensions)  # type: ignore[method-assign]
         rt.reader.observe = tm.wrap("  sense: drive observer", rt.reader.observe)  # type: ignore[method-assign]
@@ -138,6 +138,9 @@ def main() -> None:
         f", period error median {loop['period_error_ms']['median_ms'] * 1e3:.0f} µs, "
         f"within 1 ms {100 * loop['within_1ms_fraction']:.2f} %"
     )
+    split = getattr(be, "split_steps", None)
+    if split is not None:
+        print(f"  sim: motor steps that took the 16 pieces: {split} ({split / n:.3f} a tick)")
     mean_total = float(total[1:].mean())
     print(
         f"  {'part':32s} {'calls/tick':>10s} {'median':>8s} {'mean':>8s} {'p99':>8s} {'share':>6s}"

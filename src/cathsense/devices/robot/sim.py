@@ -50,10 +50,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from scipy.linalg import expm
 
-from cathsense.devices.robot._sim_kernel import fast_step
+from cathsense.devices.robot._sim_kernel import motor_step
 from cathsense.devices.robot.base import (
     FloatArray,
     MotorState,
@@ -225,11 +225,19 @@ class SimRobot(RobotBackend):
             ]
         )  # fmt: skip
         # Steps with a regime change (saturation, reversal, rest) are split so the switch
-        # is found within dt/16.
+        # is found within dt/16 (_sim_kernel.split_motor: its coefficients' order).
         self._sub = 16
         h = self.dt_s / self._sub
-        self._Phi_l16, self._Gam_l16, self._Gam1_l16, self._Int_l16 = _zoh(A_lin, h)
-        self._Phi_s, self._Gam_s, _, _ = _zoh(A_sat, h)
+        P_l, G_l, G1_l, I_l = _zoh(A_lin, h)
+        P_s, G_s, _, _ = _zoh(A_sat, h)
+        self._sub_coef = np.concatenate(
+            [P_l.ravel(), G_l, G1_l, I_l.ravel(), [P_s[0, 1], P_s[1, 1]], G_s]
+        ).astype(np.float64)
+        act = self.robot.actuation
+        self._drum_radius = float(act.drum_radius)
+        self._torque_den = float(act.efficiency * act.gear_ratio)
+        self._work = np.zeros((7, theta0.size))  # the kernel's scratch
+        self.split_steps = 0  # steps that took the pieces (a regime change)
         self._rate = np.full_like(theta0, m.max_speed_rad_s)  # θ_ref's interpolation speed
         self._t_cmd = -math.inf
         self._ramp = False  # the set-points come as a stream: θ_ref ramps within a step
@@ -243,7 +251,7 @@ class SimRobot(RobotBackend):
         self._K = self._initial_stiffness()  # ∂T/∂θ (3N, 3N), Broyden-updated
         self._T, self._q = self.plant.tensions(self._theta.copy())
         self._T_a, self._theta_a = np.array(self._T, dtype=float), self._answer_angles()
-        self._tau_load = np.asarray(self.robot.actuation.torque_from_tension(self._T))
+        self._tau_load = np.array(self.robot.actuation.torque_from_tension(self._T), float)
         self._tau_m = self._tau_load.copy()  # start in equilibrium
         self._tau_int = np.zeros_like(theta0)  # ∫τ_m dt since the last read
         self._int_s = 0.0
@@ -385,134 +393,25 @@ class SimRobot(RobotBackend):
             self._step()
 
     def _step(self) -> None:
-        m = self.motor
+        # the whole step is compiled (_sim_kernel.motor_step): the load T_a + K·(θ − θ_a)
+        # and its rate K·θ̇ as torques, θ_ref's profile, the exact step, or the pieces
         if self._steps % self._plant_every == 0:
             self._take_answer()
-        act = self.robot.actuation
-        self._tau_load = np.asarray(act.torque_from_tension(self._carried_tensions()))
-        # the load's rate over the step follows the motors: K·θ̇ (an explicit ramp)
-        load_rate = np.asarray(
-            act.torque_from_tension((self._K @ self._omega.ravel()).reshape(self._omega.shape))
-        )
-        ref0 = self._ref_p
-        if self._profiling:  # once θ_ref has arrived it stays (until the next command)
-            step = np.maximum(self._rate * self.dt_s, 1e-15)
-            d = self._ref - self._ref_p
-            if np.all(np.abs(d) <= step * (1 + 1e-9)):
-                self._ref_p = self._ref.copy()
-                self._profiling = False
-            else:
-                self._ref_p = self._ref_p + np.clip(d, -step, step)
-        ref = self._ref_p  # θ_ref ramps from ref0 to ref over the step
-        if not self._ramp:  # a step: the profile generator's jumps, held over each step
-            ref0 = ref
-        kp, kd, J = m.kp_Nm_per_rad, m.kd_Nm_s_per_rad, m.inertia_kg_m2
-        v_ref = (ref - ref0) / self.dt_s
-        th0, om0 = self._theta, self._omega
-        shape = th0.shape
-        flat: list[FloatArray] = [np.empty(th0.size) for _ in range(3)]
-        done = fast_step(
-            np.ascontiguousarray(th0, dtype=np.float64).ravel(),
-            np.ascontiguousarray(om0, dtype=np.float64).ravel(),
-            np.ascontiguousarray(ref0, dtype=np.float64).ravel(),
-            np.ascontiguousarray(ref, dtype=np.float64).ravel(),
-            np.ascontiguousarray(self._tau_load, dtype=np.float64).ravel(),
-            np.ascontiguousarray(load_rate, dtype=np.float64).ravel(),
-            self._fast, kp, kd, J, m.coulomb_Nm, m.torque_limit_Nm, self.dt_s, *flat,
+        m = self.motor
+        reset = self._int_s >= m.torque_average_s * (1 - 1e-9)  # a full window: the next
+        if reset:
+            self._int_s = 0.0
+        self._profiling, split = motor_step(
+            self._theta, self._omega, self._ref, self._ref_p, self._rate, self._tau_int,
+            self._tau_load, self._T_a, self._theta_a, self._K, self._fast, self._sub_coef,
+            self._sub, self._drum_radius, self._torque_den, _CARRY_MAX_RAD,
+            m.kp_Nm_per_rad, m.kd_Nm_s_per_rad, m.inertia_kg_m2, m.coulomb_Nm,
+            m.torque_limit_Nm, self.dt_s, self._profiling, self._ramp, reset, self._work,
         )  # fmt: skip
-        # exact unless a motor saturated, reversed or stopped, or a stuck one was pulled
-        # loose by the ramp, mid-step: then in pieces
-        th, om, tau_int = (x.reshape(shape) for x in flat)
-        if not done:
-            th, om, tau_int = self._substeps(ref0, v_ref, load_rate)
-        self._theta, self._omega = th, om
-        if self._int_s >= m.torque_average_s * (1 - 1e-9):  # a full window: start the next
-            self._tau_int, self._int_s = np.zeros_like(th), 0.0
-        self._tau_int = self._tau_int + tau_int
+        self.split_steps += split
         self._int_s += self.dt_s
         self._steps += 1
         self._t += self.dt_s
-
-    def _friction_regime(
-        self, tau_drive: FloatArray, omega: FloatArray
-    ) -> tuple[FloatArray, NDArray[np.bool_]]:
-        """Sign of the Coulomb torque's motion (N, 3) and the motors that stick (N, 3).
-
-        A moving motor's friction opposes ω; a motor at rest sticks while the net torque
-        lies within ±τ_c, else it breaks away in the net torque's direction.
-        """
-        m = self.motor
-        tau = np.clip(tau_drive, -m.torque_limit_Nm, m.torque_limit_Nm)
-        net = tau - self._tau_load
-        # a creep below 1 nrad/s is rest (a critically damped approach never reaches zero)
-        rest = np.abs(omega) <= 1e-9
-        # (with the band's edge: a sliding approach ends on it)
-        stuck = rest & (np.abs(net) <= m.coulomb_Nm * (1 + 1e-6)) & (m.coulomb_Nm > 0)
-        s = np.where(rest, np.where(stuck, 0.0, np.sign(net)), np.sign(omega))
-        return s, stuck
-
-    def _pd_integral(
-        self,
-        rows: FloatArray,
-        th0: FloatArray,
-        om0: FloatArray,
-        u0: FloatArray,
-        u1: FloatArray,
-        ref0: FloatArray,
-        v_ref: FloatArray,
-        stuck: NDArray[np.bool_],
-        h: float,
-    ) -> FloatArray:
-        """∫ τ_pd dt over a linear (unsaturated) piece of length h, exact; stuck motors
-        keep θ₀ and ω = 0."""
-        m = self.motor
-        i_th = rows[0, 0] * th0 + rows[0, 1] * om0 + rows[0, 2] * u0 + rows[0, 3] * u1
-        i_om = rows[1, 0] * th0 + rows[1, 1] * om0 + rows[1, 2] * u0 + rows[1, 3] * u1
-        i_th = np.where(stuck, th0 * h, i_th)
-        i_om = np.where(stuck, 0.0, i_om)
-        i_ref = ref0 * h + 0.5 * v_ref * h * h
-        return np.asarray(m.kp_Nm_per_rad * (i_ref - i_th) - m.kd_Nm_s_per_rad * i_om)
-
-    def _substeps(
-        self, ref0: FloatArray, v_ref: FloatArray, load_rate: FloatArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """One step in dt/16 pieces, each exact for its own regime (linear or saturated,
-        sliding or stuck); a motor whose velocity crosses zero in a piece stops there.
-        θ_ref = ref0 + v_ref·t and the load τ_load + load_rate·t over the step. Returns θ, ω
-        and ∫τ_m dt over the step."""
-        m = self.motor
-        kp, kd, J = m.kp_Nm_per_rad, m.kd_Nm_s_per_rad, m.inertia_kg_m2
-        th, om = self._theta, self._omega
-        Pl, Gl, G1l = self._Phi_l16, self._Gam_l16, self._Gam1_l16
-        Ps, Gs = self._Phi_s, self._Gam_s
-        h = self.dt_s / self._sub
-        tau_int = np.zeros_like(th)
-        load0 = self._tau_load
-        u1 = (kp * v_ref - load_rate) / J
-        for k in range(self._sub):
-            ref = ref0 + v_ref * (k * h)
-            load = load0 + load_rate * (k * h)
-            self._tau_load = load  # the friction regime's net torque
-            tau_pd = kp * (ref - th) - kd * om
-            sat = np.abs(tau_pd) > m.torque_limit_Nm
-            tau = np.clip(tau_pd, -m.torque_limit_Nm, m.torque_limit_Nm)
-            s, stuck = self._friction_regime(tau_pd, om)
-            fr = m.coulomb_Nm * s
-            u_l = (kp * ref - load - fr) / J
-            u_s = (tau - load - load_rate * (0.5 * h) - fr) / J
-            th_l = Pl[0, 0] * th + Pl[0, 1] * om + Gl[0] * u_l + G1l[0] * u1
-            om_l = Pl[1, 0] * th + Pl[1, 1] * om + Gl[1] * u_l + G1l[1] * u1
-            th_s = th + Ps[0, 1] * om + Gs[0] * u_s
-            om_s = Ps[1, 1] * om + Gs[1] * u_s
-            th_n, om_n = np.where(sat, th_s, th_l), np.where(sat, om_s, om_l)
-            i_lin = self._pd_integral(self._Int_l16, th, om, u_l, u1, ref, v_ref, stuck, h)
-            tau_int = tau_int + np.where(sat, tau * h, i_lin)
-            # friction only decelerates: a sign change of ω ends the slide (stick check next)
-            crossed = (s != 0) & (np.sign(om_n) != s) & (m.coulomb_Nm > 0)
-            om_n = np.where(crossed, 0.0, om_n)
-            th, om = np.where(stuck, th, th_n), np.where(stuck, 0.0, om_n)
-        self._tau_load = load0
-        return th, om, tau_int
 
 
 __all__ = ["MotorModel", "SimRobot"]
