@@ -34,14 +34,15 @@ _bench = __import__("bench_runtime")
 class Timers:
     """Per-tick sums of the time spent in each wrapped part (ns)."""
 
-    def __init__(self) -> None:
+    def __init__(self, clock: Callable[[], int] = time.perf_counter_ns) -> None:
+        self.clock = clock
         self.now: dict[str, int] = defaultdict(int)
         self.calls: dict[str, int] = defaultdict(int)
         self.ticks: dict[str, list[int]] = defaultdict(list)
 
     def wrap(self, name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
         now, calls = self.now, self.calls
-        clock = time.perf_counter_ns
+        clock = self.clock
 
         def timed(*args: Any, **kw: Any) -> Any:
             t0 = clock()
@@ -64,8 +65,14 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--plant", default="cosserat", choices=["quasistatic", "cosserat"])
     ap.add_argument("--no-record", action="store_true")
+    ap.add_argument(
+        "--cpu",
+        action="store_true",
+        help="time the loop thread's CPU time (thread_time_ns: not the time other "
+        "processes run on its core) instead of the wall clock",
+    )
     args = ap.parse_args()
-    tm = Timers()
+    tm = Timers(time.thread_time_ns if args.cpu else time.perf_counter_ns)
     with tempfile.TemporaryDirectory() as tmp:
         script = Path(tmp) / "bench.csv"
         script.write_text(_bench._script(args.duration))
@@ -129,7 +136,8 @@ def main() -> None:
         total += np.asarray(tm.ticks.get(name, [0] * n)[:n])
     print(
         f"per-stage profile: {args.duration:g} s, plant {args.plant}, recording "
-        f"{'off' if args.no_record else 'on'}, load {load0:.2f} before, "
+        f"{'off' if args.no_record else 'on'}, {'CPU' if args.cpu else 'wall'} time, "
+        f"load {load0:.2f} before, "
         f"{os.getloadavg()[0]:.2f} after, {os.cpu_count()} CPUs; {n} ticks, "
         f"skipped slots {loop['skipped_slots']}, trips {len(summary['trips'])}"
     )
@@ -138,6 +146,8 @@ def main() -> None:
         f", period error median {loop['period_error_ms']['median_ms'] * 1e3:.0f} µs, "
         f"within 1 ms {100 * loop['within_1ms_fraction']:.2f} %"
     )
+    for trip in summary["trips"]:
+        print(f"  trip at {trip['t_s']:.3f} s: {trip['reason']}")
     split = getattr(be, "split_steps", None)
     if split is not None:
         print(f"  sim: motor steps that took the 16 pieces: {split} ({split / n:.3f} a tick)")
