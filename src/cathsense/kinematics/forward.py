@@ -19,15 +19,21 @@ _EYE4 = np.eye(4)
 def uv_from_q(q: ArrayLike) -> FloatArray:
     """(α, β) → (u, v) = (β cos α, β sin α); shape (..., 2) → (..., 2)."""
     q = np.asarray(q, dtype=float)
-    return np.stack([q[..., 1] * np.cos(q[..., 0]), q[..., 1] * np.sin(q[..., 0])], axis=-1)
+    # into one array (np.stack costs more than the maths on a robot's few units)
+    out = np.empty((*q.shape[:-1], 2))
+    beta = q[..., 1]
+    np.multiply(beta, np.cos(q[..., 0]), out=out[..., 0])
+    np.multiply(beta, np.sin(q[..., 0]), out=out[..., 1])
+    return out
 
 
 def q_from_uv(uv: ArrayLike) -> FloatArray:
     """(u, v) → (α, β) with β ≥ 0 and α ∈ (−π, π]; α = 0 where β = 0. Shape (..., 2)."""
     uv = np.asarray(uv, dtype=float)
-    beta = np.hypot(uv[..., 0], uv[..., 1])
-    alpha = np.where(beta > 0.0, np.arctan2(uv[..., 1], uv[..., 0]), 0.0)
-    return np.stack([alpha, beta], axis=-1)
+    out = np.empty((*uv.shape[:-1], 2))
+    beta = np.hypot(uv[..., 0], uv[..., 1], out=out[..., 1])
+    out[..., 0] = np.where(beta > 0.0, np.arctan2(uv[..., 1], uv[..., 0]), 0.0)
+    return out
 
 
 def _batch_uv(uv: FloatArray, n_units: int) -> tuple[FloatArray, tuple[int, ...]]:
