@@ -19,6 +19,7 @@ import math
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from cathsense.devices.master.base import MasterInput
 from cathsense.kinematics import (
@@ -63,18 +64,18 @@ class SetpointMap:
         n = robot.n_units
         ppr = robot.actuation.pull_per_rad
         basis = np.eye(2 * n).reshape(2 * n, n, 2)  # unit vectors in uv
-        self._P = (pulls_from_uv(robot, basis) / ppr).reshape(2 * n, 3 * n).T
+        self._P = np.ascontiguousarray((pulls_from_uv(robot, basis) / ppr).reshape(2 * n, 3 * n).T)
         k = (robot.bending_stiffness / robot.lengths)[:, None]
         M = cumulative_to_unit(k * np.stack([-basis[..., 1], basis[..., 0]], axis=-1))
         phi = robot.hole_angles
         dirs = np.stack([-np.sin(phi), np.cos(phi)], axis=-1)  # (N, 3, 2)
         diff = (2.0 / (3.0 * robot.hole_radii))[:, None] * np.einsum("njc,...nc->...nj", dirs, M)
-        self._D = diff.reshape(2 * n, 3 * n).T
-        self._c = cable_stretch(robot, np.ones((n, 3))) / ppr
-        self._e = 1.0 / robot.cables.axial_stiffness  # strain per N of tension
-        self._t_min = robot.cables.min_tension if model.min_tension is None else model.min_tension
+        self._D = np.ascontiguousarray(diff.reshape(2 * n, 3 * n).T)
+        self._c = np.ascontiguousarray(cable_stretch(robot, np.ones((n, 3))) / ppr, float)
+        self._e = float(1.0 / robot.cables.axial_stiffness)  # strain per N of tension
+        t_min = robot.cables.min_tension if model.min_tension is None else model.min_tension
+        self._t_min = float(t_min)
         self._n = n
-        self._uv = np.empty((n, 2))
 
     @classmethod
     def build(cls, robot: Robot, model: QuasiStaticModel) -> SetpointMap | None:
@@ -82,15 +83,46 @@ class SetpointMap:
 
     def __call__(self, q: FloatArray) -> FloatArray:
         """Motor angles (N, 3) for joint variables q (N, 2)."""
-        uv = self._uv
-        uv[:, 0] = q[:, 1] * np.cos(q[:, 0])
-        uv[:, 1] = q[:, 1] * np.sin(q[:, 0])
-        x = uv.reshape(-1)
-        d = (self._D @ x).reshape(self._n, 3)
-        T = d - d.min(axis=1, keepdims=True) + self._t_min
-        # the wound length w solves s = w − (ℓ_free − w)·T/EA (kinematics.driving)
-        theta: FloatArray = ((self._P @ x).reshape(self._n, 3) + self._c * T) / (1.0 + self._e * T)
+        theta = np.empty((self._n, 3))
+        _setpoint_angles(
+            np.ascontiguousarray(q, dtype=np.float64), self._P, self._D, self._c, self._e,
+            self._t_min, theta,
+        )  # fmt: skip
         return theta
+
+
+@njit(cache=True)
+def _setpoint_angles(
+    q: FloatArray,
+    P: FloatArray,
+    D: FloatArray,
+    c: FloatArray,
+    e: float,
+    t_min: float,
+    theta: FloatArray,
+) -> None:
+    """SetpointMap's θ = (P·uv + c ⊙ T) / (1 + e·T), T = D·uv − min_j(D·uv) + T_min per
+    unit, compiled (a tick's set-point: ~20 µs of numpy calls for a few dot products)."""
+    n = q.shape[0]
+    x = np.empty(2 * n)
+    for i in range(n):
+        x[2 * i] = q[i, 1] * math.cos(q[i, 0])
+        x[2 * i + 1] = q[i, 1] * math.sin(q[i, 0])
+    d = np.empty(3)
+    for i in range(n):
+        for j in range(3):
+            acc = 0.0
+            for k in range(2 * n):
+                acc += D[3 * i + j, k] * x[k]
+            d[j] = acc
+        d_min = min(d[0], min(d[1], d[2]))
+        for j in range(3):
+            T = d[j] - d_min + t_min
+            acc = 0.0
+            for k in range(2 * n):
+                acc += P[3 * i + j, k] * x[k]
+            # the wound length w solves s = w − (ℓ_free − w)·T/EA (kinematics.driving)
+            theta[i, j] = (acc + c[i, j] * T) / (1.0 + e * T)
 
 
 class Targets:
