@@ -70,9 +70,12 @@ def _snapshot(v: Any) -> Any:
     return v.copy() if isinstance(v, np.ndarray) else v
 
 
+_NUMPY = (np.ndarray, np.generic)  # a tuple: ``ndarray | generic`` is built on every call
+
+
 def _listed(v: Any) -> Any:
     """Arrays as nested lists: cheaper to pickle than arrays (and a copy)."""
-    return v.tolist() if isinstance(v, np.ndarray | np.generic) else v
+    return v.tolist() if isinstance(v, _NUMPY) else v
 
 
 class Recorder(Closeable):
