@@ -33,7 +33,8 @@ class LoopConfig:
     for c ≥ 2 every tick (the torque about o_(c−1) the glove renders); drive_model: read
     the tensions through the motors' dynamics (cathsense.estimation.drive), with the
     calibration's drive where the calibration file has one; ik_period_s: task-mode IK rate;
-    spin_s: busy-wait this long before a slot (sleep is coarse);
+    spin_s: busy-wait this long before a slot (a sleep ends late: with the loop thread's
+    1 µs timer slack ~20 µs median, ~70 µs p99 on a busy machine);
     history_every: ticks per sample of the ΔM history the view plots;
     pretension_N: the slackest cable's tension in the set-points (at least the robot's
     min_tension): an elastic plant needs a margin so model error never slackens a cable
@@ -59,7 +60,7 @@ class LoopConfig:
     solve_point: bool = True
     drive_model: bool = True
     ik_period_s: float = 0.01
-    spin_s: float = 3e-4
+    spin_s: float = 1.5e-4
     history_every: int = 10
     history_len: int = 1000
     pretension_N: float = 0.0

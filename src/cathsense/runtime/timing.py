@@ -13,6 +13,7 @@ their timing figures describe compute only.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import sys
 import time
@@ -111,16 +112,39 @@ def wait_until(slot: float, spin_s: float) -> None:
 @contextlib.contextmanager
 def realtime_thread(pin_cpu0: bool) -> Iterator[None]:
     """For the loop thread in real time: other Python threads (view, watchdog) must hand
-    the GIL over within a tick; optionally keep this thread on CPU 0, where the workers
-    never run (they keep off it: cathsense.util.worker)."""
+    the GIL over within a tick; its sleeps end on time (timer slack 1 µs, not Linux's
+    50 µs: a 0.5 ms sleep then overshoots ~20 µs, not ~70 µs, so the spin before a slot
+    can be short); optionally keep this thread on CPU 0, where the workers never run
+    (they keep off it: cathsense.util.worker)."""
     old_switch = sys.getswitchinterval()
     sys.setswitchinterval(min(old_switch, 1e-4))
+    old_slack = set_timer_slack_ns(1000)
     old_cpus = pin_to_cpu0() if pin_cpu0 else None
     try:
         yield
     finally:
         sys.setswitchinterval(old_switch)
+        if old_slack is not None:
+            set_timer_slack_ns(old_slack)
         unpin(old_cpus)
+
+
+_PR_SET_TIMERSLACK, _PR_GET_TIMERSLACK = 29, 30
+
+
+def set_timer_slack_ns(slack_ns: int) -> int | None:
+    """Set the calling thread's timer slack (Linux; how late the kernel may end its
+    sleeps, to batch wake-ups); returns the previous one, or None where not possible."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        old = int(libc.prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0))
+        if old < 0 or libc.prctl(_PR_SET_TIMERSLACK, max(int(slack_ns), 1), 0, 0, 0) != 0:
+            return None
+        return old
+    except (AttributeError, OSError):
+        return None
 
 
 def pin_to_cpu0() -> set[int] | None:
@@ -148,6 +172,7 @@ __all__ = [
     "VirtualClock",
     "pin_to_cpu0",
     "realtime_thread",
+    "set_timer_slack_ns",
     "unpin",
     "wait_until",
 ]
