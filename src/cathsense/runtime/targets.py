@@ -92,6 +92,47 @@ class SetpointMap:
 
 
 @njit(cache=True)
+def _limited_q(uv: FloatArray, beta_lim: FloatArray, q: FloatArray) -> None:
+    """q (N, 2) = q_from_uv(Targets.limit_uv(uv)), compiled (the tick's few units)."""
+    for i in range(uv.shape[0]):
+        u, v = uv[i, 0], uv[i, 1]
+        s = min(1.0, beta_lim[i] / max(math.hypot(u, v), 1e-300))
+        u, v = u * s, v * s
+        beta = math.hypot(u, v)
+        q[i, 0] = math.atan2(v, u) if beta > 0.0 else 0.0
+        q[i, 1] = beta
+
+
+@njit(cache=True)
+def _rate_limited(
+    q_cmd: FloatArray, q_target: FloatArray, step: float, beta_lim: FloatArray, q: FloatArray
+) -> float:
+    """Targets.step's move, compiled: q (N, 2) = q_cmd moved towards q_target in (u, v)
+    by at most ``step`` (the largest unit's distance scaled to it), joint-limited.
+    Returns that largest distance (NaN if any is: then q is not to be used)."""
+    n = q_cmd.shape[0]
+    cur = np.empty((n, 2))
+    d = np.empty((n, 2))
+    norm, nan = 0.0, False
+    for i in range(n):
+        cur[i, 0] = q_cmd[i, 1] * math.cos(q_cmd[i, 0])
+        cur[i, 1] = q_cmd[i, 1] * math.sin(q_cmd[i, 0])
+        d[i, 0] = q_target[i, 1] * math.cos(q_target[i, 0]) - cur[i, 0]
+        d[i, 1] = q_target[i, 1] * math.sin(q_target[i, 0]) - cur[i, 1]
+        h = math.hypot(d[i, 0], d[i, 1])
+        nan = nan or h != h
+        norm = max(norm, h)
+    if nan:
+        return math.nan
+    f = step / norm if norm > step else 1.0
+    for i in range(n):
+        cur[i, 0] += d[i, 0] * f
+        cur[i, 1] += d[i, 1] * f
+    _limited_q(cur, beta_lim, q)
+    return norm
+
+
+@njit(cache=True)
 def _setpoint_angles(
     q: FloatArray,
     P: FloatArray,
@@ -150,6 +191,9 @@ class Targets:
         self._ik_period_s = ik_period_s
         self._n = robot.n_units
         self._beta_lim = np.maximum(robot.beta_max - safety.beta_margin_rad, 0.0)
+        # load (or compile) the step's kernels now, not at the first tick that moves
+        z = np.zeros((self._n, 2))
+        _rate_limited(z, z, 0.0, self._beta_lim, z.copy())
         self.q_target = np.zeros((self._n, 2))
         self.q_cmd = self.q_target
         self._anchor: tuple[Any, ...] | None = None
@@ -198,7 +242,8 @@ class Targets:
             uv = r0 + scale * (_uv(inp.joint_target) - m0)
             uv_all = uv_from_q(self.q_target)
             uv_all[inp.selected_unit] = uv
-            self.q_target = q_from_uv(self.limit_uv(uv_all))
+            self.q_target = np.empty_like(uv_all)
+            _limited_q(uv_all, self._beta_lim, self.q_target)  # q_from_uv(limit_uv(uv_all))
         else:
             assert inp.tip_target_m is not None
             if t - self._ik_t < self._ik_period_s:
@@ -231,15 +276,12 @@ class Targets:
             else min(max(elapsed_s, 0.0), MAX_CATCHUP_PERIODS * self._dt)
         )
         step = self.safety.max_joint_speed_rad_s * dt
-        cur = uv_from_q(self.q_cmd)
-        d = uv_from_q(self.q_target) - cur
-        norm = float(np.max(np.hypot(d[:, 0], d[:, 1])))
-        if norm > step:
-            d *= step / norm
-        else:  # reached: nothing to do until the target changes (a new q_target array)
+        q_new = np.empty_like(self.q_cmd)
+        norm = _rate_limited(self.q_cmd, self.q_target, step, self._beta_lim, q_new)
+        if not norm > step:  # reached: nothing to do until the target changes (a new array)
             self._cmd_reached = self.q_target
         if norm > 0:
-            self.q_cmd = q_from_uv(self.limit_uv(cur + d))
+            self.q_cmd = q_new
 
     def theta_for(self, q: FloatArray) -> FloatArray:
         """The set-point θ (N, 3) of the command q (N, 2)."""
