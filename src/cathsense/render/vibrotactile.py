@@ -58,7 +58,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Literal
 
 from cathsense.render.actuators import (
@@ -369,14 +369,16 @@ def step(
         off = RenderState(t_s=t_s, filtered=ftuple, presence_channel=kept, last_seen=last_seen)
         return off, ALL_OFF
 
-    new = replace(state, t_s=t_s, filtered=ftuple, last_seen=last_seen)
+    # the new state's fields as locals, one RenderState at the end (dataclasses.replace
+    # cost ~4 µs a call, three a tick)
+    shown, slot_start_s, cue_pulses = state.unit, state.slot_start_s, state.cue_pulses
+    visited, kept = state.visited, state.presence_channel
     current = state.unit if state.unit in filtered and state.unit in eligible else None
     slot_over = (
         t_s - state.slot_start_s >= settings.cue_duration_s(state.cue_pulses) + settings.dwell_s
     )
     if current is None or slot_over:
         order = _order([u for u in eligible if u is not None], filtered, settings.policy)
-        visited = state.visited
         remaining = [u for u in order if u not in visited]
         if not remaining:
             visited, remaining = (), order
@@ -384,14 +386,15 @@ def step(
         # the shown unit left contact and a unit that was in contact just before takes over
         took_over = current is None and state.unit is not None and pick in recent
         cue = pick if settings.unit_cue and pick != current and not took_over else 0
-        new = replace(new, unit=pick, slot_start_s=t_s, cue_pulses=cue, visited=(*visited, pick))
+        shown, slot_start_s, cue_pulses, visited = pick, t_s, cue, (*visited, pick)
 
-    assert new.unit is not None
-    torque = filtered[new.unit]
+    assert shown is not None
+    torque = filtered[shown]
     channel: int | None = None
     if settings.presence:
         channel = presence_channel(torque, state.presence_channel)
-        new = replace(new, presence_channel=channel)
+        kept = channel
+    new = RenderState(t_s, ftuple, shown, slot_start_s, cue_pulses, visited, kept, last_seen)
     elapsed = t_s - new.slot_start_s
     cue = False
     if elapsed < settings.cue_duration_s(new.cue_pulses):
