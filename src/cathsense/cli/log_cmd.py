@@ -2,7 +2,7 @@
 
     cathsense log info LOG.mcap
     cathsense log export LOG.mcap --csv DIR [--joints] [--tensions] [--no-channels]
-    cathsense log export LOG.mcap --parquet DIR          # needs pyarrow (cathsense[export])
+    cathsense log export LOG.mcap --parquet DIR [--compression zstd]  # needs pyarrow
 
 ``export`` writes ``DIR/estimator_input.csv`` (or ``.parquet``), the input contract of
 ``cathsense estimate`` (i = unit 1…N from the base, j = cable 1…3), one row per
@@ -19,24 +19,31 @@ It also writes one flat table per recorded channel (``robot_motor_state.csv``, �
 such as ``position_rad_0_2`` = unit 1, cable 3) unless ``--no-channels``; the Foxglove
 channels (``/tf``, ``/scene``, ``/plot/…``) are derived and left out. The 1 kHz block
 channels are read as arrays (no per-sample Python work); with pyarrow installed the
-tables are written by Arrow's CSV and Parquet writers. A log cut short by a crash is
+tables are written by Arrow's CSV and Parquet writers, several at once in threads.
+Parquet is snappy-compressed by default (quick to write and read; pandas, polars,
+duckdb and MATLAB open it); ``--compression zstd`` writes files ~1.5× smaller, ~10 %
+slower (``lz4``, ``none`` also). A log cut short by a crash is
 exported up to its last complete chunk, with a warning.
 """
 
 from __future__ import annotations
 
+import gc
 from collections.abc import Callable
-from functools import partial
+from functools import partial, wraps
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ParamSpec
 
 import click
 import numpy as np
 
 from cathsense.cli.common import CLIError, emit_json
+from cathsense.io.parquet_codecs import PARQUET_CODECS, PARQUET_COMPRESSION
 
 if TYPE_CHECKING:
     from cathsense.io.export import Table
+
+_P = ParamSpec("_P")
 
 
 def _open_log(path: str) -> Any:
@@ -46,6 +53,23 @@ def _open_log(path: str) -> Any:
         return LogReader(path)
     except RecordingError as exc:
         raise CLIError(str(exc)) from None
+
+
+def _without_gc(command: Callable[_P, None]) -> Callable[_P, None]:
+    """``command`` run with Python's cyclic GC off (an export makes few cycles, and a
+    collection walks every imported module)."""
+
+    @wraps(command)
+    def run(*args: _P.args, **kwargs: _P.kwargs) -> None:
+        collecting = gc.isenabled()
+        gc.disable()
+        try:
+            command(*args, **kwargs)
+        finally:
+            if collecting:
+                gc.enable()
+
+    return run
 
 
 @click.group()
@@ -90,7 +114,15 @@ def _latest_at(t_src: np.ndarray, t_rows: np.ndarray) -> np.ndarray:
     "--parquet",
     "parquet_dir",
     type=click.Path(file_okay=False),
-    help="Write Parquet to this directory.",
+    help="Write Parquet to this directory (snappy-compressed; see --compression).",
+)
+@click.option(
+    "--compression",
+    type=click.Choice(PARQUET_CODECS),
+    default=PARQUET_COMPRESSION,
+    show_default=True,
+    help="Parquet codec: snappy is the quickest to write and read; zstd files are ~1.5× "
+    "smaller. Every reader of Parquet (pandas, polars, duckdb) opens either.",
 )
 @click.option(
     "--joints", is_flag=True, help="Write alpha/beta per unit (needs the robot stored in the log)."
@@ -104,6 +136,7 @@ def _latest_at(t_src: np.ndarray, t_rows: np.ndarray) -> np.ndarray:
 @click.option(
     "--no-channels", is_flag=True, help="Only the estimator input, no per-channel tables."
 )
+@_without_gc
 def export(
     log_path: str,
     csv_dir: str | None,
@@ -111,14 +144,16 @@ def export(
     joints: bool,
     use_tensions: bool,
     no_channels: bool,
+    compression: str,
 ) -> None:
     """Write the estimator's input table (and one table per channel) from LOG.mcap."""
-    from cathsense.estimation.logcsv import input_columns
-    from cathsense.io.export import block_table, json_messages_table, write_tables
+    from cathsense.io.export import TableWriter, block_table, json_messages_table
     from cathsense.io.mcap_schema import BLOCKS
 
     if (csv_dir is None) == (parquet_dir is None):
         raise CLIError("export: give exactly one of --csv DIR or --parquet DIR")
+    if compression != PARQUET_COMPRESSION and parquet_dir is None:
+        raise CLIError("export: --compression is for --parquet")
     fmt, out_dir = ("csv", csv_dir) if csv_dir is not None else ("parquet", parquet_dir)
     assert out_dir is not None
     reader = _open_log(log_path)
@@ -152,7 +187,49 @@ def export(
     msgs = reader.collect(blocks + json_topics)
     if reader.truncated and not warned:  # a damaged chunk in a complete file
         click.echo(f"warning: {reader.truncated}", err=True)
-    ms = reader.columns("/robot/motor_state", msgs["/robot/motor_state"])
+    others = [tp for tp in blocks if tp != "/robot/motor_state"] if not no_channels else []
+    path = out / f"estimator_input.{fmt}"
+    # The block channels are decoded here, one after the other (Python work: in threads
+    # they would contend for the GIL), and each is written in the writer's threads while
+    # the next one is decoded; the JSON channels are parsed in those threads (Arrow's
+    # reader releases the GIL), the largest first, from the start where no error can
+    # follow (else after the checks of the estimator input).
+    by_size = sorted(json_topics, key=lambda tp: -sum(len(d) for _, d in msgs[tp]))
+    with TableWriter(fmt, compression=compression) as writer:
+        early = [] if joints or use_tensions else by_size
+        for tp in early:
+            make = partial(json_messages_table, [d for _, d in msgs[tp]])
+            writer.submit(make, _table_path(out, tp, fmt))
+        ms = reader.columns("/robot/motor_state", msgs["/robot/motor_state"])
+        cols, data = _estimator_input(log_path, reader, msgs, ms, robot, use_tensions)
+        writer.submit(partial(_built, dict(zip(cols, data, strict=True))), path)
+        if not no_channels:
+            table = block_table(ms)
+            writer.submit(partial(_built, table), _table_path(out, "/robot/motor_state", fmt))
+        for tp in sorted(others, key=lambda tp: -sum(len(d) for _, d in msgs[tp])):
+            table = block_table(reader.columns(tp, msgs[tp]))
+            writer.submit(partial(_built, table), _table_path(out, tp, fmt))
+        for tp in by_size if not early else []:
+            make = partial(json_messages_table, [d for _, d in msgs[tp]])
+            writer.submit(make, _table_path(out, tp, fmt))
+    n_tables = len(others) + len(json_topics) + (not no_channels)
+    click.echo(
+        f"wrote {path} ({len(data[0])} rows, {len(cols)} columns) and {n_tables} channel tables"
+    )
+
+
+def _estimator_input(
+    log_path: str,
+    reader: Any,
+    msgs: dict[str, Any],
+    ms: dict[str, Any],
+    robot: Any,
+    use_tensions: bool,
+) -> tuple[list[str], list[np.ndarray]]:
+    """The estimator input's column names and (n,) columns: views of the motor state's
+    columns where every row is kept (no copy)."""
+    from cathsense.estimation.logcsv import input_columns
+
     t, theta, tau = ms["t_s"], ms["position_rad"], ms["torque_Nm"]
     n_units = theta.shape[1]
     if robot is not None and robot.n_units != n_units:
@@ -164,11 +241,10 @@ def export(
     )
     if tens is not None and not len(tens["t_s"]):
         raise CLIError(f"{log_path}: --tensions but no /robot/tensions messages")
-    keep = np.ones(len(t), dtype=bool)
-    if joints:
+    keep = None
+    if robot is not None:
         from cathsense.kinematics import joints_from_motor_angles
 
-        assert robot is not None
         first = joints_from_motor_angles(robot, theta).reshape(len(t), -1)
     else:
         first = theta.reshape(len(t), -1)
@@ -178,30 +254,15 @@ def export(
         second = tens["tensions_N"][np.maximum(k, 0)].reshape(len(t), -1)
     else:
         second = tau.reshape(len(t), -1)
-    cols = input_columns(n_units, joints, use_tensions)
-    data = np.concatenate([t[None], first.T, second.T], axis=0)[:, keep]  # a row per column
-    path = out / f"estimator_input.{fmt}"
-    jobs: list[tuple[Callable[[], Table], Path]] = [
-        (lambda: {c: data[i] for i, c in enumerate(cols)}, path)
-    ]
-    for tp in blocks if not no_channels else []:
-        cols_of = (
-            (lambda: ms) if tp == "/robot/motor_state" else partial(reader.columns, tp, msgs[tp])
-        )
-        jobs.append((partial(_compose, block_table, cols_of), _table_path(out, tp, fmt)))
-    # the JSON channels first, the largest at the front (the longest jobs start early)
-    for tp in sorted(json_topics, key=lambda tp: sum(len(d) for _, d in msgs[tp])):
-        datas = [d for _, d in msgs[tp]]
-        jobs.insert(0, (partial(json_messages_table, datas), _table_path(out, tp, fmt)))
-    write_tables(jobs, fmt)
-    n_tables = len(jobs) - 1
-    click.echo(
-        f"wrote {path} ({int(keep.sum())} rows, {len(cols)} columns) and {n_tables} channel tables"
-    )
+    data = [t, *first.T, *second.T]
+    if keep is not None and not keep.all():
+        data = [v[keep] for v in data]
+    cols = input_columns(n_units, robot is not None, use_tensions)
+    return cols, [np.ascontiguousarray(v) for v in data]
 
 
-def _compose(f: Callable[[Any], Table], g: Callable[[], Any]) -> Table:
-    return f(g())
+def _built(table: Table) -> Table:
+    return table
 
 
 def _table_path(out: Path, topic: str, fmt: str) -> Path:
