@@ -19,6 +19,7 @@ import math
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from cathsense.devices.master.base import MasterInput
 from cathsense.kinematics import (
@@ -63,18 +64,18 @@ class SetpointMap:
         n = robot.n_units
         ppr = robot.actuation.pull_per_rad
         basis = np.eye(2 * n).reshape(2 * n, n, 2)  # unit vectors in uv
-        self._P = (pulls_from_uv(robot, basis) / ppr).reshape(2 * n, 3 * n).T
+        self._P = np.ascontiguousarray((pulls_from_uv(robot, basis) / ppr).reshape(2 * n, 3 * n).T)
         k = (robot.bending_stiffness / robot.lengths)[:, None]
         M = cumulative_to_unit(k * np.stack([-basis[..., 1], basis[..., 0]], axis=-1))
         phi = robot.hole_angles
         dirs = np.stack([-np.sin(phi), np.cos(phi)], axis=-1)  # (N, 3, 2)
         diff = (2.0 / (3.0 * robot.hole_radii))[:, None] * np.einsum("njc,...nc->...nj", dirs, M)
-        self._D = diff.reshape(2 * n, 3 * n).T
-        self._c = cable_stretch(robot, np.ones((n, 3))) / ppr
-        self._e = 1.0 / robot.cables.axial_stiffness  # strain per N of tension
-        self._t_min = robot.cables.min_tension if model.min_tension is None else model.min_tension
+        self._D = np.ascontiguousarray(diff.reshape(2 * n, 3 * n).T)
+        self._c = np.ascontiguousarray(cable_stretch(robot, np.ones((n, 3))) / ppr, float)
+        self._e = float(1.0 / robot.cables.axial_stiffness)  # strain per N of tension
+        t_min = robot.cables.min_tension if model.min_tension is None else model.min_tension
+        self._t_min = float(t_min)
         self._n = n
-        self._uv = np.empty((n, 2))
 
     @classmethod
     def build(cls, robot: Robot, model: QuasiStaticModel) -> SetpointMap | None:
@@ -82,15 +83,87 @@ class SetpointMap:
 
     def __call__(self, q: FloatArray) -> FloatArray:
         """Motor angles (N, 3) for joint variables q (N, 2)."""
-        uv = self._uv
-        uv[:, 0] = q[:, 1] * np.cos(q[:, 0])
-        uv[:, 1] = q[:, 1] * np.sin(q[:, 0])
-        x = uv.reshape(-1)
-        d = (self._D @ x).reshape(self._n, 3)
-        T = d - d.min(axis=1, keepdims=True) + self._t_min
-        # the wound length w solves s = w − (ℓ_free − w)·T/EA (kinematics.driving)
-        theta: FloatArray = ((self._P @ x).reshape(self._n, 3) + self._c * T) / (1.0 + self._e * T)
+        theta = np.empty((self._n, 3))
+        _setpoint_angles(
+            np.ascontiguousarray(q, dtype=np.float64), self._P, self._D, self._c, self._e,
+            self._t_min, theta,
+        )  # fmt: skip
         return theta
+
+
+@njit(cache=True)
+def _limited_q(uv: FloatArray, beta_lim: FloatArray, q: FloatArray) -> None:
+    """q (N, 2) = q_from_uv(Targets.limit_uv(uv)), compiled (the tick's few units)."""
+    for i in range(uv.shape[0]):
+        u, v = uv[i, 0], uv[i, 1]
+        s = min(1.0, beta_lim[i] / max(math.hypot(u, v), 1e-300))
+        u, v = u * s, v * s
+        beta = math.hypot(u, v)
+        q[i, 0] = math.atan2(v, u) if beta > 0.0 else 0.0
+        q[i, 1] = beta
+
+
+@njit(cache=True)
+def _rate_limited(
+    q_cmd: FloatArray, q_target: FloatArray, step: float, beta_lim: FloatArray, q: FloatArray
+) -> float:
+    """Targets.step's move, compiled: q (N, 2) = q_cmd moved towards q_target in (u, v)
+    by at most ``step`` (the largest unit's distance scaled to it), joint-limited.
+    Returns that largest distance (NaN if any is: then q is not to be used)."""
+    n = q_cmd.shape[0]
+    cur = np.empty((n, 2))
+    d = np.empty((n, 2))
+    norm, nan = 0.0, False
+    for i in range(n):
+        cur[i, 0] = q_cmd[i, 1] * math.cos(q_cmd[i, 0])
+        cur[i, 1] = q_cmd[i, 1] * math.sin(q_cmd[i, 0])
+        d[i, 0] = q_target[i, 1] * math.cos(q_target[i, 0]) - cur[i, 0]
+        d[i, 1] = q_target[i, 1] * math.sin(q_target[i, 0]) - cur[i, 1]
+        h = math.hypot(d[i, 0], d[i, 1])
+        nan = nan or h != h
+        norm = max(norm, h)
+    if nan:
+        return math.nan
+    f = step / norm if norm > step else 1.0
+    for i in range(n):
+        cur[i, 0] += d[i, 0] * f
+        cur[i, 1] += d[i, 1] * f
+    _limited_q(cur, beta_lim, q)
+    return norm
+
+
+@njit(cache=True)
+def _setpoint_angles(
+    q: FloatArray,
+    P: FloatArray,
+    D: FloatArray,
+    c: FloatArray,
+    e: float,
+    t_min: float,
+    theta: FloatArray,
+) -> None:
+    """SetpointMap's θ = (P·uv + c ⊙ T) / (1 + e·T), T = D·uv − min_j(D·uv) + T_min per
+    unit, compiled (a tick's set-point: ~20 µs of numpy calls for a few dot products)."""
+    n = q.shape[0]
+    x = np.empty(2 * n)
+    for i in range(n):
+        x[2 * i] = q[i, 1] * math.cos(q[i, 0])
+        x[2 * i + 1] = q[i, 1] * math.sin(q[i, 0])
+    d = np.empty(3)
+    for i in range(n):
+        for j in range(3):
+            acc = 0.0
+            for k in range(2 * n):
+                acc += D[3 * i + j, k] * x[k]
+            d[j] = acc
+        d_min = min(d[0], min(d[1], d[2]))
+        for j in range(3):
+            T = d[j] - d_min + t_min
+            acc = 0.0
+            for k in range(2 * n):
+                acc += P[3 * i + j, k] * x[k]
+            # the wound length w solves s = w − (ℓ_free − w)·T/EA (kinematics.driving)
+            theta[i, j] = (acc + c[i, j] * T) / (1.0 + e * T)
 
 
 class Targets:
@@ -118,6 +191,9 @@ class Targets:
         self._ik_period_s = ik_period_s
         self._n = robot.n_units
         self._beta_lim = np.maximum(robot.beta_max - safety.beta_margin_rad, 0.0)
+        # load (or compile) the step's kernels now, not at the first tick that moves
+        z = np.zeros((self._n, 2))
+        _rate_limited(z, z, 0.0, self._beta_lim, z.copy())
         self.q_target = np.zeros((self._n, 2))
         self.q_cmd = self.q_target
         self._anchor: tuple[Any, ...] | None = None
@@ -166,7 +242,8 @@ class Targets:
             uv = r0 + scale * (_uv(inp.joint_target) - m0)
             uv_all = uv_from_q(self.q_target)
             uv_all[inp.selected_unit] = uv
-            self.q_target = q_from_uv(self.limit_uv(uv_all))
+            self.q_target = np.empty_like(uv_all)
+            _limited_q(uv_all, self._beta_lim, self.q_target)  # q_from_uv(limit_uv(uv_all))
         else:
             assert inp.tip_target_m is not None
             if t - self._ik_t < self._ik_period_s:
@@ -199,15 +276,12 @@ class Targets:
             else min(max(elapsed_s, 0.0), MAX_CATCHUP_PERIODS * self._dt)
         )
         step = self.safety.max_joint_speed_rad_s * dt
-        cur = uv_from_q(self.q_cmd)
-        d = uv_from_q(self.q_target) - cur
-        norm = float(np.max(np.hypot(d[:, 0], d[:, 1])))
-        if norm > step:
-            d *= step / norm
-        else:  # reached: nothing to do until the target changes (a new q_target array)
+        q_new = np.empty_like(self.q_cmd)
+        norm = _rate_limited(self.q_cmd, self.q_target, step, self._beta_lim, q_new)
+        if not norm > step:  # reached: nothing to do until the target changes (a new array)
             self._cmd_reached = self.q_target
         if norm > 0:
-            self.q_cmd = q_from_uv(self.limit_uv(cur + d))
+            self.q_cmd = q_new
 
     def theta_for(self, q: FloatArray) -> FloatArray:
         """The set-point θ (N, 3) of the command q (N, 2)."""
