@@ -79,6 +79,17 @@ def test_fault_box_says_what_tripped_when_and_what_resets_it() -> None:
     assert "last trip" in after
 
 
+def test_the_status_says_when_the_plant_failed_to_solve() -> None:
+    from types import SimpleNamespace
+
+    from cathsense.ui.panels import plant_status_line
+
+    assert plant_status_line(None) == ""
+    assert plant_status_line(SimpleNamespace(failures=0, last_error=None)) == ""
+    line = plant_status_line(SimpleNamespace(failures=3, last_error="did not converge"))
+    assert "3 failed solves" in line and "did not converge" in line
+
+
 def test_a_move_after_a_reset_goes_through_the_clutch_anchor() -> None:
     from cathsense.ui.view import _uv, master_for_target
 

@@ -132,4 +132,21 @@ def fault_html(
     )
 
 
-__all__ = ["SECONDS_AXIS", "TorqueHistory", "fault_html", "torque_plot_series"]
+def plant_status_line(plant: Any) -> str:
+    """The status panel's line on a sim plant's failed solves ("" while there are none):
+    each kept a stale answer, so the view says so rather than show a plant that looks
+    fine. ``plant``: anything with ``failures`` and ``last_error``, or None."""
+    failures = int(getattr(plant, "failures", 0) or 0)
+    if not failures:
+        return ""
+    why = getattr(plant, "last_error", None) or "?"
+    return f"  \n**plant: {failures} failed solves** (last: {why})"
+
+
+__all__ = [
+    "SECONDS_AXIS",
+    "TorqueHistory",
+    "fault_html",
+    "plant_status_line",
+    "torque_plot_series",
+]

@@ -38,7 +38,13 @@ import numpy as np
 
 from cathsense.kinematics import backbone_points, forward
 from cathsense.ui.glove_svg import glove_svg
-from cathsense.ui.panels import SECONDS_AXIS, TorqueHistory, fault_html, torque_plot_series
+from cathsense.ui.panels import (
+    SECONDS_AXIS,
+    TorqueHistory,
+    fault_html,
+    plant_status_line,
+    torque_plot_series,
+)
 from cathsense.ui.scene3d import (
     SAMPLES_PER_UNIT,
     SCALE,
@@ -338,8 +344,11 @@ class LiveView:
             f"{type(self.system.master).__name__}, glove {self.system.glove.interface}  \n"
             f"loop {self.runtime.config.rate_Hz:.0f} Hz, ticks {loop.ticks}, late "
             f"{100 * late:.2f} %, compute median "
-            f"{loop.compute.quantile(0.5) * 1e3:.3f} ms" + contact
+            f"{loop.compute.quantile(0.5) * 1e3:.3f} ms" + contact + self._plant_line()
         )
+
+    def _plant_line(self) -> str:
+        return plant_status_line(getattr(self.system.backend, "plant", None))
 
     def _update_scene(self, snap: Any) -> None:
         """The backbone, disks and tip frame, and (with feedback) the contact markers."""
