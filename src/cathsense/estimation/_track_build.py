@@ -44,6 +44,14 @@ CV_SLOW = 2
 ST_HAVE, ST_STALE, ST_AGE, ST_BUILT = 0, 1, 2, 3
 
 
+# The load scales' floors (xscale_of): below them the rod's answer is close to linear in
+# the load, so a change there is no "jump" that needs a Jacobian built in the tick. At
+# 1e-5 N·m / 1e-3 N a light touch's tick-to-tick noise (0.3–0.5 N·mm on the moment) was
+# one: in the loop's press-and-release 10 % of ticks rebuilt a Jacobian (~1 ms each).
+MOMENT_FLOOR_NM = 5e-3
+FORCE_FLOOR_N = 0.2
+
+
 @njit(cache=True)
 def fd_column(z, x, k, kind, c, n_el, args, zscale, xscale, r0, F, Nm, Rn, pn, rp):  # type: ignore[no-untyped-def]
     """Column k of [∂R/∂z, ∂R/∂x] at (z, x) by a forward difference (step 1e-7 of zscale,
@@ -233,11 +241,11 @@ def onset_factor(  # type: ignore[no-untyped-def]
 def xscale_of(kind, x, out):  # type: ignore[no-untyped-def]
     """The load parameters' scale (p,): |force| or |moment| (floored), and 1 for σ."""
     if kind == tk.KIND_MOMENT:
-        s = max(math.hypot(x[0], x[1]), 1e-5)
+        s = max(math.hypot(x[0], x[1]), MOMENT_FLOOR_NM)
         out[0] = s
         out[1] = s
     else:
-        s = max(math.hypot(x[0], x[1]), 1e-3)
+        s = max(math.hypot(x[0], x[1]), FORCE_FLOOR_N)
         out[0] = s
         out[1] = s
         out[2] = 1.0

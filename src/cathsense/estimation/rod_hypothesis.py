@@ -75,8 +75,6 @@ ONSET = "onset"  # a hypothesis without a Jacobian to step on yet: its linear va
 BUILD_BUDGET = 8.0
 SLOW_CONTRACTION = 0.1
 REFINE_EVERY = 4
-CATCH_UP_STEP = 2e-2  # a tick's step (relative to the unknowns' scales) that takes more
-CATCH_UP_STEPS = 3  # steps, at most, in that tick
 
 
 class TrackedHypothesis:
@@ -125,7 +123,7 @@ class TrackedHypothesis:
         self._st = np.zeros(4, dtype=np.int64)
         # over the run: Jacobians built, and ticks whose steps were redone on one built in
         # the tick (shared by a tracker's hypotheses)
-        self.stats = {"refreshes": 0, "rescues": 0, "catch_ups": 0}
+        self.stats = {"refreshes": 0, "rescues": 0}
         self._torque = np.zeros(3)
         self._force = np.zeros(3)
         self._info = np.zeros(8)
@@ -347,13 +345,6 @@ class TrackedHypothesis:
             refreshed = True
             self.steps(s, dM, w, 2, 1e-9)
         else:
-            if self._info[3] > CATCH_UP_STEP and not self.approx:
-                # the load moved far in one sample (a light touch's point, weakly determined,
-                # slides fast): S brought current and a few more steps, so that the estimate
-                # keeps within the tracking bound of the converged solve
-                self.refine_s(s, 1)
-                status = self.steps(s, dM, w, CATCH_UP_STEPS, CATCH_UP_STEP)
-                self.stats["catch_ups"] += 1
             self.stale = status == tk.ST_STALE
             r_before, r_after = self._info[1:3].tolist()  # Python floats: no numpy scalars
             self.slow = r_after > SLOW_CONTRACTION * r_before and r_after > 1e-12

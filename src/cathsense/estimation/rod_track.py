@@ -80,7 +80,7 @@ class RodTracker:
         self._retry_at = [0, 0]
         self._tick = 0
         self.failures = 0  # hypotheses that failed (fallback to linear), over the run
-        self.stats = {"refreshes": 0, "rescues": 0, "catch_ups": 0}
+        self.stats = {"refreshes": 0, "rescues": 0}
         self._by_unit = {c: self._make(c) for c in range(model.robot.n_units)}
         N = model.robot.n_units
         self._K = np.ascontiguousarray(model._K)
