@@ -14,6 +14,7 @@ from cathsense.sim import (
     Plane,
     PointLoad,
     SimOptions,
+    SimResult,
     Simulator,
 )
 from tests.tolerances import SOLVER
@@ -39,16 +40,22 @@ def test_joints_hold_reproduces_q_and_tensions_round_trip(robot3: Robot) -> None
     assert np.max(np.abs(uv(back.q) - uv(Q3))) < SOLVER
 
 
-def test_motors_hold_round_trip(robot3: Robot) -> None:
-    sim = Simulator(robot3)
+def _held_by_motors(sim: Simulator, robot: Robot) -> tuple[SimResult, np.ndarray]:
+    """A tensions-hold solution under LOADS and the motor angles (N, 3) that hold it: each
+    cable's unstretched length from its path and tension (Hooke), reeled in from free."""
     ref = sim.solve_tensions(np.array([[3.0, 1.0, 1.0], [1.0, 2.5, 1.0], [1.0, 1.0, 2.0]]), LOADS)
-    kp, cab = sim.kp, robot3.cables
+    cab = robot.cables
     free = (
         cab.axial_stiffness
         * (cab.routed_length + ref.cable_path_m)
         / (ref.tensions_N + cab.axial_stiffness)
     )
-    theta = (kp.free_length - free) / robot3.actuation.pull_per_rad
+    return ref, (sim.kp.free_length - free) / robot.actuation.pull_per_rad
+
+
+def test_motors_hold_round_trip(robot3: Robot) -> None:
+    sim = Simulator(robot3)
+    ref, theta = _held_by_motors(sim, robot3)
     res = sim.solve_motors(theta, LOADS)
     assert np.max(np.abs(res.tensions_N - ref.tensions_N)) < 1e-7
     assert np.max(np.abs(res.positions_m - ref.positions_m)) < SOLVER * robot3.total_length
@@ -109,14 +116,7 @@ def test_slack_cable_carries_no_tension_where_allowed(robot3: Robot) -> None:
     independent path): the same tensions give the same shape, and letting the slack
     cable out further changes nothing."""
     sim = Simulator(robot3)
-    ref = sim.solve_tensions(np.array([[3.0, 1.0, 1.0], [1.0, 2.5, 1.0], [1.0, 1.0, 2.0]]), LOADS)
-    kp, cab = sim.kp, robot3.cables
-    free = (
-        cab.axial_stiffness
-        * (cab.routed_length + ref.cable_path_m)
-        / (ref.tensions_N + cab.axial_stiffness)
-    )
-    theta = (kp.free_length - free) / robot3.actuation.pull_per_rad
+    _, theta = _held_by_motors(sim, robot3)
     theta[1, 1] -= 0.05  # 0.25 mm let out: far more than its 1 N of stretch
     with pytest.raises(ImpossibleRequestError, match="slack"):
         Simulator(robot3).solve_motors(theta, LOADS)

@@ -142,9 +142,13 @@ class Simulator:
         N = self.robot.n_units
         if th.shape != (N, 3) or not np.all(np.isfinite(th)):
             raise ValueError(f"motor_rad: expected ({N}, 3) finite values, got {th.shape}")
+
+        def solve(angles: FloatArray) -> SimResult:
+            return self._motors(angles, loads, obstacles, warm, previous, previous_contact)
+
         if allow_slack:
-            return self._solve_slack(th, loads, obstacles, warm, previous, previous_contact)
-        res = self._motors(th, loads, obstacles, warm, previous, previous_contact)
+            return self._solve_slack(th, solve)
+        res = solve(th)
         neg = np.argwhere(res.tensions_N < 0.0)
         if neg.size:
             i, j = neg[0]
@@ -191,17 +195,10 @@ class Simulator:
             res = self._run(prob, guess, warm)
         return res
 
-    def _solve_slack(
-        self,
-        th: FloatArray,
-        loads: tuple[PointLoad, ...],
-        obstacles: tuple[Obstacle, ...],
-        warm: bool,
-        previous: FrictionState | None,
-        previous_contact: PreviousContact,
-    ) -> SimResult:
+    def _solve_slack(self, th: FloatArray, solve: Callable[[FloatArray], SimResult]) -> SimResult:
         """solve_motors with slack cables taken up (see there): the complementarity
-        Δθ ≥ 0, T ≥ 0, Δθ·T = 0 per cable, by secant steps on the slack ones' Δθ."""
+        Δθ ≥ 0, T ≥ 0, Δθ·T = 0 per cable, by secant steps on the slack ones' Δθ.
+        solve(angles): the motors hold at angles (N, 3), tensions of either sign."""
         ppr = self.robot.actuation.pull_per_rad
         # a cable alone: T = EA/ℓ · Δθ·ρ; the rod in series makes it softer, so the secant
         # starts from this slope and only ever grows the take-up where T is still < 0
@@ -209,7 +206,7 @@ class Simulator:
         extra = np.zeros_like(th)
         last: tuple[FloatArray, FloatArray] | None = None  # (extra, T) of the last solve
         for _ in range(_SLACK_ITER):
-            res = self._motors(th + extra, loads, obstacles, warm, previous, previous_contact)
+            res = solve(th + extra)
             T = res.tensions_N
             slack = (T < 0.0) | (extra > 0.0)
             if not np.any(slack) or np.all(np.abs(T[slack]) <= _SLACK_TOL_N):
