@@ -26,7 +26,8 @@ Reported per plant:
   the tip at 5 mm/s), in the slide above and at rest, every tick's live estimate against
   a fully converged rod solve of the same sample (same configuration and per-sample std),
   from 20 ms after each report of a contact: the share within 1 % of |τ| or 0.3 N·mm
-  (target: all);
+  (target: all), the torque about o_2 where both say the point is observable, and the
+  ticks where it is observable in both and in one only;
 - torque while moving vs at rest at the same pose (unit 3's measured α and β within
   0.2° of a hold's, at speed): |τ_moving − τ_rest| / |τ_rest| of the rendered torque
   (τ_rest the hold's mean), per hold the worst tick and the bias of the moving ticks'
@@ -146,12 +147,14 @@ def _run(
 
 def _live_vs_converged(robot: Any, config: Any, inputs: list[Any]) -> dict[str, Any]:
     """Issue 15's tracking target on the live path: every tick's estimate (the article's
-    torque, and the torque about o_2 where the point is observable) against a fully
-    converged rod solve of the same sample (same config, same per-sample std), from 20 ms
-    after each contact is first reported: within 1 % of |τ| or 0.3 N·mm."""
+    torque, and the torque about o_2 where both say the point is observable) against a
+    fully converged rod solve of the same sample (same config, same per-sample std), from
+    20 ms after each contact is first reported: within 1 % of |τ| or 0.3 N·mm. Also
+    counted: the ticks where the point is observable in both, and in one only."""
     conv = ContactEstimator(robot, config, baseline="model", converge=True)
     ratios: list[float] = []
     onset, last_unit = -np.inf, 0
+    ticks = point_both = point_one = 0
     for q, T, t, sd, live in inputs:
         ref = conv.update(q, T, t, tension_std_N=sd)
         if live.contact_unit and live.contact_unit != last_unit:
@@ -159,15 +162,22 @@ def _live_vs_converged(robot: Any, config: Any, inputs: list[Any]) -> dict[str, 
         last_unit = live.contact_unit
         if not live.contact_unit or ref.contact_unit != live.contact_unit or t < onset + 0.02:
             continue
+        ticks += 1
         pairs = [(live.torque_base, ref.torque_base)]
-        if live.torque_origin_base is not None and ref.torque_origin_base is not None:
+        if live.observable and ref.observable:
+            point_both += 1
             pairs.append((live.torque_origin_base, ref.torque_origin_base))
+        elif live.observable or ref.observable:
+            point_one += 1
         for a, b in pairs:
             bound = max(0.01 * float(np.linalg.norm(b)), 0.3e-3)
             ratios.append(float(np.linalg.norm(np.asarray(a) - np.asarray(b))) / bound)
     r = np.array(ratios)
     return {
         "compared": int(r.size),
+        "ticks": ticks,
+        "point_observable_both": point_both,
+        "point_observable_one": point_one,
         "within_fraction": float(np.mean(r <= 1.0)) if r.size else None,
         "median_ratio": float(np.median(r)) if r.size else None,
         "p99_ratio": float(np.quantile(r, 0.99)) if r.size else None,
@@ -279,7 +289,8 @@ def main() -> None:
                     f"    live vs converged ({name}): {100 * lv['within_fraction']:.2f} % of "
                     f"{lv['compared']} within the bound (1 % of |τ| or 0.3 N·mm); error/bound "
                     f"median {lv['median_ratio']:.3f}, p99 {lv['p99_ratio']:.3f}, max "
-                    f"{lv['max_ratio']:.3f}"
+                    f"{lv['max_ratio']:.3f}; of {lv['ticks']} ticks the point observable in "
+                    f"both {lv['point_observable_both']}, in one only {lv['point_observable_one']}"
                 )
     if args.json is not None:
         args.json.write_text(json.dumps(out, indent=2, default=float))

@@ -175,15 +175,16 @@ def main() -> None:
         worst_ref = 0.0
         fallbacks = sum(e.model_status == "rod-fallback-linear" for e in live)
         onsets = sum(e.model_status == "rod-onset-linear" for e in live)
-        n_checked = 0
+        n_checked = n_point = 0
         for k in range(first + 20, len(live)):
             a, b = live[k], conv[k]
             if a.contact_unit != 3 or b.contact_unit != 3:
                 continue
             pairs = [(a.torque_base, b.torque_base)]
-            if seq["kind"] == "point":
+            if seq["kind"] == "point" and a.observable and b.observable:
                 assert a.torque_origin_base is not None and b.torque_origin_base is not None
                 pairs.append((a.torque_origin_base, b.torque_origin_base))
+                n_point += 1
             for x, y in pairs:
                 allowed = max(0.01 * float(np.linalg.norm(y)), 0.3 * NMM)
                 ratio = float(np.linalg.norm(x - y)) / allowed
@@ -202,7 +203,8 @@ def main() -> None:
         last = max(k for k, e in enumerate(live) if e.contact_unit == 3)
         print(
             f"  {seq['kind']}-like: contact ticks {first}–{last} ({n_checked} checked from "
-            f"+20 ms), worst |live − converged| / max(1 % |τ|, 0.3 N·mm) = {worst:.3f} "
+            f"+20 ms; the point observable in both on {n_point}), worst |live − converged| "
+            f"/ max(1 % |τ|, 0.3 N·mm) = {worst:.3f} "
             f"at tick {worst_k} (≤ 1 passes); fallbacks {fallbacks}; onset ticks (linear "
             f"values while the first Jacobian is built) {onsets}; Jacobians built "
             f"{refreshes} ({rescues} in a tick besides the onset); converged vs the "

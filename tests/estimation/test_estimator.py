@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from cathsense._kernels.mean import point_pose
 from cathsense.estimation import ContactEstimator, EstimatorConfig, check_sample
-from cathsense.kinematics import forward
+from cathsense.kinematics import arc_points, forward
 from cathsense.statics import PointLoad, QuasiStaticModel, driving_moments
 from tests.estimation.conftest import random_q
 from tests.tolerances import SOLVER
@@ -195,11 +195,32 @@ def test_tare_baseline(robot3):
     assert est.update(q, T0).contact_unit == 0
 
 
+@pytest.mark.parametrize("model", ["linear", "rod"])
+def test_point_solve_is_published_and_observable_only_where_determined(robot3, model):
+    """The configured noise (0.05 N): a firm point force leaves σ's std far below 10 % of
+    σ (observable); a light one (detected, on unit 2) leaves it above (not observable).
+    Both publish the point solve's values and std, and observable follows the gate."""
+    q = np.array([[0.2, 0.5], [1.0, 0.4], [2.0, 0.3]])
+    E = arc_points(robot3, q, 2, [0.6])[0, :3, :2]
+    seen = []
+    for f in (0.03, 1.5):
+        F = E @ (f * np.array([0.6, 0.8]))
+        est = ContactEstimator(robot3, EstimatorConfig(debounce=1), model=model, converge=True)
+        e = est.update(q, _measure(robot3, q, [PointLoad(2, 0.6, force=F)]))
+        assert e.contact_unit >= 2 and e.force_base is not None and e.contact_s is not None
+        assert e.contact_s_std is not None and e.torque_origin_base is not None
+        assert e.observable == (e.contact_s_std <= 0.1 * e.contact_s)
+        seen.append(e.observable)
+    assert seen == [False, True]
+
+
 def test_config_rejects_bad_values():
     with pytest.raises(ValueError, match="tension_noise_N"):
         EstimatorConfig(tension_noise_N=0.0)
     with pytest.raises(ValueError, match="false_alarm"):
         EstimatorConfig(false_alarm=2.0)
+    with pytest.raises(ValueError, match="point_rel_std_max"):
+        EstimatorConfig(point_rel_std_max=math.nan)
 
 
 class _Wrapped:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from cathsense.kinematics import arc_points, forward
 from cathsense.render import ALL_OFF, RenderSettings, RenderState, UnitTorque, step
 from cathsense.render.layout import motor_channel
 from cathsense.render.policy import (
+    BLEND_REL_STD,
     BOUND_FACTOR,
     render_torque,
     render_torques,
@@ -86,15 +88,42 @@ def test_bound_of_a_pure_end_moment_is_twice_it() -> None:
 
 def test_batch_kinds_match_the_streaming_policy() -> None:
     class B:
-        t_s = np.zeros(3)
-        contact_unit = np.array([0, 1, 3])
-        observable = np.array([False, False, True])
-        torque_base = np.array([[0, 0, 0], [0.01, 0, 0], [0.0, 0.01, 0]])
-        torque_origin_base = np.array([[np.nan] * 3, [np.nan] * 3, [0.0, 0.03, 0]])
+        t_s = np.zeros(4)
+        contact_unit = np.array([0, 1, 3, 3])
+        observable = np.array([False, False, True, False])
+        torque_base = np.array([[0, 0, 0], [0.01, 0, 0], [0.0, 0.01, 0], [0.0, 0.01, 0]])
+        torque_origin_base = np.array([[np.nan] * 3, [np.nan] * 3, [0.0, 0.03, 0], [0.0, 0.03, 0]])
+        contact_s = np.array([np.nan, np.nan, 0.5, 0.5])
+        contact_s_std = np.array([np.nan, np.nan, 0.01, 0.075])  # the last: halfway
 
     tq, kinds = render_torques(B())
-    assert kinds == ["none", "bound", "observable"]
-    np.testing.assert_allclose(tq, [[0, 0, 0], [0.02, 0, 0], [0, 0.03, 0]], atol=EXACT)
+    assert kinds == ["none", "bound", "observable", "blend"]
+    np.testing.assert_allclose(
+        tq, [[0, 0, 0], [0.02, 0, 0], [0, 0.03, 0], [0, 0.025, 0]], atol=EXACT
+    )
+
+
+@pytest.mark.parametrize("conservative", [True, False])
+def test_undetermined_point_blends_continuously_into_the_bound(conservative: bool) -> None:
+    """σ's relative std across the blend band: the observable torque at its start, the
+    bound (or the article's torque) at its end, linear and continuous in between."""
+    lo, hi = BLEND_REL_STD
+    art, origin = np.array([0.01, 0.0, 0.0]), np.array([0.0, 0.04, 0.0])
+    other = (BOUND_FACTOR if conservative else 1.0) * art
+    rels = np.linspace(lo - 0.05, hi + 0.05, 41)
+    got = []
+    for rel in rels:
+        e = replace(
+            _est(3, list(art), list(origin)), observable=False, contact_s=0.5,
+            contact_s_std=0.5 * rel,
+        )  # fmt: skip
+        r = render_torque(e, conservative)
+        w = min(max((hi - rel) / (hi - lo), 0.0), 1.0)
+        assert r.kind == ("blend" if rel < hi else "bound" if conservative else "article")
+        np.testing.assert_allclose(r.torque_base_Nm, w * origin + (1 - w) * other, atol=EXACT)
+        got.append(r.torque_base_Nm)
+    steps = np.linalg.norm(np.diff(got, axis=0), axis=1)
+    assert steps.max() <= 1.01 * np.linalg.norm(origin - other) * (rels[1] - rels[0]) / (hi - lo)
 
 
 @settings(max_examples=200, derandomize=True, deadline=None)

@@ -23,8 +23,9 @@ class BatchEstimate:
 
     Shapes: t_s, valid, contact_unit, observable, contact_s, contact_s_std (T,);
     dM (T, N, 2); torque_local (T, 2); torque_base, force_base,
-    torque_origin_base (T, 3). Not-observable entries are NaN here only, so a
-    writer can leave them empty; ``observable`` says which.
+    torque_origin_base (T, 3). The point solve's entries are NaN where it has none (here
+    only, so that a writer can leave them empty); ``observable`` says where they are
+    determined.
     """
 
     t_s: FloatArray
@@ -71,8 +72,8 @@ class BatchEstimate:
             out.dM[k] = e.dM
             out.torque_local[k] = e.torque_local
             out.torque_base[k] = e.torque_base
-            if e.observable:
-                assert e.force_base is not None and e.torque_origin_base is not None
+            if e.force_base is not None:
+                assert e.torque_origin_base is not None
                 out.force_base[k] = e.force_base
                 out.contact_s[k] = e.contact_s
                 out.contact_s_std[k] = e.contact_s_std

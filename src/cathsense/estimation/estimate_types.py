@@ -47,6 +47,11 @@ class EstimatorConfig:
     light contact (and the unit would then need the entry level to come back: a contact
     let go while it still touches); a run of them is evidence that it has gone.
     solve_point: run the force-and-point solve for c ≥ 2.
+    point_rel_std_max: the point solve's force, contact point and torque about o_(c−1)
+    are reported ``observable`` where σ's std is at most this fraction of σ (on a
+    straight unit τ ≈ 2N̂/σ, so σ's relative std is the torque's). At a light touch the
+    cables' noise leaves σ undetermined: two solves of one sample then differ by about
+    one std, and the values are published with ``observable`` False.
     onset_streak: samples in a row a unit's χ² must stay above the entry level before
     the release level (the hysteresis) applies to it. With 1 a single sample above entry
     makes a unit significant until it falls below the release level: a reading with a
@@ -63,6 +68,7 @@ class EstimatorConfig:
     release_debounce: int = 1
     onset_streak: int = 1
     solve_point: bool = True
+    point_rel_std_max: float = 0.1
 
     def __post_init__(self) -> None:
         if not (self.tension_noise_N > 0 and math.isfinite(self.tension_noise_N)):
@@ -77,6 +83,8 @@ class EstimatorConfig:
             raise ValueError(f"release_debounce must be >= 1, got {self.release_debounce}")
         if self.onset_streak < 1:
             raise ValueError(f"onset_streak must be >= 1, got {self.onset_streak}")
+        if not (self.point_rel_std_max > 0 and math.isfinite(self.point_rel_std_max)):
+            raise ValueError(f"point_rel_std_max must be > 0, got {self.point_rel_std_max}")
         if self.handover_debounce < self.debounce:
             raise ValueError(
                 f"handover_debounce must be >= debounce ({self.debounce}), "
@@ -94,8 +102,10 @@ class ContactEstimate:
 
     contact_unit is 1-based (0 = none). torque_local (2,) is the article's contact
     torque in frame {c−1}; torque_base (3,) the same in frame {0}. The force
-    (3,, frame {0}), contact_s (fraction of unit c) and torque_origin_base (3,,
-    about o_(c−1), frame {0}) are None where not observable.
+    (3,, frame {0}), contact_s (fraction of unit c), its std contact_s_std and
+    torque_origin_base (3,, about o_(c−1), frame {0}) are the point solve's, None where
+    it has none (c = 1, or it failed); ``observable`` says that they are determined
+    (:func:`point_determined`).
     """
 
     t_s: float
@@ -154,6 +164,13 @@ def streaming_estimate(
         d["torque_base"] = np.zeros(3)
     d["model_status"], d["friction_uncertain"] = model_status, friction_uncertain
     return fill_frozen(ContactEstimate, d)
+
+
+def point_determined(sigma: float, sigma_std: float, rel_max: float) -> bool:
+    """Whether a point solve at σ with std ``sigma_std`` determines the force, the point
+    and the torque about o_(c−1): σ's std at most ``rel_max`` of σ
+    (:attr:`EstimatorConfig.point_rel_std_max`)."""
+    return math.isfinite(sigma_std) and sigma_std <= rel_max * sigma
 
 
 def dM_noise_std(robot: Robot, tension_noise_N: float) -> FloatArray:

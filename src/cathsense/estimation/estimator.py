@@ -53,6 +53,7 @@ from cathsense.estimation.estimate_types import (
     check_sample,
     dM_noise_std,
     dM_noise_var,
+    point_determined,
     streaming_estimate,
 )
 from cathsense.estimation.friction import FrictionCompensation, FrictionState
@@ -179,7 +180,10 @@ class ContactEstimator:
         self._fit_on = np.full(robot.n_units, np.inf)
         if model == "rod":
             rm = rod_model if rod_model is not None else RodModel(robot)
-            self._rod = RodTracker(rm, converge, self.config.solve_point, background=rod_background)
+            self._rod = RodTracker(
+                rm, converge, self.config.solve_point, background=rod_background,
+                point_rel_std_max=self.config.point_rel_std_max,
+            )  # fmt: skip
             # the rod hypothesis on unit c fits while its misfit χ² (2(c+1) − p dof, the
             # best of moment and force) stays below the false-alarm level
             from scipy.stats import chi2 as _chi2
@@ -384,6 +388,9 @@ class ContactEstimator:
             GL_WEIGHTS, self.config.solve_point,
             _EYE4,
         )  # fmt: skip
+        # the compiled path's observable: the point solve succeeded; determined as the
+        # streaming path's (point_determined)
+        obs = obs & (sig_std <= self.config.point_rel_std_max * sig)
         return BatchEstimate(
             t.copy(), valid, unit, dM, t_loc, t_base, obs, force, sig, sig_std, t_orig,
             model_status=np.full(n_t, "linear"),
@@ -429,11 +436,12 @@ class ContactEstimator:
                 sol.torque_origin_base,
             )
         if np.all(np.isfinite(force)) and np.all(np.isfinite(torque)) and math.isfinite(sigma):
+            s_std = sigma_std if math.isfinite(sigma_std) else 1.0
             out.update(
-                observable=True,
+                observable=point_determined(sigma, s_std, self.config.point_rel_std_max),
                 force_base=force,
                 contact_s=sigma,
-                contact_s_std=sigma_std if math.isfinite(sigma_std) else 1.0,
+                contact_s_std=s_std,
                 torque_origin_base=torque,
             )
         return out

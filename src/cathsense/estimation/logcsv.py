@@ -219,7 +219,7 @@ def format_output(est: BatchEstimate) -> str:
         row.append(str(int(obs)))
         cells: Iterable[float] = (
             [*est.force_base[k], est.contact_s[k], est.contact_s_std[k], *est.torque_origin_base[k]]
-            if obs
+            if math.isfinite(est.contact_s[k])  # the point solve's, observable or not
             else [math.nan] * 8
         )
         row += [_fmt(v) for v in cells]

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from cathsense.estimation import _track_kernels as tk
+from cathsense.estimation.estimate_types import point_determined
 from cathsense.estimation.rod_hypothesis import (
     KIND_FORCE,
     KIND_MOMENT,
@@ -69,8 +70,10 @@ class RodTracker:
         solve_point: bool,
         retry_after: int = 20,
         background: bool = True,
+        point_rel_std_max: float = 0.1,
     ) -> None:
         self.model, self.converge, self.solve_point = model, converge, solve_point
+        self.point_rel_std_max = point_rel_std_max  # EstimatorConfig's: ``observable``
         self.background = background
         self._L = np.ascontiguousarray(model.robot.lengths, dtype=float)
         self._r = np.ascontiguousarray(model.robot.hole_radii, dtype=float)
@@ -129,7 +132,7 @@ class RodTracker:
     def _x0(self, h: TrackedHypothesis, s: RodSample, lin: LinearFields) -> FloatArray | None:
         if h.kind == KIND_MOMENT:
             return np.asarray(lin["torque_local"], dtype=float) if "torque_local" in lin else None
-        if not lin.get("observable"):
+        if lin.get("force_base") is None:  # a start where the linear solve has one
             return None
         sigma = min(max(float(lin["contact_s"]), tk.SIGMA_MIN), 1.0)
         E = arc_points(self.model.robot, s.q, h.c, [sigma], frames=s.frames)[0, :3, :2]
@@ -215,11 +218,12 @@ class RodTracker:
                 out["torque_local"] = fit.x
                 out["torque_base"] = fit.torque_base
             else:
+                s_std = fit.sigma_std if math.isfinite(fit.sigma_std) else 1.0
                 out.update(
-                    observable=True,
+                    observable=point_determined(fit.sigma, s_std, self.point_rel_std_max),
                     force_base=fit.force_base,
                     contact_s=fit.sigma,
-                    contact_s_std=fit.sigma_std if math.isfinite(fit.sigma_std) else 1.0,
+                    contact_s_std=s_std,
                     torque_origin_base=fit.torque_base,
                 )
         status = "rod-fallback-linear" if fell_back else "rod-onset-linear" if onset else "rod"

@@ -56,7 +56,7 @@ def estimate_payload(est: Any, rendered_Nm: Any = None) -> dict[str, Any]:
         "model_status": est.model_status,
         "friction_uncertain": bool(est.friction_uncertain),
     }
-    if est.observable:
+    if est.force_base is not None:  # the point solve's, observable or not
         out["force_base_N"] = est.force_base
         out["contact_s"] = est.contact_s
         out["contact_s_std"] = est.contact_s_std

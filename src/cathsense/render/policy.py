@@ -18,6 +18,12 @@ Pure code, used by the runtime loop, the study and ``cathsense estimate`` alike.
   contact (2/σ grows without limit as the point nears o_(c−1) for a fixed reading), so a
   contact nearer the base is still rendered low, by 1/σ; the value is flagged as a bound,
   not an estimate. (On a curved unit the factor σ/2 is approximate.)
+* ``"blend"`` — the point solve has a torque about o_(c−1) but does not determine it
+  (σ's std above :attr:`~cathsense.estimation.EstimatorConfig.point_rel_std_max` of σ, a
+  light touch): the two above, blended linearly in σ's relative std from all "observable"
+  at ``BLEND_REL_STD[0]`` to all "bound" at ``BLEND_REL_STD[1]``, so that a contact
+  whose point becomes determined as it presses harder does not flip the glove between
+  the two values tick by tick.
 * ``"article"`` — the article's torque itself, only when asked for (``conservative=False``).
 * ``"none"`` — no contact: zero.
 
@@ -43,8 +49,11 @@ import numpy as np
 
 from cathsense.util.types import FloatArray
 
-TorqueKind = Literal["observable", "article", "bound", "none"]
-TORQUE_KINDS: tuple[str, ...] = ("observable", "article", "bound", "none")
+TorqueKind = Literal["observable", "blend", "article", "bound", "none"]
+TORQUE_KINDS: tuple[str, ...] = ("observable", "blend", "article", "bound", "none")
+#: σ's relative std (contact_s_std / contact_s) where the blend starts and ends: the
+#: estimator's default ``point_rel_std_max``, and twice it
+BLEND_REL_STD = (0.1, 0.2)
 #: τ ≥ BOUND_FACTOR · N̂ for a point contact at σ ≤ 1 (module docstring)
 BOUND_FACTOR = 2.0
 
@@ -84,35 +93,49 @@ def render_torque_fields(
     observable: bool,
     torque_origin_base: Any | None,
     conservative: bool = True,
+    rel_std: float | None = None,
 ) -> RenderedTorque:
     """:func:`render_torque` on the fields of an estimate (for batch arrays and logs).
 
     unit: contacted unit (1-based, 0 = none); torque_base: (3,) the article's torque in
-    {0}; observable, torque_origin_base: (3,) or None, the point solve's torque about
-    o_(c−1) in {0}.
+    {0}; torque_origin_base: (3,) or None, the point solve's torque about o_(c−1) in
+    {0}; observable: whether it is determined; rel_std: σ's relative std
+    (contact_s_std / contact_s), for the blend where it is not (None: no blend).
     """
     c = int(unit)
     if c <= 0:
         return _NONE
-    if observable and torque_origin_base is not None:
-        tq = np.asarray(torque_origin_base, dtype=np.float64)
-        if tq.shape == (3,) and np.all(np.isfinite(tq)):
-            return RenderedTorque(tq, "observable", c)
+    tq = None if torque_origin_base is None else np.asarray(torque_origin_base, np.float64)
+    if tq is not None and not (tq.shape == (3,) and np.all(np.isfinite(tq))):
+        tq = None
+    if observable and tq is not None:
+        return RenderedTorque(tq, "observable", c)
     art = np.asarray(torque_base, dtype=np.float64)
     if art.shape != (3,) or not np.all(np.isfinite(art)):
         return RenderedTorque(np.zeros(3), "none", c)
-    if conservative:
-        return RenderedTorque(BOUND_FACTOR * art, "bound", c)
-    return RenderedTorque(art, "article", c)
+    other = RenderedTorque(BOUND_FACTOR * art, "bound", c) if conservative else None
+    if other is None:
+        other = RenderedTorque(art, "article", c)
+    lo, hi = BLEND_REL_STD
+    if tq is None or rel_std is None or not rel_std < hi:  # also NaN: no blend
+        return other
+    w = min((hi - rel_std) / (hi - lo), 1.0)
+    return RenderedTorque(w * tq + (1.0 - w) * other.torque_base_Nm, "blend", c)
+
+
+def _rel_std(s: Any, s_std: Any) -> float | None:
+    if s is None or s_std is None or not (float(s) > 0 and math.isfinite(float(s_std))):
+        return None
+    return float(s_std) / float(s)
 
 
 def render_torque(est: Any, conservative: bool = True) -> RenderedTorque:
     """The torque to render for ``est`` (a :class:`~cathsense.estimation.ContactEstimate`
     or anything with its fields): see the module docstring."""
-    obs = bool(est.observable)
     return render_torque_fields(
-        est.contact_unit, est.torque_base, obs, est.torque_origin_base, conservative
-    )
+        est.contact_unit, est.torque_base, bool(est.observable), est.torque_origin_base,
+        conservative, _rel_std(est.contact_s, est.contact_s_std),
+    )  # fmt: skip
 
 
 def render_torques(batch: Any, conservative: bool = True) -> tuple[FloatArray, list[str]]:
@@ -122,13 +145,13 @@ def render_torques(batch: Any, conservative: bool = True) -> tuple[FloatArray, l
     out = np.zeros((n, 3))
     kinds: list[str] = []
     for k in range(n):
-        obs = bool(batch.observable[k])
         r = render_torque_fields(
             int(batch.contact_unit[k]),
             batch.torque_base[k],
-            obs,
-            batch.torque_origin_base[k] if obs else None,
+            bool(batch.observable[k]),
+            batch.torque_origin_base[k],  # NaN where there is no point solve
             conservative,
+            _rel_std(batch.contact_s[k], batch.contact_s_std[k]),
         )
         out[k] = r.torque_base_Nm
         kinds.append(r.kind)
