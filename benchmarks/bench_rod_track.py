@@ -13,7 +13,10 @@ Reported, in one run:
 - ``ContactEstimator.update`` per tick, tracked rod model (the default) and the linear
   path (``model="linear"``), median and p99 of the wall time and of this thread's CPU
   time (``time.thread_time_ns``), in contact and without: targets ≤ 150 µs / ≤ 600 µs in
-  contact, ≤ 25 µs without; the load average at the start and the end;
+  contact, ≤ 25 µs without; the load average at the start and the end; also "rod
+  deferred", the real-time loop's setting (``defer_background``: a Jacobian build's slice
+  runs in ``background()`` after the tick's outputs, not in ``update``), with its
+  ``background()`` time;
 - offline: samples/s of ``estimate_batch`` with full convergence (``converge=True``):
   target ≥ 2000 per core;
 - tracking accuracy: every tick's live estimate (the article's torque, and for the
@@ -121,11 +124,13 @@ def _estimator(
 
 
 def _run_timed(
-    est: ContactEstimator, seq: dict[str, Any]
+    est: ContactEstimator, seq: dict[str, Any], bg: FloatArray | None = None
 ) -> tuple[list[ContactEstimate], FloatArray, FloatArray]:
     """Estimates, and the wall time and this thread's CPU time (s) of every update
     (``time.thread_time_ns``: what the tick computed, without the time the machine gave
-    to other jobs). Paced at 1 kHz as the loop runs it."""
+    to other jobs). Paced at 1 kHz as the loop runs it. With the estimator's
+    ``defer_background`` (the real-time loop's), its ``background()`` runs after each
+    update, as the loop's last stage, its wall time into ``bg``."""
     out, ts, cs = [], np.empty(len(seq["f"])), np.empty(len(seq["f"]))
     start = time.perf_counter()
     for k in range(ts.size):
@@ -134,6 +139,10 @@ def _run_timed(
         out.append(est.update(seq["q"][k], seq["T"][k], k * 1e-3))
         ts[k] = time.perf_counter() - t0
         cs[k] = (time.thread_time_ns() - c0) * 1e-9
+        if bg is not None:
+            t0 = time.perf_counter()
+            est.background()
+            bg[k] = time.perf_counter() - t0
         rest = start + (k + 1) * 1e-3 - time.perf_counter()
         if rest > 0:
             time.sleep(rest)
@@ -149,20 +158,26 @@ def main() -> None:
     print(f"  reference samples: {time.perf_counter() - t0:.0f} s")
     print("  timing: free-space model baseline (the loop's); accuracy: calibrated baseline")
     kinds = ("contact", "free", "contact-cpu", "free-cpu")
-    timing: dict[str, dict[str, list[float]]] = {
-        m: {w: [] for w in kinds} for m in ("rod", "linear")
-    }
+    modes = ("rod", "rod deferred", "linear")
+    timing: dict[str, dict[str, list[float]]] = {m: {w: [] for w in kinds} for m in modes}
+    deferred_bg: list[float] = []  # the deferred mode's background(), ticks in contact
     for seq in seqs:
         # warm up the compiled kernels on this sequence, then three timed passes
         _run_timed(_estimator(robot, seq, calibrated=False), seq)
         for _ in range(3):
-            for m in ("rod", "linear"):
-                est = _estimator(robot, seq, calibrated=False, model=m)
-                ests, ts, cs = _run_timed(est, seq)
-                for e, t, c in zip(ests, ts, cs, strict=True):
+            for m in modes:
+                est = _estimator(robot, seq, calibrated=False, model=m.split()[0])
+                bg = None
+                if m == "rod deferred":
+                    est.defer_background = True
+                    bg = np.zeros(len(seq["f"]))
+                ests, ts, cs = _run_timed(est, seq, bg)
+                for k, (e, t, c) in enumerate(zip(ests, ts, cs, strict=True)):
                     where = "contact" if e.contact_unit else "free"
                     timing[m][where].append(float(t))
                     timing[m][where + "-cpu"].append(float(c))
+                    if bg is not None and e.contact_unit:
+                        deferred_bg.append(float(bg[k]))
         # accuracy: the live (tracked) estimate against full convergence, same samples
         live_est = _estimator(robot, seq)
         live, _, _ = _run_timed(live_est, seq)
@@ -210,18 +225,25 @@ def main() -> None:
             f"{refreshes} ({rescues} in a tick besides the onset); converged vs the "
             f"reference (load > 25 %): max {worst_ref:.2f} %"
         )
-    for where in kinds:
-        rod = np.array(timing["rod"][where]) * 1e6
-        lin = np.array(timing["linear"][where]) * 1e6
-        clock = "CPU" if where.endswith("cpu") else "wall"
-        print(
-            f"  update, {where.split('-')[0]:7s} ({clock:4s}): rod tracked median "
-            f"{np.median(rod):6.1f} µs, p99 {np.percentile(rod, 99):7.1f} µs, max "
-            f"{rod.max():8.1f} µs | linear median {np.median(lin):6.1f} µs, p99 "
-            f"{np.percentile(lin, 99):6.1f} µs | ratio of medians "
-            f"{np.median(rod) / np.median(lin):4.2f}, of p99 "
-            f"{np.percentile(rod, 99) / np.percentile(lin, 99):4.2f} ({rod.size} ticks)"
-        )
+    for m in ("rod", "rod deferred"):
+        for where in kinds:
+            rod = np.array(timing[m][where]) * 1e6
+            lin = np.array(timing["linear"][where]) * 1e6
+            clock = "CPU" if where.endswith("cpu") else "wall"
+            print(
+                f"  update, {where.split('-')[0]:7s} ({clock:4s}): {m:12s} median "
+                f"{np.median(rod):6.1f} µs, p99 {np.percentile(rod, 99):7.1f} µs, max "
+                f"{rod.max():8.1f} µs | linear median {np.median(lin):6.1f} µs, p99 "
+                f"{np.percentile(lin, 99):6.1f} µs | ratio of medians "
+                f"{np.median(rod) / np.median(lin):4.2f}, of p99 "
+                f"{np.percentile(rod, 99) / np.percentile(lin, 99):4.2f} ({rod.size} ticks)"
+            )
+    b = np.array(deferred_bg) * 1e6
+    print(
+        f"  deferred background() after each update in contact (wall): median "
+        f"{np.median(b):6.1f} µs, p90 {np.percentile(b, 90):6.1f} µs, a slice on "
+        f"{100 * np.mean(b > 5.0):.0f} % of the ticks ({b.size} ticks)"
+    )
     for seq in seqs:
         est = _estimator(robot, seq, converge=True, calibrated=False)
         n = len(seq["f"])

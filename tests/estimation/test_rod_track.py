@@ -99,6 +99,40 @@ def test_tracked_follows_converged_on_a_ramp(press: Levels) -> None:
     assert checked > 200
 
 
+@pytest.mark.parametrize("defer", [False, True])
+def test_builds_over_ticks_in_the_tick_or_deferred_follow_converged(
+    press: Levels, defer: bool
+) -> None:
+    """The loop's path: Jacobians built in slices over ticks, in ``update`` or (deferred)
+    in ``background`` after it. From 20 ticks after the contact is reported, every tick
+    within issue 15's bound of a converged solve, and the deferred build is as fresh as
+    the in-tick one (installs happen; no fallback)."""
+    ramp = np.concatenate([np.zeros(5), np.linspace(0.0, 1.0, 200), np.linspace(1.0, 0.4, 60)])
+    live = press.estimator()
+    live.defer_background = defer
+    assert live.defer_background == defer
+    conv = press.estimator(converge=True)
+    first, checked = None, 0
+    for k, f in enumerate(ramp):
+        T = press.tensions(float(f))
+        a, b = live.update(Q, T, k * 1e-3), conv.update(Q, T, k * 1e-3)
+        live.background()
+        if a.contact_unit != 3:
+            assert first is None, "contact lost on a rising load"
+            continue
+        first = k if first is None else first
+        if k < first + 20:
+            continue
+        assert a.model_status == "rod"
+        assert _within(a.torque_base, b.torque_base), k
+        assert a.torque_origin_base is not None and b.torque_origin_base is not None
+        assert _within(a.torque_origin_base, b.torque_origin_base), k
+        checked += 1
+    assert checked > 200
+    assert live._rod is not None and live._rod.stats["refreshes"] >= 2
+    assert live._rod.failures == 0
+
+
 def test_converged_estimate_matches_the_reference(press: Levels) -> None:
     """At a reference level itself: torque about o_2 within 1 % of the reference's, and
     the point within 0.01 of the unit; the linear estimate is far off (torsion)."""

@@ -297,6 +297,27 @@ class ContactEstimator:
         self._last = est
         return est
 
+    @property
+    def defer_background(self) -> bool:
+        """Whether the tracked rod model's Jacobian builds wait for :meth:`background`.
+
+        Off (default): :meth:`update` advances them itself, a bounded slice a tick. On (the
+        loop): :meth:`update` only steps, and the caller runs :meth:`background` once the
+        tick's outputs are out, so that the build's slice (≈ 50–70 µs on about half the
+        ticks in contact) is off the torque-to-glove path."""
+        return self._rod is not None and self._rod.defer
+
+    @defer_background.setter
+    def defer_background(self, on: bool) -> None:
+        if self._rod is not None:
+            self._rod.defer = bool(on) and not self._rod.converge
+
+    def background(self) -> None:
+        """With :attr:`defer_background`: a tick's slice of the Jacobian builds. Call it
+        once per :meth:`update` (elsewhere it does nothing)."""
+        if self._rod is not None and self._rod.defer:
+            self._rod.advance_builds()
+
     def _sample_noise(
         self, qa: FloatArray, T: FloatArray, tension_std_N: ArrayLike | None
     ) -> tuple[FloatArray, DMWeights, bool, bool]:

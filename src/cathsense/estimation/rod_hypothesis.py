@@ -84,6 +84,9 @@ class TrackedHypothesis:
     # the load's relative change that makes a Jacobian stale: none while tracking (S is
     # kept current, and a slow contraction flags the LU); offline, CONVERGE_DRIFT
     drift = math.inf
+    # the build's slices run in :meth:`advance_deferred` (the loop calls it once a tick's
+    # outputs are out), not in :meth:`track`
+    defer = False
 
     def __init__(self, model: RodModel, kind: int, c: int, max_age: int = 1000) -> None:
         robot = model.robot
@@ -117,6 +120,7 @@ class TrackedHypothesis:
         self._x_J = np.zeros(p)
         self._age = 0
         self._last_fit: RodFit | None = None
+        self._installed = False  # advance_deferred() installed a Jacobian since the last tick
         # the Jacobian being built over ticks: its base point and buffers (_track_build)
         self._b = _BuildBuffers(n, p, ne, N)
         self._xs = np.ones(p)
@@ -226,6 +230,13 @@ class TrackedHypothesis:
             self.stale = True
         return False
 
+    def advance_deferred(self) -> None:
+        """With ``defer``: a tick's slice of the Jacobian being built (``BUILD_BUDGET``
+        residuals), off the tick's path; the next :meth:`track` steps on it once it is
+        installed. Raises RodHypothesisError as :meth:`advance_build`."""
+        if self.building:
+            self._installed |= self.advance_build(BUILD_BUDGET)
+
     def onset(self, s: RodSample) -> bool:
         """A contact's first Jacobian, for the steps until the full one is built: the
         residual's at zero load (exact there; cables held only). False where not used."""
@@ -308,7 +319,9 @@ class TrackedHypothesis:
         refreshed = installed = False
         if spread:
             prog = self._b.prog  # the build's progress (``building``, read twice per tick)
-            if prog.item(0) != tb.PH_IDLE:
+            if self.defer:
+                installed, self._installed = self._installed, False
+            elif prog.item(0) != tb.PH_IDLE:
                 installed = self.advance_build(BUILD_BUDGET)
             if prog.item(0) == tb.PH_IDLE and (self.slow or self.needs_refresh(s.q)):
                 self.begin_build(s)

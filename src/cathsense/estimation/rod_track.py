@@ -96,6 +96,29 @@ class RodTracker:
         self._c = -1
         self._hyps = []
 
+    @property
+    def defer(self) -> bool:
+        """The Jacobian builds' slices run in :meth:`advance_builds`, not in the tick."""
+        return any(h.defer for hyps in self._by_unit.values() for h in hyps)
+
+    @defer.setter
+    def defer(self, on: bool) -> None:
+        for hyps in self._by_unit.values():
+            for h in hyps:
+                h.defer = on
+
+    def advance_builds(self) -> None:
+        """A tick's slice of the contacted unit's Jacobian builds (with ``defer``); a
+        build that fails without a Jacobian to fall back on fails its hypothesis, which is
+        retried from the linear estimate as in :meth:`estimate`."""
+        for k, h in enumerate(self._hyps):
+            try:
+                h.advance_deferred()
+            except RodHypothesisError:
+                h.started = False
+                self._retry_at[k] = self._tick + self.retry_after
+                self.failures += 1
+
     def sample(self, q: FloatArray, tensions: FloatArray, uv: FloatArray) -> RodSample:
         """The per-sample inputs of every hypothesis: q (N, 2), tensions (N, 3), uv (N, 2).
 

@@ -114,14 +114,17 @@ def make_estimator(robot: Robot, config: LoopConfig) -> ContactEstimator:
         handover_debounce=max(EstimatorConfig.handover_debounce, debounce),
     )
     # in real time a stale rod Jacobian is rebuilt in slices over the next ticks, so that
-    # no tick holds up the loop; on a virtual clock at once, in the tick
+    # no tick holds up the loop, each slice after the tick's outputs are out (the loop's
+    # "background" stage); on a virtual clock at once, in the tick
     bg = config.realtime
     if config.calibration_path is None:
-        return ContactEstimator(robot, est_cfg, baseline="model", rod_background=bg)
+        est = ContactEstimator(robot, est_cfg, baseline="model", rod_background=bg)
+        est.defer_background = bg
+        return est
     from cathsense.estimation.calibration import load_calibration
 
     cal = load_calibration(config.calibration_path)
-    return ContactEstimator(
+    est = ContactEstimator(
         robot,
         est_cfg,
         baseline="calibrated",
@@ -129,6 +132,8 @@ def make_estimator(robot: Robot, config: LoopConfig) -> ContactEstimator:
         friction=cal.friction_compensation(),
         rod_background=bg,
     )
+    est.defer_background = bg
+    return est
 
 
 def make_reader(robot: Robot, config: LoopConfig) -> JointReader:

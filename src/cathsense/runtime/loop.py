@@ -17,6 +17,8 @@ modules::
     feedback   outputs.Outputs        k·N to the master (torque condition)
     record     cathsense.io           every signal to the recording
     publish    (the runtime)          the view's snapshot and ΔM history
+    background cathsense.estimation   estimator.background(): a slice of a rod Jacobian
+                                      being built, after the outputs (real time only)
 
 The stage methods and the :class:`Tick` record are in stages.py (:class:`TickStages`,
 a mixin of :class:`Runtime`); this module builds the runtime and runs it.
@@ -146,6 +148,7 @@ class Runtime(TickStages):
             ("feedback", self._stage_feedback),
             ("record", self._stage_record),
             ("publish", self._stage_publish),
+            ("background", self._stage_background),
         ]
 
     # -- life cycle --------------------------------------------------------------------------
@@ -180,6 +183,7 @@ class Runtime(TickStages):
         pressed[-1, 0] += 5.0  # a contact on the tip unit: the solve paths too
         for k in range(est.config.debounce + 1):
             out = est.update(q, pressed, 1e-3 * (k + 1))
+            est.background()
         torque = render_torque(out).torque_base_Nm if out.contact_unit else np.array([1e-3, 0, 0])
         render_step(self.config.render, RenderState(), [UnitTorque(self._n, torque, True)], 0.0)
         self.targets.theta_for(self.targets.q_cmd)

@@ -220,6 +220,11 @@ class TickStages:
         rec.tensions(tick.t, tick.tensions)
         rec.estimate(tick.t, estimate_payload(est, tick.torque if est.contact_unit else None))
 
+    def _stage_background(self, tick: Tick) -> None:
+        # the estimator's deferred work (a slice of a rod Jacobian being built), once the
+        # tick's outputs are out: off the torque-to-glove path
+        self.estimator.background()
+
     def _stage_publish(self, tick: Tick) -> None:
         cfg = self.config
         est = tick.est
