@@ -140,9 +140,12 @@ def _run_timed(
         ts[k] = time.perf_counter() - t0
         cs[k] = (time.thread_time_ns() - c0) * 1e-9
         if bg is not None:
+            assert est._rod is not None
+            slice_ = any(h.building for h in est._rod._hyps)
             t0 = time.perf_counter()
             est.background()
-            bg[k] = time.perf_counter() - t0
+            # negative: no build was in progress (the call's own cost)
+            bg[k] = (time.perf_counter() - t0) * (1.0 if slice_ else -1.0)
         rest = start + (k + 1) * 1e-3 - time.perf_counter()
         if rest > 0:
             time.sleep(rest)
@@ -239,10 +242,12 @@ def main() -> None:
                 f"{np.percentile(rod, 99) / np.percentile(lin, 99):4.2f} ({rod.size} ticks)"
             )
     b = np.array(deferred_bg) * 1e6
+    sl, idle = b[b >= 0], -b[b < 0]
     print(
-        f"  deferred background() after each update in contact (wall): median "
-        f"{np.median(b):6.1f} µs, p90 {np.percentile(b, 90):6.1f} µs, a slice on "
-        f"{100 * np.mean(b > 5.0):.0f} % of the ticks ({b.size} ticks)"
+        f"  deferred background() after each update in contact (wall): a build's slice on "
+        f"{100 * sl.size / b.size:.0f} % of {b.size} ticks, median {np.median(sl):6.1f} µs, "
+        f"p90 {np.percentile(sl, 90):6.1f} µs; without one median "
+        f"{np.median(idle) if idle.size else float('nan'):5.1f} µs"
     )
     for seq in seqs:
         est = _estimator(robot, seq, converge=True, calibrated=False)
