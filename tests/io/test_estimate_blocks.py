@@ -11,11 +11,12 @@ from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
+import pytest
 from hypothesis import given, seed, settings
 from hypothesis import strategies as st
 
 from cathsense.cli.main import main
-from cathsense.io.blocks import BlockBuffer, decode_block, rows
+from cathsense.io.blocks import BlockBuffer, BlockError, decode_block, decode_blocks, rows
 from cathsense.io.mcap_schema import BLOCKS, block_descriptor_set
 from cathsense.io.recording import LogReader, Recorder
 
@@ -95,6 +96,41 @@ def test_an_estimate_block_round_trips(case: tuple[int, list[dict[str, Any]]]) -
                 expected = bool(expected)
             assert v == _as_read(expected), (k, key, v, expected)
             assert type(v) is type(_as_read(expected)), (k, key)
+
+
+@seed(18)
+@settings(max_examples=100, deadline=None)
+@given(st.lists(_estimates(), min_size=1, max_size=4))
+def test_blocks_decoded_at_once_are_the_blocks_decoded_one_by_one(
+    cases: list[tuple[int, list[dict[str, Any]]]],
+) -> None:
+    data = []
+    for k, (_n, samples) in enumerate(cases):
+        buf = BlockBuffer(EST)  # (a buffer keeps its unit count)
+        for i, p in enumerate(samples):
+            buf.add(k + 0.01 * i, p)
+        data.append(buf.take())
+    got = decode_blocks(EST, data)
+    if len({n for n, _ in cases}) > 1:  # blocks of different unit counts: block by block
+        assert got is None
+        return
+    assert got is not None
+    parts = [decode_block(EST, d) for d in data]
+    assert list(got) == list(parts[0])
+    for name, first in parts[0].items():
+        if isinstance(first, list):
+            assert got[name] == [x for p in parts for x in p[name]], name
+            continue
+        want, g = np.concatenate([p[name] for p in parts]), got[name]
+        assert g.dtype == want.dtype and g.shape == want.shape, name
+        assert np.array_equal(g, want, equal_nan=want.dtype.kind == "f"), name
+        for idx in np.ndindex(*g.shape[1:]):  # each column contiguous (no copy to write)
+            assert g[(slice(None), *idx)].flags.c_contiguous, (name, idx)
+    data[-1] = data[-1][:-3]  # a cut block: the error decoding it alone gives
+    with pytest.raises(BlockError) as one:
+        decode_block(EST, data[-1])
+    with pytest.raises(BlockError, match=str(one.value)):
+        decode_blocks(EST, data)
 
 
 def test_a_glove_block_round_trips_and_checks_its_widths() -> None:

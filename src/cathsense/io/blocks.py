@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import functools
 import json
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -236,12 +236,7 @@ def decode_block(spec: BlockSpec, data: bytes | memoryview) -> dict[str, Any]:
         if f.kind == "count":
             n_units = int(value)
         elif f.kind in ("sparse_str", "run_str"):
-            v = bytes(value)
-            p = 0
-            at = idx.setdefault(f.name, [])
-            while p < len(v):
-                k, p = _read_varint(v, p)
-                at.append(k)
+            idx.setdefault(f.name, []).extend(_sample_indexes(value))
         else:
             dtype = _DTYPES[f.kind]
             arr = np.frombuffer(value, dtype=dtype)
@@ -256,21 +251,8 @@ def decode_block(spec: BlockSpec, data: bytes | memoryview) -> dict[str, Any]:
     for f in spec.fields:
         if f.kind in ("count",) or f.name == "t_s":
             continue
-        if f.kind == "sparse_str":
-            col: list[str | None] = [None] * n
-            for k, text in zip(idx.get(f.name, []), texts.get(f.name, []), strict=False):
-                if k < n:
-                    col[k] = text
-            out[f.name] = col
-            continue
-        if f.kind == "run_str":
-            col = [None] * n
-            at = idx.get(f.name, [])
-            for r, (k, text) in enumerate(zip(at, texts.get(f.name, []), strict=False)):
-                end = min(at[r + 1], n) if r + 1 < len(at) else n
-                if k < end:
-                    col[k:end] = [text or None] * (end - k)
-            out[f.name] = col
+        if f.kind in ("sparse_str", "run_str"):
+            out[f.name] = _strings(f, idx.get(f.name, []), texts.get(f.name, []), n)
             continue
         a = raw.get(f.name)
         if a is None:
@@ -295,6 +277,127 @@ def decode_block(spec: BlockSpec, data: bytes | memoryview) -> dict[str, Any]:
             a = a.reshape(n, f.width)
         out[f.name] = a
     return out
+
+
+def _sample_indexes(value: bytes | memoryview) -> list[int]:
+    """A string field's packed sample indexes."""
+    v = bytes(value)
+    p, at = 0, []
+    while p < len(v):
+        k, p = _read_varint(v, p)
+        at.append(k)
+    return at
+
+
+def _strings(f: BlockField, at: list[int], texts: list[str], n: int) -> list[str | None]:
+    """A string field's n values from its sample indexes ``at`` and their ``texts``: a
+    sparse string where set (None elsewhere), a run string from each index to the next."""
+    col: list[str | None] = [None] * n
+    if f.kind == "sparse_str":
+        for k, text in zip(at, texts, strict=False):
+            if k < n:
+                col[k] = text
+        return col
+    for r, (k, text) in enumerate(zip(at, texts, strict=False)):
+        end = min(at[r + 1], n) if r + 1 < len(at) else n
+        if k < end:
+            col[k:end] = [text or None] * (end - k)
+    return col
+
+
+def decode_blocks(spec: BlockSpec, blocks: Sequence[bytes | memoryview]) -> dict[str, Any] | None:
+    """The columns of one channel's ``blocks`` joined along the samples, as
+    :func:`decode_block` of each would give them joined, with an (n, …) field a view of
+    its values stored sample-last (``a[:, i, j]`` contiguous): one copy of each field
+    into its column, no per-block arrays. None where a block is not regular (a field
+    missing or of another size, unit counts that differ between blocks): the caller
+    then decodes block by block (where the errors are told)."""
+    text_of = _layout(spec)[1]
+    numeric = [
+        f
+        for f in spec.fields
+        if f.kind not in ("count", "sparse_str", "run_str") and f.name != "t_s"
+    ]
+    strings = [f for f in spec.fields if f.kind in ("sparse_str", "run_str")]
+    string_of = {f.number: f for f in strings}
+    unit_fields = any(f.per_unit for f in numeric)
+    views: dict[int, list[Any]] = {f.number: [] for f in numeric}
+    str_cols: dict[str, list[str | None]] = {f.name: [] for f in strings}
+    lengths: list[int] = []
+    units = -1
+    t_views: list[Any] = []
+    for data in blocks:
+        got: dict[int, Any] = {}
+        at: dict[str, list[int]] = {}
+        texts: dict[str, list[str]] = {}
+        for number, wt, value in _fields(data):
+            if wt != 2:
+                got[number] = value
+            elif number in text_of:
+                texts.setdefault(text_of[number], []).append(bytes(value).decode())
+            elif number in string_of:
+                at.setdefault(string_of[number].name, []).extend(_sample_indexes(value))
+            else:
+                got[number] = value
+        t = got.get(1)
+        if t is None or len(t) % 8:
+            return None
+        n = len(t) // 8
+        if unit_fields:
+            count = got.get(2)
+            if not isinstance(count, int) or count <= 0 or units not in (-1, count):
+                return None
+            units = count
+        for f in numeric:
+            v = got.get(f.number)
+            per = units * f.per_unit if f.per_unit else max(f.width, 1)
+            if not isinstance(v, memoryview) or len(v) != n * per * _SIZES[f.kind]:
+                return None
+            views[f.number].append(v)
+        for f in strings:
+            if f.name in at or f.name in texts:
+                str_cols[f.name] += _strings(f, at.get(f.name, []), texts.get(f.name, []), n)
+            else:
+                str_cols[f.name] += [None] * n
+        t_views.append(t)
+        lengths.append(n)
+    out: dict[str, Any] = {"t_s": _joined(t_views, "<f8", np.float64, lengths, ())}
+    for f in spec.fields:
+        if f.kind in ("sparse_str", "run_str"):
+            out[f.name] = str_cols[f.name]
+        elif f.number in views:
+            if f.per_unit:
+                inner: tuple[int, ...] = (units, f.per_unit) if f.per_unit > 1 else (units,)
+            else:
+                inner = (f.width,) if f.width else ()
+            dtype = np.float64 if f.kind == "f32" else bool if f.kind == "bool" else None
+            out[f.name] = _joined(
+                views[f.number], _DTYPES[f.kind], dtype or np.dtype(_DTYPES[f.kind]), lengths, inner
+            )
+    return out
+
+
+_SIZES = {k: np.dtype(v).itemsize for k, v in _DTYPES.items()}
+
+
+def _joined(
+    views: list[Any], stored: str, dtype: Any, lengths: list[int], inner: tuple[int, ...]
+) -> np.ndarray:
+    """One field's values of every block (``views``, ``lengths`` samples each) as one
+    (n, *inner) array of ``dtype``, stored sample-last where ``inner`` is not empty."""
+    n = sum(lengths)
+    parts = [np.frombuffer(v, dtype=stored) for v in views]
+    if not inner:
+        out = np.empty(n, dtype=dtype)
+        if parts:
+            np.concatenate(parts, out=out, casting="unsafe")
+        return out
+    size = int(np.prod(inner))
+    buf = np.empty((size, n), dtype=dtype)
+    if parts:
+        shaped = [a.reshape(k, size) for a, k in zip(parts, lengths, strict=True)]
+        np.concatenate(shaped, axis=0, out=buf.T, casting="unsafe")
+    return np.moveaxis(buf.reshape(*inner, n), -1, 0)
 
 
 def _unset(f: BlockField, n: int) -> np.ndarray:
@@ -354,4 +457,12 @@ def _listed(spec: BlockSpec, f: BlockField, v: Any) -> list[Any]:
     return list(out)
 
 
-__all__ = ["UNSET_INT", "BlockBuffer", "BlockError", "block_length", "decode_block", "rows"]
+__all__ = [
+    "UNSET_INT",
+    "BlockBuffer",
+    "BlockError",
+    "block_length",
+    "decode_block",
+    "decode_blocks",
+    "rows",
+]

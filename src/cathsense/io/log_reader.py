@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from cathsense.io.blocks import block_length, decode_block, rows
+from cathsense.io.blocks import block_length, decode_block, decode_blocks, rows
 from cathsense.io.mcap_scan import (
     OP_ATTACHMENT,
     OP_CHANNEL,
@@ -37,7 +37,7 @@ from cathsense.io.mcap_scan import (
     collect,
     records,
 )
-from cathsense.io.mcap_schema import BLOCKS
+from cathsense.io.mcap_schema import BLOCKS, BlockSpec
 from cathsense.io.mcap_writer import COUNTS_KEY, RecordingError
 from cathsense.robot import Robot
 from cathsense.robot.loader import robot_from_dict
@@ -195,7 +195,22 @@ class LogReader:
         if spec is None or (topic in self.channels and topic not in self.block_topics):
             raise RecordingError(f"{self.path}: {topic} is not a block channel")
         msgs = self.collect([topic])[topic] if data is None else data
-        parts = [decode_block(spec, d) for _, d in msgs]
+        blocks = [d for _, d in msgs]
+        # in one go where every block is regular (else block by block)
+        out = decode_blocks(spec, blocks) if blocks else None
+        if out is None:
+            out = self._columns_by_block(topic, spec, blocks)
+        t = out["t_s"]
+        if len(t) > 1 and not bool(np.all(t[1:] >= t[:-1])):  # (in order: no sort)
+            order = np.argsort(t, kind="stable")
+            for k, v in out.items():
+                out[k] = [v[i] for i in order] if isinstance(v, list) else v[order]
+        return out
+
+    def _columns_by_block(self, topic: str, spec: BlockSpec, blocks: list[Any]) -> dict[str, Any]:
+        """:meth:`columns` of blocks decoded one by one, then joined (blocks whose fields
+        or unit counts differ, an older writer's; a damaged block's error)."""
+        parts = [decode_block(spec, d) for d in blocks]
         out: dict[str, Any] = {}
         for f in spec.fields:
             if f.kind == "count":
@@ -208,11 +223,6 @@ class LogReader:
                 shape = (0, 0, f.per_unit)[: 3 if f.per_unit > 1 else 2] if f.per_unit else (0,)
                 shape = (0, f.width) if f.width else shape
                 out[f.name] = np.zeros(shape, dtype=bool if f.kind == "bool" else float)
-        t = out["t_s"]
-        if len(t) > 1 and not bool(np.all(t[1:] >= t[:-1])):  # (in order: no sort)
-            order = np.argsort(t, kind="stable")
-            for k, v in out.items():
-                out[k] = [v[i] for i in order] if isinstance(v, list) else v[order]
         return out
 
     def _units_alike(self, topic: str, name: str, parts: list[dict[str, Any]]) -> list[Any]:
