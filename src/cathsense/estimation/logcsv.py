@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from cathsense.errors import CathsenseError
 from cathsense.estimation.estimator import BatchEstimate, check_sample
+from cathsense.io.estimator_columns import input_columns
 from cathsense.kinematics import joints_from_motor_angles
 from cathsense.robot import Robot
 from cathsense.statics import tensions_from_motor_torques
@@ -56,21 +57,6 @@ class EstimatorInput:
 
 
 _UNIT_COL = re.compile(r"^(?:alpha|beta|motor_angle|tension|motor_torque)_u(\d+)_")
-
-
-def input_columns(n_units: int, joints: bool = True, tensions: bool = True) -> list[str]:
-    cols = ["t_s"]
-    for i in range(1, n_units + 1):
-        if joints:
-            cols += [f"alpha_u{i}_rad", f"beta_u{i}_rad"]
-        else:
-            cols += [f"motor_angle_u{i}_c{j}_rad" for j in (1, 2, 3)]
-    for i in range(1, n_units + 1):
-        if tensions:
-            cols += [f"tension_u{i}_c{j}_N" for j in (1, 2, 3)]
-        else:
-            cols += [f"motor_torque_u{i}_c{j}_Nm" for j in (1, 2, 3)]
-    return cols
 
 
 def parse_input(text: str, robot: Robot, source: str = "<log>") -> EstimatorInput:
