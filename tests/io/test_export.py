@@ -6,6 +6,8 @@ from __future__ import annotations
 import csv
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -169,6 +171,20 @@ def test_every_channel_table_equals_what_the_reader_reads(tmp_path: Path, fmt: s
     assert "force_base_N_2" in expected["/estimate"]  # a key missing in some messages
     assert 0 < sum(v is not None for v in expected["/estimate"]["note"]) < 10
     assert None in expected["/robot/motor_state"]["fault"]
+
+
+def test_an_export_does_not_import_the_estimator(tmp_path: Path) -> None:
+    """(The estimator's kernels import numba: ~1 s of a CLI run that only names columns.)"""
+    log_path = tmp_path / "run.mcap"
+    _record(log_path, 300)
+    code = (
+        "import sys\n"
+        "from cathsense.cli.main import main\n"
+        f"main(['log', 'export', {str(log_path)!r}, '--parquet', {str(tmp_path / 'o')!r}])\n"
+        "print(sorted(m for m in ('numba', 'cathsense.estimation') if m in sys.modules))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().endswith("[]"), out.stdout
 
 
 @pytest.mark.parametrize("codec", ["zstd", "none"])
