@@ -381,31 +381,6 @@ def test_the_indexed_scan_reads_what_the_walk_reads(tmp_path: Path) -> None:
             assert walked[topics[0]], (cut, topics)
 
 
-@pytest.mark.parametrize("wrong", [-1, 1])
-def test_a_chunk_of_the_wrong_size_reads_as_the_walk_reads_it(tmp_path: Path, wrong: int) -> None:
-    """The indexed scan decompresses the zstd chunks into one buffer, each into the size
-    its header declares: a chunk whose content is longer or shorter reads as before."""
-    path = tmp_path / "full.mcap"
-    _record(path, 1500)
-    data = bytearray(path.read_bytes())
-    ids = {r.fields[0]: r.fields[2] for r in records(bytes(data)) if r.op == OP_CHANNEL}
-    # the first chunk's uncompressed size: before its CRC and its compression's name
-    at = data.index(b"\x04\x00\x00\x00zstd") - 4 - 8
-    size = int.from_bytes(data[at : at + 8], "little")
-    assert 1000 < size < 10**7
-    data[at : at + 8] = (size + wrong).to_bytes(8, "little")
-    got = []
-    for channels in (None, ids):
-        out: Messages = {t: [] for t in set(ids.values())}
-        try:
-            got.append((collect(bytes(data), out, channels), out))
-        except EOFError as exc:
-            got.append((str(exc), out))
-        got[-1] = (got[-1][0], {t: [(s, bytes(m)) for s, m in v] for t, v in out.items()})
-    assert got[0] == got[1]
-    assert got[0][1]["/robot/motor_state"]
-
-
 _floats = st.floats(allow_nan=True, allow_infinity=False, width=64)
 
 

@@ -216,19 +216,12 @@ def _run(
 ) -> None:
     """:func:`_collect_indexed`'s jobs in order (a chunk with an index and none of the
     wanted channels is skipped); raises :class:`EOFError` at the first damaged chunk
-    (what came before it is kept). The zstd chunks are decompressed into one buffer
-    allocated for them all (:func:`_arena`)."""
-    chunks = [
-        span
-        for span, index in jobs
-        if index is not None and (not index or any(chan.get(c) is not None for c in index))
-    ]
-    into = _arena(mv, chunks)
+    (what came before it is kept)."""
     for span, index in jobs:
         if index is None:
             _collect(mv, *span, out, chan, top=True)
-        elif span in into:
-            _chunk_messages(_chunk(mv, *span, into[span]), index, out, chan)
+        elif not index or any(chan.get(c) is not None for c in index):
+            _chunk_messages(_chunk(mv, *span), index, out, chan)
 
 
 _ENTRY = np.dtype([("log_time", "<u8"), ("offset", "<u8")])
@@ -316,33 +309,8 @@ def _collect(
     return False
 
 
-def _arena(mv: memoryview, chunks: list[tuple[int, int]]) -> dict[tuple[int, int], Any]:
-    """Each chunk span (content ``mv[p:q]``) → where to decompress it: a slice of one
-    numpy buffer for the zstd chunks (a few large pages, where each chunk's own buffer
-    took ~2× the decompression's CPU in page faults), None for the others (and for all
-    if the sizes the chunks declare are beyond what a sane file could hold)."""
-    sizes: dict[tuple[int, int], int] = {}
-    for p, q in chunks:
-        if p + _CHUNK.size + 4 <= q:
-            size = _CHUNK.unpack_from(mv, p)[2]
-            (n,) = struct.unpack_from("<I", mv, p + _CHUNK.size)
-            if bytes(mv[p + _CHUNK.size + 4 : p + _CHUNK.size + 4 + n]) == b"zstd":
-                sizes[p, q] = size
-    total = sum(sizes.values())
-    if total > 64 * len(mv) + (1 << 20):  # a damaged header: each chunk on its own
-        sizes = {}
-    buf = np.empty(total if sizes else 0, dtype=np.uint8).data
-    out: dict[tuple[int, int], Any] = dict.fromkeys(chunks)
-    at = 0
-    for span, size in sizes.items():
-        out[span] = buf[at : at + size]
-        at += size
-    return out
-
-
-def _chunk(mv: memoryview, p: int, q: int, into: memoryview | None = None) -> memoryview:
-    """A chunk record's content ``mv[p:q]`` decompressed (a zstd chunk into ``into``
-    where given, of the size the chunk declares)."""
+def _chunk(mv: memoryview, p: int, q: int) -> memoryview:
+    """A chunk record's content ``mv[p:q]`` decompressed."""
     _t0, _t1, size, _crc = _CHUNK.unpack_from(mv, p)
     kind, r = _string(mv, p + _CHUNK.size)
     (nrec,) = struct.unpack_from("<Q", mv, r)
@@ -350,30 +318,11 @@ def _chunk(mv: memoryview, p: int, q: int, into: memoryview | None = None) -> me
     if r + nrec > q:
         raise EOFError(f"chunk at byte {p - 9} damaged")
     try:
-        if into is not None and kind == "zstd" and len(into) == size:
-            got = _zstd_into(mv[r : r + nrec], into)
-            if got is not None:
-                return got
         return memoryview(_decompress(kind, mv[r : r + nrec], size))
     except ScanError:
         raise
     except Exception as exc:  # zstd/lz4 errors on a damaged chunk
         raise EOFError(f"chunk at byte {p - 9} damaged ({exc})") from None
-
-
-def _zstd_into(data: memoryview, into: memoryview) -> memoryview | None:
-    """``data`` (zstd) decompressed into ``into`` (the part it fills), or None if it is
-    longer (a chunk whose size is wrong: decompressed on its own, as before)."""
-    import zstandard
-
-    reader = zstandard.ZstdDecompressor().stream_reader(data)
-    got = 0
-    while got < len(into):
-        k = reader.readinto(into[got:])
-        if not k:
-            return into[:got]
-        got += k
-    return None if reader.read(1) else into
 
 
 __all__ = [
