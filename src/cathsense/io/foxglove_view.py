@@ -298,7 +298,8 @@ class FoxgloveDeriver:
                     )
                 )
             s, f = est.get("contact_s"), est.get("force_base_N")
-            if s is not None and f is not None:
+            # the estimated point and force only where the estimate determines them
+            if s is not None and f is not None and est.get("observable"):
                 p = arc_points(robot, q, c - 1, float(s), frames)[0, :3, 3]
                 spheres.append(
                     fm.SpherePrimitive(
