@@ -25,8 +25,10 @@ Reported, in one run:
   0.3 N·mm, whichever is larger. The converged solve against the applied load is shown
   beside it (the model's own error against the reference).
 
-Run: ``PYTHONPATH=src python benchmarks/bench_rod_track.py`` (≈1–2 min; the reference
-solves dominate).
+Run: ``PYTHONPATH=src python benchmarks/bench_rod_track.py [--spin]`` (≈1–2 min; the
+reference solves dominate). ``--spin`` paces the ticks by busy-waiting, as the loop does
+with ``LoopConfig.spin_s`` set to the period on a dedicated core: a thread that sleeps
+between ticks comes back to cold caches on this machine.
 """
 
 from __future__ import annotations
@@ -146,10 +148,17 @@ def _run_timed(
             est.background()
             # negative: no build was in progress (the call's own cost)
             bg[k] = (time.perf_counter() - t0) * (1.0 if slice_ else -1.0)
-        rest = start + (k + 1) * 1e-3 - time.perf_counter()
-        if rest > 0:
+        slot = start + (k + 1) * 1e-3
+        if SPIN:  # busy-wait the whole period (LoopConfig.spin_s = period)
+            while time.perf_counter() < slot:
+                pass
+        elif (rest := slot - time.perf_counter()) > 0:
             time.sleep(rest)
     return out, ts, cs
+
+
+# --spin: pace by busy-waiting (a dedicated core) instead of sleeping between ticks
+SPIN = False
 
 
 def main() -> None:
@@ -271,5 +280,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    import sys
+
+    SPIN = "--spin" in sys.argv[1:]
     with threadpool_limits(limits=1):  # one core, as the loop runs
         main()
