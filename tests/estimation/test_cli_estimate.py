@@ -1,6 +1,8 @@
 """`cathsense estimate` and `cathsense calibrate`: the CSV contract and its bad-input classes."""
 
+import contextlib
 import csv
+import io
 import subprocess
 import sys
 
@@ -17,13 +19,30 @@ R3 = load_robot("article-3unit")
 Q = np.array([[0.0, 0.4], [0.0, 0.6], [0.0, 0.3]])
 
 
-def _run(*args):
+def _run_process(*args):
+    """The command in its own process (the exit code and streams a shell sees)."""
     return subprocess.run(
         [sys.executable, "-m", "cathsense.cli.main", *args],
         capture_output=True,
         text=True,
         timeout=120,
     )
+
+
+def _run(*args):
+    """The command through the same entry point in this process (cathsense.cli.main.main:
+    its exit code and streams; no interpreter start and import per call, the suite's time).
+    test_missing_column_named runs it as a process."""
+    from cathsense.cli.main import main
+
+    out, err = io.StringIO(), io.StringIO()
+    code = 0
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            main(list(args))
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+    return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
 
 
 def _write_log(path, joints=True, tensions=True, rows=20, contact_from=10):
@@ -61,13 +80,13 @@ def test_estimate_end_to_end(tmp_path, joints, tensions, baseline):
     assert rows[-1]["observable"] == "1"
 
 
-def _bad(tmp_path, mutate):
+def _bad(tmp_path, mutate, run=_run):
     log = tmp_path / "log.csv"
     _write_log(log)
     lines = log.read_text().splitlines()
     lines = mutate(lines)
     log.write_text("\n".join(lines) + "\n")
-    return _run("estimate", "--in", str(log), "--out", str(tmp_path / "o.csv"))
+    return run("estimate", "--in", str(log), "--out", str(tmp_path / "o.csv"))
 
 
 def test_missing_column_named(tmp_path):
@@ -76,7 +95,7 @@ def test_missing_column_named(tmp_path):
         k = rows[0].index("tension_u2_c3_N")
         return [",".join(r[:k] + r[k + 1 :]) for r in rows]
 
-    res = _bad(tmp_path, drop)
+    res = _bad(tmp_path, drop, run=_run_process)
     assert res.returncode != 0 and "tension_u2_c3_N" in res.stderr and "Traceback" not in res.stderr
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -13,14 +14,17 @@ from cathsense.study.store import read_records
 
 
 def _one_scene_study(path: Path) -> Path:
-    """The built-in study, 4 subjects, with only its first scene (16 trials, not 32: the
-    suite's time; every scene is run by the benchmark and by ``study simulate``)."""
+    """The built-in study, 4 subjects, with only its first scene and no training trial
+    (8 trials, not 32: the suite's time; every scene is run by the benchmark and by
+    ``study simulate``; training trials through the runner: tests/study/test_runner.py)."""
     head, first, *_ = builtin_study_text(4, 5).split("[[scenes]]")
+    head, n = re.subn(r"(?m)^training_trials = 1$", "training_trials = 0", head)
+    assert n == 1, "built-in study template changed"
     path.write_text(head + "[[scenes]]" + first, encoding="utf-8")
     return path
 
 
-# 16 trials in the runtime's quasi-static plant (~11 ms a step): 2–8 min on a loaded machine
+# 8 trials in the runtime's quasi-static plant (~11 ms a step): 1–4 min on a loaded machine
 @pytest.mark.timeout(1800)
 def test_synthetic_four_subject_study(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "sim"
@@ -28,7 +32,8 @@ def test_synthetic_four_subject_study(tmp_path: Path, capsys: pytest.CaptureFixt
     main(["study", "simulate", "--subjects", "4", "--seed", "5", "--out", str(out), *study])
     recs = read_records(out / "records.jsonl")
     trials = [r for r in recs if r["kind"] == "trial"]
-    assert len(trials) == 4 * 2 * (1 + 1)  # subjects × conditions × (training + recorded)
+    assert len(trials) == 4 * 2 * (0 + 1)  # subjects × conditions × (training + recorded)
+    assert not any(r["training"] for r in trials)
     firsts = [r["order"][0] for r in recs if r["kind"] == "stage_start" and r["stage"] == 1]
     assert sorted(firsts) == ["torque", "torque", "vibrotactile", "vibrotactile"]
     for r in trials:
@@ -51,5 +56,5 @@ def test_synthetic_four_subject_study(tmp_path: Path, capsys: pytest.CaptureFixt
     assert (out / "report.md").is_file() and (out / "fig14.png").is_file()
     # rerunning resumes (nothing left to do) and appends no trial
     main(["study", "simulate", "--subjects", "4", "--seed", "5", "--out", str(out), *study])
-    assert len([r for r in read_records(out / "records.jsonl") if r["kind"] == "trial"]) == 16
+    assert len([r for r in read_records(out / "records.jsonl") if r["kind"] == "trial"]) == 8
     assert "completion_time_s" in capsys.readouterr().out

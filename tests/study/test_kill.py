@@ -33,7 +33,8 @@ def _cmd(study: Path, out: Path) -> list[str]:
 
 def test_sigkill_mid_study_then_resume(tmp_path: Path) -> None:
     study = tmp_path / "kill.toml"
-    study.write_text(small_text(count=6, training=0), encoding="utf-8")
+    # 2 stages × 3 trials: killed after 2 (mid stage 1), 4 left for the resume
+    study.write_text(small_text(count=3, training=0), encoding="utf-8")
     out = tmp_path / "data"
     records = out / "records.jsonl"
     proc = subprocess.Popen(_cmd(study, out), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -43,7 +44,7 @@ def test_sigkill_mid_study_then_resume(tmp_path: Path) -> None:
         while time.monotonic() < deadline and proc.poll() is None:
             if records.exists():
                 n_trials = records.read_bytes().count(b'"kind":"trial"')
-                if n_trials >= 3:
+                if n_trials >= 2:
                     break
             time.sleep(0.01)
         assert proc.poll() is None, "runner finished before it could be killed"
@@ -55,7 +56,7 @@ def test_sigkill_mid_study_then_resume(tmp_path: Path) -> None:
     assert proc.returncode == -signal.SIGKILL
     before = read_records(records)  # intact: every line complete and in sequence
     done = [r for r in before if r["kind"] == "trial"]
-    assert len(done) >= 3
+    assert len(done) >= 2
     for r in done:
         assert (out / r["log"]).is_file()
     res = subprocess.run(_cmd(study, out), capture_output=True, text=True, timeout=120)
@@ -63,7 +64,7 @@ def test_sigkill_mid_study_then_resume(tmp_path: Path) -> None:
     after = read_records(records)
     assert after[: len(before)] == before  # nothing rewritten
     trials = [(r["stage"], r["trial"]) for r in after if r["kind"] == "trial"]
-    assert sorted(trials) == [(s, k) for s in (1, 2) for k in range(6)]
+    assert sorted(trials) == [(s, k) for s in (1, 2) for k in range(3)]
     assert len(set(trials)) == len(trials)
     assert [r["kind"] for r in after].count("stage_end") == 2
     assert json.loads(records.read_text().splitlines()[-1])["kind"] == "stage_end"

@@ -102,9 +102,10 @@ def test_unconfirmed_masking_refuses_the_stage(tmp_path: Path) -> None:
 
 
 def test_resume_after_interruption_gives_the_same_trials(tmp_path: Path) -> None:
-    st, store = _setup(tmp_path / "a", count=3, training=1)
+    # 2 stages × (1 training + 2 recorded): the crash after trial 2 lands mid stage 1
+    st, store = _setup(tmp_path / "a", count=2, training=1)
     run_subject(st, ROBOT, store, "S01", _op(), Exp(), WallClock(), override_rest=True)
-    st2, store2 = _setup(tmp_path / "b", count=3, training=1)
+    st2, store2 = _setup(tmp_path / "b", count=2, training=1)
     calls = {"n": 0}
 
     def crash(rec: dict[str, Any]) -> None:
@@ -119,7 +120,7 @@ def test_resume_after_interruption_gives_the_same_trials(tmp_path: Path) -> None
     keys = ("stage", "trial", "scene", "seed", "completion_time_s", "max_torque_truth_Nmm")
     a = [tuple(r[k] for k in keys) for r in store.of("trial")]
     b = [tuple(r[k] for k in keys) for r in StudyStore(store2.folder).of("trial")]
-    assert a == b and len(a) == 8
+    assert a == b and len(a) == 6
     for r in StudyStore(store2.folder).of("trial"):
         log = store2.folder / r["log"]
         assert hashlib.sha256(log.read_bytes()).hexdigest() == r["log_sha256"]

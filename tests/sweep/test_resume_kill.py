@@ -13,7 +13,12 @@ from cathsense.sweep.executor import SerialExecutor
 from cathsense.sweep.runner import run_sweep
 from cathsense.sweep.spec import load_sweep
 
-SWEEP = 'robot = "article-3unit"\ncases = 60\nseed = 11\n[run]\nchunk = 5\n'
+# the linear observation ('cc', as tests/sweep/conftest.py): the resume is what is tested;
+# 6 chunks of ~0.3-0.7 s each: after the second, seconds for the kill to land mid-sweep
+SWEEP = (
+    'robot = "article-3unit"\ncases = 30\nseed = 11\n'
+    "[estimator]\nobservation = 'cc'\n[run]\nchunk = 5\n"
+)
 
 
 def _cli(args: list[str]) -> subprocess.Popen[str]:
@@ -43,7 +48,7 @@ def test_sigkill_then_resume(tmp_path: Path) -> None:
     proc.wait()
     assert proc.returncode == -signal.SIGKILL
     finished = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in chunks.glob("*.csv")}
-    assert 2 <= len(finished) < 12, "the kill must land mid-sweep"
+    assert 2 <= len(finished) < 6, "the kill must land mid-sweep"
 
     resumed = _cli(args)
     stdout, stderr = resumed.communicate(timeout=60)
