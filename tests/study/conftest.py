@@ -14,7 +14,7 @@ ids = ["S01", "S02"]
 rest_min = 60.0
 training_trials = {training}
 tlx = true
-trial_timeout_s = 30.0
+trial_timeout_s = {timeout_s!r}
 [[scenes]]
 name = "unit3-lateral"
 contact_unit = 3
@@ -25,8 +25,10 @@ count = {count}
 """
 
 
-def small_text(count: int = 1, training: int = 0) -> str:
-    return SMALL.format(count=count, training=training)
+def small_text(count: int = 1, training: int = 0, timeout_s: float = 30.0) -> str:
+    """``timeout_s``: the trials' time limit; a short one (the trials end by timeout, in a
+    few dozen steps) where a test is about the session around the trials, not in them."""
+    return SMALL.format(count=count, training=training, timeout_s=timeout_s)
 
 
 @pytest.fixture()

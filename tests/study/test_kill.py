@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
 import signal
@@ -33,8 +35,9 @@ def _cmd(study: Path, out: Path) -> list[str]:
 
 def test_sigkill_mid_study_then_resume(tmp_path: Path) -> None:
     study = tmp_path / "kill.toml"
-    # 2 stages × 3 trials: killed after 2 (mid stage 1), 4 left for the resume
-    study.write_text(small_text(count=3, training=0), encoding="utf-8")
+    # 2 stages × 3 trials of ≤ 1.5 s (75 steps; they may end by timeout: the store is what
+    # is tested): killed after 2 (mid stage 1), 4 left for the resume
+    study.write_text(small_text(count=3, training=0, timeout_s=1.5), encoding="utf-8")
     out = tmp_path / "data"
     records = out / "records.jsonl"
     proc = subprocess.Popen(_cmd(study, out), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -70,20 +73,36 @@ def test_sigkill_mid_study_then_resume(tmp_path: Path) -> None:
     assert json.loads(records.read_text().splitlines()[-1])["kind"] == "stage_end"
 
 
+def _in_process(cmd: list[str]) -> tuple[int, str]:
+    """``cmd`` (from :func:`_cmd`) through the same entry point in this process (the
+    process itself is what test_sigkill_mid_study_then_resume runs): exit code, stderr."""
+    from cathsense.cli.main import main
+
+    err = io.StringIO()
+    code = 0
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+        try:
+            main(cmd[3:])
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+    return code, err.getvalue()
+
+
 def test_partial_last_line_stops_run_until_repaired(tmp_path: Path) -> None:
     study = tmp_path / "p.toml"
-    study.write_text(small_text(count=1, training=0), encoding="utf-8")
+    # short trials (they end by timeout): the store's records are what is tested
+    study.write_text(small_text(count=1, training=0, timeout_s=0.5), encoding="utf-8")
     out = tmp_path / "data"
     cmd = _cmd(study, out)
-    assert subprocess.run(cmd, capture_output=True, timeout=120).returncode == 0
+    assert _in_process(cmd)[0] == 0
     records = out / "records.jsonl"
     data = records.read_bytes()
     records.write_bytes(data[:-5])
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert res.returncode == 2 and "partial last record" in res.stderr
-    assert "Traceback" not in res.stderr
+    code, err = _in_process(cmd)
+    assert code == 2 and "partial last record" in err
+    assert "Traceback" not in err
     assert records.read_bytes() == data[:-5]  # reported, not silently changed
-    res = subprocess.run([*cmd, "--repair-partial"], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr
+    code, err = _in_process([*cmd, "--repair-partial"])
+    assert code == 0, err
     kinds = [r["kind"] for r in read_records(records)]
     assert "repair" in kinds and kinds[-1] == "stage_end"

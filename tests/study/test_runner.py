@@ -56,8 +56,10 @@ class WallClock:
         return self.now
 
 
-def _setup(tmp_path: Path, count: int = 1, training: int = 0) -> tuple[Any, StudyStore]:
-    text = small_text(count, training)
+def _setup(
+    tmp_path: Path, count: int = 1, training: int = 0, timeout_s: float = 30.0
+) -> tuple[Any, StudyStore]:
+    text = small_text(count, training, timeout_s)
     st = parse_study(text, str(tmp_path / "s.toml"), lambda _: 3)
     store = StudyStore(tmp_path / "data")
     store.init(text, st.sha256)
@@ -69,7 +71,7 @@ def _op() -> SimulatedOperator:
 
 
 def test_rest_is_enforced_then_overridable_and_recorded(tmp_path: Path) -> None:
-    st, store = _setup(tmp_path)
+    st, store = _setup(tmp_path, timeout_s=0.5)  # the stages matter here, not the trials
     clock = WallClock()
     assert run_subject(st, ROBOT, store, "S01", _op(), Exp(), clock) == "rest"
     clock.now += 30 * 60.0
@@ -83,7 +85,7 @@ def test_rest_is_enforced_then_overridable_and_recorded(tmp_path: Path) -> None:
 
 
 def test_after_the_rest_the_next_stage_starts_without_override(tmp_path: Path) -> None:
-    st, store = _setup(tmp_path)
+    st, store = _setup(tmp_path, timeout_s=0.5)  # the stages matter here, not the trials
     clock = WallClock()
     run_subject(st, ROBOT, store, "S02", _op(), Exp(), clock)
     clock.now += 61 * 60.0

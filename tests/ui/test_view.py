@@ -176,10 +176,14 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
                 assert page.locator("canvas").count() >= 1  # the 3D scene
 
                 def amplitudes() -> list[float]:
-                    loc = page.locator("circle.glove-motor")
-                    return [
-                        float(loc.nth(i).get_attribute("data-amplitude") or 0) for i in range(6)
-                    ]
+                    # the six motors' attributes in one round trip to the page (a busy
+                    # browser answers each call late: six calls made each poll slow)
+                    values = page.eval_on_selector_all(
+                        "circle.glove-motor",
+                        "els => els.map(e => e.getAttribute('data-amplitude'))",
+                    )
+                    assert len(values) == 6, values
+                    return [float(v or 0) for v in values]
 
                 # back unit 3 off the tissue: no contact, the glove goes quiet
                 away = (math.radians(225.0), math.radians(45.0))
@@ -240,15 +244,16 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
                 assert 0.0 <= float(value) < 3600.0
                 est_u3 = plot.locator(".u-legend .u-series", has_text="|N| est. u3")
                 assert est_u3.count() == 1
-                shots = _artifact_dir(tmp_path)
-                page.mouse.move(5, 5)
-                # the "software WebGL" notice of a GPU-less browser would cover the scene
-                notice = page.get_by_role("alert").get_by_role("button")
-                if notice.count():
-                    with contextlib.suppress(Exception):  # cosmetic: may be animating away
-                        notice.first.click(timeout=5000, force=True)
-                    time.sleep(0.5)
-                page.screenshot(path=str(shots / "view.png"))
+                if "CATHSENSE_TEST_ARTIFACTS" in os.environ:  # a screenshot for a person
+                    shots = _artifact_dir(tmp_path)
+                    page.mouse.move(5, 5)
+                    # the "software WebGL" notice of a GPU-less browser would cover the scene
+                    notice = page.get_by_role("alert").get_by_role("button")
+                    if notice.count():
+                        with contextlib.suppress(Exception):  # cosmetic: may be animating away
+                            notice.first.click(timeout=5000, force=True)
+                        time.sleep(0.5)
+                    page.screenshot(path=str(shots / "view.png"))
 
                 # a button moves the robot
                 beta0 = s.runtime.snapshot().q_measured[2, 1]
