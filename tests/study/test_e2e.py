@@ -14,17 +14,19 @@ from cathsense.study.store import read_records
 
 
 def _one_scene_study(path: Path) -> Path:
-    """The built-in study, 4 subjects, with only its first scene and no training trial
-    (8 trials, not 32: the suite's time; every scene is run by the benchmark and by
-    ``study simulate``; training trials through the runner: tests/study/test_runner.py)."""
+    """The built-in study, 4 subjects, with only its first scene, pressed 6 mm deep, not 12
+    (~12 N·mm at the start, half the steps to disengage), and no training trial (8 trials,
+    not 32: the suite's time; every scene is run by the benchmark and by ``study
+    simulate``; training trials through the runner: tests/study/test_runner.py)."""
     head, first, *_ = builtin_study_text(4, 5).split("[[scenes]]")
-    head, n = re.subn(r"(?m)^training_trials = 1$", "training_trials = 0", head)
-    assert n == 1, "built-in study template changed"
+    head, n1 = re.subn(r"(?m)^training_trials = 1$", "training_trials = 0", head)
+    first, n2 = re.subn(r"(?m)^depth_mm = 12\.0$", "depth_mm = 6.0", first)
+    assert n1 == n2 == 1, "built-in study template changed"
     path.write_text(head + "[[scenes]]" + first, encoding="utf-8")
     return path
 
 
-# 8 trials in the runtime's quasi-static plant (~11 ms a step): 1–4 min on a loaded machine
+# 8 trials of ~500-800 steps in the runtime's quasi-static plant (~11 ms a step)
 @pytest.mark.timeout(1800)
 def test_synthetic_four_subject_study(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "sim"
