@@ -7,11 +7,12 @@ the bending plane twists the backbone, which the linear (non-twisting) estimator
 misreads by 6–9 % here; the rod model, which models the twist, recovers it.
 """
 
+import contextlib
 import csv
+import io
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -74,12 +75,19 @@ def log(tmp_path_factory: pytest.TempPathFactory) -> Log:
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "cathsense.cli.main", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    """The command through its entry point (cathsense.cli.main.main) in this process: exit
+    code and streams as a process gives them (tests/estimation/test_cli_estimate.py runs
+    one as a process), without an interpreter start and import per call."""
+    from cathsense.cli.main import main
+
+    out, err = io.StringIO(), io.StringIO()
+    code = 0
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            main(list(args))
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+    return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
 
 
 def _estimate(log: Log, tmp_path: Path, *extra: str) -> Run:
