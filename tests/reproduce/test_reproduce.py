@@ -1,5 +1,7 @@
 """`cathsense reproduce`: the contract of results.json, the report and the figures."""
 
+import contextlib
+import io
 import json
 import subprocess
 import sys
@@ -7,6 +9,21 @@ import sys
 import pytest
 
 from cathsense.reproduce.runner import score, select
+
+
+def _in_process(*args):
+    """The command through its entry point (cathsense.cli.main.main) in this process: exit
+    code and streams (test_reproduce_c_and_d_meet_their_targets runs it as a process)."""
+    from cathsense.cli.main import main
+
+    out, err = io.StringIO(), io.StringIO()
+    code = 0
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            main(list(args))
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+    return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
 
 
 def test_select_groups_and_rejects_unknown():
@@ -32,23 +49,7 @@ def test_score_marks_failures():
 
 def test_reproduce_cli_writes_results_report_and_figures(tmp_path):
     out = tmp_path / "rep"
-    res = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "cathsense.cli.main",
-            "reproduce",
-            "--checks",
-            "A,B,E",
-            "--out",
-            str(out),
-            "--jobs",
-            "1",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    res = _in_process("reproduce", "--checks", "A,B,E", "--out", str(out), "--jobs", "1")
     assert res.returncode == 0, res.stderr
     results = json.loads((out / "results.json").read_text())
     assert set(results) == {"A", "B", "E"}
@@ -65,21 +66,7 @@ def test_reproduce_cli_writes_results_report_and_figures(tmp_path):
 
 
 def test_reproduce_cli_bad_check_is_one_line(tmp_path):
-    res = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "cathsense.cli.main",
-            "reproduce",
-            "--checks",
-            "Q",
-            "--out",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    res = _in_process("reproduce", "--checks", "Q", "--out", str(tmp_path))
     assert res.returncode != 0 and "unknown check" in res.stderr and "Traceback" not in res.stderr
 
 
