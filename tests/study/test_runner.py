@@ -104,25 +104,27 @@ def test_unconfirmed_masking_refuses_the_stage(tmp_path: Path) -> None:
 
 
 def test_resume_after_interruption_gives_the_same_trials(tmp_path: Path) -> None:
-    # 2 stages × (1 training + 2 recorded): the crash after trial 2 lands mid stage 1
-    st, store = _setup(tmp_path / "a", count=2, training=1)
+    # 2 stages × (1 training + 1 recorded): the crash after the training trial lands mid
+    # stage 1
+    st, store = _setup(tmp_path / "a", count=1, training=1)
     run_subject(st, ROBOT, store, "S01", _op(), Exp(), WallClock(), override_rest=True)
-    st2, store2 = _setup(tmp_path / "b", count=2, training=1)
+    st2, store2 = _setup(tmp_path / "b", count=1, training=1)
     calls = {"n": 0}
 
     def crash(rec: dict[str, Any]) -> None:
         calls["n"] += 1
-        if calls["n"] == 2:
-            raise KeyboardInterrupt  # the session dies after its second trial
+        if calls["n"] == 1:
+            raise KeyboardInterrupt  # the session dies after its first (training) trial
 
     with pytest.raises(KeyboardInterrupt):
         run_subject(st2, ROBOT, store2, "S01", _op(), Exp(), WallClock(), True, crash)
-    assert len(store2.of("trial")) == 2
+    assert len(store2.of("trial")) == 1 and store2.of("trial")[0]["training"]
+    assert not store2.of("stage_end")
     run_subject(st2, ROBOT, StudyStore(store2.folder), "S01", _op(), Exp(), WallClock(), True)
     keys = ("stage", "trial", "scene", "seed", "completion_time_s", "max_torque_truth_Nmm")
     a = [tuple(r[k] for k in keys) for r in store.of("trial")]
     b = [tuple(r[k] for k in keys) for r in StudyStore(store2.folder).of("trial")]
-    assert a == b and len(a) == 6
+    assert a == b and len(a) == 4
     for r in StudyStore(store2.folder).of("trial"):
         log = store2.folder / r["log"]
         assert hashlib.sha256(log.read_bytes()).hexdigest() == r["log_sha256"]
