@@ -244,16 +244,17 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
                 assert 0.0 <= float(value) < 3600.0
                 est_u3 = plot.locator(".u-legend .u-series", has_text="|N| est. u3")
                 assert est_u3.count() == 1
-                if "CATHSENSE_TEST_ARTIFACTS" in os.environ:  # a screenshot for a person
-                    shots = _artifact_dir(tmp_path)
-                    page.mouse.move(5, 5)
-                    # the "software WebGL" notice of a GPU-less browser would cover the scene
-                    notice = page.get_by_role("alert").get_by_role("button")
-                    if notice.count():
-                        with contextlib.suppress(Exception):  # cosmetic: may be animating away
-                            notice.first.click(timeout=5000, force=True)
-                        time.sleep(0.5)
-                    page.screenshot(path=str(shots / "view.png"))
+                # the test's artifact (issue 18): a screenshot of the view in contact
+                shots = _artifact_dir(tmp_path)
+                page.mouse.move(5, 5)
+                # the "software WebGL" notice of a GPU-less browser would cover the scene
+                notice = page.get_by_role("alert").get_by_role("button")
+                if notice.count():
+                    with contextlib.suppress(Exception):  # cosmetic: may be animating away
+                        notice.first.click(timeout=5000, force=True)
+                    time.sleep(0.5)
+                page.screenshot(path=str(shots / "view.png"))
+                assert (shots / "view.png").stat().st_size > 0
 
                 # a button moves the robot
                 beta0 = s.runtime.snapshot().q_measured[2, 1]

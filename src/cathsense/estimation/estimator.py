@@ -185,14 +185,16 @@ class ContactEstimator:
                 point_rel_std_max=self.config.point_rel_std_max,
             )  # fmt: skip
             # the rod hypothesis on unit c fits while its misfit χ² (2(c+1) − p dof, the
-            # best of moment and force) stays below the false-alarm level
-            from scipy.stats import chi2 as _chi2
+            # best of moment and force) stays below the false-alarm level: χ²'s inverse
+            # survival function, 2·Q⁻¹(dof/2, α) (scipy.special: scipy.stats alone took
+            # ~2 s of a CLI process's start)
+            from scipy.special import gammainccinv
 
             for c in range(robot.n_units):
                 p = 3 if c >= 1 and self.config.solve_point else 2
                 dof = 2 * (c + 1) - p
                 if dof > 0:
-                    self._fit_on[c] = float(_chi2.isf(self.config.false_alarm, dof))
+                    self._fit_on[c] = 2.0 * float(gammainccinv(0.5 * dof, self.config.false_alarm))
         self._status = "rod" if model == "rod" else "linear"
 
     # -- baselines ---------------------------------------------------------------------
