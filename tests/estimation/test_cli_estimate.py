@@ -1,8 +1,6 @@
 """`cathsense estimate` and `cathsense calibrate`: the CSV contract and its bad-input classes."""
 
-import contextlib
 import csv
-import io
 import subprocess
 import sys
 
@@ -14,6 +12,7 @@ from cathsense.kinematics import forward, motor_angles
 from cathsense.render.policy import RENDER_COLUMNS
 from cathsense.robot import load_robot
 from cathsense.statics import PointLoad, QuasiStaticModel, motor_torques_from_tensions
+from tests.cli_run import run_in_process
 
 R3 = load_robot("article-3unit")
 Q = np.array([[0.0, 0.4], [0.0, 0.6], [0.0, 0.3]])
@@ -29,20 +28,7 @@ def _run_process(*args):
     )
 
 
-def _run(*args):
-    """The command through the same entry point in this process (cathsense.cli.main.main:
-    its exit code and streams; no interpreter start and import per call, the suite's time).
-    test_missing_column_named runs it as a process."""
-    from cathsense.cli.main import main
-
-    out, err = io.StringIO(), io.StringIO()
-    code = 0
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            main(list(args))
-        except SystemExit as exc:
-            code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
-    return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
+_run = run_in_process  # the command in this process (test_missing_column_named: a process)
 
 
 def _write_log(path, joints=True, tensions=True, rows=20, contact_from=10):

@@ -7,12 +7,9 @@ the bending plane twists the backbone, which the linear (non-twisting) estimator
 misreads by 6–9 % here; the rod model, which models the twist, recovers it.
 """
 
-import contextlib
 import csv
-import io
 import json
 import math
-import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +23,7 @@ from cathsense.render.policy import RENDER_COLUMNS
 from cathsense.reproduce.holds import solve_cables_held
 from cathsense.robot import load_robot
 from cathsense.sim import PointLoad, SimOptions, Simulator
+from tests.cli_run import run_in_process
 
 Vec = NDArray[np.float64]
 Log = tuple[Path, list[Vec | None]]
@@ -74,20 +72,7 @@ def log(tmp_path_factory: pytest.TempPathFactory) -> Log:
     return path, applied
 
 
-def _run(*args: str) -> subprocess.CompletedProcess[str]:
-    """The command through its entry point (cathsense.cli.main.main) in this process: exit
-    code and streams as a process gives them (tests/estimation/test_cli_estimate.py runs
-    one as a process), without an interpreter start and import per call."""
-    from cathsense.cli.main import main
-
-    out, err = io.StringIO(), io.StringIO()
-    code = 0
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            main(list(args))
-        except SystemExit as exc:
-            code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
-    return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
+_run = run_in_process
 
 
 def _estimate(log: Log, tmp_path: Path, *extra: str) -> Run:

@@ -72,19 +72,22 @@ def _within(a: Vec, b: Vec) -> bool:
     return float(np.linalg.norm(a - b)) <= max(0.01 * float(np.linalg.norm(b)), 0.3 * NMM)
 
 
-def test_tracked_follows_converged_on_a_ramp(press: Levels) -> None:
-    """Every tick's tracked estimate, 20 ticks after the contact is reported, within
-    issue 15's bound of a fully converged rod solve of the same sample."""
-    ramp = np.concatenate([np.zeros(5), np.linspace(0.0, 1.0, 200), np.linspace(1.0, 0.4, 60)])
-    live = press.estimator(rod_background=False)
+RAMP = np.concatenate([np.zeros(5), np.linspace(0.0, 1.0, 200), np.linspace(1.0, 0.4, 60)])
+
+
+def _follows_converged(press: Levels, live: ContactEstimator, same_status: bool) -> int:
+    """Runs ``live`` (its ``background()`` after each update, as the loop) beside a fully
+    converged rod solve of the same samples on RAMP; from 20 ticks after the contact is
+    reported every tick within issue 15's bound, the point observable in both. Returns the
+    ticks checked. ``same_status``: the two report the same model status at every tick."""
     conv = press.estimator(converge=True)
-    first = None
-    checked = 0
-    for k, f in enumerate(ramp):
+    first, checked = None, 0
+    for k, f in enumerate(RAMP):
         T = press.tensions(float(f))
         a, b = live.update(Q, T, k * 1e-3), conv.update(Q, T, k * 1e-3)
+        live.background()
         assert a.contact_unit == b.contact_unit
-        assert a.model_status == b.model_status
+        assert not same_status or a.model_status == b.model_status
         if a.contact_unit != 3:
             assert first is None, "contact lost on a rising load"
             continue
@@ -96,7 +99,13 @@ def test_tracked_follows_converged_on_a_ramp(press: Levels) -> None:
         assert _within(a.torque_base, b.torque_base), k
         assert _within(a.torque_origin_base, b.torque_origin_base), k
         checked += 1
-    assert checked > 200
+    return checked
+
+
+def test_tracked_follows_converged_on_a_ramp(press: Levels) -> None:
+    """Every tick's tracked estimate (Jacobians built in the tick), 20 ticks after the
+    contact is reported, within issue 15's bound of a fully converged rod solve."""
+    assert _follows_converged(press, press.estimator(rod_background=False), True) > 200
 
 
 @pytest.mark.parametrize("defer", [False, True])
@@ -104,31 +113,12 @@ def test_builds_over_ticks_in_the_tick_or_deferred_follow_converged(
     press: Levels, defer: bool
 ) -> None:
     """The loop's path: Jacobians built in slices over ticks, in ``update`` or (deferred)
-    in ``background`` after it. From 20 ticks after the contact is reported, every tick
-    within issue 15's bound of a converged solve, and the deferred build is as fresh as
-    the in-tick one (installs happen; no fallback)."""
-    ramp = np.concatenate([np.zeros(5), np.linspace(0.0, 1.0, 200), np.linspace(1.0, 0.4, 60)])
+    in ``background`` after it; within the bound as above, and the deferred build is as
+    fresh as the in-tick one (installs happen; no fallback)."""
     live = press.estimator()
     live.defer_background = defer
     assert live.defer_background == defer
-    conv = press.estimator(converge=True)
-    first, checked = None, 0
-    for k, f in enumerate(ramp):
-        T = press.tensions(float(f))
-        a, b = live.update(Q, T, k * 1e-3), conv.update(Q, T, k * 1e-3)
-        live.background()
-        if a.contact_unit != 3:
-            assert first is None, "contact lost on a rising load"
-            continue
-        first = k if first is None else first
-        if k < first + 20:
-            continue
-        assert a.model_status == "rod"
-        assert _within(a.torque_base, b.torque_base), k
-        assert a.torque_origin_base is not None and b.torque_origin_base is not None
-        assert _within(a.torque_origin_base, b.torque_origin_base), k
-        checked += 1
-    assert checked > 200
+    assert _follows_converged(press, live, False) > 200
     assert live._rod is not None and live._rod.stats["refreshes"] >= 2
     assert live._rod.failures == 0
 

@@ -1,7 +1,5 @@
 """`cathsense reproduce`: the contract of results.json, the report and the figures."""
 
-import contextlib
-import io
 import json
 import subprocess
 import sys
@@ -9,21 +7,9 @@ import sys
 import pytest
 
 from cathsense.reproduce.runner import score, select
+from tests.cli_run import run_in_process
 
-
-def _in_process(*args):
-    """The command through its entry point (cathsense.cli.main.main) in this process: exit
-    code and streams (test_reproduce_c_and_d_meet_their_targets runs it as a process)."""
-    from cathsense.cli.main import main
-
-    out, err = io.StringIO(), io.StringIO()
-    code = 0
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            main(list(args))
-        except SystemExit as exc:
-            code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
-    return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
+_in_process = run_in_process  # (test_reproduce_c_and_d_meet_their_targets: a process)
 
 
 def test_select_groups_and_rejects_unknown():
