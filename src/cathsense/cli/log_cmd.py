@@ -228,7 +228,7 @@ def _estimator_input(
 ) -> tuple[list[str], list[np.ndarray]]:
     """The estimator input's column names and (n,) columns: views of the motor state's
     columns where every row is kept (no copy)."""
-    from cathsense.io.estimator_columns import input_columns
+    from cathsense.util.estimator_columns import input_columns
 
     t, theta, tau = ms["t_s"], ms["position_rad"], ms["torque_Nm"]
     n_units = theta.shape[1]

@@ -301,12 +301,9 @@ class ContactEstimator:
 
     @property
     def defer_background(self) -> bool:
-        """Whether the tracked rod model's Jacobian builds wait for :meth:`background`.
-
-        Off (default): :meth:`update` advances them itself, a bounded slice a tick. On (the
-        loop): :meth:`update` only steps, and the caller runs :meth:`background` once the
-        tick's outputs are out, so that the build's slice (≈ 50–70 µs on about half the
-        ticks in contact) is off the torque-to-glove path."""
+        """Off (default): :meth:`update` advances the rod's Jacobian builds, a slice a tick.
+        On (the loop): the caller runs :meth:`background` after the tick's outputs, so the
+        slice is off the torque-to-glove path."""
         return self._rod is not None and self._rod.defer
 
     @defer_background.setter
@@ -411,9 +408,7 @@ class ContactEstimator:
             GL_WEIGHTS, self.config.solve_point,
             _EYE4,
         )  # fmt: skip
-        # the compiled path's observable: the point solve succeeded; determined as the
-        # streaming path's (point_determined)
-        obs = obs & (sig_std <= self.config.point_rel_std_max * sig)
+        obs = obs & (sig_std <= self.config.point_rel_std_max * sig)  # point_determined
         return BatchEstimate(
             t.copy(), valid, unit, dM, t_loc, t_base, obs, force, sig, sig_std, t_orig,
             model_status=np.full(n_t, "linear"),

@@ -28,10 +28,10 @@ from numpy.typing import NDArray
 
 from cathsense.errors import CathsenseError
 from cathsense.estimation.estimator import BatchEstimate, check_sample
-from cathsense.io.estimator_columns import input_columns
 from cathsense.kinematics import joints_from_motor_angles
 from cathsense.robot import Robot
 from cathsense.statics import tensions_from_motor_torques
+from cathsense.util.estimator_columns import input_columns
 from cathsense.util.types import FloatArray
 
 
