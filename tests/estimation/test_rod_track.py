@@ -123,6 +123,34 @@ def test_builds_over_ticks_in_the_tick_or_deferred_follow_converged(
     assert live._rod.failures == 0
 
 
+# a rise, a hold, then the load 25 % higher from one sample to the next
+STEP_AT = 105
+STEP = np.concatenate([np.zeros(5), np.linspace(0.0, 0.6, 60), np.full(40, 0.6), np.full(40, 0.75)])
+
+
+def test_a_step_in_the_data_is_followed_without_a_jacobian_built_in_the_tick(
+    press: Levels,
+) -> None:
+    """A load that jumps by 25 % in one sample (as a plant's answer or a drive observer's
+    estimate steps): the loop's tracker follows on its old Jacobian, with S brought to the
+    new state and two more steps (no rescue: a Jacobian built in the tick costs ~1 ms), and
+    is within issue 15's bound of a converged solve from the second tick after the step."""
+    live = press.estimator()
+    live.defer_background = True
+    conv = press.estimator(converge=True)
+    for k, f in enumerate(STEP):
+        T = press.tensions(float(f))
+        a, b = live.update(Q, T, k * 1e-3), conv.update(Q, T, k * 1e-3)
+        live.background()
+        if k >= STEP_AT + 1:
+            assert a.contact_unit == b.contact_unit == 3 and a.model_status == "rod"
+            assert a.torque_origin_base is not None and b.torque_origin_base is not None
+            assert _within(a.torque_base, b.torque_base), k
+            assert _within(a.torque_origin_base, b.torque_origin_base), k
+    assert live._rod is not None
+    assert live._rod.stats["rescues"] == 0 and live._rod.failures == 0
+
+
 def test_converged_estimate_matches_the_reference(press: Levels) -> None:
     """At a reference level itself: torque about o_2 within 1 % of the reference's, and
     the point within 0.01 of the unit; the linear estimate is far off (torsion)."""

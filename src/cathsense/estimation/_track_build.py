@@ -320,18 +320,24 @@ def converge(  # type: ignore[no-untyped-def]
 
 # tick's result beside _track_kernels' ST_OK, ST_STALE, ST_FAIL: the step was undone
 TK_UNDONE = 3
+# |R| (moments, N·m) below which a step that raised it is no divergence: from a state
+# converged to |R| ~ 1e-17 a step on a refined S lands at ~1e-7 (0.1 µN·m, far below the
+# 0.3 N·mm of issue 15's bound), and at 1e-9 that undid it and built a Jacobian in the
+# tick every REFINE_EVERY ticks of a steady hold
+R_FLOOR_NM = 1e-6
 
 
 @njit(cache=True, nogil=True)
 def tick(  # type: ignore[no-untyped-def]
     z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold,
-    LU, piv, S, dM, w, free, zscale, refine, undo_jump, torque, force, info,
+    LU, piv, S, dM, w, free, zscale, refine, follow_jump, torque, force, info,
 ):  # fmt: skip
     """The loop's step of one hypothesis, in place: S brought to the state (one pass of
     :func:`._track_kernels.refine_sensitivity`) if ``refine``, then one step
     (:func:`._track_kernels.track`, which writes torque, force, info). The state and S
-    are restored where the step more than doubled |R|, or (with ``undo_jump``) moved the
-    load by a fifth of its scale.
+    are restored where the step more than doubled |R|. Where (with ``follow_jump``) the
+    step moved the load by a fifth of its scale, S is brought to the new state and two
+    more steps follow, restored as well if |R| then ends above twice its start.
 
     Returns ST_OK, ST_STALE (the step contracted |R| by less than 4×), ST_FAIL (not
     finite, or outside the model's range) or TK_UNDONE.
@@ -355,11 +361,31 @@ def tick(  # type: ignore[no-untyped-def]
     )  # fmt: skip
     if status == tk.ST_FAIL:
         return status
-    undo = info[2] > 2.0 * info[7] + 1e-9
-    if undo_jump:
+    r_first = info[7]
+    jumped = False
+    if follow_jump and not info[2] > 2.0 * r_first + R_FLOOR_NM:
         for j in range(p):
-            undo |= abs(x[j] - x0[j]) / xs[j] > 0.2
-    if undo:
+            jumped |= abs(x[j] - x0[j]) / xs[j] > 0.2
+    if jumped:
+        # the data jumped (the load moved by a fifth of its scale in one sample, as when
+        # a plant's answer or a drive observer's estimate steps): S brought to the new
+        # state and two more steps on the same LU, ~0.1 ms, rather than a Jacobian built
+        # in the tick (~1 ms; on the loop's Cosserat plant that was 1 tick in 5)
+        xscale_of(kind, x, xs)
+        change = tk.refine_sensitivity(
+            z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b,
+            ld_node, hold, LU, piv, S, xs, 1, 0.0,
+        )  # fmt: skip
+        if not math.isfinite(change):
+            return tk.ST_FAIL
+        status = tk.track(
+            z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node,
+            hold, LU, piv, S, dM, w, free, zscale, xs, 2, 1e-9, torque, force, info,
+        )  # fmt: skip
+        if status == tk.ST_FAIL:
+            return status
+        info[7] = r_first
+    if info[2] > 2.0 * r_first + R_FLOOR_NM:
         z[:] = z0
         x[:] = x0
         S[:] = S0

@@ -350,9 +350,9 @@ class TrackedHypothesis:
                 # the onset's Jacobian no longer contracts: the linear values until the
                 # full one is installed
                 return None
-            # the old Jacobian sent the state away from equilibrium, or the load moved by a
-            # fifth in one sample: the steps again on a Jacobian built here and now (rare:
-            # it bounds the error where the build is late)
+            # the old Jacobian sent the state away from equilibrium: the steps again on a
+            # Jacobian built here and now (rare: it bounds the error where the build is
+            # late; a jump in the data is followed on the old one, in tb.tick)
             self.refresh(s)
             self.stats["rescues"] += 1
             refreshed = True
