@@ -53,6 +53,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
+from cathsense.estimation import _drive_kernels as dk
 from cathsense.robot import Actuation, Drive, Robot
 from cathsense.util.types import FloatArray
 
@@ -224,12 +225,12 @@ class DriveObserver:
     def reset(self) -> None:
         """Forget the history (the next sample is a first sample)."""
         z = np.zeros(self._shape)
+        self._state = np.zeros((5, *self._shape))  # the compiled step's theta, wbar, omega, acc, r
         self._t: float | None = None  # time of the last valid sample
         self._theta: FloatArray | None = None
         self._wbar: FloatArray | None = None  # mean velocity over the last interval
         self._dt_prev = 0.0
         self._omega: FloatArray | None = None  # velocity at the last sample
-        self._acc = z.copy()
         self._r: FloatArray | None = None  # load torque estimate
         self._drive_tau = z.copy()  # τ_m − τ̂_load of the last sample
         self._last = DriveReading(
@@ -243,8 +244,9 @@ class DriveObserver:
 
     def update(self, t_s: float, position_rad: ArrayLike, torque_Nm: ArrayLike) -> DriveReading:
         """One sample; returns the tensions and their uncertainty (see the module doc)."""
-        th = np.asarray(position_rad, dtype=float)
-        tau = np.asarray(torque_Nm, dtype=float)
+        # contiguous: a strided view would compile another specialisation mid-loop
+        th = np.ascontiguousarray(position_rad, dtype=float)
+        tau = np.ascontiguousarray(torque_Nm, dtype=float)
         ok = (
             th.shape == self._shape
             and tau.shape == self._shape
@@ -269,76 +271,28 @@ class DriveObserver:
             )  # fmt: skip
             return self._last
         known = self._theta is not None and 0.0 < dt <= cfg.max_gap_s
-        prev_acc = self._acc
-        mean = cfg.torque_sampling == "mean"
+        st = self._state  # theta, wbar, omega, acc, r (N, 3) each, updated in place
+        out = np.empty((4, *self._shape))
+        dk.drive_step(
+            th, tau, dt if known else 0.0, known, known and self._wbar is not None,
+            self._omega is not None, self._r is not None, cfg.torque_sampling == "mean",
+            cfg.bandwidth_rad_s, cfg.stick_speed_rad_s, cfg.jerk_factor,
+            cfg.position_resolution_rad, cfg.tension_noise_N, self._c, p.inertia_kg_m2,
+            p.viscous_Nm_s_per_rad, p.coulomb_Nm, p.inertia_std, p.viscous_std,
+            p.coulomb_std, st[0], st[1], self._dt_prev, st[2], st[3], st[4],
+            self._last.model_std_N, out,
+        )  # fmt: skip
+        # the state's presence as the numpy code kept it (None: undefined)
+        self._t, self._theta, self._r = float(t_s), st[0], st[4]
+        self._wbar = st[1] if known else None
         if known:
-            assert self._theta is not None
-            wbar = (th - self._theta) / dt
-            if self._wbar is not None:
-                # mean velocities of the last two intervals → velocity and acceleration at t_s
-                acc = 2.0 * (wbar - self._wbar) / (dt + self._dt_prev)
-                omega = wbar + 0.5 * dt * acc
-            else:
-                acc = np.zeros(self._shape)
-                omega = wbar
-            if mean:
-                # the torque is the interval's mean: momentum change over it, its mean speed
-                w_prev = omega if self._omega is None else self._omega
-                inertial = (omega - w_prev) / dt
-                speed = wbar
-            else:
-                inertial, speed = acc, omega
-            self._wbar, self._dt_prev = wbar, dt
-        else:
-            # first sample, a repeated time or a gap: velocity unknown from here
-            self._wbar = None
-            acc = omega = inertial = speed = np.zeros(self._shape)
-        sig = np.clip(speed / cfg.stick_speed_rad_s, -1.0, 1.0)
-        u = tau - p.viscous_Nm_s_per_rad * speed - p.coulomb_Nm * sig - p.inertia_kg_m2 * inertial
-        if self._r is None or not known or math.isinf(cfg.bandwidth_rad_s):
-            r = u
-            keep = 0.0
-        else:
-            keep = math.exp(-cfg.bandwidth_rad_s * dt)
-            r = u + (self._r - u) * keep
-        # 1σ of the drive torque
-        var = (
-            (p.inertia_std * inertial) ** 2
-            + (p.viscous_std * speed) ** 2
-            + (p.coulomb_std * sig) ** 2
-            + (p.coulomb_Nm * (1.0 - np.abs(sig))) ** 2
-        )
-        if known:
-            jerk = cfg.jerk_factor * p.inertia_kg_m2 * (acc - prev_acc)
-            var = var + jerk**2
-            if cfg.position_resolution_rad > 0:
-                s_th = cfg.position_resolution_rad / math.sqrt(12.0)
-                s_w = 2.55 * s_th / dt  # the second-order difference's gain on white noise
-                s_a = 4.58 * s_th / dt**2
-                var = var + (p.viscous_Nm_s_per_rad * s_w) ** 2 + (p.inertia_kg_m2 * s_a) ** 2
-        else:
-            # speed unknown: at least the last sample's uncertainty (its motion terms)
-            var = np.maximum(var, (self._last.model_std_N / self._c) ** 2)
-        if keep > 0:  # a low-pass of white reading noise shrinks its variance
-            shrink = (1.0 - keep) / (1.0 + keep)
-            noise = cfg.tension_noise_N * math.sqrt(shrink)
-        else:
-            noise = cfg.tension_noise_N
-        model_std = self._c * np.sqrt(var)
-        self._t, self._theta, self._r = float(t_s), th.copy(), r
-        self._drive_tau = tau - r
-        self._omega = omega if known else None
-        self._acc = acc
+            self._dt_prev = dt
+        self._omega = st[2] if known else None
+        self._drive_tau = out[3]
         reading = DriveReading(
-            float(t_s),
-            np.asarray(self._c * r, dtype=np.float64),
-            np.asarray(np.hypot(model_std, noise), dtype=np.float64),
-            np.asarray(model_std, dtype=np.float64),
-            np.asarray(omega, dtype=np.float64),
-            np.asarray(acc, dtype=np.float64),
-            valid=True,
-            speed_known=known,
-        )
+            float(t_s), out[0], out[1], out[2], st[2].copy(), st[3].copy(),
+            valid=True, speed_known=known,
+        )  # fmt: skip
         self._last = reading
         return reading
 

@@ -38,6 +38,7 @@ loop runs on a virtual clock (the sim backend is advanced by Δt per tick, no sl
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
 import threading
 import time
@@ -179,6 +180,12 @@ class Runtime(TickStages):
         at the first tick or the first contact that stall tripped the watchdog."""
         est = make_estimator(self.robot, self.config)
         est.update(q, tensions, 0.0)
+        obs = self.reader.observer
+        if obs is not None:  # its compiled step, on a throwaway copy (it keeps a history)
+            obs = copy.deepcopy(obs)
+            theta = np.zeros(obs.params.inertia_kg_m2.shape)
+            for k in range(3):
+                obs.update(1e-3 * k, theta, theta)
         pressed = tensions.copy()
         pressed[-1, 0] += 5.0  # a contact on the tip unit: the solve paths too
         for k in range(est.config.debounce + 1):
