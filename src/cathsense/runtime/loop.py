@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import dataclasses
 import math
 import threading
 import time
@@ -69,6 +70,9 @@ from cathsense.runtime.stages import Stage, Tick, TickStages
 from cathsense.runtime.targets import Targets, setpoint_model
 from cathsense.runtime.timing import LoopStats, VirtualClock, realtime_thread, wait_until
 from cathsense.util.types import FloatArray
+
+# warm-up ticks in contact: the onset, a Jacobian built in slices, the steps after it
+WARM_TICKS = 40
 
 
 class Runtime(TickStages):
@@ -178,22 +182,28 @@ class Runtime(TickStages):
         """Run every kernel a tick uses once, on a throwaway estimator: loading numba's
         cache takes 0.1–0.5 s on a busy machine (compiling, on a fresh one, seconds), and
         at the first tick or the first contact that stall tripped the watchdog."""
-        est = make_estimator(self.robot, self.config)
-        est.update(q, tensions, 0.0)
         obs = self.reader.observer
+        std = None  # the loop passes the drive observer's per-sample std where there is one
         if obs is not None:  # its compiled step, on a throwaway copy (it keeps a history)
             obs = copy.deepcopy(obs)
             theta = np.zeros(obs.params.inertia_kg_m2.shape)
             for k in range(3):
-                obs.update(1e-3 * k, theta, theta)
+                std = obs.update(1e-3 * k, theta, theta).tension_std_N
         pressed = tensions.copy()
         pressed[-1, 0] += 5.0  # a contact on the tip unit: the solve paths too
-        for k in range(est.config.debounce + 1):
-            out = est.update(q, pressed, 1e-3 * (k + 1))
-            est.background()
+        # the loop's estimator, then one building its Jacobians in the tick (the path of a
+        # rescue); each past the onset and a Jacobian built over ticks (WARM_TICKS): on a
+        # fresh numba cache the kernels of the std's weights and of the refresh test
+        # compiled at the loop's first contact, a 1.2–1.7 s tick
+        for cfg in (self.config, dataclasses.replace(self.config, realtime=False)):
+            est = make_estimator(self.robot, cfg)
+            est.update(q, tensions, 0.0, tension_std_N=std)
+            for k in range(WARM_TICKS):
+                out = est.update(q, pressed, 1e-3 * (k + 1), tension_std_N=std)
+                est.background()
         torque = render_torque(out).torque_base_Nm if out.contact_unit else np.array([1e-3, 0, 0])
         render_step(self.config.render, RenderState(), [UnitTorque(self._n, torque, True)], 0.0)
-        self.targets.theta_for(self.targets.q_cmd)
+        self.targets.warm()
 
     def close(self) -> None:
         """Stop, then hold the robot and switch the glove off."""

@@ -283,6 +283,14 @@ class Targets:
         if norm > 0:
             self.q_cmd = q_new
 
+    def warm(self) -> None:
+        """Meet the compiled moves once (Runtime.open: no kernel is first met inside the
+        loop, where loading it stalls a tick), q_cmd unchanged."""
+        q = np.empty_like(self.q_cmd)
+        _limited_q(uv_from_q(self.q_cmd), self._beta_lim, q)
+        _rate_limited(self.q_cmd, self.q_cmd, 0.0, self._beta_lim, q)
+        self.theta_for(self.q_cmd)
+
     def theta_for(self, q: FloatArray) -> FloatArray:
         """The set-point θ (N, 3) of the command q (N, 2)."""
         sp = self._map
