@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 from cathsense.cli.main import main
 from cathsense.devices.master import MasterInput
 from cathsense.devices.robot import MotorState
+from cathsense.io import mcap_scan
 from cathsense.io.export import arrow_json_table, json_messages_table, json_table, write_table
 from cathsense.io.mcap_scan import OP_CHANNEL, Messages, collect, records
 from cathsense.io.mcap_schema import BLOCKS, EXTRA, RUNTIME_RATES_Hz
@@ -333,9 +334,12 @@ def test_a_cut_file_exports_what_is_readable(
     assert est.num_rows == sum(1 for _ in log.messages(["/estimate"]))
 
 
+@pytest.mark.parametrize("arena", [False, True])
 def test_a_damaged_chunk_or_a_file_that_is_not_mcap(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, arena: bool
 ) -> None:
+    if arena:  # the chunks decompressed into one buffer (else only above 1 MB)
+        monkeypatch.setattr(mcap_scan, "_ARENA_MIN", 0)
     full = tmp_path / "full.mcap"
     _record(full, 2500)
     data = bytearray(full.read_bytes())
@@ -358,7 +362,12 @@ def test_a_damaged_chunk_or_a_file_that_is_not_mcap(
     assert "junk.mcap" in err and err.count("\n") == 1
 
 
-def test_the_indexed_scan_reads_what_the_walk_reads(tmp_path: Path) -> None:
+@pytest.mark.parametrize("arena", [False, True])
+def test_the_indexed_scan_reads_what_the_walk_reads(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, arena: bool
+) -> None:
+    if arena:
+        monkeypatch.setattr(mcap_scan, "_ARENA_MIN", 0)
     full = tmp_path / "full.mcap"
     _record(full, 1500)
     data = full.read_bytes()

@@ -217,11 +217,51 @@ def _run(
     """:func:`_collect_indexed`'s jobs in order (a chunk with an index and none of the
     wanted channels is skipped); raises :class:`EOFError` at the first damaged chunk
     (what came before it is kept)."""
-    for span, index in jobs:
+    todo = [
+        (span, index)
+        for span, index in jobs
+        if index is None or not index or any(chan.get(c) is not None for c in index)
+    ]
+    arena = _Arena(mv, [span for span, index in todo if index is not None])
+    for span, index in todo:
         if index is None:
             _collect(mv, *span, out, chan, top=True)
-        elif not index or any(chan.get(c) is not None for c in index):
-            _chunk_messages(_chunk(mv, *span), index, out, chan)
+        else:
+            _chunk_messages(_chunk(mv, *span, arena), index, out, chan)
+
+
+_ARENA_MIN, _ARENA_MAX = 1 << 20, 1 << 32  # bytes (tests lower the minimum)
+
+
+class _Arena:
+    """One buffer for the zstd chunks to be decompressed (their sizes from the chunk
+    headers), each chunk decompressed into its slice: a large numpy buffer is given
+    transparent huge pages, where a bytes object per chunk faults in every fresh 4 kB
+    page (measured: ~as long as the decompression itself; the export's largest cost)."""
+
+    def __init__(self, mv: memoryview, spans: list[tuple[int, int]]) -> None:
+        sizes = {}
+        for p, q in spans:
+            head = _chunk_head(mv, p, q)
+            if head is not None and head[0] == "zstd":
+                sizes[p] = head[1]
+        total = sum(sizes.values())
+        self._at: dict[int, int] = {}
+        self._buf: memoryview | None = None
+        if not _ARENA_MIN <= total <= _ARENA_MAX:  # small: no huge pages; huge: damaged
+            return
+        self._buf = np.empty(total, dtype=np.uint8).data
+        at = 0
+        for p, size in sizes.items():
+            self._at[p] = at
+            at += size
+
+    def slice(self, p: int, size: int) -> memoryview | None:
+        """The buffer of the chunk whose content starts at ``p`` (None: not in it)."""
+        at = self._at.get(p)
+        if at is None or self._buf is None:
+            return None
+        return self._buf[at : at + size]
 
 
 _ENTRY = np.dtype([("log_time", "<u8"), ("offset", "<u8")])
@@ -309,20 +349,56 @@ def _collect(
     return False
 
 
-def _chunk(mv: memoryview, p: int, q: int) -> memoryview:
-    """A chunk record's content ``mv[p:q]`` decompressed."""
+def _chunk_head(mv: memoryview, p: int, q: int) -> tuple[str, int, int, int] | None:
+    """A chunk record's (compression, uncompressed size, records' start, their
+    length), None where the header is cut."""
+    try:
+        _t0, _t1, size, _crc = _CHUNK.unpack_from(mv, p)
+        kind, r = _string(mv, p + _CHUNK.size)
+        (nrec,) = struct.unpack_from("<Q", mv, r)
+    except (struct.error, UnicodeDecodeError):
+        return None
+    return kind, size, r + 8, nrec
+
+
+def _chunk(mv: memoryview, p: int, q: int, arena: _Arena | None = None) -> memoryview:
+    """A chunk record's content ``mv[p:q]`` decompressed (into its slice of ``arena``
+    where it has one)."""
     _t0, _t1, size, _crc = _CHUNK.unpack_from(mv, p)
     kind, r = _string(mv, p + _CHUNK.size)
     (nrec,) = struct.unpack_from("<Q", mv, r)
     r += 8
     if r + nrec > q:
         raise EOFError(f"chunk at byte {p - 9} damaged")
+    into = arena.slice(p, size) if arena is not None and kind == "zstd" else None
     try:
+        if into is not None:
+            got = _zstd_into(mv[r : r + nrec], into)
+            if got is not None:
+                return got
         return memoryview(_decompress(kind, mv[r : r + nrec], size))
     except ScanError:
         raise
     except Exception as exc:  # zstd/lz4 errors on a damaged chunk
         raise EOFError(f"chunk at byte {p - 9} damaged ({exc})") from None
+
+
+def _zstd_into(data: memoryview, into: memoryview) -> memoryview | None:
+    """``data`` (one zstd frame) decompressed into ``into``: the part written, or None
+    where the frame holds more than ``into`` (then decompressed as before: a chunk's
+    header that understates its size)."""
+    import zstandard
+
+    with zstandard.ZstdDecompressor().stream_reader(data) as reader:
+        n = 0
+        while n < len(into):
+            k = reader.readinto(into[n:])
+            if not k:
+                return into[:n]
+            n += k
+        if reader.read(1):
+            return None
+    return into
 
 
 __all__ = [
