@@ -260,9 +260,19 @@ def write_table(
     if fmt == "parquet":
         import pyarrow.parquet as pq
 
-        # a small dictionary page: columns of many values (most floats) give up on the
-        # dictionary early (faster; the files are no larger than with Arrow's 1 MB)
-        pq.write_table(t, path, compression=compression, dictionary_pagesize_limit=1 << 13)
+        # a dictionary for text columns only: hashing every number (floats, counters)
+        # was ~30 % of the writer's time; the codec then does most of what the
+        # dictionary did for held or quantised values (snappy files ~1.4x larger, zstd
+        # as small). Without a codec it is the only compression: kept for every column
+        # (a small dictionary page: columns of many values give up on it early)
+        if compression == "none":
+            coded: bool | list[str] = True
+        else:
+            coded = [c.name for c in t.schema if pa.types.is_string(c.type)]
+        pq.write_table(
+            t, path, compression=compression, use_dictionary=coded,
+            dictionary_pagesize_limit=1 << 13,
+        )  # fmt: skip
         return
     import pyarrow.csv as pc
 
@@ -284,7 +294,8 @@ def _arrow_column(v: Any, fmt: str) -> Any:
     if isinstance(v, np.ndarray):
         if v.dtype == bool and fmt == "csv":
             v = v.astype(np.int8)
-        nan = v.dtype.kind == "f" and bool(np.isnan(v).any())
+        # (min is NaN iff a value is: one pass, no mask array)
+        nan = v.dtype.kind == "f" and len(v) > 0 and bool(np.isnan(v.min()))
         return pa.array(v, from_pandas=nan)  # NaN → null (without a NaN: no copy)
     if v.count(None) == len(v):
         return pa.nulls(len(v))
