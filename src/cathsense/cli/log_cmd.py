@@ -190,8 +190,9 @@ def export(
     others = [tp for tp in blocks if tp != "/robot/motor_state"] if not no_channels else []
     path = out / f"estimator_input.{fmt}"
     # The block channels are decoded here, one after the other (Python work: in threads
-    # they would contend for the GIL), and each is written in the writer's threads while
-    # the next one is decoded; the JSON channels are parsed in those threads (Arrow's
+    # they would contend for the GIL), all before the first is written (decoding while
+    # the writers ran took ~3x as long: their Python parts and this thread took turns
+    # at the GIL); the JSON channels are parsed in those threads (Arrow's
     # reader releases the GIL), the largest first, from the start where no error can
     # follow (else after the checks of the estimator input).
     by_size = sorted(json_topics, key=lambda tp: -sum(len(d) for _, d in msgs[tp]))
@@ -202,13 +203,13 @@ def export(
             writer.submit(make, _table_path(out, tp, fmt))
         ms = reader.columns("/robot/motor_state", msgs["/robot/motor_state"])
         cols, data = _estimator_input(log_path, reader, msgs, ms, robot, use_tensions)
-        writer.submit(partial(_built, dict(zip(cols, data, strict=True))), path)
+        tables = [(dict(zip(cols, data, strict=True)), path)]
         if not no_channels:
-            table = block_table(ms)
-            writer.submit(partial(_built, table), _table_path(out, "/robot/motor_state", fmt))
+            tables.append((block_table(ms), _table_path(out, "/robot/motor_state", fmt)))
         for tp in sorted(others, key=lambda tp: -sum(len(d) for _, d in msgs[tp])):
-            table = block_table(reader.columns(tp, msgs[tp]))
-            writer.submit(partial(_built, table), _table_path(out, tp, fmt))
+            tables.append((block_table(reader.columns(tp, msgs[tp])), _table_path(out, tp, fmt)))
+        for table, where in tables:
+            writer.submit(partial(_built, table), where)
         for tp in by_size if not early else []:
             make = partial(json_messages_table, [d for _, d in msgs[tp]])
             writer.submit(make, _table_path(out, tp, fmt))
