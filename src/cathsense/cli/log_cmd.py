@@ -21,8 +21,8 @@ channels (``/tf``, ``/scene``, ``/plot/…``) are derived and left out. The 1 kH
 channels are read as arrays (no per-sample Python work); with pyarrow installed the
 tables are written by Arrow's CSV and Parquet writers, several at once in threads.
 Parquet is snappy-compressed by default (quick to write and read; pandas, polars,
-duckdb and MATLAB open it); ``--compression zstd`` writes files ~1.5× smaller, ~10 %
-slower (``lz4``, ``none`` also). A log cut short by a crash is
+duckdb and MATLAB open it); ``--compression zstd`` writes files ~2.4× smaller for
+~10–30 % more CPU (``lz4``, ``none`` also). A log cut short by a crash is
 exported up to its last complete chunk, with a warning.
 """
 
@@ -121,7 +121,7 @@ def _latest_at(t_src: np.ndarray, t_rows: np.ndarray) -> np.ndarray:
     type=click.Choice(PARQUET_CODECS),
     default=PARQUET_COMPRESSION,
     show_default=True,
-    help="Parquet codec: snappy is the quickest to write and read; zstd files are ~1.5× "
+    help="Parquet codec: snappy is the quickest to write and read; zstd files are ~2.4× "
     "smaller. Every reader of Parquet (pandas, polars, duckdb) opens either.",
 )
 @click.option(
