@@ -190,53 +190,59 @@ def main() -> None:
                     timing[m][where + "-cpu"].append(float(c))
                     if bg is not None and e.contact_unit:
                         deferred_bg.append(float(bg[k]))
-        # accuracy: the live (tracked) estimate against full convergence, same samples
-        live_est = _estimator(robot, seq)
-        live, _, _ = _run_timed(live_est, seq)
-        assert live_est._rod is not None
-        rescues = live_est._rod.stats["rescues"]
-        refreshes = live_est._rod.stats["refreshes"]
+        # accuracy: the live (tracked) estimate against full convergence, same samples;
+        # the Jacobian builds' slices and S's refinement in update, and deferred to
+        # background() after it (the real-time loop's setting)
         conv, _, _ = _run_timed(_estimator(robot, seq, converge=True), seq)
-        first = next(k for k, e in enumerate(live) if e.contact_unit == 3)
-        worst, worst_k = 0.0, -1
-        worst_ref = 0.0
-        fallbacks = sum(e.model_status == "rod-fallback-linear" for e in live)
-        onsets = sum(e.model_status == "rod-onset-linear" for e in live)
-        n_checked = n_point = 0
-        for k in range(first + 20, len(live)):
-            a, b = live[k], conv[k]
-            if a.contact_unit != 3 or b.contact_unit != 3:
-                continue
-            pairs = [(a.torque_base, b.torque_base)]
-            if seq["kind"] == "point" and a.observable and b.observable:
-                assert a.torque_origin_base is not None and b.torque_origin_base is not None
-                pairs.append((a.torque_origin_base, b.torque_origin_base))
-                n_point += 1
-            for x, y in pairs:
-                allowed = max(0.01 * float(np.linalg.norm(y)), 0.3 * NMM)
-                ratio = float(np.linalg.norm(x - y)) / allowed
-                if ratio > worst:
-                    worst, worst_k = ratio, k
-            n_checked += 1
-            # the converged estimate against the applied load (the model vs the reference,
-            # on samples interpolated between reference solves)
-            if float(seq["f"][k]) > 0.25:
-                got = b.torque_base if seq["kind"] == "moment" else b.torque_origin_base
-                assert got is not None
-                truth = seq["truth"][k]
-                worst_ref = max(
-                    worst_ref, 100 * float(np.linalg.norm(got - truth) / np.linalg.norm(truth))
-                )
-        last = max(k for k, e in enumerate(live) if e.contact_unit == 3)
-        print(
-            f"  {seq['kind']}-like: contact ticks {first}–{last} ({n_checked} checked from "
-            f"+20 ms; the point observable in both on {n_point}), worst |live − converged| "
-            f"/ max(1 % |τ|, 0.3 N·mm) = {worst:.3f} "
-            f"at tick {worst_k} (≤ 1 passes); fallbacks {fallbacks}; onset ticks (linear "
-            f"values while the first Jacobian is built) {onsets}; Jacobians built "
-            f"{refreshes} ({rescues} in a tick besides the onset); converged vs the "
-            f"reference (load > 25 %): max {worst_ref:.2f} %"
-        )
+        for deferred in (False, True):
+            live_est = _estimator(robot, seq)
+            live_est.defer_background = deferred
+            bg = np.zeros(len(seq["f"])) if deferred else None
+            live, _, _ = _run_timed(live_est, seq, bg)
+            assert live_est._rod is not None
+            rescues = live_est._rod.stats["rescues"]
+            refreshes = live_est._rod.stats["refreshes"]
+            first = next(k for k, e in enumerate(live) if e.contact_unit == 3)
+            worst, worst_k = 0.0, -1
+            worst_ref = 0.0
+            fallbacks = sum(e.model_status == "rod-fallback-linear" for e in live)
+            onsets = sum(e.model_status == "rod-onset-linear" for e in live)
+            n_checked = n_point = 0
+            for k in range(first + 20, len(live)):
+                a, b = live[k], conv[k]
+                if a.contact_unit != 3 or b.contact_unit != 3:
+                    continue
+                pairs = [(a.torque_base, b.torque_base)]
+                if seq["kind"] == "point" and a.observable and b.observable:
+                    assert a.torque_origin_base is not None and b.torque_origin_base is not None
+                    pairs.append((a.torque_origin_base, b.torque_origin_base))
+                    n_point += 1
+                for x, y in pairs:
+                    allowed = max(0.01 * float(np.linalg.norm(y)), 0.3 * NMM)
+                    ratio = float(np.linalg.norm(x - y)) / allowed
+                    if ratio > worst:
+                        worst, worst_k = ratio, k
+                n_checked += 1
+                # the converged estimate against the applied load (the model vs the
+                # reference, on samples interpolated between reference solves)
+                if float(seq["f"][k]) > 0.25:
+                    got = b.torque_base if seq["kind"] == "moment" else b.torque_origin_base
+                    assert got is not None
+                    truth = seq["truth"][k]
+                    worst_ref = max(
+                        worst_ref, 100 * float(np.linalg.norm(got - truth) / np.linalg.norm(truth))
+                    )
+            last = max(k for k, e in enumerate(live) if e.contact_unit == 3)
+            print(
+                f"  {seq['kind']}-like{' (deferred)' if deferred else ''}: contact ticks "
+                f"{first}–{last} ({n_checked} checked from "
+                f"+20 ms; the point observable in both on {n_point}), worst |live − converged| "
+                f"/ max(1 % |τ|, 0.3 N·mm) = {worst:.3f} "
+                f"at tick {worst_k} (≤ 1 passes); fallbacks {fallbacks}; onset ticks (linear "
+                f"values while the first Jacobian is built) {onsets}; Jacobians built "
+                f"{refreshes} ({rescues} in a tick besides the onset); converged vs the "
+                f"reference (load > 25 %): max {worst_ref:.2f} %"
+            )
     for m in ("rod", "rod deferred"):
         for where in kinds:
             rod = np.array(timing[m][where]) * 1e6

@@ -121,6 +121,7 @@ class TrackedHypothesis:
         self._age = 0
         self._last_fit: RodFit | None = None
         self._installed = False  # advance_deferred() installed a Jacobian since the last tick
+        self._refine_due = False  # advance_deferred() is to bring S to the state
         # the Jacobian being built over ticks: its base point and buffers (_track_build)
         self._b = _BuildBuffers(n, p, ne, N)
         self._xs = np.ones(p)
@@ -230,10 +231,23 @@ class TrackedHypothesis:
             self.stale = True
         return False
 
-    def advance_deferred(self) -> None:
-        """With ``defer``: a tick's slice of the Jacobian being built (``BUILD_BUDGET``
-        residuals), off the tick's path; the next :meth:`track` steps on it once it is
-        installed. Raises RodHypothesisError as :meth:`advance_build`."""
+    def advance_deferred(self, s: RodSample) -> None:
+        """With ``defer``, after the tick's outputs, on its sample s: S brought to the
+        state where :meth:`track` left it due, and a slice of the Jacobian being built
+        (``BUILD_BUDGET`` residuals); the next :meth:`track` steps on it once it is
+        installed. Raises RodHypothesisError as :meth:`advance_build` (or where S is not
+        finite)."""
+        if self._refine_due:
+            self._refine_due = False
+            if self.started and self.have_J:
+                change = tk.refine_sensitivity(
+                    self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L,
+                    self.el_unit, self.el_h, self.unit_first, self.K, s.tau, s.b,
+                    self.ld_node, self.hold, self.LU, self.piv, self.S, self._xscale(), 1, 0.0,
+                )  # fmt: skip
+                if not math.isfinite(change):
+                    self.started = self.have_J = False
+                    raise RodHypothesisError("rod hypothesis: S not finite")
         if self.building:
             self._installed |= self.advance_build(BUILD_BUDGET)
 
@@ -334,8 +348,11 @@ class TrackedHypothesis:
             raise RodHypothesisError("rod hypothesis: no Jacobian yet")
         self._age += 1
         # S drifts slowly: every REFINE_EVERY ticks keeps it current (every tick on the
-        # onset's Jacobian)
-        refine = self._age % REFINE_EVERY == 0 or self.approx or installed
+        # onset's Jacobian); with ``defer`` after the tick's outputs, in advance_deferred
+        # (on this sample, at the state after the step: 25–60 µs off the tick's path)
+        due = self._age % REFINE_EVERY == 0
+        refine = self.approx or installed or (due and not self.defer)
+        self._refine_due = self.defer and due and not refine
         status = tb.tick(
             self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L, self.el_unit,
             self.el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node, self.hold, self.LU,
@@ -356,6 +373,7 @@ class TrackedHypothesis:
             self.refresh(s)
             self.stats["rescues"] += 1
             refreshed = True
+            self._refine_due = False  # S exact on the new Jacobian
             self.steps(s, dM, w, 2, 1e-9)
         else:
             self.stale = status == tk.ST_STALE

@@ -113,7 +113,7 @@ class RodTracker:
         retried from the linear estimate as in :meth:`estimate`."""
         for k, h in enumerate(self._hyps):
             try:
-                h.advance_deferred()
+                h.advance_deferred(self._sample)
             except RodHypothesisError:
                 h.started = False
                 self._retry_at[k] = self._tick + self.retry_after
