@@ -25,10 +25,13 @@ Reported, in one run:
   0.3 N·mm, whichever is larger. The converged solve against the applied load is shown
   beside it (the model's own error against the reference).
 
-Run: ``PYTHONPATH=src python benchmarks/bench_rod_track.py [--spin]`` (≈1–2 min; the
-reference solves dominate). ``--spin`` paces the ticks by busy-waiting, as the loop does
-with ``LoopConfig.spin_s`` set to the period on a dedicated core: a thread that sleeps
-between ticks comes back to cold caches on this machine.
+Run: ``PYTHONPATH=src python benchmarks/bench_rod_track.py [--sleep | --spin]`` (≈2–3
+min). The ticks are paced as the real-time loop paces them (``runtime.timing.wait_until``
+with ``LoopConfig.spin_s``: sleep, then yield the last 150 µs before each slot, in
+``realtime_thread``). ``--sleep`` sleeps to each slot instead (the pacing of this
+benchmark before: a thread that wakes at the slot comes back to cold caches on this
+machine, ~30 µs on every tick), ``--spin`` busy-waits the whole period, as the loop does
+with ``LoopConfig.spin_s`` set to the period on a dedicated core.
 """
 
 from __future__ import annotations
@@ -46,6 +49,8 @@ from cathsense.estimation import ContactEstimate, ContactEstimator, EstimatorCon
 from cathsense.kinematics import arc_points, forward
 from cathsense.reproduce.holds import solve_cables_held
 from cathsense.robot import Robot, load_robot
+from cathsense.runtime.config import LoopConfig
+from cathsense.runtime.timing import realtime_thread, wait_until
 from cathsense.sim import PointLoad, SimOptions, Simulator
 from cathsense.statics import driving_moments
 
@@ -134,7 +139,7 @@ def _run_timed(
     ``defer_background`` (the real-time loop's), its ``background()`` runs after each
     update, as the loop's last stage, its wall time into ``bg``."""
     out, ts, cs = [], np.empty(len(seq["f"])), np.empty(len(seq["f"]))
-    start = time.perf_counter()
+    start = time.monotonic()
     for k in range(ts.size):
         c0 = time.thread_time_ns()
         t0 = time.perf_counter()
@@ -149,16 +154,20 @@ def _run_timed(
             # negative: no build was in progress (the call's own cost)
             bg[k] = (time.perf_counter() - t0) * (1.0 if slice_ else -1.0)
         slot = start + (k + 1) * 1e-3
-        if SPIN:  # busy-wait the whole period (LoopConfig.spin_s = period)
-            while time.perf_counter() < slot:
+        if PACING == "spin":  # busy-wait the whole period (LoopConfig.spin_s = period)
+            while time.monotonic() < slot:
                 pass
-        elif (rest := slot - time.perf_counter()) > 0:
+        elif PACING == "loop":  # as the loop waits: sleep, then yield the last spin_s
+            wait_until(slot, LoopConfig().spin_s)
+        elif (rest := slot - time.monotonic()) > 0:
             time.sleep(rest)
     return out, ts, cs
 
 
-# --spin: pace by busy-waiting (a dedicated core) instead of sleeping between ticks
-SPIN = False
+# "loop" (default): the ticks paced as the real-time loop paces them (runtime.timing's
+# wait_until, LoopConfig.spin_s, in realtime_thread); --sleep: a plain sleep to each slot;
+# --spin: busy-waiting the whole period (a dedicated core)
+PACING = "loop"
 
 
 def main() -> None:
@@ -288,6 +297,8 @@ def main() -> None:
 if __name__ == "__main__":
     import sys
 
-    SPIN = "--spin" in sys.argv[1:]
-    with threadpool_limits(limits=1):  # one core, as the loop runs
+    args = sys.argv[1:]
+    PACING = "spin" if "--spin" in args else "sleep" if "--sleep" in args else "loop"
+    # one core, and the loop thread's timer slack and switch interval
+    with threadpool_limits(limits=1), realtime_thread(pin_cpu0=False):
         main()
