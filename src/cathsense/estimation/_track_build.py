@@ -328,6 +328,27 @@ R_FLOOR_NM = 1e-6
 
 
 @njit(cache=True, nogil=True)
+def _refine_then_steps(  # type: ignore[no-untyped-def]
+    z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold,
+    LU, piv, S, dM, w, free, zscale, xs, refine, n_steps, torque, force, info,
+):  # fmt: skip
+    """With ``refine`` one pass of :func:`._track_kernels.refine_sensitivity` (S brought to
+    the state), then ``n_steps`` steps of :func:`._track_kernels.track` (writes torque,
+    force, info); its status, ST_FAIL also where S is not finite."""
+    if refine:
+        change = tk.refine_sensitivity(
+            z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b,
+            ld_node, hold, LU, piv, S, xs, 1, 0.0,
+        )  # fmt: skip
+        if not math.isfinite(change):
+            return tk.ST_FAIL
+    return tk.track(
+        z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node,
+        hold, LU, piv, S, dM, w, free, zscale, xs, n_steps, 1e-9, torque, force, info,
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
 def tick(  # type: ignore[no-untyped-def]
     z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold,
     LU, piv, S, dM, w, free, zscale, refine, follow_jump, torque, force, info,
@@ -348,16 +369,9 @@ def tick(  # type: ignore[no-untyped-def]
     z0 = z.copy()
     x0 = x.copy()
     S0 = S.copy()
-    if refine:
-        change = tk.refine_sensitivity(
-            z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b,
-            ld_node, hold, LU, piv, S, xs, 1, 0.0,
-        )  # fmt: skip
-        if not math.isfinite(change):
-            return tk.ST_FAIL
-    status = tk.track(
+    status = _refine_then_steps(
         z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node,
-        hold, LU, piv, S, dM, w, free, zscale, xs, 1, 1e-9, torque, force, info,
+        hold, LU, piv, S, dM, w, free, zscale, xs, refine, 1, torque, force, info,
     )  # fmt: skip
     if status == tk.ST_FAIL:
         return status
@@ -372,15 +386,9 @@ def tick(  # type: ignore[no-untyped-def]
         # state and two more steps on the same LU, ~0.1 ms, rather than a Jacobian built
         # in the tick (~1 ms; on the loop's Cosserat plant that was 1 tick in 5)
         xscale_of(kind, x, xs)
-        change = tk.refine_sensitivity(
+        status = _refine_then_steps(
             z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b,
-            ld_node, hold, LU, piv, S, xs, 1, 0.0,
-        )  # fmt: skip
-        if not math.isfinite(change):
-            return tk.ST_FAIL
-        status = tk.track(
-            z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node,
-            hold, LU, piv, S, dM, w, free, zscale, xs, 2, 1e-9, torque, force, info,
+            ld_node, hold, LU, piv, S, dM, w, free, zscale, xs, True, 2, torque, force, info,
         )  # fmt: skip
         if status == tk.ST_FAIL:
             return status
