@@ -151,6 +151,51 @@ def test_a_step_in_the_data_is_followed_without_a_jacobian_built_in_the_tick(
     assert live._rod.stats["rescues"] == 0 and live._rod.failures == 0
 
 
+def _misfit(T: Vec) -> Vec:
+    """Tensions no load of the hypothesis fits exactly (a misfit χ² of tens, as a moving
+    robot's drive observer gives): where σ is weakly determined, a chord step's fixed point
+    then depends on S being current at it."""
+    out = T.copy()
+    out[0, 0] += 0.25
+    out[1, 1] -= 0.25
+    return out
+
+
+def test_converged_and_tracked_follow_sigma_jumping_between_samples(press: Levels) -> None:
+    """A held contact, then the point jumping between σ = 0.6 and 0.9 from one sample to
+    the next, on samples that no load fits exactly. The converged solve from the last
+    sample's solution is the one from the linear start, and converging again moves
+    nothing (it stopped up to 0.08 short in σ where a round's steps had left the point at
+    which S was refined; and the pure-moment hypothesis, far from such data, oscillated
+    for 60 rounds and fell back). The loop's tracker is within issue 15's bound of it on
+    every jump."""
+    far = Levels(R3, 0.9, 1.2, np.array([0.0, 1.0]))
+    samples = [_misfit(press.tensions(1.0)), _misfit(far.tensions(1.0))]
+    live, conv = press.estimator(), press.estimator(converge=True)
+    live.defer_background = True
+    for k in range(50):
+        T = samples[0] if k < 30 else samples[k % 2]
+        a, b = live.update(Q, T, k * 1e-3), conv.update(Q, T, k * 1e-3)
+        live.background()
+        if k < 20:
+            continue
+        assert b.contact_unit == 3 and b.model_status == "rod" and b.contact_s is not None
+        assert a.model_status == "rod"
+        assert a.torque_origin_base is not None and b.torque_origin_base is not None
+        assert _within(a.torque_base, b.torque_base), k
+        assert _within(a.torque_origin_base, b.torque_origin_base), k
+        if k in (30, 31, 45):
+            cold = press.estimator(converge=True)
+            for _ in range(2):  # reported on the second sample: from the linear start
+                c = cold.update(Q, T)
+            again = conv.update(Q, T, k * 1e-3)
+            assert c.contact_s is not None and again.contact_s is not None
+            assert abs(b.contact_s - c.contact_s) < 1e-6, k
+            assert abs(b.contact_s - again.contact_s) < 1e-6, k
+            dt = float(np.linalg.norm(b.torque_base - again.torque_base))
+            assert dt < 1e-6 * float(np.linalg.norm(b.torque_base)), k
+
+
 def test_converged_estimate_matches_the_reference(press: Levels) -> None:
     """At a reference level itself: torque about o_2 within 1 % of the reference's, and
     the point within 0.01 of the unit; the linear estimate is far off (torsion)."""

@@ -40,6 +40,10 @@ CV_OK = 0
 CV_FAIL = 1
 CV_SLOW = 2
 
+# converge's end: the last round's refinement of S, and its steps, moved the load by less
+# than this fraction of its scale
+CV_MOVED = 1e-6
+
 # converge's state, st: [have_J, stale, age, Jacobians built]
 ST_HAVE, ST_STALE, ST_AGE, ST_BUILT = 0, 1, 2, 3
 
@@ -271,9 +275,17 @@ def converge(  # type: ignore[no-untyped-def]
     """
     p = x.size
     xs = np.empty(p)
+    x_round = np.empty(p)
+    z_round = np.empty(z.size)
+    x_last = np.empty(p)  # the last round's start and its move (scaled): the secant
+    d_last = np.empty(p)
+    d = np.empty(p)
+    have_last = False
     big = 0.0 if warm else math.inf
     for _ in range(60):
         xscale_of(kind, x, xs)
+        x_round[:] = x
+        z_round[:] = z
         rebuild = st[ST_HAVE] == 0 or st[ST_STALE] != 0 or st[ST_AGE] >= max_age
         if not rebuild:
             for i in range(q.shape[0]):
@@ -311,11 +323,48 @@ def converge(  # type: ignore[no-untyped-def]
             return CV_FAIL
         st[ST_STALE] = 1 if status == tk.ST_STALE else 0
         big = info[3]
-        if big < 1e-10 and change < 1e-5:
+        # S was refined where this round began: the solution only where the round's steps
+        # left x there (a chord step's fixed point is exact only on an S current at it)
+        moved = 0.0
+        for j in range(p):
+            moved = max(moved, abs(x[j] - x_round[j]) / xs[j])
+        if big < 1e-10 and change < 1e-5 and moved < CV_MOVED:
             return CV_OK
         if near and change > 1e-2:
             st[ST_STALE] = 1  # the sensitivity converges slowly on this LU: a new one
+        _damp(z, x, z_round, x_round, x_last, d_last, d, xs, have_last, kind, c, n_el, L, el_h)
+        have_last = True
     return CV_SLOW
+
+
+@njit(cache=True, nogil=True)
+def _damp(z, x, z_round, x_round, x_last, d_last, d, xs, have_last, kind, c, n_el, L, el_h):  # type: ignore[no-untyped-def]
+    """A round of steps maps its start (z_round, x_round) to its end Φ: where the misfit
+    is large (a hypothesis far from the data) Φ' ≈ −0.8, and the rounds oscillate and
+    converge slowly. The move is damped to ω = 1/(1 − Φ') (damping only: ω ≤ 1), Φ' − 1
+    from the secant of this round's and the last one's moves (x_last, d_last (p,), scaled
+    by xs, kept for the next round)."""
+    p = x.size
+    for j in range(p):
+        d[j] = (x[j] - x_round[j]) / xs[j]
+    om = 1.0
+    if have_last:
+        num = den = 0.0
+        for j in range(p):
+            dx = (x_round[j] - x_last[j]) / xs[j]
+            num += (d[j] - d_last[j]) * dx
+            den += dx * dx
+        if den > 0.0 and num < -den:
+            om = max(-den / num, 0.1)
+    x_last[:] = x_round
+    d_last[:] = d
+    if om < 1.0:
+        for j in range(p):
+            x[j] = x_round[j] + om * (x[j] - x_round[j])
+        for a in range(z.size):
+            z[a] = z_round[a] + om * (z[a] - z_round[a])
+        if kind == tk.KIND_FORCE:
+            tk._set_h(kind, c, n_el, L, x[2], el_h)
 
 
 # tick's result beside _track_kernels' ST_OK, ST_STALE, ST_FAIL: the step was undone
@@ -325,6 +374,12 @@ TK_UNDONE = 3
 # 0.3 N·mm of issue 15's bound), and at 1e-9 that undid it and built a Jacobian in the
 # tick every REFINE_EVERY ticks of a steady hold
 R_FLOOR_NM = 1e-6
+# a step that moves the load by this fraction of its scale follows a jump in the data
+# (at 0.2, σ's 0.14 jumps on the Cosserat plant's press went unfollowed); up to
+# JUMP_ROUNDS rounds while a round moves it by JUMP_AGAIN
+JUMP_FRACTION = 0.1
+JUMP_ROUNDS = 3
+JUMP_AGAIN = 0.02
 
 
 @njit(cache=True, nogil=True)
@@ -351,14 +406,16 @@ def _refine_then_steps(  # type: ignore[no-untyped-def]
 @njit(cache=True, nogil=True)
 def tick(  # type: ignore[no-untyped-def]
     z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node, hold,
-    LU, piv, S, dM, w, free, zscale, refine, follow_jump, torque, force, info,
+    LU, piv, S, dM, w, free, zscale, refine, follow_jump, undo, torque, force, info,
 ):  # fmt: skip
     """The loop's step of one hypothesis, in place: S brought to the state (one pass of
     :func:`._track_kernels.refine_sensitivity`) if ``refine``, then one step
-    (:func:`._track_kernels.track`, which writes torque, force, info). The state and S
-    are restored where the step more than doubled |R|. Where (with ``follow_jump``) the
-    step moved the load by a fifth of its scale, S is brought to the new state and two
-    more steps follow, restored as well if |R| then ends above twice its start.
+    (:func:`._track_kernels.track`, which writes torque, force, info). With ``undo``
+    the state and S are restored where the step more than doubled |R|. Where (with
+    ``follow_jump``) the step moved the load by JUMP_FRACTION of its scale, S is brought
+    to the new state and two more steps follow (up to JUMP_ROUNDS rounds), restored as
+    well (with ``undo``) if |R| then ends above twice its start. Without ``undo``: on a
+    Jacobian just built at the state, where a large load step may raise |R| first.
 
     Returns ST_OK, ST_STALE (the step contracted |R| by less than 4×), ST_FAIL (not
     finite, or outside the model's range) or TK_UNDONE.
@@ -377,15 +434,25 @@ def tick(  # type: ignore[no-untyped-def]
         return status
     r_first = info[7]
     jumped = False
-    if follow_jump and not info[2] > 2.0 * r_first + R_FLOOR_NM:
+    if follow_jump and not (undo and info[2] > 2.0 * r_first + R_FLOOR_NM):
         for j in range(p):
-            jumped |= abs(x[j] - x0[j]) / xs[j] > 0.2
+            jumped |= abs(x[j] - x0[j]) / xs[j] > JUMP_FRACTION
+    rounds = 0
+    z_round, x_round = z0.copy(), x0.copy()  # the secant damping's rounds (_damp)
+    x_last, d_last, d = np.empty(p), np.empty(p), np.empty(p)
     if jumped:
-        # the data jumped (the load moved by a fifth of its scale in one sample, as when
+        _damp(z, x, z_round, x_round, x_last, d_last, d, xs, False, kind, c, n_el, L, el_h)
+    while jumped:
+        # the data jumped (the load moved by a tenth of its scale in one sample, as when
         # a plant's answer or a drive observer's estimate steps): S brought to the new
         # state and two more steps on the same LU, ~0.1 ms, rather than a Jacobian built
-        # in the tick (~1 ms; on the loop's Cosserat plant that was 1 tick in 5)
+        # in the tick (~1 ms; on the loop's Cosserat plant that was 1 tick in 5); again
+        # while a round still moves the load by JUMP_AGAIN (a chord step's fixed point is
+        # the solution only on an S current at it: σ of a point force, weakly determined,
+        # stopped up to 0.06 short after one round)
         xscale_of(kind, x, xs)
+        x_round[:] = x
+        z_round[:] = z
         status = _refine_then_steps(
             z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b,
             ld_node, hold, LU, piv, S, dM, w, free, zscale, xs, True, 2, torque, force, info,
@@ -393,7 +460,14 @@ def tick(  # type: ignore[no-untyped-def]
         if status == tk.ST_FAIL:
             return status
         info[7] = r_first
-    if info[2] > 2.0 * r_first + R_FLOOR_NM:
+        rounds += 1
+        jumped = False
+        if rounds < JUMP_ROUNDS:
+            for j in range(p):
+                jumped |= abs(x[j] - x_round[j]) / xs[j] > JUMP_AGAIN
+        if jumped:
+            _damp(z, x, z_round, x_round, x_last, d_last, d, xs, True, kind, c, n_el, L, el_h)
+    if undo and info[2] > 2.0 * r_first + R_FLOOR_NM:
         z[:] = z0
         x[:] = x0
         S[:] = S0

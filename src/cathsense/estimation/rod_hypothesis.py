@@ -353,12 +353,7 @@ class TrackedHypothesis:
         due = self._age % REFINE_EVERY == 0
         refine = self.approx or installed or (due and not self.defer)
         self._refine_due = self.defer and due and not refine
-        status = tb.tick(
-            self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L, self.el_unit,
-            self.el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node, self.hold, self.LU,
-            self.piv, self.S, dM, w, s.free, self.zscale, refine, not self.approx,
-            self._torque, self._force, self._info,
-        )  # fmt: skip
+        status = self._tick(s, dM, w, refine, not self.approx, True)
         if status == tk.ST_FAIL:
             self.started = self.have_J = False
             raise RodHypothesisError("rod hypothesis: no solution in the model's range")
@@ -374,13 +369,29 @@ class TrackedHypothesis:
             self.stats["rescues"] += 1
             refreshed = True
             self._refine_due = False  # S exact on the new Jacobian
-            self.steps(s, dM, w, 2, 1e-9)
-        else:
-            self.stale = status == tk.ST_STALE
-            r_before, r_after = self._info[1:3].tolist()  # Python floats: no numpy scalars
-            self.slow = r_after > SLOW_CONTRACTION * r_before and r_after > 1e-12
+            # the steps on it, following the jump as tb.tick does (S brought to where they
+            # go: two plain steps left σ of a point force up to 0.06 short)
+            status = self._tick(s, dM, w, False, True, False)
+            if status == tk.ST_FAIL:
+                self.started = self.have_J = False
+                raise RodHypothesisError("rod hypothesis: no solution in the model's range")
+        self.stale = status == tk.ST_STALE
+        r_before, r_after = self._info[1:3].tolist()  # Python floats: no numpy scalars
+        self.slow = r_after > SLOW_CONTRACTION * r_before and r_after > 1e-12
         self._last_fit = self.fit(refreshed or installed)
         return self._last_fit
+
+    def _tick(
+        self, s: RodSample, dM: FloatArray, w: FloatArray, refine: bool, follow: bool, undo: bool
+    ) -> int:
+        """:func:`._track_build.tick` on this hypothesis: its status."""
+        status = tb.tick(
+            self.z, self.x, self.kind, self.c, self.n_el, s.frames, s.uv, self.L, self.el_unit,
+            self.el_h, self.unit_first, self.K, s.tau, s.b, self.ld_node, self.hold, self.LU,
+            self.piv, self.S, dM, w, s.free, self.zscale, refine, follow, undo, self._torque,
+            self._force, self._info,
+        )  # fmt: skip
+        return int(status)
 
     def converge(self, s: RodSample, dM: FloatArray, w: FloatArray) -> RodFit:
         """Steps until the step is below 1e-10 of the unknowns' scale with S current at the
