@@ -40,9 +40,11 @@ CV_OK = 0
 CV_FAIL = 1
 CV_SLOW = 2
 
-# converge's end: the last round's refinement of S, and its steps, moved the load by less
-# than this fraction of its scale
-CV_MOVED = 1e-6
+# converge's end: the last round's steps moved the load by less than this fraction of
+# its scale from where S was refined (the solution then within ~1e-4 of it: at 1e-6 as
+# close as a cold start's, at 1.6–2× the cost per sample; without this test, on the
+# Cosserat press, σ of a point force stopped up to 0.3 short on 44 % of samples)
+CV_MOVED = 1e-3
 
 # converge's state, st: [have_J, stale, age, Jacobians built]
 ST_HAVE, ST_STALE, ST_AGE, ST_BUILT = 0, 1, 2, 3
