@@ -283,6 +283,7 @@ def converge(  # type: ignore[no-untyped-def]
     d_last = np.empty(p)
     d = np.empty(p)
     have_last = False
+    moved_last = math.inf
     big = 0.0 if warm else math.inf
     for _ in range(60):
         xscale_of(kind, x, xs)
@@ -309,6 +310,9 @@ def converge(  # type: ignore[no-untyped-def]
             x_J[:] = x
         st[ST_AGE] += 1
         near = big < 1e-3
+        # a round on a fresh sample moves x, so another follows on S refined there: its
+        # steps stop at 1e-7 (the last round's at 1e-10)
+        tol = 1e-10 if moved_last < 10.0 * CV_MOVED else 1e-7
         change = tk.refine_sensitivity(
             z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node,
             hold, LU, piv, S, xs, 3 if near else 1, 1e-5,
@@ -317,7 +321,7 @@ def converge(  # type: ignore[no-untyped-def]
             return CV_FAIL
         status = tk.track(
             z, x, kind, c, n_el, frames, uv, L, el_unit, el_h, unit_first, K, tau, b, ld_node,
-            hold, LU, piv, S, dM, w, free, zscale, xs, 40 if near else 1, 1e-10, torque,
+            hold, LU, piv, S, dM, w, free, zscale, xs, 40 if near else 1, tol, torque,
             force, info,
         )  # fmt: skip
         if status == tk.ST_FAIL:
@@ -332,6 +336,7 @@ def converge(  # type: ignore[no-untyped-def]
             moved = max(moved, abs(x[j] - x_round[j]) / xs[j])
         if big < 1e-10 and change < 1e-5 and moved < CV_MOVED:
             return CV_OK
+        moved_last = moved
         if near and change > 1e-2:
             st[ST_STALE] = 1  # the sensitivity converges slowly on this LU: a new one
         _damp(z, x, z_round, x_round, x_last, d_last, d, xs, have_last, kind, c, n_el, L, el_h)
