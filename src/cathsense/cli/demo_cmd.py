@@ -113,6 +113,15 @@ def default_log_path(folder: str | Path = "recordings") -> str:
     help="Stall before glove off and robot hold (at 5 mm/s a catheter moves 0.75 mm in 150 ms).",
 )
 @click.option(
+    "--rt-priority",
+    type=click.IntRange(0, 99),
+    default=10,
+    show_default=True,
+    help="The loop thread's SCHED_FIFO priority where the system permits it (root, "
+    "CAP_SYS_NICE or an rtprio limit); 0: the normal scheduler. The summary's "
+    "loop.rt_priority says what was in effect.",
+)
+@click.option(
     "--calibration",
     type=click.Path(exists=True, dir_okay=False),
     default=None,
@@ -133,6 +142,7 @@ def demo(
     host: str,
     port: int,
     watchdog_ms: float,
+    rt_priority: int,
     calibration: str | None,
 ) -> None:
     """Run the simulated robot, master, glove and live view."""
@@ -164,6 +174,7 @@ def demo(
             feedback=feedback,  # type: ignore[arg-type]
             safety=SafetyConfig(watchdog_s=watchdog_ms * 1e-3),
             calibration_path=calibration,
+            rt_priority=rt_priority,
         )
     except ValueError as exc:
         raise CLIError(str(exc)) from None

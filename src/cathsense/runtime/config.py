@@ -41,6 +41,11 @@ class LoopConfig:
     (the demo's Cosserat plant uses 5 N);
     pin_cpu0: in real time, keep the loop thread on CPU 0 (the plant and recorder
     workers stay off it); helps on a quiet machine, hurts when other work loads CPU 0;
+    rt_priority: in real time, the loop thread's SCHED_FIFO priority (1–99) where the
+    system permits it (Linux: root, CAP_SYS_NICE or an rtprio limit; else the normal
+    scheduler, and the summary's ``loop.rt_priority`` says 0); 0 never asks for it. With
+    two CPU-bound jobs beside the loop on 2 cores, ticks within 1 ms went from 88 % to
+    99.9 % (docs/runtime.md);
     onset_confirm_s: how long a unit's χ² must stay above the entry level before it is
     reported and held by the hysteresis (the estimator's ``debounce`` and
     ``onset_streak``, in ticks): the drive model's residual is correlated over a few ms
@@ -66,6 +71,7 @@ class LoopConfig:
     pretension_N: float = 0.0
     calibration_path: str | None = None
     pin_cpu0: bool = False
+    rt_priority: int = 10
     onset_confirm_s: float = 0.006
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     render: RenderSettings = field(
@@ -86,6 +92,8 @@ class LoopConfig:
         positive("master_max_torque_Nm", self.master_max_torque_Nm)
         if self.feedback not in FEEDBACK_MODES:
             raise ValueError(f"feedback: expected one of {FEEDBACK_MODES}, got {self.feedback!r}")
+        if not isinstance(self.rt_priority, int) or not 0 <= self.rt_priority <= 99:
+            raise ValueError(f"rt_priority: expected an integer 0–99, got {self.rt_priority!r}")
         if self.history_every < 1 or self.history_len < 2:
             raise ValueError("history_every: must be >= 1 and history_len >= 2")
 

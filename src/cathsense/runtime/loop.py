@@ -121,6 +121,7 @@ class Runtime(TickStages):
         self.safety = SafetyMonitor(cfg.safety, cfg.realtime, self.outputs.safe)
         self.estimator = make_estimator(robot, cfg)
         self._virtual = not cfg.realtime
+        self.rt_priority = 0  # the loop thread's SCHED_FIFO priority in effect (realtime_thread)
         self._vclock = VirtualClock()
         self.clock: Callable[[], float] = self._vclock if self._virtual else time.monotonic
         self.stats = LoopStats()
@@ -284,6 +285,7 @@ class Runtime(TickStages):
         cfg = self.config
         out = self.stats.summary(cfg.period_s, cfg.late_threshold_s)
         out["realtime"] = cfg.realtime
+        out["rt_priority"] = self.rt_priority  # SCHED_FIFO's, 0: the normal scheduler
         return {
             "loop": out,
             "contact_ticks_per_unit": {
@@ -337,7 +339,11 @@ class Runtime(TickStages):
 
     def _run(self, duration_s: float, until: Callable[[], bool] | None) -> None:
         cfg = self.config
-        with realtime_thread(cfg.pin_cpu0) if cfg.realtime else contextlib.nullcontext():
+        if not cfg.realtime:
+            self._run_grid(duration_s, until)
+            return
+        with realtime_thread(cfg.pin_cpu0, cfg.rt_priority) as rt:
+            self.rt_priority = rt["rt_priority"]
             self._run_grid(duration_s, until)
 
     def _run_grid(self, duration_s: float, until: Callable[[], bool] | None) -> None:

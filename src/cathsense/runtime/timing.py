@@ -110,23 +110,46 @@ def wait_until(slot: float, spin_s: float) -> None:
 
 
 @contextlib.contextmanager
-def realtime_thread(pin_cpu0: bool) -> Iterator[None]:
+def realtime_thread(pin_cpu0: bool, rt_priority: int = 0) -> Iterator[dict[str, int]]:
     """For the loop thread in real time: other Python threads (view, watchdog) must hand
     the GIL over within a tick; its sleeps end on time (timer slack 1 µs, not Linux's
     50 µs: a 0.5 ms sleep then overshoots ~20 µs, not ~70 µs, so the spin before a slot
     can be short); optionally keep this thread on CPU 0, where the workers never run
-    (they keep off it: cathsense.util.worker)."""
+    (they keep off it: cathsense.util.worker); with ``rt_priority`` (1–99) run it under
+    SCHED_FIFO at that priority where the system permits (Linux: root, CAP_SYS_NICE or an
+    rtprio limit), so that other jobs' CPU-bound work waits for its ticks, not the
+    reverse. Yields {"rt_priority": the priority in effect, 0 for the normal scheduler}."""
     old_switch = sys.getswitchinterval()
     sys.setswitchinterval(min(old_switch, 1e-4))
     old_slack = set_timer_slack_ns(1000)
     old_cpus = pin_to_cpu0() if pin_cpu0 else None
+    old_sched = set_fifo(rt_priority) if rt_priority > 0 else None
     try:
-        yield
+        yield {"rt_priority": rt_priority if old_sched is not None else 0}
     finally:
+        if old_sched is not None:
+            restore_scheduler(old_sched)
         sys.setswitchinterval(old_switch)
         if old_slack is not None:
             set_timer_slack_ns(old_slack)
         unpin(old_cpus)
+
+
+def set_fifo(priority: int) -> tuple[int, int] | None:
+    """Run the calling thread (Linux: only it) under SCHED_FIFO at ``priority``; returns
+    the previous (policy, priority), or None where not permitted or not available."""
+    try:
+        old = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return old
+    except (AttributeError, OSError):
+        return None
+
+
+def restore_scheduler(old: tuple[int, int]) -> None:
+    """Undo :func:`set_fifo`."""
+    with contextlib.suppress(AttributeError, OSError):
+        os.sched_setscheduler(0, old[0], os.sched_param(old[1]))
 
 
 _PR_SET_TIMERSLACK, _PR_GET_TIMERSLACK = 29, 30
