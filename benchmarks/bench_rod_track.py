@@ -299,6 +299,6 @@ if __name__ == "__main__":
 
     args = sys.argv[1:]
     PACING = "spin" if "--spin" in args else "sleep" if "--sleep" in args else "loop"
-    # one core, and the loop thread's timer slack and switch interval
-    with threadpool_limits(limits=1), realtime_thread(pin_cpu0=False):
+    # one core, and the loop thread's timer slack, switch interval and SCHED_FIFO priority
+    with threadpool_limits(limits=1), realtime_thread(False, LoopConfig().rt_priority):
         main()

@@ -286,7 +286,10 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
                         "the new trip in the fault box",
                     )
                 else:
-                    page.locator('#fault-panel[data-state="ok"]').wait_for()
+                    try:
+                        page.locator('#fault-panel[data-state="ok"]').wait_for()
+                    except Exception as exc:  # what the view thread last failed on
+                        raise AssertionError(f"fault box after reset: {view.last_error!r}") from exc
 
                 def at_target() -> bool:
                     q = s.runtime.snapshot().q_target[2]
@@ -333,6 +336,42 @@ def test_a_failing_scene_update_does_not_freeze_the_glove_diagram(
         assert isinstance(view.last_error, RuntimeError)
         assert view._glove is not None
         assert 'data-amplitude="0.500"' in view._glove.content
+    finally:
+        view.close()
+        s.close()
+
+
+@pytest.mark.parametrize("part", ["sync_controls", "_update_feedback_panels"])
+def test_failing_controls_or_plots_do_not_freeze_the_fault_box(
+    monkeypatch: pytest.MonkeyPatch, part: str
+) -> None:
+    """After a reset the fault box says "ok" even where the controls' sync or the feedback
+    panels fail on every update (the browser test once waited 90 s on a fault box still
+    red after a reset)."""
+    from dataclasses import replace
+
+    from cathsense.ui.view import LiveView
+
+    s = build_sim_system(scene="disengage", master="web", realtime=False)
+    view = LiveView(s, host="127.0.0.1", port=0)
+    try:
+        view._stop.set()  # this test drives update() itself
+        view._thread.join(timeout=5.0)
+        snap = s.runtime.snapshot()
+        tripped = replace(snap, fault="e-stop")
+        monkeypatch.setattr(s.runtime, "snapshot", lambda: tripped)
+        view.update()
+        assert 'data-state="fault"' in view._fault.content
+
+        def broken(*_: Any, **__: Any) -> None:
+            raise RuntimeError(f"{part} failed")
+
+        monkeypatch.setattr(view, part, broken)
+        monkeypatch.setattr(s.runtime, "snapshot", lambda: snap)  # the reset
+        with pytest.raises(RuntimeError, match=f"{part} failed"):
+            view.update()
+        assert 'data-state="ok"' in view._fault.content
+        assert "running" in view._status.content
     finally:
         view.close()
         s.close()

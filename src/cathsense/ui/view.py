@@ -289,14 +289,18 @@ class LiveView:
     def update(self) -> None:
         """Push the latest state to every client (the view thread calls this).
 
-        The panels (glove, plots, fault box, status) and the 3-D scene are updated
-        separately: a failure in one is kept in ``last_error`` and never freezes the other
-        (the glove diagram must follow the loop whatever the scene does)."""
+        The fault box, status and controls, the feedback panels (glove, plots) and the
+        3-D scene are updated separately: a failure in one is kept in ``last_error`` and
+        never freezes the others (the fault box must tell the loop's state, and the glove
+        diagram follow it, whatever the rest does)."""
         snap = self.runtime.snapshot()
         if not self._t0_set and snap.tick > 0:
             self.t0, self._t0_set = float(snap.t_s), True
         error: Exception | None = None
-        for part in (self._update_panels, self._update_scene):
+        parts = [self._update_panels, self._update_scene]
+        if self.show_feedback:
+            parts.insert(1, self._update_feedback_panels)
+        for part in parts:
             try:
                 part(snap)
             except Exception as exc:
@@ -306,10 +310,9 @@ class LiveView:
             raise error
 
     def _update_panels(self, snap: Any) -> None:
-        """Glove diagram, torque and ΔM plots, fault box, status, and the controls."""
+        """Fault box and status first (whatever fails after them, they tell the truth),
+        then the controls."""
         est = snap.estimate
-        if self.show_feedback:
-            self._update_feedback_panels(snap)
         if snap.fault is None and self._last_fault is not None:
             # after a reset the loop holds where the robot is: the sliders follow the
             # robot's target until the operator moves one; that move is then mapped
@@ -319,8 +322,6 @@ class LiveView:
             self._follow = True
             self._offset_uv = None
             self._estop_pressed_at = None
-        if self._follow and snap.fault is None:
-            self.sync_controls(snap.q_target, to_master=False)
         self._last_fault = snap.fault
         self._fault.content = fault_html(
             snap.fault,
@@ -346,6 +347,8 @@ class LiveView:
             f"{100 * late:.2f} %, compute median "
             f"{loop.compute.quantile(0.5) * 1e3:.3f} ms" + contact + self._plant_line()
         )
+        if self._follow and snap.fault is None:
+            self.sync_controls(snap.q_target, to_master=False)
 
     def _plant_line(self) -> str:
         return plant_status_line(getattr(self.system.backend, "plant", None))
