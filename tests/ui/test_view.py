@@ -289,7 +289,13 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
                     try:
                         page.locator('#fault-panel[data-state="ok"]').wait_for()
                     except Exception as exc:  # what the view thread last failed on
-                        raise AssertionError(f"fault box after reset: {view.last_error!r}") from exc
+                        sn = s.runtime.snapshot()
+                        raise AssertionError(
+                            f"fault box after reset: view error {view.last_error!r}, "
+                            f"snapshot fault {sn.fault!r} at tick {sn.tick}, loop ticks "
+                            f"{s.runtime.stats.ticks}, view thread alive "
+                            f"{view._thread.is_alive()}"
+                        ) from exc
 
                 def at_target() -> bool:
                     q = s.runtime.snapshot().q_target[2]
