@@ -300,5 +300,6 @@ if __name__ == "__main__":
     args = sys.argv[1:]
     PACING = "spin" if "--spin" in args else "sleep" if "--sleep" in args else "loop"
     # one core, and the loop thread's timer slack, switch interval and SCHED_FIFO priority
+    # (LoopConfig's: by default none)
     with threadpool_limits(limits=1), realtime_thread(False, LoopConfig().rt_priority):
         main()

@@ -294,7 +294,7 @@ def test_a_lost_reply_neither_lengthens_the_pulse_nor_hides_the_state(link: Path
             assert lost
             # the host's reader counts the bad frame on its own thread: on a loaded machine
             # that can come after the pulse has ended
-            deadline = time.monotonic() + 2.0
+            deadline = time.monotonic() + 6.0
             while (g.rx_errors()["crc"], g.lost_replies) != (1, 1):
                 if time.monotonic() > deadline:
                     break

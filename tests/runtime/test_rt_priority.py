@@ -1,6 +1,6 @@
-"""The loop thread's SCHED_FIFO priority (``LoopConfig.rt_priority``): in effect where the
-system permits it, restored after the run, and said in the summary; refused values
-named."""
+"""The loop thread's SCHED_FIFO priority (``LoopConfig.rt_priority``, opt-in): in effect
+where the system permits it, restored after the run, and said in the summary; refused
+values named; by default the normal scheduler."""
 
 import os
 import threading
@@ -65,11 +65,21 @@ def test_not_permitted_runs_on_the_normal_scheduler_and_the_summary_says_so(
     for allow in (True, False):
         if not allow:
             monkeypatch.setattr(os, "sched_setscheduler", refused)
-        s = build_sim_system(scene="free", master="web", realtime=True)
+        cfg = LoopConfig(rt_priority=10)
+        s = build_sim_system(scene="free", master="web", config=cfg, realtime=True)
         try:
             s.runtime.run_for(0.3)
             loop = s.runtime.summary()["loop"]
         finally:
             s.close()
-        assert loop["rt_priority"] == (LoopConfig().rt_priority if allow and permitted else 0)
+        assert loop["rt_priority"] == (10 if allow and permitted else 0)
         assert loop["ticks"] > 100
+
+
+def test_by_default_the_normal_scheduler() -> None:
+    s = build_sim_system(scene="free", master="web", realtime=True)
+    try:
+        s.runtime.run_for(0.2)
+        assert s.runtime.summary()["loop"]["rt_priority"] == 0
+    finally:
+        s.close()

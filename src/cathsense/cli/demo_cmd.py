@@ -115,11 +115,11 @@ def default_log_path(folder: str | Path = "recordings") -> str:
 @click.option(
     "--rt-priority",
     type=click.IntRange(0, 99),
-    default=10,
+    default=0,
     show_default=True,
     help="The loop thread's SCHED_FIFO priority where the system permits it (root, "
-    "CAP_SYS_NICE or an rtprio limit); 0: the normal scheduler. The summary's "
-    "loop.rt_priority says what was in effect.",
+    "CAP_SYS_NICE or an rtprio limit), e.g. 10 on a busy machine; 0: the normal "
+    "scheduler. The summary's loop.rt_priority says what was in effect.",
 )
 @click.option(
     "--calibration",

@@ -43,9 +43,11 @@ class LoopConfig:
     workers stay off it); helps on a quiet machine, hurts when other work loads CPU 0;
     rt_priority: in real time, the loop thread's SCHED_FIFO priority (1–99) where the
     system permits it (Linux: root, CAP_SYS_NICE or an rtprio limit; else the normal
-    scheduler, and the summary's ``loop.rt_priority`` says 0); 0 never asks for it. With
-    two CPU-bound jobs beside the loop on 2 cores, ticks within 1 ms went from 88 % to
-    99.9 % (docs/runtime.md);
+    scheduler, and the summary's ``loop.rt_priority`` says 0); 0 (the default) never asks
+    for it. With two CPU-bound jobs beside the loop on 2 cores, 10 took the ticks within
+    1 ms from 88 % to 99.9 %, but the rest of the machine then shares what the loop
+    leaves: on by default, a headless Chromium showing the view beside such a load missed
+    90-s waits (docs/runtime.md);
     onset_confirm_s: how long a unit's χ² must stay above the entry level before it is
     reported and held by the hysteresis (the estimator's ``debounce`` and
     ``onset_streak``, in ticks): the drive model's residual is correlated over a few ms
@@ -71,7 +73,7 @@ class LoopConfig:
     pretension_N: float = 0.0
     calibration_path: str | None = None
     pin_cpu0: bool = False
-    rt_priority: int = 10
+    rt_priority: int = 0
     onset_confirm_s: float = 0.006
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     render: RenderSettings = field(
