@@ -131,17 +131,12 @@ class ContactEstimate:
     model_status: str = "linear"
 
 
-# a contact-free sample's torques: shared and read-only (no allocation per tick; a write
-# into an estimate's arrays raises)
-_ZERO_LOCAL = np.zeros(2)
-_ZERO_BASE = np.zeros(3)
-_ZERO_LOCAL.flags.writeable = _ZERO_BASE.flags.writeable = False
 # the fields streaming_estimate does not set: their defaults
 _DEFAULTS = {
     f.name: f.default
     for f in fields(ContactEstimate)
     if f.name not in ("torque_local", "torque_base") and f.default is not f.default_factory
-} | {"torque_local": _ZERO_LOCAL, "torque_base": _ZERO_BASE}
+}
 
 
 def streaming_estimate(
@@ -157,12 +152,16 @@ def streaming_estimate(
     """A valid sample's :class:`ContactEstimate`, the same as its constructor's, filled
     without the generated frozen ``__init__`` (:func:`cathsense.util.frozen.fill_frozen`):
     the loop rate's path. ``extra``: the contact's fields (ContactEstimate's names); torque_local
-    and torque_base are zeros where it has none (shared, read-only arrays)."""
-    d = _DEFAULTS.copy()
+    and torque_base are zeros where it has none."""
+    d = dict(_DEFAULTS)
     d["t_s"], d["valid"], d["dM"], d["chi2"] = t_s, True, dM, chi2
     d["significant"], d["contact_unit"] = significant, contact_unit
     if extra:
         d.update(extra)
+    if "torque_local" not in d:
+        d["torque_local"] = np.zeros(2)
+    if "torque_base" not in d:
+        d["torque_base"] = np.zeros(3)
     d["model_status"], d["friction_uncertain"] = model_status, friction_uncertain
     return fill_frozen(ContactEstimate, d)
 
