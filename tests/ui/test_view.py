@@ -196,7 +196,15 @@ def test_browser_view_plots_in_seconds_and_the_glove_follows_a_contact(tmp_path:
 
                 _wait(released, "release", state=lambda: _state(s))
                 assert s.runtime.fault is None, s.runtime.fault
-                _wait(lambda: max(amplitudes()) == 0.0, "the glove diagram all off")
+                _wait(
+                    lambda: max(amplitudes()) == 0.0,
+                    "the glove diagram all off",
+                    state=lambda: (
+                        f"page {amplitudes()}, loop glove "
+                        f"{list(s.runtime.snapshot().glove.amplitude)}, view error "
+                        f"{view.last_error!r}"
+                    ),
+                )
                 # and press it in again: a contact is made, the diagram lights up
                 web.set_joint_target(2, math.radians(90.0), math.radians(30.0))
                 _wait(
