@@ -168,7 +168,7 @@ def test_converged_and_tracked_follow_sigma_jumping_between_samples(press: Level
     nothing (it stopped up to 0.08 short in σ where a round's steps had left the point at
     which S was refined; and the pure-moment hypothesis, far from such data, oscillated
     for 60 rounds and fell back). The loop's tracker is within issue 15's bound of it on
-    every jump, without a Jacobian built in the tick."""
+    every jump."""
     far = Levels(R3, 0.9, 1.2, np.array([0.0, 1.0]))
     samples = [_misfit(press.tensions(1.0)), _misfit(far.tensions(1.0))]
     live, conv = press.estimator(), press.estimator(converge=True)
@@ -194,9 +194,6 @@ def test_converged_and_tracked_follow_sigma_jumping_between_samples(press: Level
             assert abs(b.contact_s - again.contact_s) < 1e-3, k
             dt = float(np.linalg.norm(b.torque_base - again.torque_base))
             assert dt < 1e-3 * float(np.linalg.norm(b.torque_base)), k
-    # every jump followed on the Jacobians of the builds (a step that raised |R| first, as
-    # well): none built in the tick (each jump was one, ~1 ms, before)
-    assert live._rod is not None and live._rod.stats["rescues"] == 0
 
 
 def test_converged_estimate_matches_the_reference(press: Levels) -> None:

@@ -417,12 +417,12 @@ def tick(  # type: ignore[no-untyped-def]
 ):  # fmt: skip
     """The loop's step of one hypothesis, in place: S brought to the state (one pass of
     :func:`._track_kernels.refine_sensitivity`) if ``refine``, then one step
-    (:func:`._track_kernels.track`, which writes torque, force, info). Where (with
-    ``follow_jump``) the step moved the load by JUMP_FRACTION of its scale, or raised |R|
-    past twice its start, S is brought to the new state and two more steps follow (up to
-    JUMP_ROUNDS rounds). With ``undo`` the state and S are then restored where |R| ends
-    above twice its start; without (on a Jacobian just built at the state, where a large
-    load step may raise |R| first), never.
+    (:func:`._track_kernels.track`, which writes torque, force, info). With ``undo``
+    the state and S are restored where the step more than doubled |R|. Where (with
+    ``follow_jump``) the step moved the load by JUMP_FRACTION of its scale, S is brought
+    to the new state and two more steps follow (up to JUMP_ROUNDS rounds), restored as
+    well (with ``undo``) if |R| then ends above twice its start. Without ``undo``: on a
+    Jacobian just built at the state, where a large load step may raise |R| first.
 
     Returns ST_OK, ST_STALE (the step contracted |R| by less than 4×), ST_FAIL (not
     finite, or outside the model's range) or TK_UNDONE.
@@ -441,9 +441,7 @@ def tick(  # type: ignore[no-untyped-def]
         return status
     r_first = info[7]
     jumped = False
-    if follow_jump:
-        # a step that raised |R| past twice its start is followed too, before it is undone
-        jumped = info[2] > 2.0 * r_first + R_FLOOR_NM
+    if follow_jump and not (undo and info[2] > 2.0 * r_first + R_FLOOR_NM):
         for j in range(p):
             jumped |= abs(x[j] - x0[j]) / xs[j] > JUMP_FRACTION
     rounds = 0
